@@ -5,7 +5,8 @@ generator G's cost), ``collect_nodes`` (0.1 m samples of planned paths),
 ``train_disc`` (D learns to tell demonstration nodes from planned nodes by
 (features, cost)), ``train_gen`` (G moves its cost on every node by D's
 judgement: down where D takes the node for a demonstration node, up where
-it recognises a planned one, weighted by 2 D - 1).
+it recognises a planned one, weighted by 2 D - 1 and scaled to the NN
+signal's total magnitude, so D sets the direction and the schedule the size).
 
 Conventions in names: ``logits_demo_is_high`` (D's logit is large for
 demonstration nodes) and ``labels_demo_is_one``.
@@ -31,7 +32,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
     planner = "gan-rrt*"
 
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
-                 disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = False, **kw):
+                 disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
+                 disc_weighting: str = "scenario", **kw):
         super().__init__(data, config, executor, **kw)
         self.disc_hidden, self.disc_lr = disc_hidden, disc_lr
         self.disc_steps, self.pretrain_disc_steps = disc_steps, pretrain_disc_steps
@@ -41,6 +43,12 @@ class GanRtirlTrainer(NnRtirlTrainer):
         self._plan_nodes = None
         self.match_step = bool(match_step)
         """Rescale G's signal to the NN signal's total magnitude (D sets only the direction)."""
+        if disc_weighting not in ("node", "scenario"):
+            raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
+        self.disc_weighting = disc_weighting
+        """"scenario": D weighs nodes as G's signal does (each scenario once, by
+        path length), so that 2 D - 1 estimates the density ratio of those very
+        weights (docs/gan-rtirl.md); "node": every node the same (until 2026-12)."""
 
     # ----------------------------------------------------------------- the two steps
 
@@ -49,9 +57,11 @@ class GanRtirlTrainer(NnRtirlTrainer):
         with torch.no_grad():
             return self.net(f) / self.net(self.ref).mean()
 
-    def train_disc(self, demo_nodes=None, plan_nodes=None, steps: int | None = None) -> dict:
+    def train_disc(self, demo_nodes=None, plan_nodes=None, steps: int | None = None,
+                   demo_weights=None, plan_weights=None) -> dict:
         """Update D on demo nodes (label 1) vs planned nodes (label 0), each set
-        weighing one half. Accuracy is measured on these nodes *before* the
+        weighing one half, spread over its nodes by ``*_weights`` (uniformly
+        when not given). Accuracy is measured on these nodes *before* the
         update, i.e. on planned nodes D has not seen yet."""
         if plan_nodes is None:
             if self._plan_nodes is None:
@@ -62,7 +72,12 @@ class GanRtirlTrainer(NnRtirlTrainer):
         x_f = torch.cat([demo_f, plan_f])
         x_c = self._costs(x_f)
         labels_demo_is_one = torch.cat([torch.ones(len(demo_f)), torch.zeros(len(plan_f))])
-        w = torch.cat([torch.full((len(demo_f),), 0.5 / len(demo_f)), torch.full((len(plan_f),), 0.5 / len(plan_f))])
+
+        def half(weights, n):
+            w = torch.full((n,), 1.0) if weights is None else torch.as_tensor(weights, dtype=torch.float32)
+            return 0.5 * w / w.sum()
+
+        w = torch.cat([half(demo_weights, len(demo_f)), half(plan_weights, len(plan_f))])
         bce = nn.BCEWithLogitsLoss(reduction="none")
 
         def acc_of(logits_demo_is_high):
@@ -120,7 +135,11 @@ class GanRtirlTrainer(NnRtirlTrainer):
         self._plan_nodes = plan_nodes
         torch.manual_seed(self.config.seed * 1000 + self.epoch)
         steps = self.pretrain_disc_steps if self.epoch == 0 else self.disc_steps
-        d_stats = self.train_disc(plan_nodes=plan_nodes, steps=steps)
+        if self.disc_weighting == "scenario":
+            d_stats = self.train_disc(plan_nodes=plan_nodes, steps=steps, demo_weights=self.demo_weights,
+                                      plan_weights=plan_weights)
+        else:
+            d_stats = self.train_disc(plan_nodes=plan_nodes, steps=steps)
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
         g_stats = self.train_gen(self._demo_f, torch.as_tensor(plan_nodes),
@@ -139,7 +158,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def model_params(self) -> dict:
         return {**super().model_params(), "disc_hidden": self.disc_hidden, "disc_lr": self.disc_lr,
-                "disc_steps": self.disc_steps, "match_step": self.match_step}
+                "disc_steps": self.disc_steps, "match_step": self.match_step,
+                "disc_weighting": self.disc_weighting}
 
 
 def discriminator_learned(log: list[dict]) -> bool:

@@ -159,15 +159,54 @@ def test_models_round_trip_through_the_store(tmp_path, small_data):
 
 def test_gan_signal_options(small_data):
     with SerialExecutor(small_data.scenarios) as ex:
-        plain = GanRtirlTrainer(small_data, small_config(), ex)
-        matched = GanRtirlTrainer(small_data, small_config(), ex, match_step=True)
+        plain = GanRtirlTrainer(small_data, small_config(), ex, match_step=False)
+        matched = GanRtirlTrainer(small_data, small_config(), ex)  # the default since 2026-12-13
         demo_f = torch.as_tensor(plain.demo_nodes)
         plan_f = torch.as_tensor(np.random.default_rng(0).uniform(0, 1, (300, 5)).astype(np.float32))
         plan_w = torch.full((300,), 0.1)
-        wd, wp = plain.node_weights(demo_f, plan_f, plan_w)
+        wd, _ = plain.node_weights(demo_f, plan_f, plan_w)
         # |2D - 1| <= 1: D's judgement can only shrink the NN signal's magnitude
         assert (wd.abs() <= plain._demo_w + 1e-6).all()
         md, mp = matched.node_weights(demo_f, plan_f, plan_w)
         nn_total = float(plain._demo_w.sum() * 2)  # demo mass + planned mass (rescaled to the same)
         assert float(md.abs().sum() + mp.abs().sum()) == pytest.approx(nn_total, rel=1e-4)
         assert torch.equal(torch.sign(md), torch.sign(wd)), "the rescaling keeps D's direction"
+
+
+def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
+    """D's half of the game uses G's node weights: a scenario counts once, by
+    path length, however many nodes its plans produced. Sampling one
+    scenario's path twice as densely (half weights) leaves D unchanged; with
+    every node weighing the same it does not."""
+    rng = np.random.default_rng(1)
+    demo = rng.uniform(0, 1, (300, 5)).astype(np.float32)
+    demo[:, 3] *= 0.3
+    a = rng.uniform(0, 1, (200, 5)).astype(np.float32)       # one scenario's planned nodes
+    b = rng.uniform(0, 1, (200, 5)).astype(np.float32) ** 2  # another one's, elsewhere in feature space
+    wa, wb = np.full(200, 0.1), np.full(200, 0.1)
+    sparse = (np.concatenate([a, b]), np.concatenate([wa, wb]))
+    dense = (np.concatenate([a, a, b]), np.concatenate([wa / 2, wa / 2, wb]))
+
+    def trained(plan, **kw):
+        with SerialExecutor(small_data.scenarios) as ex:
+            tr = GanRtirlTrainer(small_data, small_config(), ex)
+            tr.train_disc(demo_nodes=demo, plan_nodes=plan[0], steps=40, **kw)
+            probe = torch.as_tensor(rng.uniform(0, 1, (50, 5)).astype(np.float32))
+            with torch.no_grad():
+                return tr.disc(probe, tr._costs(probe))
+
+    rng_state = rng.bit_generator.state
+    weighted = []
+    for plan in (sparse, dense):
+        rng.bit_generator.state = rng_state
+        weighted.append(trained(plan, demo_weights=np.ones(len(demo)), plan_weights=plan[1]))
+    torch.testing.assert_close(weighted[0], weighted[1], atol=1e-5, rtol=1e-4)
+    uniform = []
+    for plan in (sparse, dense):
+        rng.bit_generator.state = rng_state
+        uniform.append(trained(plan))
+    assert float((uniform[0] - uniform[1]).abs().max()) > 1e-3
+    with SerialExecutor(small_data.scenarios) as ex:
+        assert GanRtirlTrainer(small_data, small_config(), ex).disc_weighting == "scenario"
+        with pytest.raises(ValueError, match="disc_weighting"):
+            GanRtirlTrainer(small_data, small_config(), ex, disc_weighting="nodes")
