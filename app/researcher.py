@@ -19,8 +19,9 @@ Access control lives on the server, not in the browser:
 * a housekeeping thread ends idle sessions (the page is replaced by the
   sign-in form with a note) within about a second.
 
-Each connected browser has a :class:`Session` in ``_sessions[client_id]``,
-guarded by ``_lock``; a session's own state by ``Session.lock``. Work that
+Each connected browser has a :class:`Session` in ``_sessions`` (a
+:class:`SessionRegistry`, locked on its own); a session's own state is behind
+``Session.lock``. Work that
 takes time (planning, exporting, creating a study, rendering charts) runs on
 a small worker pool, never on viser's callback threads; training runs in a
 process of its own (:mod:`app.researcher_training`). One thread animates
@@ -41,6 +42,7 @@ import viser
 
 from app.researcher_auth import SignInGate, SignInLimits, client_key
 from app.researcher_scene import ROOT, Animation
+from app.session_registry import SessionRegistry
 from storage.store import Store
 
 IDLE_TIMEOUT = 15 * 60.0
@@ -154,7 +156,8 @@ class ResearcherApp:
         self.refused = 0
         """Researcher messages refused because the client had no live session."""
         self._lock = threading.Lock()
-        self._sessions: dict[int, Session] = {}
+        """Guards ``refused``."""
+        self._sessions: SessionRegistry[Session] = SessionRegistry()
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
         self._stop = threading.Event()
@@ -165,14 +168,12 @@ class ResearcherApp:
 
     def attach(self, client: viser.ClientHandle, leave: Callable[[viser.ClientHandle], None]) -> None:
         s = Session(client=client, leave=leave)
-        with self._lock:
-            self._sessions[client.client_id] = s
+        self._sessions.add(client.client_id, s)
         with s.lock:
             self._show_sign_in(s)
 
     def detach(self, client: viser.ClientHandle) -> None:
-        with self._lock:
-            s = self._sessions.pop(client.client_id, None)
+        s = self._sessions.pop(client.client_id)
         if s is None:
             return
         with s.lock:
@@ -185,10 +186,7 @@ class ResearcherApp:
         """Stop the threads. A training process started from the page keeps running."""
         self._stop.set()
         self._ticker.join(timeout=2.0)
-        with self._lock:
-            sessions = list(self._sessions.values())
-            self._sessions.clear()
-        for s in sessions:
+        for s in self._sessions.drain():
             with s.lock:
                 s.closed = True
                 s.generation += 1
@@ -197,14 +195,10 @@ class ResearcherApp:
         self.training.close()
 
     def session(self, client_id: int | None) -> Session | None:
-        if client_id is None:
-            return None
-        with self._lock:
-            return self._sessions.get(client_id)
+        return self._sessions.get(client_id)
 
     def sessions(self) -> list[Session]:
-        with self._lock:
-            return list(self._sessions.values())
+        return self._sessions.all()
 
     # ================================================================ the gate
 

@@ -1,8 +1,8 @@
 """The participant role: take part in a study (paper Section IV-B and its Appendix).
 
 One :class:`StudyApp` serves every participant. Each connected browser has
-a :class:`Session` in ``StudyApp._sessions[client_id]``; the dict is guarded
-by ``StudyApp._lock`` and each session's state by its own ``Session.lock``.
+a :class:`Session` in ``StudyApp._sessions`` (a :class:`SessionRegistry`,
+locked on its own) and each session's state behind its own ``Session.lock``.
 GUI callbacks (viser's thread pool) and the animation thread go through that
 lock, and every callback checks the session's own state before it acts:
 viser's ``disabled`` is only enforced in the browser, so a forged click on a
@@ -55,6 +55,7 @@ import viser
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT, stored_id
 from app.robot import wrap_angle
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
+from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
 from app.studies import (Step, Study, StudyError, answer_step, complete, next_step,
                          participant_plan, progress, step_paths)
@@ -295,7 +296,8 @@ class StudyApp:
         self.anim_hz = anim_hz
         self.clock = clock
         self._lock = threading.Lock()
-        self._sessions: dict[int, Session] = {}
+        """Guards ``_camera_hooked``."""
+        self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
@@ -316,8 +318,7 @@ class StudyApp:
         except (TimeoutError, RuntimeError):
             code = None
         s = Session(client=client, participant=participant, leave=leave)
-        with self._lock:
-            self._sessions[client.client_id] = s
+        self._sessions.add(client.client_id, s)
         with s.lock, client.atomic():
             s.gui = self._build_gui(s)
             study = _study_by_code(self.store, code) if code else None
@@ -333,28 +334,23 @@ class StudyApp:
             with s.lock:
                 s.closed = True
                 s.play = None
+        self._sessions.pop(client.client_id)
         with self._lock:
-            self._sessions.pop(client.client_id, None)
             self._camera_hooked.discard(client.client_id)
 
     def close(self) -> None:
         self._stop.set()
         self._animator.join(timeout=2.0)
-        with self._lock:
-            sessions = list(self._sessions.values())
-            self._sessions.clear()
-        for s in sessions:
+        for s in self._sessions.drain():
             with s.lock:
                 s.closed = True
         self._writer.shutdown(wait=True)
 
     def session(self, client_id: int) -> Session | None:
-        with self._lock:
-            return self._sessions.get(client_id)
+        return self._sessions.get(client_id)
 
     def sessions(self) -> list[Session]:
-        with self._lock:
-            return list(self._sessions.values())
+        return self._sessions.all()
 
     # ================================================================ identity and joining
 
@@ -806,8 +802,7 @@ class StudyApp:
         """Back to the start screen; the study code stays, so choosing the role again resumes."""
         s.closed = True
         s.play = None
-        with self._lock:
-            self._sessions.pop(s.client.client_id, None)
+        self._sessions.pop(s.client.client_id)
         self._clear_scene(s)
         if s.step_gui is not None:
             s.step_gui.folder.remove()

@@ -1,8 +1,8 @@
 """The volunteer role: drive a virtual robot to the goal; the drive is recorded.
 
 One :class:`TeleopApp` serves every volunteer. Each connected browser has a
-:class:`Session` in ``TeleopApp._sessions[client_id]``; the dict is guarded
-by ``TeleopApp._lock`` and each session's state by its own ``Session.lock``,
+:class:`Session` in ``TeleopApp._sessions`` (a :class:`SessionRegistry`,
+locked on its own) and each session's state behind its own ``Session.lock``,
 so volunteers never wait for each other. GUI callbacks (viser's thread pool
 and event loop) and the 20 Hz tick thread all go through that lock, and
 every callback checks the session's phase itself: viser's ``disabled`` is
@@ -48,6 +48,7 @@ from app.robot import (
 )
 from app.browser_ids import stored_id
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
+from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
 from planner.scenario import PEDESTRIAN_CLEARANCE, Demonstration, Scenario
 from storage.formats import FormatError
@@ -203,7 +204,8 @@ class TeleopApp:
         self.tick_hz = tick_hz
         self.clock = clock
         self._lock = threading.Lock()
-        self._sessions: dict[int, Session] = {}
+        """Guards ``_camera_hooked``."""
+        self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="teleop-writer")
         self._stop = threading.Event()
@@ -221,8 +223,7 @@ class TeleopApp:
         """
         volunteer = self._volunteer_id(client)
         s = Session(client=client, volunteer=volunteer, leave=leave)
-        with self._lock:
-            self._sessions[client.client_id] = s
+        self._sessions.add(client.client_id, s)
         self._take_over(s)
         with s.lock:
             s.gui = self._build_gui(s)
@@ -240,18 +241,15 @@ class TeleopApp:
             # Wait for it: a reconnect (or a reader of the store) right after
             # the drop must find this drive, not the one from a second ago.
             saved.result(timeout=30.0)
+        self._sessions.pop(client.client_id)
         with self._lock:
-            self._sessions.pop(client.client_id, None)
             self._camera_hooked.discard(client.client_id)
 
     def close(self) -> None:
         """Stop the tick, save every unfinished drive, finish pending writes."""
         self._stop.set()
         self._ticker.join(timeout=2.0)
-        with self._lock:
-            sessions = list(self._sessions.values())
-            self._sessions.clear()  # a disconnect during shutdown finds nothing left to save
-        for s in sessions:
+        for s in self._sessions.drain():
             with s.lock:
                 if s.phase in UNSUBMITTED:
                     self._save_draft(s)
@@ -259,12 +257,10 @@ class TeleopApp:
         self._writer.shutdown(wait=True)
 
     def session(self, client_id: int) -> Session | None:
-        with self._lock:
-            return self._sessions.get(client_id)
+        return self._sessions.get(client_id)
 
     def sessions(self) -> list[Session]:
-        with self._lock:
-            return list(self._sessions.values())
+        return self._sessions.all()
 
     # ================================================================ identity
 
@@ -472,8 +468,7 @@ class TeleopApp:
         if s.phase in UNSUBMITTED:
             self._save_draft(s)
         s.closed = True
-        with self._lock:
-            self._sessions.pop(s.client.client_id, None)
+        self._sessions.pop(s.client.client_id)
         self._clear_scene(s)
         for h in s.gui.commands:
             h.remove()

@@ -113,7 +113,7 @@ def test_wrong_passphrase_is_refused_and_logged_right_one_opens_the_page(rserver
         assert labels(c) & PAGE_LABELS == set()
         # The field is cleared on the server after each attempt.
         app = rserver.apps["researcher"]
-        assert app.session(next(iter(app._sessions))).sign_in.passphrase.value == ""
+        assert app.sessions()[0].sign_in.passphrase.value == ""
 
         sign_in(c, name="Ada")
         assert PAGE_LABELS <= labels(c)

@@ -146,7 +146,7 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         heat = node_image(c, "/researcher/compare/heat")
         assert heat.shape == (40, 100, 4)
         assert heat[0, 50, 3] == 0 and heat[20, 50, 3] > 100  # wall row on top, corridor in the middle
-        tab = rserver.apps["researcher"].session(next(iter(rserver.apps["researcher"]._sessions))).tab("compare")
+        tab = rserver.apps["researcher"].sessions()[0].tab("compare")
         assert tab.shown_heat is not None and np.array_equal(
             cv2.cvtColor(heat, cv2.COLOR_BGRA2RGBA), tab.shown_heat.rgba)
         assert c.node("/researcher/compare/heat").position[2] > 0  # above the map
