@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import cv2
@@ -60,3 +61,12 @@ def demo_obj(volunteer="v1") -> dict:
 
 def write_demo(path: Path, obj: dict) -> None:
     path.write_text(json.dumps(obj))
+
+
+def poll(predicate, timeout: float, what: str):
+    """Wait until ``predicate()`` is truthy and return it; fail naming ``what``."""
+    end = time.monotonic() + timeout
+    while not (got := predicate()):
+        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
+        time.sleep(0.02)
+    return got

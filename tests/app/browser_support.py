@@ -8,11 +8,11 @@ Imported by the browser tests; not a conftest (see teleop_fixtures.py).
 from __future__ import annotations
 
 import math
-import time
 
 import cv2
 import numpy as np
 import pytest
+from support import poll  # noqa: F401  (the browser tests import it from here)
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -28,13 +28,6 @@ def page():
         yield pg
         browser.close()
 
-
-def poll(predicate, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while not (got := predicate()):
-        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
-        time.sleep(0.05)
-    return got
 
 
 class Projector:

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import time
 import uuid as _uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from support import poll  # noqa: F401  (the researcher tests import it from here)
 from teleop_fixtures import corridor_scenarios
 from viser_client import ViserTestClient
 
@@ -79,13 +79,6 @@ def rserver(tmp_path, training_dataset):
     yield srv
     stop_server(srv)
 
-
-def poll(predicate, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while not (got := predicate()):
-        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
-        time.sleep(0.05)
-    return got
 
 
 class ResearcherClient(ViserTestClient):

@@ -20,6 +20,7 @@ from app import study_stats
 from app.server import default_roles
 from app.study_app import NOT_ANSWERED, StudyApp
 from app.studies import DEMO, QUESTIONS, answer_step, load_study, participant_plan, step_paths
+from support import poll
 from study_app_fixtures import (FAST, LIKERT, TURING, copy_db, make_server, study_db_template,  # noqa: F401
                                 study_server, study_template)
 from viser_client import ViserTestClient
@@ -33,13 +34,6 @@ RATINGS = {"rrt*": 2, "nn-rrt*": 3, "gan-rrt*": 5}
 
 # ---------------------------------------------------------------- helpers
 
-
-def poll(predicate, timeout: float, what: str):
-    end = time.monotonic() + timeout
-    while not (got := predicate()):
-        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
-        time.sleep(0.02)
-    return got
 
 
 class Participant:

@@ -19,6 +19,7 @@ from app.robot import DriveLimits
 from app.server import GanrrtServer
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
 from storage.checks import check_demo
+from support import poll
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL, corridor_dataset, server  # noqa: F401
 from viser_client import ViserTestClient
 
@@ -78,14 +79,6 @@ def drawn_path(c: ViserTestClient) -> np.ndarray:
                  for (name, _), node in c.scene.items() if name.startswith("/teleop/path/")]
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
-
-def poll(predicate, timeout: float, what: str):
-    """Wait for server-side state (no client involved)."""
-    end = time.monotonic() + timeout
-    while not (got := predicate()):
-        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
-        time.sleep(0.02)
-    return got
 
 
 def demo_times(demo) -> np.ndarray:
