@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -70,3 +71,33 @@ def poll(predicate, timeout: float, what: str):
         assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
         time.sleep(0.02)
     return got
+
+
+def copy_db(src: Path, dst: Path) -> Path:
+    """Copy a SQLite database with its WAL files (a template used by several tests)."""
+    for suffix in ("", "-wal", "-shm"):
+        f = Path(str(src) + suffix)
+        if f.exists():
+            shutil.copyfile(f, str(dst) + suffix)
+    return dst
+
+
+def register_models(store, kinds=("rtirl", "nn-rtirl", "gan-rtirl")) -> dict[str, int]:
+    """Untrained cost models, made active, as the app's models of ``kinds``
+    (each network seeded by its kind, so any subset gets the same weights)."""
+    import torch
+
+    from training.networks import CostNet, state_dict_bytes
+    from training.registry import linear_weights_bytes
+
+    ids = {}
+    for kind in kinds:
+        if kind == "rtirl":
+            weights = linear_weights_bytes([0.4, 0.3, 0.1, 0.1, 0.1])
+            mid, _ = store.save_model("rtirl", {"floor": 0.05}, weights, [], [], {})
+        else:
+            torch.manual_seed(("nn-rtirl", "gan-rtirl").index(kind))
+            mid, _ = store.save_model(kind, {"hidden": 10, "floor": 0.05}, state_dict_bytes(CostNet()), [], [], {})
+        store.set_active_model(mid)
+        ids[kind] = mid
+    return ids

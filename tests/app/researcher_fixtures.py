@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from support import poll  # noqa: F401  (the researcher tests import it from here)
+from support import poll, register_models  # noqa: F401  (the researcher tests import them from here)
 from teleop_fixtures import corridor_scenarios
 from viser_client import ViserTestClient
 
@@ -184,25 +184,6 @@ class ResearcherClient(ViserTestClient):
         buf = data if isinstance(data, np.ndarray) else np.frombuffer(bytes(data), np.uint8)
         bgr = cv2.imdecode(np.asarray(buf, np.uint8), cv2.IMREAD_COLOR)
         return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def register_models(store) -> dict[str, int]:
-    """Untrained cost models as the app's RTIRL, NN-RTIRL and GAN-RTIRL models."""
-    import torch
-
-    from training.networks import CostNet, state_dict_bytes
-    from training.registry import linear_weights_bytes
-
-    ids = {}
-    mid, _ = store.save_model("rtirl", {"floor": 0.05}, linear_weights_bytes([0.4, 0.3, 0.1, 0.1, 0.1]), [], [], {})
-    store.set_active_model(mid)
-    ids["rtirl"] = mid
-    for i, kind in enumerate(("nn-rtirl", "gan-rtirl")):
-        torch.manual_seed(i)
-        mid, _ = store.save_model(kind, {"hidden": 10, "floor": 0.05}, state_dict_bytes(CostNet()), [], [], {})
-        store.set_active_model(mid)
-        ids[kind] = mid
-    return ids
 
 
 def open_researcher(srv, **kw) -> ResearcherClient:

@@ -14,13 +14,13 @@ Fixtures live here rather than in a conftest.py (see teleop_fixtures.py).
 from __future__ import annotations
 
 import math
-import shutil
 from pathlib import Path
 
 import pytest
 
 from planner.scenario import Pedestrian, Pose, Scenario
 from storage.store import Store
+from support import copy_db, register_models  # noqa: F401  (the study app tests import copy_db from here)
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, corridor_map, corridor_scenarios
 
 STUDY_NODES = 1500
@@ -50,10 +50,7 @@ def build_study_db(path: Path) -> tuple[str, str]:
     Returns the codes of the study above and of a shorter one for the
     browser (one Turing room, :data:`SHORT_TURING`, and one Likert room).
     """
-    import torch
-
     from app.studies import create_study
-    from training.networks import CostNet, state_dict_bytes
     from training.volunteer import demonstrations_for
 
     with Store(path) as store:
@@ -61,23 +58,12 @@ def build_study_db(path: Path) -> tuple[str, str]:
             store.save_scenario(scn, origin="test")
             for demo in demonstrations_for(scn, seed=1, count=1):
                 store.save_demo(demo)
-        for i, kind in enumerate(("nn-rtirl", "gan-rtirl")):
-            torch.manual_seed(i)
-            mid, _ = store.save_model(kind, {"hidden": 10, "floor": 0.05}, state_dict_bytes(CostNet()), [], [], {})
-            store.set_active_model(mid)
+        register_models(store, kinds=("nn-rtirl", "gan-rtirl"))
         study = create_study(store, name="corridor study", turing_scenarios=TURING, likert_scenarios=LIKERT,
                              validity_scenario=VALIDITY, nodes=STUDY_NODES, seed=0)
         short = create_study(store, name="short corridor study", turing_scenarios=SHORT_TURING,
                              likert_scenarios=SHORT_LIKERT, validity_scenario=VALIDITY, nodes=STUDY_NODES, seed=0)
         return study.code, short.code
-
-
-def copy_db(src: Path, dst: Path) -> Path:
-    for suffix in ("", "-wal", "-shm"):
-        f = Path(str(src) + suffix)
-        if f.exists():
-            shutil.copyfile(f, str(dst) + suffix)
-    return dst
 
 
 @pytest.fixture(scope="session")

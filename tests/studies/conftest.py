@@ -25,7 +25,7 @@ def study_template(bundled_template, tmp_path_factory):
     """(database file, study code): the bundled data, two active models and a default study."""
     path = copy_db(bundled_template, tmp_path_factory.mktemp("study_template") / "template.db")
     with Store(path) as store:
-        register_models(store)
+        register_models(store, kinds=("nn-rtirl", "gan-rtirl"))
         code = create_study(store, name="template study", nodes=TEST_NODES, seed=3).code
     return path, code
 

@@ -4,35 +4,10 @@ copied per test, and a scripted participant."""
 
 from __future__ import annotations
 
-import shutil
-from pathlib import Path
-
 from app.studies import DEMO, answer_step, participant_plan
-from storage.store import Store
-from training.networks import CostNet, state_dict_bytes
+from support import copy_db, register_models  # noqa: F401  (the study tests import them from here)
 
 TEST_NODES = 1500
-
-
-def register_models(store: Store) -> dict[str, int]:
-    """Small untrained CostNets as the active NN-RTIRL and GAN-RTIRL models."""
-    import torch
-
-    ids = {}
-    for i, kind in enumerate(("nn-rtirl", "gan-rtirl")):
-        torch.manual_seed(i)
-        mid, _ = store.save_model(kind, {"hidden": 10, "floor": 0.05}, state_dict_bytes(CostNet()), [], [], {})
-        store.set_active_model(mid)
-        ids[kind] = mid
-    return ids
-
-
-def copy_db(src: Path, dst: Path) -> Path:
-    for suffix in ("", "-wal", "-shm"):
-        f = Path(str(src) + suffix)
-        if f.exists():
-            shutil.copyfile(f, str(dst) + suffix)
-    return dst
 
 
 def run_participant(store, study, pid, *, q2="2b", q4=DEMO, turing=None, ratings=None, complete=False,
