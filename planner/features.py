@@ -1,5 +1,12 @@
 """The five navigation features of ``shared/design.md``, as grids per scenario.
 
+``FeatureParams.group_space`` (off) is a variant of f3 that also covers a
+conversation group's space; it was measured and not adopted
+(docs/results.md, "Group space"). Stored models record the definitions
+they were trained on (``feature_params_dict``), so a change of any
+constant here makes old models refuse to load instead of reading other
+numbers.
+
 Every feature is a function of position only (the people stand still), so
 the whole map is computed once, with array expressions over all cells and
 all people at the same time, and the planners look points up by bilinear
@@ -10,7 +17,8 @@ Feature order (the column order everywhere in the project):
 ====  ========  =====================================================
 0     f1 goal   ``min(|goal - p| / D, 1)``, D the map diagonal
 1     f2 obst.  ``s / (d + s)``, d = distance to obstacle - robot radius
-2     f3 front  half-Gaussian in front of each person (max over people)
+2     f3 front  half-Gaussian in front of each person, or a conversation
+              group's space (max over people and groups)
 3     f4 back   half-Gaussian behind each person
 4     f5 right  half-Gaussian to each person's right
 ====  ========  =====================================================
@@ -45,14 +53,42 @@ class FeatureParams:
     back_sy: float = 0.8
     right_sx: float = 0.8
     right_sy: float = 0.32
+    group_space: bool = False
+    """Also count a conversation group's space as "front" (see ``group_space``).
+    Off: tried on 2026-12-13 and not adopted (docs/results.md, "Group space")."""
+    group_s: float = 0.8
+    """How fast the group's space fades outside the circle of its members (m)."""
 
     def __post_init__(self):
-        for name in ("obstacle_scale", "front_sx", "front_sy", "back_sx", "back_sy", "right_sx", "right_sy"):
+        for name in ("obstacle_scale", "front_sx", "front_sy", "back_sx", "back_sy", "right_sx", "right_sy",
+                     "group_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"FeatureParams.{name} must be positive, got {getattr(self, name)!r}")
 
 
 DEFAULT_FEATURE_PARAMS = FeatureParams()
+
+LEGACY_FEATURE_PARAMS = FeatureParams(obstacle_scale=0.2, front_sx=1.2, front_sy=0.8, back_sx=0.8, back_sy=0.8,
+                                      right_sx=0.8, right_sy=0.32, group_space=False, group_s=0.8)
+"""The definitions models stored before 2026-12-13 were trained on (they
+carry no ``feature_params``): design.md's, spelled out so that a later change
+of a default does not change what those models are taken to mean."""
+
+
+def feature_params_dict(params: FeatureParams = DEFAULT_FEATURE_PARAMS) -> dict:
+    """The definitions as a JSON-able dict (what a stored model records)."""
+    return dict(params.__dict__)
+
+
+def feature_params_mismatch(stored: dict | None) -> dict[str, tuple]:
+    """``{field: (stored value, current value)}`` where a model's recorded
+    feature definitions differ from the ones this code computes (empty when
+    they agree). ``None`` stands for a model stored before they were recorded."""
+    base = feature_params_dict(LEGACY_FEATURE_PARAMS)
+    if stored is not None:
+        base.update(stored)
+    now = feature_params_dict()
+    return {k: (base.get(k), v) for k, v in now.items() if base.get(k) != v}
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +147,31 @@ def _bilinear_weights(pts: np.ndarray, origin, res: float, h: int, w: int):
     return ix0, iy0, u - ix0, v - iy0
 
 
+def group_space(scenario: Scenario, px: np.ndarray, py: np.ndarray, s: float) -> np.ndarray:
+    """1 inside the circle a conversation group stands on, fading as a
+    Gaussian of the distance beyond it (max over groups; 0 without groups).
+
+    In Kendon's F-formation the o-space, the circle the members face, is
+    where their transactional segments (what f3 measures for one person)
+    overlap, and the ring they stand on belongs to the group as a whole:
+    people walk round a group, not between or just behind its members. The
+    max of the members' own half-Gaussians cannot say that (behind a member
+    it is 0, as behind a lone person), so the group's space is added to f3.
+    The circle: centred on the members' mean position, through the farthest
+    member.
+    """
+    out = np.zeros(np.broadcast_shapes(px.shape, py.shape))
+    for members in scenario.groups().values():
+        if len(members) < 2:
+            continue
+        cx = float(np.mean([q.x for q in members]))
+        cy = float(np.mean([q.y for q in members]))
+        r = max(float(np.hypot(q.x - cx, q.y - cy)) for q in members)
+        beyond = np.maximum(np.hypot(px - cx, py - cy) - r, 0.0)
+        out = np.maximum(out, np.exp(-(beyond**2) / (2 * s**2)))
+    return out
+
+
 def compute_features(scenario: Scenario, params: FeatureParams = DEFAULT_FEATURE_PARAMS) -> FeatureGrid:
     """The five feature grids of ``scenario`` in one pass over the map."""
     m = scenario.map
@@ -149,6 +210,8 @@ def compute_features(scenario: Scenario, params: FeatureParams = DEFAULT_FEATURE
         # and y'' = x'; only x'' > 0.
         right = np.exp(-(yf**2 / (2 * params.right_sx**2) + xf**2 / (2 * params.right_sy**2)))
         data[4] = np.where(-yf > 0, right, 0.0).max(axis=0)
+        if params.group_space:
+            data[2] = np.maximum(data[2], group_space(scenario, px, py, params.group_s))
 
     out = data.astype(np.float32)
     out.setflags(write=False)

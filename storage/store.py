@@ -679,7 +679,12 @@ class Store:
 
     def import_model_files(self, paths) -> list[str]:
         """Register model files (see :func:`model_file_json`) not stored yet; a kind
-        without an active model gets the imported one. Returns the new refs."""
+        without an active model gets the imported one, and so does a kind whose
+        active model was trained on other feature definitions than the code
+        computes (it could not plan: ``training.registry``), when the imported
+        one was trained on the current ones. Returns the new refs."""
+        from planner.features import feature_params_mismatch
+
         added = []
         for path in paths:
             try:
@@ -691,7 +696,9 @@ class Store:
             if any(m["weights"] == weights for m in self.models(kind)):
                 continue
             model_id, version = self.save_model(kind, params, weights, demos, log, metrics)
-            if self.active_model(kind) is None:
+            active = self.active_model(kind)
+            if active is None or (feature_params_mismatch(active["params"].get("feature_params"))
+                                  and not feature_params_mismatch(params.get("feature_params"))):
                 self.set_active_model(model_id)
             added.append(f"{kind}:{version}")
         return added

@@ -115,7 +115,7 @@ class NnRtirlTrainer(IrlTrainer):
         return state_dict_bytes(self.net)
 
     def model_params(self) -> dict:
-        return {"hidden": self.hidden, "floor": self.floor, "lr": self.lr, "steps": self.steps,
+        return {**super().model_params(), "hidden": self.hidden, "floor": self.floor, "lr": self.lr, "steps": self.steps,
                 "weight_decay": self.weight_decay}
 
 

@@ -21,6 +21,11 @@ class ModelNotFound(LookupError):
     pass
 
 
+class ModelFeaturesChanged(ValueError):
+    """A stored model was trained on other feature definitions than the
+    code computes now: its weights would read different numbers."""
+
+
 def linear_weights_bytes(weights) -> bytes:
     return json.dumps([float(w) for w in np.asarray(weights, dtype=np.float64)]).encode()
 
@@ -28,6 +33,15 @@ def linear_weights_bytes(weights) -> bytes:
 def cost_model_from_record(rec: dict):
     """A CostModel for a stored model record (see ``Store.model``)."""
     kind = rec["kind"]
+    if kind in PLANNER_FOR_KIND:
+        from planner.features import feature_params_mismatch
+
+        changed = feature_params_mismatch(rec["params"].get("feature_params"))
+        if changed:
+            what = ", ".join(f"{k} {a!r} (now {b!r})" for k, (a, b) in changed.items())
+            raise ModelFeaturesChanged(
+                f"model {rec.get('ref', rec.get('id', kind))} was trained on other feature definitions: {what}; "
+                f"train a new one (`ganrrt train --method {kind}`) or import a current one")
     if kind == "rtirl":
         w = np.array(json.loads(bytes(rec["weights"]).decode()), dtype=np.float64)
         return LinearFeatureCost(w, floor=float(rec["params"].get("floor", 0.05)))

@@ -66,4 +66,4 @@ class RtirlTrainer(IrlTrainer):
         return json.dumps([float(v) for v in self.w]).encode()
 
     def model_params(self) -> dict:
-        return {"floor": self.floor, "features": list(FEATURE_NAMES), "alpha": ALPHA}
+        return {**super().model_params(), "floor": self.floor, "features": list(FEATURE_NAMES), "alpha": ALPHA}

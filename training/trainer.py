@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.features import feature_params_dict
 from planner.metrics import feature_counts, homotopy_signature, same_homotopy
 from planner.planners import features_for, plan
 from training.data import TrainingData, node_weights, path_nodes
@@ -155,8 +156,9 @@ class IrlTrainer:
         self.best = state.get("best")
 
     def model_params(self) -> dict:
-        """What the registry stores besides the weights."""
-        return {}
+        """What the registry stores besides the weights: at least the feature
+        definitions the model was trained on (checked when it is loaded)."""
+        return {"feature_params": feature_params_dict()}
 
     def weights_bytes(self) -> bytes:
         raise NotImplementedError

@@ -155,3 +155,42 @@ def test_sigmas_are_parameters():
     assert f[0, 2] == pytest.approx(math.exp(-0.36 / (2 * 2.4**2)), abs=2e-6)
     with pytest.raises(ValueError, match="front_sx"):
         FeatureParams(front_sx=0.0)
+
+
+def group_scenario(group=(7, 7)):
+    """Two people 1.2 m apart facing each other (a conversation group when
+    ``group`` gives them the same number) and a lone person far away."""
+    from planner.scenario import Pedestrian
+
+    base = person_scenario(0.0)
+    people = (Pedestrian(PX - 0.6, PY, 0.0, group[0]), Pedestrian(PX + 0.6, PY, math.pi, group[1]),
+              Pedestrian(PX + 2.0, PY + 1.5, math.pi / 2, None))
+    return type(base)(id="group", map=base.map, start=base.start, goal=base.goal, pedestrians=people)
+
+
+def test_a_groups_space_is_front_inside_its_circle_and_fades_outside():
+    on = FeatureParams(group_space=True)
+    fg = compute_features(group_scenario(), on)
+    plain = compute_features(group_scenario(), FeatureParams(group_space=False))
+    # behind a member, 0.3 m beyond the circle through both (radius 0.6 m round the middle)
+    behind = [[PX - 0.9, PY]]
+    # the member's own zones alone: nothing in front there (the other member is 1.5 m away, in front of it)
+    assert plain.at(behind)[0, 2] == pytest.approx(math.exp(-1.5**2 / 2.88), abs=2e-6)
+    assert fg.at(behind)[0, 2] == pytest.approx(math.exp(-0.3**2 / (2 * on.group_s**2)), abs=2e-6)
+    # inside the circle (the o-space, and 0.5 m off the members' line): 1
+    assert fg.at([[PX, PY + 0.5]])[0, 2] == pytest.approx(1.0, abs=1e-6)
+    # the other four features do not see groups; nor does f3 around the lone person
+    np.testing.assert_array_equal(fg.data[[0, 1, 3, 4]], plain.data[[0, 1, 3, 4]])
+    lone = [[PX + 2.3, PY + 2.4]]
+    np.testing.assert_allclose(fg.at(lone)[0, 2], plain.at(lone)[0, 2], atol=1e-7)
+    # everywhere at least the members' own value
+    assert (fg.data[2] >= plain.data[2]).all()
+
+
+def test_people_in_different_groups_or_alone_have_no_group_space():
+    on = FeatureParams(group_space=True)
+    apart = compute_features(group_scenario(group=(1, 2)), on)
+    plain = compute_features(group_scenario(group=(1, 2)), FeatureParams(group_space=False))
+    np.testing.assert_array_equal(apart.data, plain.data)
+    with pytest.raises(ValueError, match="group_s"):
+        FeatureParams(group_s=0.0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 from app.cli import main
+from planner.features import feature_params_dict, feature_params_mismatch
 from storage.store import BUNDLED_DIR, Store
 
 KINDS = ("rtirl", "nn-rtirl", "gan-rtirl")
@@ -26,8 +27,34 @@ def test_bundled_models_are_loaded_active_and_plan(tmp_path, capsys):
         models = s.models()
         assert sorted(m["kind"] for m in models) == sorted(KINDS)
         assert all(m["active"] for m in models)
+        # trained on the features this code computes (a stale bundle would be refused at planning)
+        for kind in KINDS:
+            assert feature_params_mismatch(s.active_model(kind)["params"].get("feature_params")) == {}, kind
         gan = s.active_model("gan-rtirl")
         assert gan["metrics"]["test_homotopy_rate"] > 0.5 and len(gan["training_demos"]) > 100
         assert gan["log"] and "disc/acc" in gan["log"][0]
         # loading the bundle again adds nothing
         assert s.load_bundled().models_added == []
+
+
+def test_a_database_with_models_of_older_features_switches_to_the_bundled_ones(tmp_path):
+    """An existing database whose active models were trained before the
+    feature definitions changed cannot plan with them; loading the (changed)
+    bundle makes the bundled models active, and keeps a current active model."""
+    db = tmp_path / "old.db"
+    with Store(db) as s:
+        s.import_folder(BUNDLED_DIR, origin="bundled")
+        gan_file = BUNDLED_DIR / "models" / "gan-rtirl.json"
+        obj = json.loads(gan_file.read_text())
+        stale = {**obj["params"], "feature_params": {**feature_params_dict(), "group_space": True}}
+        old_id, _ = s.save_model("gan-rtirl", stale, b"old weights", [], [], {})
+        s.set_active_model(old_id)
+        current = s.save_model("nn-rtirl", obj["params"], b"current weights", [], [], {})[0]
+        s.set_active_model(current)
+        added = s.load_bundled().models_added
+        assert sorted(added) == ["gan-rtirl:2", "nn-rtirl:2", "rtirl:1"]
+        assert s.active_model("gan-rtirl")["ref"] == "gan-rtirl:2"      # the stale one is replaced
+        assert s.active_model("nn-rtirl")["id"] == current               # a current one stays
+        assert s.model(old_id)["weights"] == b"old weights"              # and nothing is deleted
+    assert main(["--db", str(db), "plan", "hall_03_b", "--planner", "gan-rrt*", "--nodes", "1000",
+                 "--out", str(tmp_path / "g.json")]) == 0

@@ -16,7 +16,8 @@ from training.executor import SerialExecutor
 from training.gan_rtirl import GanRtirlTrainer
 from training.networks import CostNet, state_dict_bytes
 from training.nn_rtirl import NnRtirlTrainer
-from training.registry import cost_model_from_record
+from planner.features import LEGACY_FEATURE_PARAMS, feature_params_dict
+from training.registry import ModelFeaturesChanged, cost_model_from_record
 from training.rtirl import RtirlTrainer, rtirl_step
 from training.trainer import TrainConfig
 
@@ -146,15 +147,48 @@ def test_models_round_trip_through_the_store(tmp_path, small_data):
     net = CostNet()
     f = np.random.default_rng(1).uniform(0, 1, (50, 5)).astype(np.float32)
     with Store(tmp_path / "m.db") as store:
-        mid, ver = store.save_model("gan-rtirl", {"hidden": 10, "floor": 0.05}, state_dict_bytes(net), [1, 2], [], {})
+        params = {"hidden": 10, "floor": 0.05, "feature_params": feature_params_dict()}
+        mid, ver = store.save_model("gan-rtirl", params, state_dict_bytes(net), [1, 2], [], {})
         rec = store.model(mid)
         model = cost_model_from_record(rec)
         np.testing.assert_allclose(model.state_cost(f), net.predict(f), rtol=1e-5)
-        mid2, _ = store.save_model("rtirl", {"floor": 0.05}, b"[0.1, 0.2, 0.3, 0.2, 0.2]", [], [], {})
+        mid2, _ = store.save_model("rtirl", {"floor": 0.05, "feature_params": feature_params_dict()},
+                                   b"[0.1, 0.2, 0.3, 0.2, 0.2]", [], [], {})
         lin = cost_model_from_record(store.model(mid2))
         assert isinstance(lin, LinearFeatureCost)
         np.testing.assert_allclose(lin.state_cost(f), f @ np.array([0.1, 0.2, 0.3, 0.2, 0.2]) + 0.05)
         assert ver == 1 and store.model("gan-rtirl:1")["id"] == mid
+
+
+def test_a_model_trained_on_other_feature_definitions_is_refused(tmp_path, small_data):
+    """Weights only mean something for the features they were trained on: a
+    stored model whose recorded definitions differ from the code's fails with
+    a message that names the model and the field, instead of planning with a
+    wrong cost; an old one that recorded none was trained on design.md's."""
+    with SerialExecutor(small_data.scenarios) as ex:
+        trainer = GanRtirlTrainer(small_data, small_config(), ex)
+        assert trainer.model_params()["feature_params"] == feature_params_dict()
+        assert RtirlTrainer(small_data, small_config(), ex).model_params()["feature_params"] == feature_params_dict()
+    net = CostNet()
+    weights = state_dict_bytes(net)
+    with Store(tmp_path / "m.db") as store:
+        wider = {**feature_params_dict(), "front_sx": 2.0}
+        mid, _ = store.save_model("nn-rtirl", {"hidden": 10, "feature_params": wider}, weights, [], [], {})
+        with pytest.raises(ModelFeaturesChanged, match=r"nn-rtirl:1 .*front_sx 2\.0 \(now 1\.2\)"):
+            cost_model_from_record(store.model(mid))
+        grouped = {**feature_params_dict(), "group_space": True}
+        gid, _ = store.save_model("gan-rtirl", {"hidden": 10, "feature_params": grouped}, weights, [], [], {})
+        with pytest.raises(ModelFeaturesChanged, match=r"gan-rtirl:1 .*group_space True \(now False\)"):
+            cost_model_from_record(store.model(gid))
+        lin, _ = store.save_model("rtirl", {"feature_params": {**feature_params_dict(), "obstacle_scale": 0.3}},
+                                  b"[0.2, 0.2, 0.2, 0.2, 0.2]", [], [], {})
+        with pytest.raises(ModelFeaturesChanged, match="obstacle_scale"):
+            cost_model_from_record(store.model(lin))
+        # stored before the definitions were recorded: taken as design.md's, which the code still computes
+        old, _ = store.save_model("gan-rtirl", {"hidden": 10}, weights, [], [], {})
+        assert feature_params_dict(LEGACY_FEATURE_PARAMS) == feature_params_dict()
+        f = np.random.default_rng(2).uniform(0, 1, (20, 5)).astype(np.float32)
+        np.testing.assert_allclose(cost_model_from_record(store.model(old)).state_cost(f), net.predict(f), rtol=1e-5)
 
 
 def test_gan_signal_options(small_data):
