@@ -80,6 +80,6 @@ def cmd_attempts(args) -> int:
         return 0
     print(f"{'when (UTC)':<20} {'outcome':<7} {'client':<22} name")
     for r in rows:
-        when = _dt.datetime.fromtimestamp(r["at"], tz=_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
+        when = _dt.datetime.fromtimestamp(r["at"], tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
         print(f"{when:<20} {r['outcome']:<7} {r['client']:<22} {r['name']}")
     return 0

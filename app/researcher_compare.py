@@ -18,7 +18,15 @@ import numpy as np
 import viser
 
 from app.researcher_data import cell
-from app.researcher_scene import COLOUR_NAMES, PLANNER_COLOURS, PLANNER_LABELS, Animation, ScenarioView, heat_map, timed_path
+from app.researcher_scene import (
+    COLOUR_NAMES,
+    PLANNER_COLOURS,
+    PLANNER_LABELS,
+    Animation,
+    ScenarioView,
+    heat_map,
+    timed_path,
+)
 
 PLANNER_ORDER = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 KIND_LABELS = {"rtirl": "RTIRL", "nn-rtirl": "NN-RTIRL", "gan-rtirl": "GAN-RTIRL"}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 import traceback
-from typing import Callable
+from collections.abc import Callable
 
 
 def run_ticks(stop, clock: Callable[[], float], hz: float, sessions: Callable[[], list],

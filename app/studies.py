@@ -130,7 +130,7 @@ class Study:
     config: dict = field(repr=False)
 
     @classmethod
-    def from_record(cls, rec: dict) -> "Study":
+    def from_record(cls, rec: dict) -> Study:
         return cls(id=int(rec["id"]), code=rec["code"], name=rec["name"], created_at=rec["created_at"],
                    config=rec["config"])
 

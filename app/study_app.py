@@ -45,9 +45,9 @@ import math
 import re
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import viser
@@ -57,8 +57,17 @@ from app.robot import wrap_angle
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
-from app.studies import (Step, Study, StudyError, answer_step, complete, next_step,
-                         participant_plan, progress, step_paths)
+from app.studies import (
+    Step,
+    Study,
+    StudyError,
+    answer_step,
+    complete,
+    next_step,
+    participant_plan,
+    progress,
+    step_paths,
+)
 from planner.scenario import Scenario
 from storage.store import Store, StoreError
 

@@ -167,7 +167,7 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
 def _iso(t: float | None) -> str:
     if t is None:
         return ""
-    return _dt.datetime.fromtimestamp(float(t), tz=_dt.timezone.utc).isoformat(timespec="milliseconds")
+    return _dt.datetime.fromtimestamp(float(t), tz=_dt.UTC).isoformat(timespec="milliseconds")
 
 
 def answer_rows(study: Study, answers, validity: dict, completed: set[str]) -> list[dict]:

@@ -30,13 +30,14 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import viser
 
+from app.browser_ids import stored_id
 from app.robot import (
     HOLD_TIMEOUT,
     KEY_FIRST_TIMEOUT,
@@ -46,7 +47,6 @@ from app.robot import (
     Robot,
     wrap_angle,
 )
-from app.browser_ids import stored_id
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks

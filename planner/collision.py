@@ -44,7 +44,7 @@ class Workspace:
     pedestrian_clearance: float = PEDESTRIAN_CLEARANCE
 
     @classmethod
-    def of(cls, scenario: Scenario) -> "Workspace":
+    def of(cls, scenario: Scenario) -> Workspace:
         """The workspace of ``scenario``, cached for as long as the scenario lives."""
         ws = _WORKSPACES.get(scenario)
         if ws is None:
@@ -104,7 +104,7 @@ def _reachable_area(scenario: Scenario) -> float:
     return float(np.count_nonzero(labels == labels[cell[1], cell[0]])) * m.resolution**2
 
 
-_WORKSPACES: "weakref.WeakKeyDictionary[Scenario, Workspace]" = weakref.WeakKeyDictionary()
+_WORKSPACES: weakref.WeakKeyDictionary[Scenario, Workspace] = weakref.WeakKeyDictionary()
 
 
 @njit(cache=True)

@@ -36,8 +36,8 @@ from planner.scenario import Scenario
 PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 LEARNED_PLANNERS = ("rtirl", "nn-rrt*", "gan-rrt*")
 
-_FEATURES: "weakref.WeakKeyDictionary[Scenario, FeatureGrid]" = weakref.WeakKeyDictionary()
-_COST_GRIDS: "weakref.WeakKeyDictionary[Scenario, dict]" = weakref.WeakKeyDictionary()
+_FEATURES: weakref.WeakKeyDictionary[Scenario, FeatureGrid] = weakref.WeakKeyDictionary()
+_COST_GRIDS: weakref.WeakKeyDictionary[Scenario, dict] = weakref.WeakKeyDictionary()
 _MAX_GRIDS_PER_SCENARIO = 4
 """Fixed-model cost grids kept per scenario: path length plus the latest few
 weight vectors (RTIRL changes its weights every epoch; the old ones are dropped)."""

@@ -101,13 +101,13 @@ class _Fields:
             raise self.error(key, f"expected a string, got {_kind(v)}")
         return v
 
-    def sub(self, key) -> "_Fields":
+    def sub(self, key) -> _Fields:
         v = self.raw(key)
         if not isinstance(v, dict):
             raise self.error(key, f"expected an object, got {_kind(v)}")
         return _Fields(self.file, v, self._name(key))
 
-    def items(self, key) -> list["_Fields | object"]:
+    def items(self, key) -> list[_Fields | object]:
         v = self.raw(key)
         if not isinstance(v, list):
             raise self.error(key, f"expected a list, got {_kind(v)}")

@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from support import write_small_dataset
 
 from storage.store import Store
-from support import write_small_dataset
 
 
 @pytest.fixture

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 
+from support import demo_obj, write_demo
+
 from app.cli import main
-from support import demo_obj, write_demo, write_small_dataset
 from storage.store import Store
 
 

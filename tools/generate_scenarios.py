@@ -442,7 +442,7 @@ def build_corridor(fl: Floor, rng, index: int) -> None:
     fl.add_walls(t_out)
 
     kinds = ["office", "meeting", "lab", "storage", "office"]
-    for r, back, door in rooms:
+    for r, back, _door in rooms:
         furnish_room(fl, rng, r, back, kinds[int(rng.integers(len(kinds)))])
     if lobby_r is not None:
         furnish_lobby(fl, rng, lobby_r, lobby)
@@ -474,7 +474,7 @@ def build_corridor(fl: Floor, rng, index: int) -> None:
         fl.endpoint((lobby_r[0] + lobby_r[2]) / 2, yc)
     else:
         fl.endpoint(xb - 0.8, yc)
-    for r, back, door in rooms:
+    for r, _back, door in rooms:
         cx = (door[0] + door[2]) / 2
         cy = (r[1] + r[3]) / 2
         fl.endpoint(cx, cy)
@@ -614,7 +614,7 @@ def build_junction(fl: Floor, rng, index: int) -> None:
         ex, ey = ends[arm]
         fl.endpoint(ex, ey)
         fl.endpoint(xc + (ex - xc) * 0.45, yc + (ey - yc) * 0.45)
-    for r, back in rooms:
+    for r, _back in rooms:
         fl.endpoint((r[0] + r[2]) / 2, (r[1] + r[3]) / 2)
 
 
@@ -748,7 +748,7 @@ def build_hall(fl: Floor, rng, index: int) -> None:
             a = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             fl.spot(px + math.cos(a) * (ps / 2 + 0.55), py + math.sin(a) * (ps / 2 + 0.55),
                     a + rng.uniform(-0.8, 0.8), "pillar")
-    for ex, ey, side in entrances:
+    for ex, ey, _side in entrances:
         fl.endpoint(ex, ey)
     for px, py in ((hx0 + 1.0, hy0 + 1.0), (hx1 - 1.0, hy0 + 1.0), (hx0 + 1.0, hy1 - 1.0), (hx1 - 1.0, hy1 - 1.0)):
         fl.endpoint(px, py)
@@ -802,7 +802,7 @@ def build_office(fl: Floor, rng, index: int) -> None:
     fl.add_walls(t_out)
 
     kinds = ["meeting", "office", "meeting", "storage", "office"]
-    for r, back, door in rooms:
+    for r, back, _door in rooms:
         furnish_room(fl, rng, r, back, kinds[int(rng.integers(len(kinds)))])
     # aisle in front of the room doors stays clear
     aw = U(rng, 1.8, 2.4)
@@ -867,7 +867,7 @@ def build_office(fl: Floor, rng, index: int) -> None:
     wall_spots(fl, rng, opn, ["bottom" if strip_top else "top"], "window", 3, inset=0.6)
 
     fl.endpoint((vr[0] + vr[2]) / 2, ec)
-    for r, back, door in rooms:
+    for r, _back, door in rooms:
         fl.endpoint((door[0] + door[2]) / 2, (r[1] + r[3]) / 2)
     far_x = X1 - 1.0 if ent_left else X0 + 1.0
     fl.endpoint(far_x, (oy0 + 1.0) if strip_top else (oy1 - 1.0))

@@ -94,7 +94,7 @@ def render(per_seed, train_logs, seeds, args, elapsed) -> str:
     lines = [
         "# Results: the paper's comparison on the 25 test scenarios",
         "",
-        "Produced by one command (about {:.0f} minutes on the 2-core development machine):".format(elapsed / 60),
+        f"Produced by one command (about {elapsed / 60:.0f} minutes on the 2-core development machine):",
         "",
         "```sh",
         f".venv/bin/python tools/results.py --seeds {args.seeds} --runs {args.runs}",

@@ -178,9 +178,10 @@ def cmd_runs(args) -> int:
 
 
 def cmd_synthesize(args) -> int:
+    from tqdm import tqdm
+
     from storage.formats import demo_json, read_dataset
     from training.volunteer import demonstrations_for
-    from tqdm import tqdm
 
     root = Path(args.data) if args.data else Path(__file__).resolve().parent.parent / "static_scenarios"
     ds = read_dataset(root)

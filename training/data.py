@@ -43,7 +43,7 @@ class TrainingData:
                 f"{len(self.test)} test scenarios ({n_test} demos)")
 
     @classmethod
-    def from_store(cls, store, source: str = "all", volunteer: str | None = None) -> "TrainingData":
+    def from_store(cls, store, source: str = "all", volunteer: str | None = None) -> TrainingData:
         if source not in DEMO_SOURCES:
             raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
         demos_all = store.demos(source=None if source == "all" else source, volunteer=volunteer)
@@ -59,7 +59,7 @@ class TrainingData:
         return cls(train, test, demos, refs, source=f"store ({what})")
 
     @classmethod
-    def from_folder(cls, root) -> "TrainingData":
+    def from_folder(cls, root) -> TrainingData:
         from storage.formats import read_dataset
 
         ds = read_dataset(root)

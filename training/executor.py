@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Iterable, Protocol, Sequence
+from typing import Protocol
 
 from planner.scenario import Scenario
 

@@ -44,7 +44,7 @@ class CostNet(nn.Module):
         self.train(was)
         return out
 
-    def to_numpy(self) -> "NumpyCostNet":
+    def to_numpy(self) -> NumpyCostNet:
         return NumpyCostNet(
             w1=self.hidden_layer.weight.detach().numpy().astype(np.float64).copy(),
             b1=self.hidden_layer.bias.detach().numpy().astype(np.float64).copy(),

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from planner.planners import features_for
-from training.networks import COST_FLOOR, CostNet, state_dict_bytes, load_state_dict_bytes
+from training.networks import COST_FLOOR, CostNet, load_state_dict_bytes, state_dict_bytes
 from training.rtirl import STAB_START, STAB_STEP
 from training.trainer import IrlTrainer, PlanBatch
 

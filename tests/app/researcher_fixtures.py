@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from support import poll, register_models  # noqa: F401  (the researcher tests import them from here)
 from teleop_fixtures import corridor_scenarios
 from viser_client import ViserTestClient

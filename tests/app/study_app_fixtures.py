@@ -17,11 +17,11 @@ import math
 from pathlib import Path
 
 import pytest
+from support import copy_db, register_models  # noqa: F401  (the study app tests import copy_db from here)
+from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, corridor_map, corridor_scenarios
 
 from planner.scenario import Pedestrian, Pose, Scenario
 from storage.store import Store
-from support import copy_db, register_models  # noqa: F401  (the study app tests import copy_db from here)
-from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, corridor_map, corridor_scenarios
 
 STUDY_NODES = 1500
 VALIDITY = "corridor_a"

@@ -13,21 +13,18 @@ import sqlite3
 import time
 
 import pytest
-
-from app.researcher_auth import SignInLimits
-from researcher_fixtures import (  # noqa: F401
+from researcher_fixtures import (
     ALICE,
     PASSPHRASE,
     RESEARCHER,
     ResearcherClient,
     make_server,
     open_researcher,
-    poll,
-    rserver,
     sign_in,
     stop_server,
-    training_dataset,
 )
+
+from app.researcher_auth import SignInLimits
 from storage.store import Store
 
 PAGE_LABELS = {"Start training", "Exclude this demo", "Show and plan", "Save as a new scenario", "Create the study",

@@ -13,10 +13,10 @@ import time
 import cv2
 import numpy as np
 import pytest
+from browser_support import Projector, patch, screenshot
+from researcher_fixtures import PASSPHRASE, poll
 
 from app.scene_view import COLORS
-from browser_support import Projector, page, patch, screenshot  # noqa: F401
-from researcher_fixtures import PASSPHRASE, poll, rserver, training_dataset  # noqa: F401
 
 pytestmark = pytest.mark.browser
 

@@ -13,18 +13,10 @@ import zipfile
 
 import cv2
 import numpy as np
+from researcher_fixtures import ALICE, open_researcher, register_models, sign_in
+from teleop_fixtures import corridor_map
 
 from planner.metrics import point_to_polyline
-from researcher_fixtures import (  # noqa: F401
-    ALICE,
-    open_researcher,
-    poll,
-    register_models,
-    rserver,
-    sign_in,
-    training_dataset,
-)
-from teleop_fixtures import corridor_map
 
 
 def node_points(c, name: str) -> np.ndarray:

@@ -11,15 +11,7 @@ import os
 
 import numpy as np
 import pytest
-
-from researcher_fixtures import (  # noqa: F401
-    ALICE,
-    open_researcher,
-    poll,
-    rserver,
-    sign_in,
-    training_dataset,
-)
+from researcher_fixtures import ALICE, open_researcher, poll, sign_in
 
 pytestmark = pytest.mark.slow
 

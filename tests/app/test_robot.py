@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from teleop_fixtures import corridor_scenarios
 
 from app.robot import DriveLimits, FreeSpace, Robot
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, GridMap, Pedestrian, Pose, Scenario
-
-from teleop_fixtures import corridor_scenarios
 
 DT = 0.05
 

@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 import pytest
+from browser_support import Projector, patch, poll, screenshot
+from study_app_fixtures import copy_db, make_server
 
 from app.scene_view import CAMERA_FOV
 from app.studies import DEMO, load_study
-from study_app_fixtures import copy_db, make_server, study_db_template  # noqa: F401
-from browser_support import Projector, page, patch, poll, screenshot  # noqa: F401
 
 pytestmark = pytest.mark.browser
 

@@ -15,15 +15,14 @@ import time
 
 import numpy as np
 import pytest
+from study_app_fixtures import FAST, LIKERT, TURING, copy_db, make_server
+from support import poll
+from viser_client import ViserTestClient
 
 from app import study_stats
 from app.server import default_roles
-from app.study_app import NOT_ANSWERED, StudyApp
 from app.studies import DEMO, QUESTIONS, answer_step, load_study, participant_plan, step_paths
-from support import poll
-from study_app_fixtures import (FAST, LIKERT, TURING, copy_db, make_server, study_db_template,  # noqa: F401
-                                study_server, study_template)
-from viser_client import ViserTestClient
+from app.study_app import NOT_ANSWERED, StudyApp
 
 PARTICIPANT = "Participant: take part in a study"
 ROBOT = "/study/robot"

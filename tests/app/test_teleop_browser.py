@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 import pytest
+from browser_support import Projector, patch, poll, screenshot
+from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START
 
 from app.teleop import Phase
 from storage.store import Store
-from browser_support import Projector, page, patch, poll, screenshot  # noqa: F401
-from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, corridor_dataset, server  # noqa: F401
 
 pytestmark = pytest.mark.browser
 

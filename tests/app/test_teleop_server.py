@@ -14,14 +14,14 @@ import time
 
 import numpy as np
 import pytest
+from support import poll
+from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL
+from viser_client import ViserTestClient
 
 from app.robot import DriveLimits
 from app.server import GanrrtServer
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
 from storage.checks import check_demo
-from support import poll
-from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL, corridor_dataset, server  # noqa: F401
-from viser_client import ViserTestClient
 
 ROBOT = "/teleop/robot"
 BODY = "/teleop/robot/body"

@@ -22,15 +22,15 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import msgspec
 import numpy as np
+import viser
 import zstandard
 from websockets.sync.client import connect
-
-import viser
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
@@ -91,7 +91,7 @@ class ViserTestClient:
 
     # ------------------------------------------------------------ connection
 
-    def connect(self, timeout: float = 10.0) -> "ViserTestClient":
+    def connect(self, timeout: float = 10.0) -> ViserTestClient:
         self._ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=timeout,
                            max_size=None, compression=None)
         self._thread = threading.Thread(target=self._recv_loop, daemon=True, name="viser-test-client")

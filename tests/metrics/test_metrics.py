@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
 from support import hall_image
+
 from planner.metrics import (
     dissimilarity,
     feature_counts,
@@ -54,7 +54,7 @@ def test_around_a_pillar_one_way_or_the_other():
 def test_a_loop_that_winds_twice():
     scn = hall(peds=())
     loop = []
-    for k in range(2):  # twice round the pillar at (3, 2), radius 0.6
+    for _turn in range(2):  # twice round the pillar at (3, 2), radius 0.6
         for a in np.linspace(math.pi, -math.pi, 40, endpoint=False):
             loop.append((3.0 + 0.6 * math.cos(a), 2.0 + 0.6 * math.sin(a)))
     twice = [(0.6, 2.0), (2.4, 2.0)] + loop + [(2.4, 2.0), (2.5, 2.6), (3.5, 2.6), (5.4, 2.0)]

@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from planner_maps import RES, grid_map, scenario
 
 from planner.features import DEFAULT_FEATURE_PARAMS, FeatureGrid, FeatureParams, compute_features
 from planner.scenario import ROBOT_RADIUS
-
-from planner_maps import RES, grid_map, scenario
 
 # Cell centres sit at (i + 0.5) * RES, so these points are exact cell centres
 # and the bilinear lookup returns the grid value itself.

@@ -9,8 +9,8 @@ import math
 import cv2
 import numpy as np
 import pytest
-
 from support import demo_obj, write_demo, write_small_dataset
+
 from storage.formats import DatasetInvalid, FormatError, dumps, read_dataset, read_scenario_file
 
 

@@ -8,8 +8,8 @@ import threading
 
 import numpy as np
 import pytest
-
 from support import demo_obj, write_demo, write_small_dataset
+
 from planner.scenario import Demonstration
 from storage.formats import FormatError, read_dataset
 from storage.store import MIGRATIONS, Store, StoreError

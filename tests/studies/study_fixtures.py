@@ -4,8 +4,9 @@ copied per test, and a scripted participant."""
 
 from __future__ import annotations
 
-from app.studies import DEMO, answer_step, participant_plan
 from support import copy_db, register_models  # noqa: F401  (the study tests import them from here)
+
+from app.studies import DEMO, answer_step, participant_plan
 
 TEST_NODES = 1500
 

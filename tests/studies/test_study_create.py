@@ -7,8 +7,16 @@ import numpy as np
 import pytest
 from study_fixtures import TEST_NODES
 
-from app.studies import (DEMO, LIKERT_PLANNERS, PLAN_ATTEMPTS, StudyError, create_study, frozen_path, participant_plan,
-                         step_paths)
+from app.studies import (
+    DEMO,
+    LIKERT_PLANNERS,
+    PLAN_ATTEMPTS,
+    StudyError,
+    create_study,
+    frozen_path,
+    participant_plan,
+    step_paths,
+)
 
 
 def test_default_study_uses_the_test_split(study_store):

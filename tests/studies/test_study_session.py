@@ -9,8 +9,18 @@ from collections import Counter
 import pytest
 from study_fixtures import run_participant
 
-from app.studies import (DEMO, LIKERT_PLANNERS, STAGE2_ROLES, TURING_ROLES, StudyError, answer_step, complete,
-                         next_step, participant_plan, progress)
+from app.studies import (
+    DEMO,
+    LIKERT_PLANNERS,
+    STAGE2_ROLES,
+    TURING_ROLES,
+    StudyError,
+    answer_step,
+    complete,
+    next_step,
+    participant_plan,
+    progress,
+)
 from storage.store import Store, StoreError
 
 

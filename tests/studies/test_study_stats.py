@@ -9,8 +9,19 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from app.study_stats import (binomial_share, friedman, holm, likert_ratings, likert_table, participant_means,
-                             signed_rank_z, study_stats, turing, validity, wilcoxon_pairs)
+from app.study_stats import (
+    binomial_share,
+    friedman,
+    holm,
+    likert_ratings,
+    likert_table,
+    participant_means,
+    signed_rank_z,
+    study_stats,
+    turing,
+    validity,
+    wilcoxon_pairs,
+)
 
 
 def row(p, stage, trial, answer, shown):

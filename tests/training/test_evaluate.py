@@ -7,9 +7,9 @@ import json
 
 import cv2
 import numpy as np
+from support import demo_obj, write_demo, write_small_dataset
 
 from app.cli import main
-from support import demo_obj, write_demo, write_small_dataset
 from storage.formats import read_dataset
 from storage.store import Store
 from training.evaluate import evaluate, format_table

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from planner.costs import LinearFeatureCost
+from planner.features import LEGACY_FEATURE_PARAMS, feature_params_dict
 from storage.formats import read_dataset, write_dataset
 from storage.store import BUNDLED_DIR, Store
 from training import runner
@@ -16,7 +17,6 @@ from training.executor import SerialExecutor
 from training.gan_rtirl import GanRtirlTrainer
 from training.networks import CostNet, state_dict_bytes
 from training.nn_rtirl import NnRtirlTrainer
-from planner.features import LEGACY_FEATURE_PARAMS, feature_params_dict
 from training.registry import ModelFeaturesChanged, cost_model_from_record
 from training.rtirl import RtirlTrainer, rtirl_step
 from training.trainer import TrainConfig

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from support import hall_image
+
 from planner.metrics import same_homotopy
 from planner.planners import plan
 from planner.scenario import GridMap, Pedestrian, Pose, Scenario
