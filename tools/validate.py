@@ -1,11 +1,14 @@
 """Method development without touching the test split.
 
-    .venv/bin/python tools/validate.py --methods nn-rtirl,gan-rtirl --seeds 0,1 [--opt KEY=VALUE ...]
+    .venv/bin/python tools/validate.py --methods nn-rtirl,gan-rtirl --seeds 0,1 [--opt KEY=VALUE ...] [--folds 0]
 
 Every choice about the learning method (features, trainer options) is
 judged here, on a *validation* split held out of the 75 training scenarios:
 every 5th training scenario in id order (15 scenarios, three per map
-family), trained on the other 60. The 25 test scenarios are not read. Each
+family), trained on the other 60. ``--folds 0,1,2,3,4`` moves the held-out
+fifth round (fold k holds out the scenarios at positions k, k + 5, ...), so
+that over the five folds every training scenario is judged once, by a model
+that never saw it (cross-validation). The 25 test scenarios are not read. Each
 method is trained as ``ganrrt train`` trains it (30 epochs at most, the
 early stop, the model that planned the best *fitting*-split homotopy), then
 its model plans every validation scenario ``--runs`` times. Prints one line
@@ -29,11 +32,14 @@ sys.path.insert(0, str(ROOT))
 VALIDATION_EVERY = 5
 
 
-def split(data):
-    """(fitting scenarios, validation scenarios) of the training split."""
+def split(data, fold: int = 0):
+    """(fitting scenarios, validation scenarios) of the training split: fold
+    ``fold`` holds out every 5th scenario in id order, starting at ``fold``."""
+    if not 0 <= fold < VALIDATION_EVERY:
+        raise ValueError(f"--folds: a fold is 0 to {VALIDATION_EVERY - 1}, got {fold}")
     train = sorted(data.train, key=lambda s: s.id)
-    val = [s for k, s in enumerate(train) if k % VALIDATION_EVERY == 0]
-    fit = [s for k, s in enumerate(train) if k % VALIDATION_EVERY != 0]
+    val = [s for k, s in enumerate(train) if k % VALIDATION_EVERY == fold]
+    fit = [s for k, s in enumerate(train) if k % VALIDATION_EVERY != fold]
     return fit, val
 
 
@@ -45,6 +51,41 @@ def parse_opt(text: str):
         return key, value
 
 
+def run_one(method: str, seed: int, fold: int, data, ex, args, opts) -> dict:
+    """Train ``method`` on the fold's fitting scenarios, then plan its
+    validation scenarios ``args.runs`` times with the registered model."""
+    from training.evaluate import evaluate
+    from training.registry import cost_model_from_record
+    from training.runner import TRAINERS
+    from training.trainer import TrainConfig
+
+    t0 = time.time()
+    trainer = TRAINERS[method](data, TrainConfig(epochs=args.epochs, seed=seed), ex,
+                               **(opts if method != "rtirl" else {}))
+
+    def show(r, _trainer, name=f"{method} f{fold} s{seed}"):
+        print(f"  {name} ep {r['epoch']:2d} fit {r['train_homotopy']:.3f} "
+              f"val {r['test_homotopy']:.3f} change {r['class_change']:.2f}"
+              + (f" D {r['disc/acc']:.2f}" if "disc/acc" in r else ""), flush=True)
+
+    try:
+        trainer.train(callback=show)
+    finally:
+        trainer.close()
+    rec = {"kind": trainer.kind, "weights": trainer.best["weights"], "params": trainer.model_params()}
+    res = evaluate(data.test, data.demos, planners=[trainer.planner], runs=args.runs, seed=seed,
+                   models={trainer.planner: cost_model_from_record(rec)}, workers=ex.workers)
+    per_scn = {}
+    for r in res.per_scenario:
+        per_scn.setdefault(r["scenario"], []).append(r.get("homotopy", 0.0))
+    return {"tag": args.tag, "opts": opts, "fold": fold,
+            "method": method, "seed": seed, "epochs": trainer.epoch, "best_epoch": trainer.best["epoch"],
+            "fit_homotopy": trainer.best["train_homotopy"],
+            "val_homotopy": float(np.mean([r.get("homotopy", 0.0) for r in res.per_scenario])),
+            "minutes": (time.time() - t0) / 60,
+            "per_scenario": {k: round(float(np.mean(v)), 3) for k, v in sorted(per_scn.items())}}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--methods", default="nn-rtirl,gan-rtirl")
@@ -54,59 +95,43 @@ def main() -> int:
     ap.add_argument("--opt", action="append", default=[], help="trainer option KEY=VALUE (JSON value)")
     ap.add_argument("--tag", default="", help="a name for this variant in the log")
     ap.add_argument("--log", default="out/validate.jsonl")
+    ap.add_argument("--folds", default="0", help="held-out fifths to run, e.g. 0,1,2,3,4 (cross-validation)")
     args = ap.parse_args()
 
     from planner.features import DEFAULT_FEATURE_PARAMS
     from training.data import TrainingData
-    from training.evaluate import evaluate
     from training.executor import make_executor
-    from training.registry import cost_model_from_record
-    from training.runner import TRAINERS
-    from training.trainer import TrainConfig
 
     full = TrainingData.from_folder(ROOT / "static_scenarios")
-    fit, val = split(full)
-    data = TrainingData(fit, val, {s.id: full.demos[s.id] for s in fit + val}, source="validation split")
+    methods = args.methods.split(",")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    try:
+        splits = {f: split(full, f) for f in (int(x) for x in args.folds.split(","))}
+    except ValueError as e:
+        ap.error(str(e))
     opts = dict(parse_opt(o) for o in args.opt)
-    print(f"fit {len(fit)} / validation {len(val)} scenarios; features {DEFAULT_FEATURE_PARAMS}; options {opts}",
-          flush=True)
     log = ROOT / args.log
     log.parent.mkdir(parents=True, exist_ok=True)
     rows = []
-    with make_executor(data.scenarios) as ex:
-        for method in args.methods.split(","):
-            for seed in (int(s) for s in args.seeds.split(",")):
-                t0 = time.time()
-                trainer = TRAINERS[method](data, TrainConfig(epochs=args.epochs, seed=seed), ex,
-                                           **(opts if method != "rtirl" else {}))
-                def show(r, _trainer, name=f"{method} s{seed}"):
-                    print(f"  {name} ep {r['epoch']:2d} fit {r['train_homotopy']:.3f} "
-                          f"val {r['test_homotopy']:.3f} change {r['class_change']:.2f}"
-                          + (f" D {r['disc/acc']:.2f}" if "disc/acc" in r else ""), flush=True)
-
-                trainer.train(callback=show)
-                rec = {"kind": trainer.kind, "weights": trainer.best["weights"], "params": trainer.model_params()}
-                model = cost_model_from_record(rec)
-                res = evaluate(val, data.demos, planners=[trainer.planner], runs=args.runs, seed=seed,
-                               models={trainer.planner: model}, workers=ex.workers)
-                hom = float(np.mean([r.get("homotopy", 0.0) for r in res.per_scenario]))
-                per_scn = {}
-                for r in res.per_scenario:
-                    per_scn.setdefault(r["scenario"], []).append(r.get("homotopy", 0.0))
-                row = {"tag": args.tag, "opts": opts,
-                       "method": method, "seed": seed, "epochs": trainer.epoch, "best_epoch": trainer.best["epoch"],
-                       "fit_homotopy": trainer.best["train_homotopy"], "val_homotopy": hom,
-                       "minutes": (time.time() - t0) / 60,
-                       "per_scenario": {k: round(float(np.mean(v)), 3) for k, v in sorted(per_scn.items())}}
-                rows.append(row)
-                print(json.dumps(row), flush=True)
-                with log.open("a") as fh:
-                    fh.write(json.dumps(row) + "\n")
-                trainer.close()
-    for method in args.methods.split(","):
+    with make_executor(full.train) as ex:  # every fold's scenarios are the 75 training ones
+        for fold, (fit, val) in splits.items():
+            data = TrainingData(fit, val, {s.id: full.demos[s.id] for s in fit + val},
+                                source=f"validation fold {fold}")
+            print(f"fold {fold}: fit {len(fit)} / validation {len(val)} scenarios; "
+                  f"features {DEFAULT_FEATURE_PARAMS}; options {opts}", flush=True)
+            for method in methods:
+                for seed in seeds:
+                    row = run_one(method, seed, fold, data, ex, args, opts)
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
+                    with log.open("a") as fh:
+                        fh.write(json.dumps(row) + "\n")
+    for method in methods:
         v = [r["val_homotopy"] for r in rows if r["method"] == method]
-        print(f"{method}: validation homotopy {np.mean(v):.3f} +- {np.std(v):.3f} over {len(v)} seeds "
-              f"({', '.join(f'{x:.3f}' for x in v)})")
+        per_fold = {f: np.mean([r["val_homotopy"] for r in rows if r["method"] == method and r["fold"] == f])
+                    for f in splits}
+        print(f"{method}: validation homotopy {np.mean(v):.3f} +- {np.std(v):.3f} over {len(v)} runs "
+              f"(fold x seed); per fold " + ", ".join(f"{f}: {x:.3f}" for f, x in per_fold.items()))
     return 0
 
 

@@ -8,6 +8,8 @@ import importlib.util
 from collections import Counter
 from pathlib import Path
 
+import pytest
+
 from storage.store import BUNDLED_DIR
 from training.data import TrainingData
 
@@ -32,3 +34,16 @@ def test_validation_split_is_held_out_of_training_and_spans_every_family():
     families = Counter(s.id.split("_")[0] for s in val)
     assert set(families) == {s.id.split("_")[0] for s in data.train}
     assert set(families.values()) == {3}
+
+
+def test_the_five_folds_hold_out_every_training_scenario_once():
+    data = TrainingData.from_folder(BUNDLED_DIR)
+    tool = load_tool()
+    held = [s.id for fold in range(tool.VALIDATION_EVERY) for s in tool.split(data, fold)[1]]
+    assert sorted(held) == sorted(s.id for s in data.train)  # each exactly once, no test scenario
+    for fold in range(tool.VALIDATION_EVERY):
+        fit, val = tool.split(data, fold)
+        assert len(val) == 15 and not {s.id for s in fit} & {s.id for s in val}
+        assert set(Counter(s.id.split("_")[0] for s in val).values()) == {3}, f"fold {fold}"
+    with pytest.raises(ValueError, match="0 to 4"):
+        tool.split(data, 5)
