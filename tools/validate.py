@@ -74,7 +74,7 @@ def run_one(method: str, seed: int, fold: int, data, ex, args, opts) -> dict:
         trainer.close()
     rec = {"kind": trainer.kind, "weights": trainer.best["weights"], "params": trainer.model_params()}
     res = evaluate(data.test, data.demos, planners=[trainer.planner], runs=args.runs, seed=seed,
-                   models={trainer.planner: cost_model_from_record(rec)}, workers=ex.workers)
+                   models={trainer.planner: cost_model_from_record(rec)}, executor=ex)
     per_scn = {}
     for r in res.per_scenario:
         per_scn.setdefault(r["scenario"], []).append(r.get("homotopy", 0.0))

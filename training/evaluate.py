@@ -10,6 +10,7 @@ over runs. Planning is spread over all cores through the executor seam.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import time
@@ -82,9 +83,11 @@ def seed_for(base: int, scenario: str, run: int) -> int:
 
 def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], planners=ALL_PLANNERS, *,
              runs: int = 5, nodes: int = 5000, seed: int = 0, models: dict | None = None,
-             workers: int | None = None, progress=None) -> EvalResult:
+             workers: int | None = None, progress=None, executor=None) -> EvalResult:
     """Plan and score. ``models`` maps a learned planner to its cost model;
-    ``progress(n)`` is called as plans finish."""
+    ``progress(n)`` is called as plans finish. ``executor``: an open executor
+    that holds these scenarios (a trainer's, say) to plan on instead of
+    starting a pool of ``workers`` processes for this call."""
     models = models or {}
     scenarios = [s for s in scenarios if demos.get(s.id)]
     if not scenarios:
@@ -97,7 +100,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
     jobs = [PlanJob(s.id, p, r, seed_for(seed, s.id, r), nodes, models.get(p))
             for p in planners for s in scenarios for r in range(runs if p != "astar" else 1)]
     t0 = time.perf_counter()
-    with make_executor(scenarios, workers) as ex:
+    with contextlib.nullcontext(executor) if executor is not None else make_executor(scenarios, workers) as ex:
         results = ex.map(run_plan_job, jobs, progress=progress)
     wall = time.perf_counter() - t0
 

@@ -134,7 +134,7 @@ def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> i
     if data.test:
         planner = PLANNER_FOR_KIND[kind]
         res = evaluate(data.test, data.demos, [planner], runs=FINAL_EVAL_RUNS, nodes=int(params["nodes"]),
-                       seed=int(params["seed"]), models={planner: model}, workers=params.get("workers"))
+                       seed=int(params["seed"]), models={planner: model}, executor=trainer.executor)
         row = res.table[planner]
         metrics.update({f"test_{k}": row[k][0] for k in ("homotopy_rate", "dissimilarity", "mean_separation",
                                                           "feature_difference")})
