@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from planner.scenario import PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, Scenario
+from planner.scenario import PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, GroupCircle, Scenario
 
 FREE_COLOUR = (255, 255, 255)
 UNKNOWN_COLOUR = (215, 215, 215)
@@ -64,9 +64,9 @@ def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: in
 
     if tree is not None:
         _draw_tree(img, px, tree)
-    groups = scenario.groups()
-    for gid in sorted(groups):
-        _draw_group(img, px, np.array([[p.x, p.y] for p in groups[gid]], dtype=np.float64))
+    groups = scenario.group_circles(min_members=1)
+    for g in groups:
+        _draw_group(img, px, g)
     demo_list = [_demo_xy(d) for d in demos]
     for xy in demo_list:
         _polyline(img, px, xy, DEMO_COLOUR, thick)
@@ -169,10 +169,8 @@ def _draw_tree(img, px: _Transform, tree) -> None:
     cv2.polylines(img, list(edges), False, TREE_COLOUR, 1, cv2.LINE_8, _SHIFT)
 
 
-def _draw_group(img, px: _Transform, members: np.ndarray) -> None:
-    centre = members.mean(axis=0)
-    radius = float(np.linalg.norm(members - centre, axis=1).max()) + PEDESTRIAN_RADIUS + 0.15
-    c, r = px.point(*centre), px.length(radius)
+def _draw_group(img, px: _Transform, g: GroupCircle) -> None:
+    c, r = px.point(g.x, g.y), px.length(g.radius + PEDESTRIAN_RADIUS + 0.15)
     layer = img.copy()
     cv2.circle(layer, c, r, GROUP_COLOUR, -1, cv2.LINE_AA, _SHIFT)
     cv2.addWeighted(layer, 0.6, img, 0.4, 0.0, dst=img)

@@ -144,14 +144,13 @@ def draw_person(scene: viser.SceneApi, name: str, x: float, y: float, yaw: float
 
 def draw_groups(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
     """A shaded patch under each group of people talking to each other."""
-    for k, (gid, members) in enumerate(sorted(scn.groups().items())):
-        if len(members) < 2:
+    # colours by position among all groups, lone members included, so they stay put
+    for k, g in enumerate(scn.group_circles(min_members=1)):
+        if g.members < 2:
             continue
-        xy = np.array([p.xy for p in members])
-        c = xy.mean(axis=0)
-        r = float(np.linalg.norm(xy - c, axis=1).max()) + PEDESTRIAN_RADIUS + 0.15
-        v, f = fan_mesh(ellipse_rim(r, r, 48, c), Z_GROUP)
-        scene.add_mesh_simple(f"{root}/{gid}", v, f, color=GROUP_COLORS[k % len(GROUP_COLORS)], opacity=0.4,
+        r = g.radius + PEDESTRIAN_RADIUS + 0.15
+        v, f = fan_mesh(ellipse_rim(r, r, 48, (g.x, g.y)), Z_GROUP)
+        scene.add_mesh_simple(f"{root}/{g.group}", v, f, color=GROUP_COLORS[k % len(GROUP_COLORS)], opacity=0.4,
                               side="double", cast_shadow=False, receive_shadow=False)
 
 

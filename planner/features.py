@@ -157,17 +157,11 @@ def group_space(scenario: Scenario, px: np.ndarray, py: np.ndarray, s: float) ->
     people walk round a group, not between or just behind its members. The
     max of the members' own half-Gaussians cannot say that (behind a member
     it is 0, as behind a lone person), so the group's space is added to f3.
-    The circle: centred on the members' mean position, through the farthest
-    member.
+    The circle: :meth:`planner.scenario.Scenario.group_circles`.
     """
     out = np.zeros(np.broadcast_shapes(px.shape, py.shape))
-    for members in scenario.groups().values():
-        if len(members) < 2:
-            continue
-        cx = float(np.mean([q.x for q in members]))
-        cy = float(np.mean([q.y for q in members]))
-        r = max(float(np.hypot(q.x - cx, q.y - cy)) for q in members)
-        beyond = np.maximum(np.hypot(px - cx, py - cy) - r, 0.0)
+    for g in scenario.group_circles():
+        beyond = np.maximum(np.hypot(px - g.x, py - g.y) - g.radius, 0.0)
         out = np.maximum(out, np.exp(-(beyond**2) / (2 * s**2)))
     return out
 

@@ -182,6 +182,18 @@ class Pedestrian:
         return (self.x, self.y)
 
 
+@dataclass(frozen=True)
+class GroupCircle:
+    """The circle a conversation group stands on: centred on its members'
+    mean position, through the farthest member."""
+
+    group: int
+    x: float
+    y: float
+    radius: float
+    members: int
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     id: str
@@ -206,6 +218,18 @@ class Scenario:
         for p in self.pedestrians:
             if p.group is not None:
                 out.setdefault(p.group, []).append(p)
+        return out
+
+    def group_circles(self, min_members: int = 2) -> list[GroupCircle]:
+        """:class:`GroupCircle` of every group of at least ``min_members``, by group number."""
+        out = []
+        for gid, members in sorted(self.groups().items()):
+            if len(members) < min_members:
+                continue
+            cx = float(np.mean([q.x for q in members]))
+            cy = float(np.mean([q.y for q in members]))
+            r = max(math.hypot(q.x - cx, q.y - cy) for q in members)
+            out.append(GroupCircle(gid, cx, cy, r, len(members)))
         return out
 
     @cached_property

@@ -129,13 +129,8 @@ def social_field(scn: Scenario, style: VolunteerStyle) -> np.ndarray:
         ring = np.where(ahead >= 0, style.personal_front, style.personal_back)
         cost += np.where(d < ring, style.ring_penalty, 0.0)
 
-    for members in scn.groups().values():
-        if len(members) < 2:
-            continue
-        cx = float(np.mean([q.x for q in members]))
-        cy = float(np.mean([q.y for q in members]))
-        r = max(math.hypot(q.x - cx, q.y - cy) for q in members) + style.group_margin
-        cost = np.where(np.hypot(x - cx, y - cy) < r, FORBIDDEN_COST, cost)
+    for g in scn.group_circles():
+        cost = np.where(np.hypot(x - g.x, y - g.y) < g.radius + style.group_margin, FORBIDDEN_COST, cost)
 
     clearance = m.clearance
     near_wall = np.clip((style.wall_margin - clearance) / style.wall_margin, 0.0, 1.0)

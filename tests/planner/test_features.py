@@ -193,3 +193,15 @@ def test_people_in_different_groups_or_alone_have_no_group_space():
     np.testing.assert_array_equal(apart.data, plain.data)
     with pytest.raises(ValueError, match="group_s"):
         FeatureParams(group_s=0.0)
+
+
+def test_group_circles_centre_radius_and_lone_members():
+    from planner.scenario import Pedestrian
+
+    base = group_scenario()
+    scn = type(base)(id="g", map=base.map, start=base.start, goal=base.goal,
+                     pedestrians=base.pedestrians + (Pedestrian(PX, PY + 3.0, 0.0, 9),))
+    (pair,) = scn.group_circles()
+    assert (pair.group, pair.members) == (7, 2)
+    assert (pair.x, pair.y, pair.radius) == pytest.approx((PX, PY, 0.6))
+    assert [(g.group, g.members, g.radius) for g in scn.group_circles(min_members=1)] == [(7, 2, pair.radius), (9, 1, 0.0)]
