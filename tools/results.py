@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 ANALYSIS = "## Analysis"
 METHODS = ("rtirl", "nn-rtirl", "gan-rtirl")
 PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
-SHOWN = ("homotopy_rate", "dissimilarity", "mean_separation", "feature_difference", "length", "min_ped_distance",
+SHOWN = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length", "min_ped_distance",
          "intimate_share", "personal_share", "time_s")
 
 
@@ -119,7 +119,7 @@ def render(per_seed, train_logs, seeds, args, elapsed) -> str:
             if not len(vals):
                 cells.append("-")
                 continue
-            scale, unit = (100, "%") if m == "homotopy_rate" else ((1000, " ms") if m == "time_s" else (1, ""))
+            scale, unit = (100, "%") if m in ("homotopy_rate", "search_miss") else ((1000, " ms") if m == "time_s" else (1, ""))
             fmt = ".1f" if scale != 1 else ".3f"
             cells.append(f"{format(vals.mean() * scale, fmt)}{unit} ± {format(vals.std() * scale, fmt)} "
                          f"[{format(runs_sd.mean() * scale, fmt)}]")

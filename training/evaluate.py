@@ -19,16 +19,19 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.metrics import dissimilarity, feature_counts, same_homotopy, social_metrics
-from planner.planners import features_for, plan
+from planner.collision import Workspace
+from planner.costs import PathLength, path_cost
+from planner.metrics import dissimilarity, feature_counts, resample, same_homotopy, social_metrics
+from planner.planners import cost_grid_for, features_for, plan
 from planner.scenario import Demonstration, Scenario
 from training.executor import make_executor, worker_scenario
 
 ALL_PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
-METRICS = ("homotopy_rate", "dissimilarity", "mean_separation", "feature_difference", "length",
+METRICS = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length",
            "min_ped_distance", "intimate_share", "personal_share", "time_s", "failures")
 METRIC_LABELS = {
     "homotopy_rate": "homotopy rate",
+    "search_miss": "search misses",
     "dissimilarity": "dissimilarity",
     "mean_separation": "mean separation (m)",
     "feature_difference": "F_fd",
@@ -106,6 +109,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
 
     by_id = {s.id: s for s in scenarios}
     demo_counts = {s.id: [feature_counts(d.xy, features_for(s)) for d in demos[s.id]] for s in scenarios}
+    feasible = {s.id: [demo_feasible(s, d.xy) for d in demos[s.id]] for s in scenarios}
     rows = []
     paths = {}
     for job, res in zip(jobs, results):
@@ -119,8 +123,11 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
             fplan = feature_counts(path, features_for(scn))
             dis = [dissimilarity(path, d.xy) for d in ds]
             soc = social_metrics(path, scn)
+            same = [same_homotopy(path, d.xy, scn) for d in ds]
+            grid = cost_grid_for(scn, models.get(job.planner) or PathLength())
             row.update(
-                homotopy=float(np.mean([same_homotopy(path, d.xy, scn) for d in ds])),
+                homotopy=float(np.mean(same)),
+                search_miss=search_misses(path, [d.xy for d in ds], same, feasible[job.scenario], grid),
                 dissimilarity=float(np.mean([x.dissimilarity for x in dis])),
                 mean_separation=float(np.mean([x.mean_separation for x in dis])),
                 feature_abs_diff=float(np.mean([np.abs(fd - fplan).sum() for fd in demo_counts[job.scenario]])),
@@ -138,6 +145,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
             # a failed plan counts as a miss for the homotopy rate, and is left out of the distances
             vals = {
                 "homotopy_rate": float(np.sum([x["homotopy"] for x in ok]) / len(rr)),
+                "search_miss": float(np.sum([x["search_miss"] for x in ok]) / len(rr)),
                 "dissimilarity": _mean(ok, "dissimilarity"),
                 "mean_separation": _mean(ok, "mean_separation"),
                 "feature_difference": float(np.sum([x["feature_abs_diff"] for x in ok]) / (5 * len(ok))) if ok else math.nan,
@@ -155,6 +163,32 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
               "scenarios": [s.id for s in scenarios], "wall_s": wall,
               "demos": sum(len(demos[s.id]) for s in scenarios)}
     return EvalResult(params, table, rows, paths)
+
+
+def demo_feasible(scn: Scenario, demo_xy) -> bool:
+    """Whether the planner could have planned the demonstration itself: every
+    0.1 m step of it in the planner's free space (volunteers may drive closer
+    to people and walls than the planner may plan)."""
+    ws = Workspace.of(scn)
+    pts = resample(demo_xy)
+    return all(ws.segment_free(a, b) for a, b in zip(pts[:-1], pts[1:]))
+
+
+def search_misses(path, demo_paths, same, feasible, grid) -> float:
+    """Which misses are the search's fault rather than the cost's.
+
+    A plan that is not in a demonstration's homotopy class misses it either
+    because its cost prefers the other class (the demonstration costs more
+    under the planner's own cost: a *cost miss*, better search would not
+    help) or because the search stopped short (the demonstration, feasible
+    for the planner, costs less than what it returned: a *search miss*, more
+    nodes would help). Returns the share of the scenario's demonstrations
+    missed for the second reason; the homotopy rate plus the search misses
+    plus the cost misses is one.
+    """
+    c_plan = path_cost(grid, path)
+    missed = [path_cost(grid, d) < c_plan for d, hit, ok in zip(demo_paths, same, feasible) if not hit and ok]
+    return float(sum(missed)) / len(demo_paths)
 
 
 def _mean(rows, key) -> float:
@@ -177,7 +211,7 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
                 cells.append(f"{mean:.1f}")
             elif m == "time_s":
                 cells.append(f"{mean * 1000:.1f} ms")
-            elif m == "homotopy_rate":
+            elif m in ("homotopy_rate", "search_miss"):
                 cells.append(f"{100 * mean:.1f}% ± {100 * std:.1f}")
             else:
                 cells.append(f"{mean:.3f} ± {std:.3f}")
@@ -194,7 +228,7 @@ def write_csv(res: EvalResult, path: Path) -> None:
 
 
 def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
-    keys = ["planner", "scenario", "run", "ok", "homotopy", "dissimilarity", "mean_separation", "feature_abs_diff",
+    keys = ["planner", "scenario", "run", "ok", "homotopy", "search_miss", "dissimilarity", "mean_separation", "feature_abs_diff",
             "length", "min_ped_distance", "intimate_share", "personal_share", "time_s"]
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")

@@ -84,3 +84,37 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
     rc = main(["--db", str(db), "eval", "--data", str(root), "--planners", "gan-rrt*", "--workers", "1"])
     assert rc == 2
     assert "no gan-rtirl model" in capsys.readouterr().err
+
+
+def test_misses_are_split_into_search_misses_and_cost_misses(tmp_path):
+    """A plan in the other class than a demonstration is the search's fault
+    when the demonstration, feasible for the planner, is cheaper under the
+    planner's own cost, and the cost's fault otherwise."""
+    from planner.costs import PathLength
+    from planner.planners import cost_grid_for
+    from training.evaluate import demo_feasible, search_misses
+
+    ds = read_dataset(write_small_dataset(tmp_path / "ds"))
+    scn = ds.scenarios["hall_a"]
+    grid = cost_grid_for(scn, PathLength())  # the cost of rrt*: path length
+    above = np.asarray(ds.demos[0].xy)       # above the pillar, about 5.0 m
+    below = above * [1, -1] + [0, 4.0]       # its mirror image below the pillar
+    detour_below = np.array([(0.6, 2.0), (1.0, 0.6), (2.0, 0.6), (2.5, 1.4), (3.5, 1.4), (4.0, 0.6), (5.0, 0.6),
+                             (5.4, 2.0)])  # a zig-zag of 7.8 m
+    through_person = np.array([(0.6, 2.0), (3.0, 3.2), (5.4, 2.0)])
+    assert demo_feasible(scn, above) and demo_feasible(scn, below) and demo_feasible(scn, detour_below)
+    assert not demo_feasible(scn, through_person)
+
+    # planned below along a long detour: the demonstration above was shorter -> search miss
+    assert search_misses(detour_below, [above], [False], [True], grid) == 1.0
+    # planned below, short; the demonstration above is no shorter -> the cost preferred this class
+    assert search_misses(below, [detour_below * [1, -1] + [0, 4.0]], [False], [True], grid) == 0.0
+    # a hit is no miss, and an infeasible demonstration cannot be the search's fault
+    assert search_misses(detour_below, [above, through_person], [False, True], [True, False], grid) == 0.5
+    assert search_misses(detour_below, [through_person], [False], [False], grid) == 0.0
+
+    res = evaluate([scn], {"hall_a": ds.demos}, ["rrt", "rrt*"], runs=2, nodes=2000, workers=1)
+    for p in ("rrt", "rrt*"):
+        hom, miss = res.table[p]["homotopy_rate"][0], res.table[p]["search_miss"][0]
+        assert 0.0 <= miss <= 1.0 - hom + 1e-9
+        assert all("search_miss" in r for r in res.per_scenario)
