@@ -19,6 +19,7 @@ to ``--log``.
 from __future__ import annotations
 
 import argparse
+import base64
 import json
 import sys
 import time
@@ -73,17 +74,27 @@ def run_one(method: str, seed: int, fold: int, data, ex, args, opts) -> dict:
     finally:
         trainer.close()
     rec = {"kind": trainer.kind, "weights": trainer.best["weights"], "params": trainer.model_params()}
-    res = evaluate(data.test, data.demos, planners=[trainer.planner], runs=args.runs, seed=seed,
-                   models={trainer.planner: cost_model_from_record(rec)}, executor=ex)
-    per_scn = {}
-    for r in res.per_scenario:
-        per_scn.setdefault(r["scenario"], []).append(r.get("homotopy", 0.0))
-    return {"tag": args.tag, "opts": opts, "fold": fold,
-            "method": method, "seed": seed, "epochs": trainer.epoch, "best_epoch": trainer.best["epoch"],
-            "fit_homotopy": trainer.best["train_homotopy"],
-            "val_homotopy": float(np.mean([r.get("homotopy", 0.0) for r in res.per_scenario])),
-            "minutes": (time.time() - t0) / 60,
-            "per_scenario": {k: round(float(np.mean(v)), 3) for k, v in sorted(per_scn.items())}}
+    model = cost_model_from_record(rec)
+    row = {"tag": args.tag, "opts": opts, "fold": fold,
+           "method": method, "seed": seed, "epochs": trainer.epoch, "best_epoch": trainer.best["epoch"],
+           "fit_homotopy": trainer.best["train_homotopy"],
+           # the registered model itself, so that it can be planned with again without retraining
+           "model": {"kind": rec["kind"], "params": rec["params"],
+                     "weights_b64": base64.b64encode(bytes(rec["weights"])).decode()}}
+    for k, nodes in enumerate(args.eval_nodes):
+        res = evaluate(data.test, data.demos, planners=[trainer.planner], runs=args.runs, seed=seed, nodes=nodes,
+                       models={trainer.planner: model}, executor=ex)
+        per_scn = {}
+        for r in res.per_scenario:
+            per_scn.setdefault(r["scenario"], []).append(r.get("homotopy", 0.0))
+        hom = float(np.mean([r.get("homotopy", 0.0) for r in res.per_scenario]))
+        scn = {k2: round(float(np.mean(v)), 3) for k2, v in sorted(per_scn.items())}
+        if k == 0:  # the first budget is the row's headline (the training budget by default)
+            row.update(val_homotopy=hom, per_scenario=scn)
+        else:
+            row.setdefault("at_nodes", {})[str(nodes)] = {"val_homotopy": hom, "per_scenario": scn}
+    row["minutes"] = (time.time() - t0) / 60
+    return row
 
 
 def main() -> int:
@@ -95,6 +106,9 @@ def main() -> int:
     ap.add_argument("--opt", action="append", default=[], help="trainer option KEY=VALUE (JSON value)")
     ap.add_argument("--tag", default="", help="a name for this variant in the log")
     ap.add_argument("--log", default="out/validate.jsonl")
+    ap.add_argument("--eval-nodes", default="5000", type=lambda t: [int(x) for x in t.split(",")],
+                    help="RRT* node budgets to evaluate the registered model at, e.g. 5000,20000 (the first is "
+                         "the headline; training always plans with 5000)")
     ap.add_argument("--folds", default="0", help="held-out fifths to run, e.g. 0,1,2,3,4 (cross-validation)")
     args = ap.parse_args()
 
@@ -132,6 +146,9 @@ def main() -> int:
                     for f in splits}
         print(f"{method}: validation homotopy {np.mean(v):.3f} +- {np.std(v):.3f} over {len(v)} runs "
               f"(fold x seed); per fold " + ", ".join(f"{f}: {x:.3f}" for f, x in per_fold.items()))
+        for nodes in args.eval_nodes[1:]:
+            v = [r["at_nodes"][str(nodes)]["val_homotopy"] for r in rows if r["method"] == method]
+            print(f"{method}: at {nodes} nodes {np.mean(v):.3f} +- {np.std(v):.3f}")
     return 0
 
 
