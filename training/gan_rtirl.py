@@ -14,8 +14,10 @@ demonstration nodes) and ``labels_demo_is_one``.
 
 from __future__ import annotations
 
+import io
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -33,7 +35,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
-                 disc_weighting: str = "scenario", **kw):
+                 disc_weighting: str = "scenario", disc_history: int = 0, **kw):
         super().__init__(data, config, executor, **kw)
         self.disc_hidden, self.disc_lr = disc_hidden, disc_lr
         self.disc_steps, self.pretrain_disc_steps = disc_steps, pretrain_disc_steps
@@ -46,6 +48,14 @@ class GanRtirlTrainer(NnRtirlTrainer):
         if disc_weighting not in ("node", "scenario"):
             raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
         self.disc_weighting = disc_weighting
+        if int(disc_history) < 0:
+            raise ValueError(f"disc_history: a number of past epochs >= 0, got {disc_history!r}")
+        self.disc_history = int(disc_history)
+        """D also sees the planned nodes of this many past epochs (half the planned
+        side's weight, the current epoch the other half), so that a node the
+        planner used to visit stays recognisable as planned (a history buffer
+        against the two-state cycle, docs/gan-rtirl.md)."""
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []
         """"scenario": D weighs nodes as G's signal does (each scenario once, by
         path length), so that 2 D - 1 estimates the density ratio of those very
         weights (docs/gan-rtirl.md); "node": every node the same (until 2026-12)."""
@@ -135,31 +145,62 @@ class GanRtirlTrainer(NnRtirlTrainer):
         self._plan_nodes = plan_nodes
         torch.manual_seed(self.config.seed * 1000 + self.epoch)
         steps = self.pretrain_disc_steps if self.epoch == 0 else self.disc_steps
+        d_plan_nodes, d_plan_weights = self._with_history(plan_nodes, plan_weights)
         if self.disc_weighting == "scenario":
-            d_stats = self.train_disc(plan_nodes=plan_nodes, steps=steps, demo_weights=self.demo_weights,
-                                      plan_weights=plan_weights)
+            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, demo_weights=self.demo_weights,
+                                      plan_weights=d_plan_weights)
         else:
-            d_stats = self.train_disc(plan_nodes=plan_nodes, steps=steps)
+            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps,
+                                      plan_weights=None if not self._history else d_plan_weights)
+        if self.disc_history:
+            self._history = (self._history + [(plan_nodes, np.asarray(plan_weights, dtype=np.float64))]
+                             )[-self.disc_history:]
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
         g_stats = self.train_gen(self._demo_f, torch.as_tensor(plan_nodes),
                                  torch.as_tensor(plan_weights, dtype=torch.float32))
         return {**d_stats, **g_stats}
 
+    def _with_history(self, plan_nodes, plan_weights):
+        """The planned side of D's data: this epoch's nodes, plus the stored
+        past epochs' (each past epoch weighing the same, together one half)."""
+        if not self._history:
+            return plan_nodes, plan_weights
+        w_now = np.asarray(plan_weights, dtype=np.float64)
+        if self.disc_weighting != "scenario":
+            w_now = np.ones(len(plan_nodes))
+        parts, weights = [plan_nodes], [0.5 * w_now / w_now.sum()]
+        for nodes, w in self._history:
+            w = np.asarray(w, dtype=np.float64) if self.disc_weighting == "scenario" else np.ones(len(nodes))
+            parts.append(nodes)
+            weights.append(0.5 * w / w.sum() / len(self._history))
+        return np.concatenate(parts), np.concatenate(weights)
+
     # ----------------------------------------------------------------- state
 
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "disc": state_dict_bytes(self.disc), "disc_opt": _opt_bytes(self.disc_opt)}
+        hist = io.BytesIO()
+        np.savez(hist, **{f"{k}_{i}": a for i, (n, w) in enumerate(self._history)
+                          for k, a in (("nodes", n), ("weights", w))})
+        return {**super().state_dict(), "disc": state_dict_bytes(self.disc), "disc_opt": _opt_bytes(self.disc_opt),
+                "disc_history": hist.getvalue()}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         load_state_dict_bytes(self.disc, state["disc"])
         _load_opt(self.disc_opt, state["disc_opt"])
+        self._history = []
+        if state.get("disc_history"):
+            with np.load(io.BytesIO(state["disc_history"])) as z:
+                k = 0
+                while f"nodes_{k}" in z:
+                    self._history.append((z[f"nodes_{k}"], z[f"weights_{k}"]))
+                    k += 1
 
     def model_params(self) -> dict:
         return {**super().model_params(), "disc_hidden": self.disc_hidden, "disc_lr": self.disc_lr,
                 "disc_steps": self.disc_steps, "match_step": self.match_step,
-                "disc_weighting": self.disc_weighting}
+                "disc_weighting": self.disc_weighting, "disc_history": self.disc_history}
 
 
 def discriminator_learned(log: list[dict]) -> bool:

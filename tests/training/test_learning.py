@@ -244,3 +244,40 @@ def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
         assert GanRtirlTrainer(small_data, small_config(), ex).disc_weighting == "scenario"
         with pytest.raises(ValueError, match="disc_weighting"):
             GanRtirlTrainer(small_data, small_config(), ex, disc_weighting="nodes")
+
+
+def test_discriminator_history_is_bounded_and_survives_a_resume(small_data):
+    """With ``disc_history`` D also sees the planned nodes of past epochs: at
+    most that many are kept, they travel in the checkpoint, and a trainer
+    restored from it continues exactly as the uninterrupted one."""
+    import pickle
+
+    with SerialExecutor(small_data.scenarios) as ex:
+        straight = GanRtirlTrainer(small_data, small_config(epochs=4), ex, disc_history=2)
+        straight.train()
+        assert len(straight._history) == 2
+        assert straight.model_params()["disc_history"] == 2
+
+        first = GanRtirlTrainer(small_data, small_config(epochs=4), ex, disc_history=2)
+        first.train(epochs=3)
+        checkpoint = pickle.dumps(first.state_dict())
+        resumed = GanRtirlTrainer(small_data, small_config(epochs=4), ex, disc_history=2)
+        resumed.load_state_dict(pickle.loads(checkpoint))
+        assert [len(n) for n, _ in resumed._history] == [len(n) for n, _ in first._history]
+        resumed.train()
+    assert resumed.weights_bytes() == straight.weights_bytes()
+    assert [r["disc/loss"] for r in resumed.log] == [r["disc/loss"] for r in straight.log]
+
+
+def test_discriminator_history_weighs_past_epochs_as_one_half(small_data):
+    with SerialExecutor(small_data.scenarios) as ex:
+        tr = GanRtirlTrainer(small_data, small_config(), ex, disc_history=3)
+        now = np.zeros((10, 5), np.float32), np.full(10, 0.1)
+        assert tr._with_history(*now)[0] is now[0]  # nothing stored yet: this epoch alone
+        tr._history = [(np.ones((4, 5), np.float32), np.full(4, 0.1)), (np.ones((6, 5), np.float32), np.full(6, 0.3))]
+        nodes, weights = tr._with_history(*now)
+        assert nodes.shape == (20, 5)
+        assert weights[:10].sum() == pytest.approx(0.5)
+        assert weights[10:14].sum() == pytest.approx(0.25) and weights[14:].sum() == pytest.approx(0.25)
+        with pytest.raises(ValueError, match="disc_history"):
+            GanRtirlTrainer(small_data, small_config(), ex, disc_history=-1)
