@@ -112,6 +112,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
     feasible = {s.id: [demo_feasible(s, d.xy) for d in demos[s.id]] for s in scenarios}
     rows = []
     paths = {}
+    grids = {}
     for job, res in zip(jobs, results):
         scn = by_id[job.scenario]
         row = {"planner": job.planner, "scenario": job.scenario, "run": job.run, "ok": res["ok"],
@@ -124,7 +125,10 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
             dis = [dissimilarity(path, d.xy) for d in ds]
             soc = social_metrics(path, scn)
             same = [same_homotopy(path, d.xy, scn) for d in ds]
-            grid = cost_grid_for(scn, models.get(job.planner) or PathLength())
+            key = (job.planner, job.scenario)
+            if key not in grids:  # a network's grid is not cached by cost_grid_for
+                grids[key] = cost_grid_for(scn, models.get(job.planner) or PathLength())
+            grid = grids[key]
             row.update(
                 homotopy=float(np.mean(same)),
                 search_miss=search_misses(path, [d.xy for d in ds], same, feasible[job.scenario], grid),
