@@ -1,7 +1,7 @@
 """Reproduce docs/results.md: train every method, evaluate all six planners on
 the test split, and write the comparison with its spread over seeds.
 
-    .venv/bin/python tools/results.py [--seeds 0,1,2] [--runs 5] [--out out/results]
+    .venv/bin/python tools/results.py [--seeds 0,1,2] [--runs 5] [--eval-nodes 5000,20000] [--out out/results]
 
 It works in a fresh database with the bundled scenarios and synthetic
 demonstrations only (no bundled models), so it measures the code as it is.
@@ -11,6 +11,9 @@ evaluates RRT, A*, RRT*, RTIRL, NN-RRT* and GAN-RRT* on the 25 test
 scenarios with ``--runs`` planning seeds each. The table reports the mean
 over training seeds of each planner's mean over planning runs, with the
 spread (standard deviation) over training seeds and over planning runs.
+``--eval-nodes`` plans the test split with the same models at several RRT
+node budgets: the first (the training budget) makes the main table, each
+further one a second table (training always plans with 5000 nodes).
 With ``--bundle`` the seed-0 models are written to static_scenarios/models/.
 """
 
@@ -33,6 +36,8 @@ METHODS = ("rtirl", "nn-rtirl", "gan-rtirl")
 PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 SHOWN = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length", "min_ped_distance",
          "intimate_share", "personal_share", "time_s")
+NODES_SHOWN = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length",
+               "time_s")
 
 
 def ganrrt(db: Path, *args: str) -> None:
@@ -49,6 +54,8 @@ def main() -> int:
     ap.add_argument("--out", default="out/results")
     ap.add_argument("--bundle", action="store_true", help="write the seed-0 models to static_scenarios/models/")
     ap.add_argument("--doc", default="docs/results.md")
+    ap.add_argument("--eval-nodes", default="5000,20000", type=lambda t: [int(x) for x in t.split(",")],
+                    help="RRT node budgets to evaluate at; the first makes the main table")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     out = ROOT / args.out
@@ -69,10 +76,12 @@ def main() -> int:
         store.close()
         for method in METHODS:
             ganrrt(db, "train", "--method", method, "--epochs", str(args.epochs), "--seed", str(seed), "--activate")
-        ganrrt(db, "eval", "--split", "test", "--runs", str(args.runs), "--seed", str(seed),
-               "--out", str(out / f"eval-seed{seed}"))
+        for k, nodes in enumerate(args.eval_nodes):
+            ganrrt(db, "eval", "--split", "test", "--runs", str(args.runs), "--seed", str(seed),
+                   "--nodes", str(nodes), "--out", str(out / (f"eval-seed{seed}" + (f"-n{nodes}" if k else ""))))
+            with Store(db) as store:
+                per_seed.setdefault(nodes, {})[seed] = store.eval_runs()[-1]["results"]["table"]
         with Store(db) as store:
-            per_seed[seed] = store.eval_runs()[-1]["results"]["table"]
             train_logs[seed] = {m["kind"]: m for m in store.models()}
             if args.bundle and seed == seeds[0]:
                 (ROOT / "static_scenarios" / "models").mkdir(exist_ok=True)
@@ -85,19 +94,22 @@ def main() -> int:
         # the hand-written reading of the numbers stays; it must be re-read when they change
         doc += "\n" + ANALYSIS + doc_path.read_text().split(ANALYSIS, 1)[1]
     doc_path.write_text(doc)
-    (out / "results.json").write_text(json.dumps({"per_seed": per_seed}, indent=1))
+    (out / "results.json").write_text(json.dumps({"per_seed_by_nodes": per_seed}, indent=1))
     print(doc)
     return 0
 
 
-def render(per_seed, train_logs, seeds, args, elapsed) -> str:
+def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
+    budgets = list(per_seed_by_nodes)
+    first = budgets[0]
     lines = [
         "# Results: the paper's comparison on the 25 test scenarios",
         "",
         f"Produced by one command (about {elapsed / 60:.0f} minutes on the 2-core development machine):",
         "",
         "```sh",
-        f".venv/bin/python tools/results.py --seeds {args.seeds} --runs {args.runs}",
+        f".venv/bin/python tools/results.py --seeds {args.seeds} --runs {args.runs} "
+        f"--eval-nodes {','.join(map(str, budgets))}",
         "```",
         "",
         f"Data: the 100 bundled scenarios (75 train / 25 test) with their 206 synthetic demonstrations "
@@ -105,30 +117,28 @@ def render(per_seed, train_logs, seeds, args, elapsed) -> str:
         f"over its scenario's demonstrations. For each training seed ({', '.join(map(str, seeds))}) RTIRL, "
         f"NN-RTIRL and GAN-RTIRL were trained (at most {args.epochs} epochs, R = 3 plans per scenario, "
         f"5000 nodes), then every planner planned every test scenario with {args.runs} planning seeds "
-        f"(A* once). Cells: mean over training seeds of the mean over planning runs; ± the standard "
-        f"deviation over training seeds, then [the mean standard deviation over planning runs].",
+        f"(A* once), with {first} RRT nodes (the training budget)"
+        + (f" and again with {', '.join(map(str, budgets[1:]))}" if len(budgets) > 1 else "")
+        + ". Cells: mean over training seeds of the mean over planning runs; ± the standard "
+        "deviation over training seeds, then [the mean standard deviation over planning runs]. *Search misses*: "
+        "plans in another homotopy class than a demonstration that is feasible for the planner and cheaper "
+        "under the planner's own cost (the search stopped short; the other misses are the cost's).",
         "",
     ]
-    head = "| planner | " + " | ".join(_label(m) for m in SHOWN) + " |"
-    lines += [head, "|---|" + "---|" * len(SHOWN)]
-    for p in PLANNERS:
-        cells = []
-        for m in SHOWN:
-            vals = np.array([per_seed[s][p][m][0] for s in seeds if p in per_seed[s]])
-            runs_sd = np.array([per_seed[s][p][m][1] for s in seeds if p in per_seed[s]])
-            if not len(vals):
-                cells.append("-")
-                continue
-            scale, unit = (100, "%") if m in ("homotopy_rate", "search_miss") else ((1000, " ms") if m == "time_s" else (1, ""))
-            fmt = ".1f" if scale != 1 else ".3f"
-            cells.append(f"{format(vals.mean() * scale, fmt)}{unit} ± {format(vals.std() * scale, fmt)} "
-                         f"[{format(runs_sd.mean() * scale, fmt)}]")
-        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    lines += _table(per_seed_by_nodes[first], seeds, SHOWN)
     lines += ["", "Homotopy rate per training seed:", "",
               "| planner | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---|" + "---|" * len(seeds)]
+    per_seed = per_seed_by_nodes[first]
     for p in PLANNERS:
         lines.append(f"| {p} | " + " | ".join(
             f"{100 * per_seed[s][p]['homotopy_rate'][0]:.1f}%" if p in per_seed[s] else "-" for s in seeds) + " |")
+    for nodes in budgets[1:]:
+        lines += ["", f"The same models; RRT, RRT* and the learned planners with {nodes} nodes (A* has no budget):", ""]
+        lines += _table(per_seed_by_nodes[nodes], seeds, NODES_SHOWN)
+        lines += ["", f"Homotopy rate per training seed ({nodes} nodes): " + "; ".join(
+            f"{p} " + " / ".join(f"{100 * per_seed_by_nodes[nodes][s][p]['homotopy_rate'][0]:.1f}"
+                                 for s in seeds if p in per_seed_by_nodes[nodes][s])
+            for p in PLANNERS) + "."]
     lines += ["", "Training (per seed: epochs trained, the epoch whose model was registered, its training-split "
               "homotopy rate; GAN: whether D learned):", "",
               "| method | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---|" + "---|" * len(seeds)]
@@ -145,6 +155,24 @@ def render(per_seed, train_logs, seeds, args, elapsed) -> str:
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     lines += ["", f"Charts and overlays of each seed: `{args.out}/eval-seed*/` (not committed).", ""]
     return "\n".join(lines)
+
+
+def _table(per_seed, seeds, shown) -> list[str]:
+    lines = ["| planner | " + " | ".join(_label(m) for m in shown) + " |", "|---|" + "---|" * len(shown)]
+    for p in PLANNERS:
+        cells = []
+        for m in shown:
+            vals = np.array([per_seed[s][p][m][0] for s in seeds if p in per_seed[s]])
+            runs_sd = np.array([per_seed[s][p][m][1] for s in seeds if p in per_seed[s]])
+            if not len(vals):
+                cells.append("-")
+                continue
+            scale, unit = (100, "%") if m in ("homotopy_rate", "search_miss") else ((1000, " ms") if m == "time_s" else (1, ""))
+            fmt = ".1f" if scale != 1 else ".3f"
+            cells.append(f"{format(vals.mean() * scale, fmt)}{unit} ± {format(vals.std() * scale, fmt)} "
+                         f"[{format(runs_sd.mean() * scale, fmt)}]")
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _label(m: str) -> str:

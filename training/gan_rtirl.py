@@ -3,7 +3,8 @@
 Per epoch: ``plan_batch`` (plan every training scenario R times with the
 generator G's cost), ``collect_nodes`` (0.1 m samples of planned paths),
 ``train_disc`` (D learns to tell demonstration nodes from planned nodes by
-(features, cost)), ``train_gen`` (G moves its cost on every node by D's
+(features, cost); the planned side also holds the last epochs' nodes, D's
+memory), ``train_gen`` (G moves its cost on every node by D's
 judgement: down where D takes the node for a demonstration node, up where
 it recognises a planned one, weighted by 2 D - 1 and scaled to the NN
 signal's total magnitude, so D sets the direction and the schedule the size).
@@ -35,7 +36,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
-                 disc_weighting: str = "scenario", disc_history: int = 0, **kw):
+                 disc_weighting: str = "scenario", disc_history: int = 5, **kw):
         super().__init__(data, config, executor, **kw)
         self.disc_hidden, self.disc_lr = disc_hidden, disc_lr
         self.disc_steps, self.pretrain_disc_steps = disc_steps, pretrain_disc_steps
@@ -54,7 +55,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
         """D also sees the planned nodes of this many past epochs (half the planned
         side's weight, the current epoch the other half), so that a node the
         planner used to visit stays recognisable as planned (a history buffer
-        against the two-state cycle, docs/gan-rtirl.md)."""
+        against the two-state cycle, docs/gan-rtirl.md; 0 = none, as until
+        2026-12-13)."""
         self._history: list[tuple[np.ndarray, np.ndarray]] = []
         """"scenario": D weighs nodes as G's signal does (each scenario once, by
         path length), so that 2 D - 1 estimates the density ratio of those very
@@ -68,11 +70,12 @@ class GanRtirlTrainer(NnRtirlTrainer):
             return self.net(f) / self.net(self.ref).mean()
 
     def train_disc(self, demo_nodes=None, plan_nodes=None, steps: int | None = None,
-                   demo_weights=None, plan_weights=None) -> dict:
+                   demo_weights=None, plan_weights=None, fresh: int | None = None) -> dict:
         """Update D on demo nodes (label 1) vs planned nodes (label 0), each set
         weighing one half, spread over its nodes by ``*_weights`` (uniformly
         when not given). Accuracy is measured on these nodes *before* the
-        update, i.e. on planned nodes D has not seen yet."""
+        update, i.e. on planned nodes D has not seen yet: the first ``fresh``
+        planned nodes (this epoch's; the rest is D's memory of past epochs)."""
         if plan_nodes is None:
             if self._plan_nodes is None:
                 raise RuntimeError("no planned nodes: call plan_batch() and collect_nodes() first")
@@ -90,10 +93,12 @@ class GanRtirlTrainer(NnRtirlTrainer):
         w = torch.cat([half(demo_weights, len(demo_f)), half(plan_weights, len(plan_f))])
         bce = nn.BCEWithLogitsLoss(reduction="none")
 
+        n_fresh = len(plan_f) if fresh is None else int(fresh)
+
         def acc_of(logits_demo_is_high):
             pred = (logits_demo_is_high > 0).float()
             hit = (pred == labels_demo_is_one).float()
-            return (float(hit[: len(demo_f)].mean()), float(hit[len(demo_f):].mean()))
+            return (float(hit[: len(demo_f)].mean()), float(hit[len(demo_f):len(demo_f) + n_fresh].mean()))
 
         with torch.no_grad():
             logits = self.disc.logits(x_f, x_c)
@@ -148,9 +153,9 @@ class GanRtirlTrainer(NnRtirlTrainer):
         d_plan_nodes, d_plan_weights = self._with_history(plan_nodes, plan_weights)
         if self.disc_weighting == "scenario":
             d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, demo_weights=self.demo_weights,
-                                      plan_weights=d_plan_weights)
+                                      plan_weights=d_plan_weights, fresh=len(plan_nodes))
         else:
-            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps,
+            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, fresh=len(plan_nodes),
                                       plan_weights=None if not self._history else d_plan_weights)
         if self.disc_history:
             self._history = (self._history + [(plan_nodes, np.asarray(plan_weights, dtype=np.float64))]

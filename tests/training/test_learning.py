@@ -249,7 +249,8 @@ def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
 def test_discriminator_history_is_bounded_and_survives_a_resume(small_data):
     """With ``disc_history`` D also sees the planned nodes of past epochs: at
     most that many are kept, they travel in the checkpoint, and a trainer
-    restored from it continues exactly as the uninterrupted one."""
+    restored from it continues exactly as the uninterrupted one. D's accuracy
+    is measured on this epoch's nodes only (the ones it has not seen)."""
     import pickle
 
     with SerialExecutor(small_data.scenarios) as ex:
@@ -281,3 +282,19 @@ def test_discriminator_history_weighs_past_epochs_as_one_half(small_data):
         assert weights[10:14].sum() == pytest.approx(0.25) and weights[14:].sum() == pytest.approx(0.25)
         with pytest.raises(ValueError, match="disc_history"):
             GanRtirlTrainer(small_data, small_config(), ex, disc_history=-1)
+        assert GanRtirlTrainer(small_data, small_config(), ex).disc_history == 5  # the default since 2026-12-13
+
+
+def test_discriminator_accuracy_counts_only_this_epochs_planned_nodes(small_data):
+    rng = np.random.default_rng(4)
+    demo = rng.uniform(0, 1, (200, 5)).astype(np.float32)
+    fresh = rng.uniform(0, 1, (150, 5)).astype(np.float32)
+    past = rng.uniform(0, 1, (300, 5)).astype(np.float32) ** 3
+    with SerialExecutor(small_data.scenarios) as ex:
+        tr = GanRtirlTrainer(small_data, small_config(), ex)
+        stats = tr.train_disc(demo_nodes=demo, plan_nodes=np.concatenate([fresh, past]), steps=0,
+                              fresh=len(fresh))
+        f = torch.as_tensor(fresh)
+        with torch.no_grad():
+            expected = float((tr.disc.logits(f, tr._costs(f)) <= 0).float().mean())
+    assert stats["disc/acc_plan"] == pytest.approx(expected)
