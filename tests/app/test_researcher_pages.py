@@ -326,8 +326,9 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         study = load_study(store, code)
         assert study.name == "Pilot" and study.turing_scenarios == ["corridor_c"]
         assert study.config["models"]["gan-rrt*"]["ref"] == "gan-rtirl:1"
-        assert f"### Join code: {code}" in c.tab_markdown("Studies")
-        assert "0 started, 0 finished" in c.tab_markdown("Studies")
+        # the list of studies is redrawn just after the confirmation: wait for it, do not race it
+        c.wait_tab_markdown("Studies", f"### Join code: {code}", timeout=10)
+        c.wait_tab_markdown("Studies", "0 started, 0 finished", timeout=10)
 
         # A participant starts: the count follows within a few seconds.
         step = participant_plan(study, "p-1")[0]
