@@ -15,7 +15,6 @@ demonstration nodes) and ``labels_demo_is_one``.
 
 from __future__ import annotations
 
-import io
 import math
 
 import numpy as np
@@ -49,6 +48,9 @@ class GanRtirlTrainer(NnRtirlTrainer):
         if disc_weighting not in ("node", "scenario"):
             raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
         self.disc_weighting = disc_weighting
+        """"scenario": D weighs nodes as G's signal does (each scenario once, by
+        path length), so that 2 D - 1 estimates the density ratio of those very
+        weights (docs/gan-rtirl.md); "node": every node the same (until 2026-12)."""
         if int(disc_history) < 0:
             raise ValueError(f"disc_history: a number of past epochs >= 0, got {disc_history!r}")
         self.disc_history = int(disc_history)
@@ -58,9 +60,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
         against the two-state cycle, docs/gan-rtirl.md; 0 = none, as until
         2026-12-13)."""
         self._history: list[tuple[np.ndarray, np.ndarray]] = []
-        """"scenario": D weighs nodes as G's signal does (each scenario once, by
-        path length), so that 2 D - 1 estimates the density ratio of those very
-        weights (docs/gan-rtirl.md); "node": every node the same (until 2026-12)."""
+        """(nodes, the weights D gave them) of the last ``disc_history`` epochs."""
 
     # ----------------------------------------------------------------- the two steps
 
@@ -150,16 +150,15 @@ class GanRtirlTrainer(NnRtirlTrainer):
         self._plan_nodes = plan_nodes
         torch.manual_seed(self.config.seed * 1000 + self.epoch)
         steps = self.pretrain_disc_steps if self.epoch == 0 else self.disc_steps
-        d_plan_nodes, d_plan_weights = self._with_history(plan_nodes, plan_weights)
         if self.disc_weighting == "scenario":
-            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, demo_weights=self.demo_weights,
-                                      plan_weights=d_plan_weights, fresh=len(plan_nodes))
-        else:
-            d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, fresh=len(plan_nodes),
-                                      plan_weights=None if not self._history else d_plan_weights)
+            demo_w, plan_w = self.demo_weights, np.asarray(plan_weights, dtype=np.float64)
+        else:  # every node the same
+            demo_w, plan_w = None, np.ones(len(plan_nodes))
+        d_plan_nodes, d_plan_weights = self._with_history(plan_nodes, plan_w)
+        d_stats = self.train_disc(plan_nodes=d_plan_nodes, steps=steps, demo_weights=demo_w,
+                                  plan_weights=d_plan_weights, fresh=len(plan_nodes))
         if self.disc_history:
-            self._history = (self._history + [(plan_nodes, np.asarray(plan_weights, dtype=np.float64))]
-                             )[-self.disc_history:]
+            self._history = (self._history + [(plan_nodes, plan_w)])[-self.disc_history:]
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
         g_stats = self.train_gen(self._demo_f, torch.as_tensor(plan_nodes),
@@ -171,12 +170,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
         past epochs' (each past epoch weighing the same, together one half)."""
         if not self._history:
             return plan_nodes, plan_weights
-        w_now = np.asarray(plan_weights, dtype=np.float64)
-        if self.disc_weighting != "scenario":
-            w_now = np.ones(len(plan_nodes))
-        parts, weights = [plan_nodes], [0.5 * w_now / w_now.sum()]
+        parts, weights = [plan_nodes], [0.5 * plan_weights / plan_weights.sum()]
         for nodes, w in self._history:
-            w = np.asarray(w, dtype=np.float64) if self.disc_weighting == "scenario" else np.ones(len(nodes))
             parts.append(nodes)
             weights.append(0.5 * w / w.sum() / len(self._history))
         return np.concatenate(parts), np.concatenate(weights)
@@ -184,23 +179,14 @@ class GanRtirlTrainer(NnRtirlTrainer):
     # ----------------------------------------------------------------- state
 
     def state_dict(self) -> dict:
-        hist = io.BytesIO()
-        np.savez(hist, **{f"{k}_{i}": a for i, (n, w) in enumerate(self._history)
-                          for k, a in (("nodes", n), ("weights", w))})
         return {**super().state_dict(), "disc": state_dict_bytes(self.disc), "disc_opt": _opt_bytes(self.disc_opt),
-                "disc_history": hist.getvalue()}
+                "disc_history": list(self._history)}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         load_state_dict_bytes(self.disc, state["disc"])
         _load_opt(self.disc_opt, state["disc_opt"])
-        self._history = []
-        if state.get("disc_history"):
-            with np.load(io.BytesIO(state["disc_history"])) as z:
-                k = 0
-                while f"nodes_{k}" in z:
-                    self._history.append((z[f"nodes_{k}"], z[f"weights_{k}"]))
-                    k += 1
+        self._history = list(state.get("disc_history", []))
 
     def model_params(self) -> dict:
         return {**super().model_params(), "disc_hidden": self.disc_hidden, "disc_lr": self.disc_lr,
