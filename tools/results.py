@@ -158,6 +158,8 @@ def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
 
 
 def _table(per_seed, seeds, shown) -> list[str]:
+    from training.evaluate import PERCENT_METRICS
+
     lines = ["| planner | " + " | ".join(_label(m) for m in shown) + " |", "|---|" + "---|" * len(shown)]
     for p in PLANNERS:
         cells = []
@@ -167,7 +169,7 @@ def _table(per_seed, seeds, shown) -> list[str]:
             if not len(vals):
                 cells.append("-")
                 continue
-            scale, unit = (100, "%") if m in ("homotopy_rate", "search_miss") else ((1000, " ms") if m == "time_s" else (1, ""))
+            scale, unit = (100, "%") if m in PERCENT_METRICS else ((1000, " ms") if m == "time_s" else (1, ""))
             fmt = ".1f" if scale != 1 else ".3f"
             cells.append(f"{format(vals.mean() * scale, fmt)}{unit} ± {format(vals.std() * scale, fmt)} "
                          f"[{format(runs_sd.mean() * scale, fmt)}]")

@@ -42,6 +42,8 @@ METRIC_LABELS = {
     "time_s": "plan time (s)",
     "failures": "failed plans",
 }
+PERCENT_METRICS = ("homotopy_rate", "search_miss")
+"""Shares of plans, shown in percent."""
 
 
 @dataclass
@@ -215,7 +217,7 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
                 cells.append(f"{mean:.1f}")
             elif m == "time_s":
                 cells.append(f"{mean * 1000:.1f} ms")
-            elif m in ("homotopy_rate", "search_miss"):
+            elif m in PERCENT_METRICS:
                 cells.append(f"{100 * mean:.1f}% ± {100 * std:.1f}")
             else:
                 cells.append(f"{mean:.3f} ± {std:.3f}")
