@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 
 import viser
 
-from app.researcher_auth import SignInGate, SignInLimits, client_key
+from app.attempt_limits import client_key
+from app.researcher_auth import SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation
 from app.session_registry import SessionRegistry
 from storage.store import Store

@@ -13,20 +13,18 @@ Every attempt, refused ones included, is logged in the store. Attempts are
 serialised by one lock, so concurrent guesses cannot slip past a limit, and
 each check costs one scrypt evaluation (about 50 ms).
 
-A "client" is a string from :func:`client_key`: the browser's network
+A "client" is a string from :func:`app.attempt_limits.client_key`: the browser's network
 address where viser lets us read it, else its connection id.
 """
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import viser
-
+from app.attempt_limits import lockout_wait, wait_in_words
 from storage.store import Store
 
 
@@ -51,30 +49,6 @@ class SignInResult:
     """Seconds until the next attempt is accepted (0 when it is now)."""
 
 
-def client_key(client: viser.ClientHandle) -> str:
-    """The client's network address (``ip:...``), or ``client:<id>`` when it is unknown.
-
-    viser 1.1.1 does not expose the address; it is read from the live
-    websocket connection (private attributes, hence the fallback). Behind a
-    reverse proxy every browser has the proxy's address: the per-client limit
-    then acts like the overall one.
-    """
-    try:
-        conn = client._viser_server._websock_server._live_connections[client.client_id]  # noqa: SLF001
-        host = conn.remote_address[0]
-        if host:
-            return f"ip:{host}"
-    except (AttributeError, KeyError, IndexError, TypeError):
-        pass
-    return f"client:{client.client_id}"
-
-
-def _minutes(seconds: float) -> str:
-    if seconds < 90:
-        return f"{max(1, math.ceil(seconds))} s"
-    return f"{math.ceil(seconds / 60)} minutes"
-
-
 class SignInGate:
     def __init__(self, store: Store, limits: SignInLimits | None = None, clock: Callable[[], float] = time.time):
         self.store = store
@@ -86,14 +60,8 @@ class SignInGate:
         """Seconds until ``client`` may try again (0: now)."""
         lim, now = self.limits, self.clock()
         since = now - lim.window_s
-        wait = 0.0
-        mine = self.store.researcher_failures(since, client)
-        if len(mine) >= lim.per_client:
-            wait = max(wait, mine[-lim.per_client] + lim.window_s - now)
-        everyone = self.store.researcher_failures(since)
-        if len(everyone) >= lim.overall:
-            wait = max(wait, everyone[-lim.overall] + lim.window_s - now)
-        return max(0.0, wait)
+        return lockout_wait(self.store.researcher_failures(since, client), lim.per_client,
+                            self.store.researcher_failures(since), lim.overall, lim.window_s, now)
 
     def attempt(self, client: str, name: str, passphrase: str) -> SignInResult:
         with self._lock:
@@ -106,7 +74,7 @@ class SignInGate:
             if wait > 0:
                 self.store.record_researcher_attempt(client, "locked", name, at=now)
                 return SignInResult(False, f"Too many wrong passphrases. Sign-in is locked; try again in "
-                                           f"{_minutes(wait)}.", retry_after=wait)
+                                           f"{wait_in_words(wait)}.", retry_after=wait)
             if self.store.verify_researcher_passphrase(passphrase):
                 self.store.record_researcher_attempt(client, "ok", name, at=now)
                 return SignInResult(True, "Signed in.")
@@ -114,7 +82,7 @@ class SignInGate:
             wait = self.retry_after(client)
             if wait > 0:
                 return SignInResult(False, f"Wrong passphrase. Too many wrong passphrases: sign-in is locked "
-                                           f"for {_minutes(wait)}.", retry_after=wait)
+                                           f"for {wait_in_words(wait)}.", retry_after=wait)
             since = now - self.limits.window_s
             left = min(self.limits.per_client - len(self.store.researcher_failures(since, client)),
                        self.limits.overall - len(self.store.researcher_failures(since)))

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
+from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT, stored_id
 from app.robot import wrap_angle
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
@@ -295,15 +296,18 @@ class StudyApp:
     role = "participant"
 
     def __init__(self, store: Store, *, speed: float = 1.0, anim_hz: float = ANIM_HZ,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, join_limits: JoinLimits | None = None):
         """``speed``: how much faster than real time paths are shown (tests use > 1); a
-        change of the attribute applies from the next path shown on."""
+        change of the attribute applies from the next path shown on. ``join_limits``:
+        how many wrong study codes a client may type before joining is locked."""
         if not speed > 0:
             raise ValueError(f"speed must be positive, got {speed!r}")
         self.store = store
         self.speed = float(speed)
         self.anim_hz = anim_hz
         self.clock = clock
+        self._join_failures = FailureWindow(join_limits, time.monotonic)
+        """Wrong study codes per client (a code is guessed by typing it)."""
         self._lock = threading.Lock()
         """Guards ``_camera_hooked``."""
         self._sessions: SessionRegistry[Session] = SessionRegistry()
@@ -330,7 +334,11 @@ class StudyApp:
         self._sessions.add(client.client_id, s)
         with s.lock, client.atomic():
             s.gui = self._build_gui(s)
-            study = _study_by_code(self.store, code) if code else None
+            study = None
+            if code and not self._join_failures.retry_after(client_key(client)):
+                study = _study_by_code(self.store, code)
+                if study is None:  # a stored code is typed by no one, but it can be forged
+                    self._join_failures.fail(client_key(client))
             if study is not None:
                 self._enter_study(s, study)
             else:
@@ -371,11 +379,24 @@ class StudyApp:
         if s.phase is not Phase.JOIN or s.step_gui is None or s.step_gui.code_text is None:
             return
         typed = s.step_gui.code_text.value
+        shown = Store.normalise_study_code(typed)[:12]
+        if not shown:
+            self._say(s, "**Type the study code first.**")
+            return
+        who = client_key(s.client)
+        wait = self._join_failures.retry_after(who)
+        if wait > 0:
+            self._say(s, f"**Too many wrong study codes.** Joining is locked; try again in {wait_in_words(wait)}.")
+            return
         study = _study_by_code(self.store, typed)
         if study is None:
-            shown = Store.normalise_study_code(typed)[:12]
-            self._say(s, f"**No study has the code {shown!r}.** Check the code you were given and type it "
-                         "again." if shown else "**Type the study code first.**")
+            wait = self._join_failures.fail(who)
+            left = self._join_failures.left(who)
+            self._say(s, f"**No study has the code {shown!r}.** "
+                      + (f"Too many wrong study codes: joining is locked for {wait_in_words(wait)}." if wait > 0
+                         else "Check the code you were given and type it again."
+                         + (f" ({left} more tr{'ies' if left != 1 else 'y'} before joining is locked for a while.)"
+                            if left <= 3 else "")))
             return
         self._enter_study(s, study)
 

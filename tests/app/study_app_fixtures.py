@@ -79,13 +79,13 @@ def study_template(study_db_template) -> tuple[Path, str]:
     return path, code
 
 
-def make_server(db: Path, speed: float):
+def make_server(db: Path, speed: float, join_limits=None):
     from app.server import GanrrtServer
     from app.study_app import StudyApp
     from app.teleop import TeleopApp
 
     return GanrrtServer(db, host="127.0.0.1", port=0, load_bundled=False, verbose=False,
-                        roles=[TeleopApp, lambda store: StudyApp(store, speed=speed)])
+                        roles=[TeleopApp, lambda store: StudyApp(store, speed=speed, join_limits=join_limits)])
 
 
 @pytest.fixture

@@ -264,6 +264,39 @@ def app_trajectory_duration(srv, study, step):
             for sp in step_paths(srv.store, study, step)]
 
 
+def test_wrong_study_codes_lock_joining_for_that_client_for_a_while(study_template, tmp_path):
+    from app.attempt_limits import JoinLimits
+
+    path, code = study_template
+    srv = make_server(copy_db(path, tmp_path / "app.db"), FAST, join_limits=JoinLimits(per_client=3, window_s=2.0))
+    c = ViserTestClient(srv.url).connect()
+    try:
+        c.click(PARTICIPANT)
+        c.set_value("Study code", "")
+        c.click("Join")
+        c.wait_markdown("Type the study code first")  # an empty field is not a guess
+        for k, says in enumerate(("type it again.", "(1 more try before joining is locked",
+                                  "Too many wrong study codes: joining is locked for 2 s.")):
+            c.set_value("Study code", f"ZZZZZ{k}")
+            c.click("Join")
+            c.wait_markdown(f"No study has the code 'ZZZZZ{k}'.** " + ("Check the code" if k == 0 else ""))
+            c.wait_markdown(says)
+        t_locked = time.monotonic()
+        # while locked, even the right code is refused (else guessing would go on, unseen)
+        c.set_value("Study code", code)
+        c.click("Join")
+        c.wait_markdown("**Too many wrong study codes.** Joining is locked; try again in")
+        assert c.element("Study code") is not None
+        assert srv.store.study_participant(load_study(srv.store, code).id, c.local_storage["ganrrt.participant"]) is None
+        # once the oldest wrong code has left the window, the right code opens the study
+        time.sleep(max(0.0, 2.05 - (time.monotonic() - t_locked)))
+        c.click("Join")
+        c.wait_element("I agree to take part")
+    finally:
+        c.close()
+        srv.close()
+
+
 # ---------------------------------------------------------------- resuming and completing once
 
 
