@@ -17,7 +17,11 @@ Access control lives on the server, not in the browser:
   :attr:`ResearcherApp.refused` and, if the client still shows the page, the
   page is taken down;
 * a housekeeping thread ends idle sessions (the page is replaced by the
-  sign-in form with a note) within about a second.
+  sign-in form with a note) within about a second;
+* a reload, or a second tab of the same browser, continues a session that is
+  still good without the passphrase (:class:`app.researcher_auth.ResumeTokens`:
+  a random token in localStorage, dropped at sign-out, when idle, at a server
+  restart and when the passphrase is set again).
 
 Each connected browser has a :class:`Session` in ``_sessions`` (a
 :class:`SessionRegistry`, locked on its own); a session's own state is behind
@@ -41,7 +45,8 @@ from dataclasses import dataclass, field
 import viser
 
 from app.attempt_limits import client_key
-from app.researcher_auth import SignInGate, SignInLimits
+from app.browser_ids import LOCAL_STORAGE_TIMEOUT
+from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation
 from app.session_registry import SessionRegistry
 from storage.store import Store
@@ -51,6 +56,8 @@ IDLE_TIMEOUT = 15 * 60.0
 TICK_HZ = 20.0
 HOUSEKEEPING_EVERY = 1.0
 NAME_MAX = 64
+TOKEN_KEY = "ganrrt.researcher"
+"""localStorage key of the browser's resume token (app.researcher_auth.ResumeTokens)."""
 
 # The sign-in form's passphrase field: viser has no password input, so the
 # field's <input> is masked in the browser (cosmetic: the check itself is on
@@ -118,6 +125,8 @@ class Session:
     """The name given at sign-in, while signed in."""
     signed_in_at: float | None = None
     last_active: float = 0.0
+    token: str | None = None
+    """The digest of this session's resume token, while signed in."""
     sign_in: SignInGui | None = None
     page: Page | None = None
     scene_owner: str | None = None
@@ -151,6 +160,7 @@ class ResearcherApp:
         self.store = store
         self.idle_timeout = float(idle_timeout)
         self.gate = SignInGate(store, limits)
+        self.tokens = ResumeTokens(store, idle_timeout, clock)
         self.client_key = client_key
         self.clock = clock
         self.housekeeping_every = float(housekeeping_every)
@@ -168,10 +178,25 @@ class ResearcherApp:
     # ================================================================ lifecycle
 
     def attach(self, client: viser.ClientHandle, leave: Callable[[viser.ClientHandle], None]) -> None:
+        """The sign-in form, or the page straight away for a browser whose
+        session is still good (a reload; blocks for a localStorage round trip)."""
+        try:
+            token = client.local_storage.get_item(TOKEN_KEY, timeout=LOCAL_STORAGE_TIMEOUT)
+        except (TimeoutError, RuntimeError):
+            token = None
         s = Session(client=client, leave=leave)
         self._sessions.add(client.client_id, s)
         with s.lock:
-            self._show_sign_in(s)
+            resumed = self.tokens.resume(token)
+            if resumed is None:
+                if token:
+                    client.local_storage.remove_item(TOKEN_KEY)
+                self._show_sign_in(s, "**Your researcher session has ended.** Sign in again to continue."
+                                   if token else "")
+                return
+            s.researcher, s.token = resumed
+            s.signed_in_at = s.last_active = self.clock()
+            self._open_page(s)
 
     def detach(self, client: viser.ClientHandle) -> None:
         s = self._sessions.pop(client.client_id)
@@ -231,6 +256,7 @@ class ResearcherApp:
                     self._end_session(s, expired=True)
                 return
             s.last_active = now
+            self.tokens.touch(s.token)
             try:
                 fn(s)
             except Exception as e:
@@ -353,6 +379,8 @@ class ResearcherApp:
         s.sign_in = None
         s.researcher = name
         s.signed_in_at = s.last_active = self.clock()
+        token, s.token = self.tokens.issue(name)
+        s.client.local_storage.set_item(TOKEN_KEY, token)
         self._open_page(s)
 
     def _leave(self, s: Session) -> None:
@@ -363,8 +391,11 @@ class ResearcherApp:
         s.leave(s.client)
 
     def _end_session(self, s: Session, expired: bool = False, note: str = "") -> None:
-        """Take the page down and show the sign-in form again."""
+        """Take the page down and show the sign-in form again; a reload no longer resumes."""
         s.researcher = None
+        self.tokens.revoke(s.token)
+        s.token = None
+        s.client.local_storage.remove_item(TOKEN_KEY)
         s.generation += 1
         s.anim = None
         self._close_tabs(s)
@@ -510,6 +541,7 @@ class ResearcherApp:
             s.lock.release()
 
     def _housekeeping(self, now: float) -> None:
+        self.tokens.purge()
         sessions = self.sessions()
         snapshot = self.training.poll() if any(s.signed_in for s in sessions) else None
         for s in sessions:

@@ -13,12 +13,21 @@ Every attempt, refused ones included, is logged in the store. Attempts are
 serialised by one lock, so concurrent guesses cannot slip past a limit, and
 each check costs one scrypt evaluation (about 50 ms).
 
+:class:`ResumeTokens` lets a reload (or a second tab) continue a signed-in
+session without the passphrase: at sign-in the browser gets a random token
+in its localStorage, the server keeps only the token's SHA-256, in memory.
+A token lasts while its session is used: it is dropped at sign-out, after
+the idle timeout without a researcher action, when the server restarts, and
+when the passphrase is set again.
+
 A "client" is a string from :func:`app.attempt_limits.client_key`: the browser's network
 address where viser lets us read it, else its connection id.
 """
 
 from __future__ import annotations
 
+import hashlib
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -88,3 +97,72 @@ class SignInGate:
                        self.limits.overall - len(self.store.researcher_failures(since)))
             return SignInResult(False, f"Wrong passphrase ({left} more attempt{'s' if left != 1 else ''} before "
                                        f"sign-in is locked for a while). The attempt was logged.")
+
+
+@dataclass
+class _Token:
+    name: str
+    last_active: float
+    passphrase_version: str | None
+
+
+class ResumeTokens:
+    """Signed-in sessions a reload can resume (see the module docstring). Thread-safe."""
+
+    def __init__(self, store: Store, idle_timeout: float, clock: Callable[[], float] = time.monotonic):
+        self.store = store
+        self.idle_timeout = float(idle_timeout)
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._tokens: dict[str, _Token] = {}
+
+    @staticmethod
+    def digest(token: str) -> str:
+        return hashlib.sha256(token.encode()).hexdigest()
+
+    def issue(self, name: str) -> tuple[str, str]:
+        """A new token for ``name``: (the token for the browser, its digest for the session)."""
+        token = secrets.token_urlsafe(32)
+        key = self.digest(token)
+        with self._lock:
+            self._tokens[key] = _Token(name, self.clock(), self.store.researcher_passphrase_version())
+        return token, key
+
+    def touch(self, key: str | None) -> None:
+        """The session holding ``key`` did something: its token lives on from now."""
+        with self._lock:
+            tok = self._tokens.get(key) if key else None
+            if tok is not None:
+                tok.last_active = self.clock()
+
+    def resume(self, token) -> tuple[str, str] | None:
+        """(name, digest) for a token that is still good, else None (and a stale one is dropped)."""
+        if not isinstance(token, str) or not token:
+            return None
+        key = self.digest(token)
+        now = self.clock()
+        version = self.store.researcher_passphrase_version()
+        with self._lock:
+            tok = self._tokens.get(key)
+            if tok is None:
+                return None
+            if now - tok.last_active > self.idle_timeout or tok.passphrase_version != version:
+                del self._tokens[key]
+                return None
+            tok.last_active = now
+            return tok.name, key
+
+    def revoke(self, key: str | None) -> None:
+        with self._lock:
+            self._tokens.pop(key, None)
+
+    def purge(self) -> None:
+        """Forget tokens idle for longer than the timeout."""
+        now = self.clock()
+        with self._lock:
+            for key in [k for k, t in self._tokens.items() if now - t.last_active > self.idle_timeout]:
+                del self._tokens[key]
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._tokens)

@@ -1106,6 +1106,12 @@ class Store:
     def researcher_passphrase_set(self) -> bool:
         return self._setting(self.RESEARCHER_PASSPHRASE_KEY) is not None
 
+    def researcher_passphrase_version(self) -> str | None:
+        """A short digest of the stored passphrase record (None while none is set):
+        it changes whenever the passphrase is set again (a new salt each time)."""
+        raw = self._setting(self.RESEARCHER_PASSPHRASE_KEY)
+        return None if raw is None else hashlib.sha256(raw.encode()).hexdigest()[:16]
+
     def verify_researcher_passphrase(self, passphrase: str) -> bool:
         """Whether ``passphrase`` is the researcher passphrase (False while none is set)."""
         import hmac

@@ -246,3 +246,64 @@ def test_an_idle_session_ends_by_itself(server_with):
         assert time.monotonic() - t0 < 2.5
         assert labels(c) & PAGE_LABELS == set() and not researcher_nodes(c)
         sign_in(c)  # and one can sign in again
+
+
+# ---------------------------------------------------------------- a reload continues the session
+
+
+def test_a_reload_continues_the_session_until_sign_out(rserver):
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c, name="Ada")
+        storage = dict(c.local_storage)
+    token = storage["ganrrt.researcher"]
+    assert len(token) >= 40 and token not in repr(app.tokens._tokens)  # the server keeps only its digest
+
+    # The same browser reloads: the page, without the passphrase, as the same researcher.
+    with ResearcherClient(rserver.url, local_storage=storage).connect() as c:
+        c.wait_markdown("Signed in as **Ada**", timeout=15)
+        c.wait_element("Open the report")
+        assert not SIGN_IN_LABELS & labels(c) - {"Back to the start screen"}
+        refused = app.refused
+        c.tab_click("Data", "Exclude this demo")  # and it acts, as Ada: the gate lets it through
+        c.wait_tab_markdown("Data", "**Excluded** by Ada on")
+        assert sum(d["excluded_at"] is not None for d in rserver.store.demo_info()) == 1
+        c.click("Sign out")
+        c.wait_markdown("Signed out.")
+        assert "ganrrt.researcher" not in c.local_storage and len(app.tokens) == 0
+        assert app.refused == refused
+
+    # After signing out, the old token (kept by someone, say) opens nothing.
+    with ResearcherClient(rserver.url, local_storage=storage).connect() as c:
+        c.wait_markdown("Your researcher session has ended")
+        assert labels(c) & PAGE_LABELS == set() and SIGN_IN_LABELS <= labels(c)
+        assert "ganrrt.researcher" not in c.local_storage
+    # a resumed session is not a sign-in attempt: the log has the one sign-in
+    assert [r["outcome"] for r in rserver.store.researcher_attempts()] == ["ok"]
+
+
+def test_a_forged_token_opens_nothing(rserver):
+    storage = {"ganrrt.role": "researcher", "ganrrt.researcher": "A" * 43}
+    with ResearcherClient(rserver.url, local_storage=storage).connect() as c:
+        c.wait_markdown("Your researcher session has ended")
+        assert labels(c) & PAGE_LABELS == set() and ALICE not in c.markdown()
+
+
+def test_an_idle_or_superseded_token_no_longer_resumes(server_with):
+    srv = server_with(idle_timeout=1.0, housekeeping_every=0.2)
+    app = srv.apps["researcher"]
+    with open_researcher(srv) as c:
+        sign_in(c)
+        storage = dict(c.local_storage)
+    time.sleep(1.3)  # longer than the idle timeout, with the browser gone
+    with ResearcherClient(srv.url, local_storage=storage).connect() as c:
+        c.wait_markdown("Your researcher session has ended")
+        assert labels(c) & PAGE_LABELS == set()
+        sign_in(c)
+        storage = dict(c.local_storage)
+    # Setting the passphrase again (e.g. because it leaked) ends every session's token.
+    srv.store.set_researcher_passphrase(PASSPHRASE)
+    with ResearcherClient(srv.url, local_storage=storage).connect() as c:
+        c.wait_markdown("Your researcher session has ended")
+        assert labels(c) & PAGE_LABELS == set()
+    assert len(app.tokens) == 0

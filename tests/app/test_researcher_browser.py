@@ -83,6 +83,13 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     poll(lambda: pw.get_attribute("type") == "password", 5, "the passphrase field to be masked")
     page.get_by_role("button", name="Sign in").click()
     page.get_by_text("Signed in as").wait_for(timeout=15_000)
+
+    # A reload keeps the researcher signed in: the page again, no passphrase asked.
+    page.reload()
+    page.get_by_role("tab", name="Retraining").wait_for(timeout=20_000)
+    assert "Signed in as Ada" in page.get_by_text("Signed in as").inner_text()
+    assert text_input(page, "Passphrase").count() == 0
+    poll(lambda: len(app.sessions()) == 1, 10, "the session of the page before the reload to end")
     close_notifications(page)
 
     # Retraining: a short GAN-RTIRL run.
