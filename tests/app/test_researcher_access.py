@@ -63,15 +63,18 @@ def test_the_passphrase_is_stored_as_a_salted_scrypt_hash(tmp_path):
     path = tmp_path / "s.db"
     with Store(path) as store:
         assert store.schema_version >= 3 and not store.researcher_passphrase_set()
+        assert store.researcher_passphrase_version() is None
         assert not store.verify_researcher_passphrase("anything at all")
         with pytest.raises(ValueError, match="passphrase: use at least 8"):
             store.set_researcher_passphrase("short")
         store.set_researcher_passphrase("a long passphrase")
         assert store.verify_researcher_passphrase("a long passphrase")
         assert not store.verify_researcher_passphrase("a long passphrasE")
-        first = store._setting(store.RESEARCHER_PASSPHRASE_KEY)
+        first, version = store._setting(store.RESEARCHER_PASSPHRASE_KEY), store.researcher_passphrase_version()
+        assert version == store.researcher_passphrase_version() and len(version) == 16
         store.set_researcher_passphrase("a long passphrase")  # same text, new salt
         assert store._setting(store.RESEARCHER_PASSPHRASE_KEY) != first
+        assert store.researcher_passphrase_version() != version  # which ends resumable sessions
     raw = sqlite3.connect(path).execute("SELECT value FROM settings").fetchall()
     assert len(raw) == 1 and "a long passphrase" not in raw[0][0] and '"scheme": "scrypt"' in raw[0][0]
     assert b"a long passphrase" not in path.read_bytes()
