@@ -14,7 +14,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import viser
@@ -38,21 +38,13 @@ def client_key(client: viser.ClientHandle) -> str:
     return f"client:{client.client_id}"
 
 
-def lockout_wait(mine: list[float], per_client: int, everyone: list[float] | None, overall: int | None,
-                 window_s: float, now: float) -> float:
-    """Seconds until the next attempt is accepted, from the times (ascending)
-    of the failures within the window: this client's and everyone's.
-
-    ``per_client`` failures within ``window_s`` lock until the oldest of
-    them is ``window_s`` old; ``overall`` (None: no overall limit) the same
-    over everyone's failures.
-    """
-    wait = 0.0
-    if len(mine) >= per_client:
-        wait = max(wait, mine[-per_client] + window_s - now)
-    if overall is not None and everyone is not None and len(everyone) >= overall:
-        wait = max(wait, everyone[-overall] + window_s - now)
-    return max(0.0, wait)
+def lockout_wait(failures: Sequence[float], limit: int, window_s: float, now: float) -> float:
+    """Seconds until the next attempt is accepted (0: now), from the times
+    (ascending) of the failures within the window: ``limit`` of them lock
+    until the oldest of those ``limit`` is ``window_s`` old."""
+    if len(failures) < limit:
+        return 0.0
+    return max(0.0, failures[-limit] + window_s - now)
 
 
 def wait_in_words(seconds: float) -> str:
@@ -105,8 +97,7 @@ class FailureWindow:
         """Seconds until ``client`` may try again (0: now)."""
         with self._lock:
             now = self.clock()
-            return lockout_wait(list(self._recent(client, now)), self.limits.per_client, None, None,
-                                self.limits.window_s, now)
+            return lockout_wait(self._recent(client, now), self.limits.per_client, self.limits.window_s, now)
 
     def fail(self, client: str) -> float:
         """Count a failure of ``client``; returns the wait it now has (0: none)."""
@@ -115,7 +106,7 @@ class FailureWindow:
             times = self._recent(client, now)
             times.append(now)
             self._failures[client] = times
-            return lockout_wait(list(times), self.limits.per_client, None, None, self.limits.window_s, now)
+            return lockout_wait(times, self.limits.per_client, self.limits.window_s, now)
 
     def left(self, client: str) -> int:
         """Failures ``client`` may still have before it is locked."""

@@ -69,8 +69,8 @@ class SignInGate:
         """Seconds until ``client`` may try again (0: now)."""
         lim, now = self.limits, self.clock()
         since = now - lim.window_s
-        return lockout_wait(self.store.researcher_failures(since, client), lim.per_client,
-                            self.store.researcher_failures(since), lim.overall, lim.window_s, now)
+        return max(lockout_wait(self.store.researcher_failures(since, client), lim.per_client, lim.window_s, now),
+                   lockout_wait(self.store.researcher_failures(since), lim.overall, lim.window_s, now))
 
     def attempt(self, client: str, name: str, passphrase: str) -> SignInResult:
         with self._lock:

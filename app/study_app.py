@@ -306,7 +306,7 @@ class StudyApp:
         self.speed = float(speed)
         self.anim_hz = anim_hz
         self.clock = clock
-        self._join_failures = FailureWindow(join_limits, time.monotonic)
+        self._join_failures = FailureWindow(join_limits)
         """Wrong study codes per client (a code is guessed by typing it)."""
         self._lock = threading.Lock()
         """Guards ``_camera_hooked``."""
@@ -334,11 +334,11 @@ class StudyApp:
         self._sessions.add(client.client_id, s)
         with s.lock, client.atomic():
             s.gui = self._build_gui(s)
-            study = None
-            if code and not self._join_failures.retry_after(client_key(client)):
+            study, who = None, client_key(client)
+            if code and self._join_failures.retry_after(who) == 0:
                 study = _study_by_code(self.store, code)
                 if study is None:  # a stored code is typed by no one, but it can be forged
-                    self._join_failures.fail(client_key(client))
+                    self._join_failures.fail(who)
             if study is not None:
                 self._enter_study(s, study)
             else:
@@ -391,12 +391,14 @@ class StudyApp:
         study = _study_by_code(self.store, typed)
         if study is None:
             wait = self._join_failures.fail(who)
-            left = self._join_failures.left(who)
-            self._say(s, f"**No study has the code {shown!r}.** "
-                      + (f"Too many wrong study codes: joining is locked for {wait_in_words(wait)}." if wait > 0
-                         else "Check the code you were given and type it again."
-                         + (f" ({left} more tr{'ies' if left != 1 else 'y'} before joining is locked for a while.)"
-                            if left <= 3 else "")))
+            if wait > 0:
+                advice = f"Too many wrong study codes: joining is locked for {wait_in_words(wait)}."
+            else:
+                advice = "Check the code you were given and type it again."
+                left = self._join_failures.left(who)
+                if left <= 3:
+                    advice += f" ({left} more tr{'ies' if left != 1 else 'y'} before joining is locked for a while.)"
+            self._say(s, f"**No study has the code {shown!r}.** {advice}")
             return
         self._enter_study(s, study)
 

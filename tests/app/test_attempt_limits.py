@@ -16,13 +16,12 @@ class FakeClock:
 
 
 def test_lockout_wait_counts_from_the_oldest_failure_in_the_window():
-    # 3 per client within 60 s: locked until the oldest of the last three is 60 s old
-    assert lockout_wait([10.0, 20.0], 3, None, None, 60.0, now=25.0) == 0.0
-    assert lockout_wait([10.0, 20.0, 24.0], 3, None, None, 60.0, now=25.0) == pytest.approx(45.0)
-    assert lockout_wait([5.0, 10.0, 20.0, 24.0], 3, None, None, 60.0, now=25.0) == pytest.approx(45.0)
-    # the overall limit locks a client with no failures of its own
-    assert lockout_wait([], 3, [1.0, 2.0, 3.0, 4.0, 5.0], 5, 60.0, now=10.0) == pytest.approx(51.0)
-    assert lockout_wait([], 3, [1.0, 2.0, 3.0, 4.0, 5.0], None, 60.0, now=10.0) == 0.0
+    # 3 within 60 s: locked until the oldest of the last three is 60 s old
+    assert lockout_wait([10.0, 20.0], 3, 60.0, now=25.0) == 0.0
+    assert lockout_wait([10.0, 20.0, 24.0], 3, 60.0, now=25.0) == pytest.approx(45.0)
+    assert lockout_wait([5.0, 10.0, 20.0, 24.0], 3, 60.0, now=25.0) == pytest.approx(45.0)
+    assert lockout_wait([1.0, 2.0, 3.0, 4.0, 5.0], 5, 60.0, now=10.0) == pytest.approx(51.0)
+    assert lockout_wait([1.0, 2.0, 3.0, 4.0, 5.0], 5, 60.0, now=70.0) == 0.0  # the lock has run out
 
 
 def test_a_client_is_locked_after_its_failures_and_free_once_they_leave_the_window():
