@@ -94,12 +94,16 @@ def _learned_model(planner_name: str, cost_model) -> CostModel:
 
 
 def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, nodes: int = 5000,
-         features: FeatureGrid | None = None, params: RRTParams = DEFAULT_RRT_PARAMS) -> PlanResult:
+         features: FeatureGrid | None = None, params: RRTParams = DEFAULT_RRT_PARAMS,
+         grid_transform=None) -> PlanResult:
     """Plan ``scenario`` with the planner named ``planner_name`` (see :data:`PLANNERS`).
 
     ``seed`` (an int or a numpy Generator) makes the RRT family reproducible;
     ``nodes`` is their tree-node budget. A* ignores both. ``features``
     overrides the cached feature grid (it must belong to this scenario).
+    ``grid_transform(grid) -> grid``, if given, changes the cost grid before
+    the search (training's loss-augmented planning, ``training/margin.py``);
+    the planner never knows why.
     Raises ``ValueError`` naming the field for a bad start or goal; "no path"
     comes back as ``result.status == "no_path"``.
     """
@@ -117,6 +121,8 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
         model = PathLength()
 
     grid = cost_grid_for(scenario, model, features)
+    if grid_transform is not None:
+        grid = grid_transform(grid)
     if name == "astar":
         result = astar(scenario, grid, connectivity=8)
     elif name == "rrt":

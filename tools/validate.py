@@ -61,8 +61,11 @@ def run_one(method: str, seed: int, fold: int, data, ex, args, opts) -> dict:
     from training.trainer import TrainConfig
 
     t0 = time.time()
-    trainer = TRAINERS[method](data, TrainConfig(epochs=args.epochs, seed=seed), ex,
-                               **(opts if method != "rtirl" else {}))
+    # an option named like a TrainConfig field configures the shared loop (every method), the rest the method
+    loop = {k: v for k, v in opts.items() if k in TrainConfig.__dataclass_fields__}
+    own = {k: v for k, v in opts.items() if k not in loop}
+    trainer = TRAINERS[method](data, TrainConfig(epochs=args.epochs, seed=seed, **loop), ex,
+                               **(own if method != "rtirl" else {}))
 
     def show(r, _trainer, name=f"{method} f{fold} s{seed}"):
         print(f"  {name} ep {r['epoch']:2d} fit {r['train_homotopy']:.3f} "

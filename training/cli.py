@@ -42,6 +42,9 @@ def register_training(sub) -> None:
     s.add_argument("--source", default="all", choices=["all", "teleop", "synthetic", "import"],
                    help="which stored demonstrations (default: all that are not excluded)")
     s.add_argument("--volunteer", default=None, help="only this volunteer's demonstrations")
+    s.add_argument("--margin", type=float, default=None,
+                   help="loss-augmented planning of the training scenarios: cells away from the demonstrations "
+                        "cost up to this share less while training (training/margin.py; default 0, the plain cost)")
     s.add_argument("--no-early-stop", action="store_true", help="train every epoch even when paths stop changing")
     s.add_argument("--activate", action="store_true", help="make the new model the one the app uses")
     s.add_argument("--workers", type=int, default=None, help="planning processes (default: all cores)")
@@ -82,7 +85,8 @@ def cmd_train(args) -> int:
                 run_id = runner.create_run(store, args.method, epochs=args.epochs, seed=args.seed, runs=args.runs,
                                            nodes=args.nodes, source=args.source, volunteer=args.volunteer,
                                            data_dir=args.data, patience=None if args.no_early_stop else 3,
-                                           activate=args.activate, workers=args.workers)
+                                           activate=args.activate, workers=args.workers,
+                                           **({} if args.margin is None else {"margin": args.margin}))
             except (runner.RunError, NoTrainingData, ValueError) as e:
                 raise CliError(str(e)) from None
             print(f"training run {run_id}: {args.method}; if it is interrupted, continue it with "

@@ -39,14 +39,17 @@ class RunCancelled(RuntimeError):
 
 def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = 5000,
                source: str = "all", volunteer: str | None = None, data_dir: str | None = None,
-               patience: int | None = 3, activate: bool = False, workers: int | None = None) -> int:
+               patience: int | None = 3, activate: bool = False, workers: int | None = None,
+               margin: float = TrainConfig.margin) -> int:
     if method not in TRAINERS:
         raise RunError(f"--method: unknown method {method!r}; choose one of {', '.join(TRAINERS)}")
     if epochs < 1:
         raise RunError(f"--epochs: must be at least 1, got {epochs}")
+    if not 0.0 <= margin < 1.0:
+        raise RunError(f"--margin: must be at least 0 and below 1, got {margin:g}")
     params = {"method": method, "epochs": epochs, "seed": seed, "runs": runs, "nodes": nodes, "source": source,
               "volunteer": volunteer, "data_dir": data_dir, "patience": patience, "activate": activate,
-              "workers": workers}
+              "workers": workers, "margin": margin}
     # fail before a run exists if there is nothing to learn from
     _load_data(store, params)
     return store.create_run(method, params, epochs)
@@ -60,7 +63,9 @@ def _load_data(store, params) -> TrainingData:
 
 def _config(params) -> TrainConfig:
     return TrainConfig(epochs=int(params["epochs"]), runs=int(params["runs"]), nodes=int(params["nodes"]),
-                       seed=int(params["seed"]), patience=params.get("patience"), workers=params.get("workers"))
+                       seed=int(params["seed"]), patience=params.get("patience"), workers=params.get("workers"),
+                       # runs stored before the option existed planned on the plain cost
+                       margin=float(params.get("margin", 0.0)))
 
 
 def build_trainer(store, params, executor=None):

@@ -35,6 +35,7 @@ from planner.planners import features_for, plan
 from training.data import TrainingData, node_weights, path_nodes
 from training.evaluate import seed_for
 from training.executor import Executor, make_executor, worker_scenario
+from training.margin import augment, demo_distance
 
 
 @dataclass
@@ -50,6 +51,11 @@ class TrainConfig:
     planned paths changing class; None trains every epoch."""
     stable_change: float = 0.02
     workers: int | None = None
+    margin: float = 0.0
+    """Loss-augmented planning of the training scenarios (``training/margin.py``):
+    cells away from the demonstrations cost up to this share less; 0 plans on the plain cost."""
+    margin_reach: float = 0.5
+    """Distance (m) from the demonstrations at which the discount is whole."""
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -62,6 +68,10 @@ class PlanJob:
     seeds: list
     nodes: int
     cost_model: object
+    demos: tuple = ()
+    """The scenario's demonstration paths, when its plans are loss-augmented."""
+    margin: float = 0.0
+    margin_reach: float = 0.5
 
 
 def run_train_job(job: PlanJob) -> dict:
@@ -69,10 +79,14 @@ def run_train_job(job: PlanJob) -> dict:
     their nodes (features at 0.1 m samples) and feature counts."""
     scn = worker_scenario(job.scenario)
     fg = features_for(scn)
+    transform = None
+    if job.margin > 0:
+        distance = demo_distance(scn, job.demos)
+        transform = lambda grid: augment(grid, distance, job.margin, job.margin_reach)  # noqa: E731
     out = []
     for seed in job.seeds:
         t0 = time.perf_counter()
-        res = plan(scn, job.planner, cost_model=job.cost_model, seed=seed, nodes=job.nodes)
+        res = plan(scn, job.planner, cost_model=job.cost_model, seed=seed, nodes=job.nodes, grid_transform=transform)
         t_plan = time.perf_counter() - t0
         t1 = time.perf_counter()
         if res.ok:
@@ -181,7 +195,9 @@ class IrlTrainer:
         """Plan every training scenario R times and every test scenario once."""
         model = self.cost_model()
         cfg = self.config
-        jobs = [PlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, r) for r in range(cfg.runs)], cfg.nodes, model)
+        jobs = [PlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, r) for r in range(cfg.runs)], cfg.nodes, model,
+                        demos=tuple(d.xy for d in self.data.demos[s.id]) if cfg.margin > 0 else (),
+                        margin=cfg.margin, margin_reach=cfg.margin_reach)
                 for s in self.data.train]
         jobs += [PlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, 0)], cfg.nodes, model) for s in self.data.test]
         t0 = time.perf_counter()
