@@ -270,16 +270,23 @@ def demonstrate(scn: Scenario, style: VolunteerStyle, rng: np.random.Generator, 
     return demo
 
 
-def demonstrations_for(scn: Scenario, seed: int = 0, count: int | None = None) -> list[Demonstration]:
-    """1-3 demonstrations of ``scn`` by different volunteer styles."""
+def demo_styles(scn: Scenario, seed: int = 0, count: int | None = None) -> list[tuple[str, VolunteerStyle]]:
+    """(base style name, jittered style) of each demonstration :func:`demonstrations_for` makes of ``scn``.
+
+    The exact costs the simulated volunteers routed on, for measuring how
+    close a planner can come to them (``tools/ceiling.py``).
+    """
     rng = _rng_for(seed, scn.id)
     n = int(count if count is not None else rng.integers(1, 4))
-    styles = rng.permutation(len(STYLES))[:n]
+    return [(STYLES[int(si)].name, jittered(STYLES[int(si)], _rng_for(seed, scn.id, "style", k)))
+            for k, si in enumerate(rng.permutation(len(STYLES))[:n])]
+
+
+def demonstrations_for(scn: Scenario, seed: int = 0, count: int | None = None) -> list[Demonstration]:
+    """1-3 demonstrations of ``scn`` by different volunteer styles."""
     out = []
-    for k, si in enumerate(styles):
-        base = STYLES[int(si)]
-        style = jittered(base, _rng_for(seed, scn.id, "style", k))
-        demo = demonstrate(scn, style, _rng_for(seed, scn.id, "drive", k), volunteer=f"sim-{base.name}")
+    for k, (name, style) in enumerate(demo_styles(scn, seed, count)):
+        demo = demonstrate(scn, style, _rng_for(seed, scn.id, "drive", k), volunteer=f"sim-{name}")
         out.append(Demonstration(demo.scenario, demo.volunteer, demo.source, demo.poses,
-                                 id=f"{scn.id}__sim-{base.name}"))
+                                 id=f"{scn.id}__sim-{name}"))
     return out

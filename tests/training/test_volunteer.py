@@ -96,3 +96,21 @@ def test_deterministic_for_a_seed():
     assert [d.volunteer for d in a] == [d.volunteer for d in b]
     assert all(np.array_equal(x.poses, y.poses) for x, y in zip(a, b))
     assert not all(len(x.poses) == len(y.poses) and np.array_equal(x.poses, y.poses) for x, y in zip(a, c))
+
+
+def test_the_bundled_demonstrations_are_what_the_volunteer_makes_now():
+    """The bundled synthetic demonstrations, and the styles ``demo_styles``
+    reports for them (what tools/ceiling.py plans on), come from this code."""
+    from storage.formats import read_dataset
+    from storage.store import BUNDLED_DIR
+    from training.volunteer import demo_styles
+
+    ds = read_dataset(BUNDLED_DIR)
+    for sid in ("hall_03_b", "office_04_b", "corridor_01_a"):
+        scn = ds.scenarios[sid]
+        bundled = sorted((d for d in ds.demos if d.scenario == sid), key=lambda d: d.volunteer)
+        made = sorted(demonstrations_for(scn), key=lambda d: d.volunteer)
+        assert [d.volunteer for d in made] == [d.volunteer for d in bundled]
+        assert sorted(f"sim-{name}" for name, _ in demo_styles(scn)) == [d.volunteer for d in bundled]
+        for m, b in zip(made, bundled):
+            np.testing.assert_allclose(m.poses, b.poses, atol=1e-9)
