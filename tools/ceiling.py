@@ -20,6 +20,11 @@ scored against every demonstration of its scenario, scenes weighted alike):
   demonstrations' agreement (the most any single planner can score).
 
     .venv/bin/python tools/ceiling.py [--runs 3] [--nodes 5000,20000] [--seed 0] [--out out/ceiling.json]
+
+With ``--fit-alone hall_03_b,office_04_b`` it instead trains NN-RTIRL on each
+named scene alone (40 epochs, 3 plans, 5000 nodes) and prints the homotopy
+rate of every epoch: whether the 5-10-1 network can express what that one
+scene asks (a diagnostic; on test scenes it must not feed any choice).
 """
 
 from __future__ import annotations
@@ -84,13 +89,40 @@ def fit_network(train, scene_field, seed: int, cells_per_scene: int = 3000, step
     return net, 1.0 - float(loss.item()) / float(y.var().item())
 
 
+def fit_alone(scenario_ids, seed: int) -> None:
+    import torch
+
+    from training.data import TrainingData
+    from training.executor import SerialExecutor
+    from training.nn_rtirl import NnRtirlTrainer
+    from training.trainer import TrainConfig
+
+    torch.set_num_threads(1)
+    full = TrainingData.from_folder(ROOT / "static_scenarios")
+    by_id = {s.id: s for s in full.scenarios}
+    for sid in scenario_ids:
+        if sid not in by_id:
+            raise SystemExit(f"--fit-alone: no scenario {sid!r} in static_scenarios/")
+        s = by_id[sid]
+        data = TrainingData([s], [], {sid: full.demos[sid]}, [d.id for d in full.demos[sid]], source=f"{sid} alone")
+        trainer = NnRtirlTrainer(data, TrainConfig(epochs=40, runs=3, nodes=5000, seed=seed, patience=None, workers=1),
+                                 SerialExecutor([s]))
+        rates = [r["train_homotopy"] for r in trainer.train()]
+        print(f"{sid}: best {100 * max(rates):.0f}%; per epoch " + " ".join(f"{100 * h:.0f}" for h in rates), flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--nodes", default="5000,20000", type=lambda t: [int(x) for x in t.split(",")])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out/ceiling.json")
+    ap.add_argument("--fit-alone", default=None, metavar="SCENARIOS",
+                    help="comma-separated scenario ids: train NN-RTIRL on each alone instead")
     args = ap.parse_args()
+    if args.fit_alone:
+        fit_alone(args.fit_alone.split(","), args.seed)
+        return 0
 
     from planner.astar import astar
     from planner.costs import NetworkCost
