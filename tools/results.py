@@ -15,6 +15,11 @@ spread (standard deviation) over training seeds and over planning runs.
 node budgets: the first (the training budget) makes the main table, each
 further one a second table (training always plans with 5000 nodes).
 With ``--bundle`` the seed-0 models are written to static_scenarios/models/.
+``--reuse`` keeps the database of a seed that an earlier run of this command
+finished with the same settings (its models and evaluations) instead of
+training it again: a way to add seeds or to finish an interrupted run. It
+trusts that the code has not changed since; without it every seed is
+measured afresh.
 """
 
 from __future__ import annotations
@@ -54,6 +59,8 @@ def main() -> int:
     ap.add_argument("--out", default="out/results")
     ap.add_argument("--bundle", action="store_true", help="write the seed-0 models to static_scenarios/models/")
     ap.add_argument("--doc", default="docs/results.md")
+    ap.add_argument("--reuse", action="store_true",
+                    help="keep a seed's database when an earlier run finished it with the same settings")
     ap.add_argument("--eval-nodes", default="5000,20000", type=lambda t: [int(x) for x in t.split(",")],
                     help="RRT node budgets to evaluate at; the first makes the main table")
     args = ap.parse_args()
@@ -61,13 +68,24 @@ def main() -> int:
     out = ROOT / args.out
     out.mkdir(parents=True, exist_ok=True)
 
-    from storage.store import Store, model_file_json
+    from storage.store import Store
 
-    t0 = time.time()
     per_seed = {}
     train_logs = {}
+    previous = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else {}
+    seed_minutes = {int(k): v for k, v in previous.get("seed_minutes", {}).items()} if args.reuse else {}
     for seed in seeds:
         db = out / f"seed{seed}.db"
+        finished = finished_seed(db, seed, args) if args.reuse and db.exists() else None
+        if finished is not None:
+            print(f"seed {seed}: reusing {db} (models and evaluations of an earlier run)", flush=True)
+            for nodes in args.eval_nodes:
+                per_seed.setdefault(nodes, {})[seed] = finished["tables"][nodes]
+            train_logs[seed] = finished["models"]
+            if args.bundle and seed == seeds[0]:
+                write_bundle(finished["models"])
+            continue
+        t_seed = time.time()
         if db.exists():
             db.unlink()
         store = Store(db)
@@ -83,20 +101,54 @@ def main() -> int:
                 per_seed.setdefault(nodes, {})[seed] = store.eval_runs()[-1]["results"]["table"]
         with Store(db) as store:
             train_logs[seed] = {m["kind"]: m for m in store.models()}
-            if args.bundle and seed == seeds[0]:
-                (ROOT / "static_scenarios" / "models").mkdir(exist_ok=True)
-                for kind, m in train_logs[seed].items():
-                    (ROOT / "static_scenarios" / "models" / f"{kind}.json").write_text(model_file_json(m))
-    elapsed = time.time() - t0
+        if args.bundle and seed == seeds[0]:
+            write_bundle(train_logs[seed])
+        seed_minutes[seed] = (time.time() - t_seed) / 60
+    # what the whole command takes from scratch: the seeds measured now, plus what the reused ones took
+    # (a reused seed from before this was recorded counts as the mean of the others)
+    known = [seed_minutes[s] for s in seeds if s in seed_minutes]
+    elapsed = 60 * sum(seed_minutes.get(s, float(np.mean(known)) if known else 0.0) for s in seeds)
     doc = render(per_seed, train_logs, seeds, args, elapsed)
     doc_path = ROOT / args.doc
     if doc_path.exists() and ANALYSIS in doc_path.read_text():
         # the hand-written reading of the numbers stays; it must be re-read when they change
         doc += "\n" + ANALYSIS + doc_path.read_text().split(ANALYSIS, 1)[1]
     doc_path.write_text(doc)
-    (out / "results.json").write_text(json.dumps({"per_seed_by_nodes": per_seed}, indent=1))
+    (out / "results.json").write_text(json.dumps({"per_seed_by_nodes": per_seed, "seed_minutes": seed_minutes},
+                                                 indent=1))
     print(doc)
     return 0
+
+
+def write_bundle(models: dict) -> None:
+    from storage.store import model_file_json
+
+    (ROOT / "static_scenarios" / "models").mkdir(exist_ok=True)
+    for kind, m in models.items():
+        (ROOT / "static_scenarios" / "models" / f"{kind}.json").write_text(model_file_json(m))
+
+
+def finished_seed(db: Path, seed: int, args) -> dict | None:
+    """The models and evaluation tables of ``db`` if an earlier run finished ``seed`` with these settings."""
+    from storage.store import Store
+
+    with Store(db) as store:
+        models = {m["kind"]: m for m in store.models() if m["active"]}
+        if sorted(models) != sorted(METHODS):
+            return None
+        for m in models.values():
+            train = m["params"].get("train", {})
+            if train.get("seed") != seed or train.get("epochs") != args.epochs:
+                return None
+        tables = {}
+        for e in store.eval_runs():
+            p = e["params"]
+            if p.get("seed") == seed and p.get("runs") == args.runs and p.get("nodes") in args.eval_nodes \
+                    and sorted(p.get("planners", [])) == sorted(PLANNERS):
+                tables[p["nodes"]] = e["results"]["table"]  # the latest of each budget
+    if sorted(tables) != sorted(args.eval_nodes):
+        return None
+    return {"models": models, "tables": tables}
 
 
 def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
