@@ -40,6 +40,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
+
 
 def _grid(values, scn):
     from planner.costs import CostGrid
@@ -114,7 +116,7 @@ def fit_alone(scenario_ids, seed: int) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--nodes", default="5000,20000", type=lambda t: [int(x) for x in t.split(",")])
+    ap.add_argument("--nodes", default="5000,20000", type=node_budgets)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out/ceiling.json")
     ap.add_argument("--fit-alone", default=None, metavar="SCENARIOS",

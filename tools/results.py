@@ -36,6 +36,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
+
 ANALYSIS = "## Analysis"
 METHODS = ("rtirl", "nn-rtirl", "gan-rtirl")
 PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
@@ -61,7 +63,7 @@ def main() -> int:
     ap.add_argument("--doc", default="docs/results.md")
     ap.add_argument("--reuse", action="store_true",
                     help="keep a seed's database when an earlier run finished it with the same settings")
-    ap.add_argument("--eval-nodes", default="5000,20000", type=lambda t: [int(x) for x in t.split(",")],
+    ap.add_argument("--eval-nodes", default="5000,20000", type=node_budgets,
                     help="RRT node budgets to evaluate at; the first makes the main table")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]

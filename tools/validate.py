@@ -30,6 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
+
 VALIDATION_EVERY = 5
 
 
@@ -109,7 +111,7 @@ def main() -> int:
     ap.add_argument("--opt", action="append", default=[], help="trainer option KEY=VALUE (JSON value)")
     ap.add_argument("--tag", default="", help="a name for this variant in the log")
     ap.add_argument("--log", default="out/validate.jsonl")
-    ap.add_argument("--eval-nodes", default="5000", type=lambda t: [int(x) for x in t.split(",")],
+    ap.add_argument("--eval-nodes", default="5000", type=node_budgets,
                     help="RRT* node budgets to evaluate the registered model at, e.g. 5000,20000 (the first is "
                          "the headline; training always plans with 5000)")
     ap.add_argument("--folds", default="0", help="held-out fifths to run, e.g. 0,1,2,3,4 (cross-validation)")
