@@ -56,9 +56,17 @@ class TrainConfig:
     cells away from the demonstrations cost up to this share less; 0 plans on the plain cost."""
     margin_reach: float = 0.5
     """Distance (m) from the demonstrations at which the discount is whole."""
+    reselect: int = 0
+    """At the end, re-plan the training split this many times more (fresh planning
+    seeds, the same for every candidate) with each of the ``RESELECT_CANDIDATES``
+    best epochs and register the best of them; 0 registers the best epoch as logged.
+    The logged rate is the maximum over many noisy epochs, so it favours lucky ones."""
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+RESELECT_CANDIDATES = 3
 
 
 @dataclass
@@ -130,6 +138,8 @@ class IrlTrainer:
         self.log: list[dict] = []
         self._signatures: dict[tuple[str, int], np.ndarray] = {}
         self.best: dict | None = None
+        self.candidates: list[dict] = []
+        """The best epochs by logged training homotopy (at most RESELECT_CANDIDATES), for ``reselect``."""
         t0 = time.perf_counter()
         self.demo_nodes, self.demo_weights, self.demo_scenario_index = self._collect_demo_nodes()
         self.demo_counts = {s.id: [feature_counts(d.xy, features_for(s)) for d in data.demos[s.id]]
@@ -160,7 +170,7 @@ class IrlTrainer:
     def state_dict(self) -> dict:
         return {"epoch": self.epoch, "log": self.log, "signatures": {f"{k[0]}|{k[1]}": v.tolist()
                                                                     for k, v in self._signatures.items()},
-                "best": self.best}
+                "best": self.best, "candidates": self.candidates}
 
     def load_state_dict(self, state: dict) -> None:
         self.epoch = int(state["epoch"])
@@ -168,6 +178,7 @@ class IrlTrainer:
         self._signatures = {(k.split("|")[0], int(k.split("|")[1])): np.array(v)
                             for k, v in state["signatures"].items()}
         self.best = state.get("best")
+        self.candidates = list(state.get("candidates", []))
 
     def model_params(self) -> dict:
         """What the registry stores besides the weights: at least the feature
@@ -289,7 +300,44 @@ class IrlTrainer:
         if self.best is None or metrics["train_homotopy"] > self.best["train_homotopy"]:
             self.best = {"epoch": rec["epoch"], "train_homotopy": metrics["train_homotopy"],
                          "weights": planned_with}
+        if self.config.reselect > 0:
+            # the earlier epoch first among equals, as for ``best``
+            self.candidates.append({"epoch": rec["epoch"], "train_homotopy": metrics["train_homotopy"],
+                                    "weights": planned_with})
+            self.candidates.sort(key=lambda c: (-c["train_homotopy"], c["epoch"]))
+            del self.candidates[RESELECT_CANDIDATES:]
         return rec
+
+    def reselect(self) -> dict | None:
+        """Re-plan the training split with every candidate on the same fresh seeds; make the best ``best``.
+
+        Returns what was measured (also added to the last log record), or None
+        when there is nothing to choose between.
+        """
+        cfg = self.config
+        if cfg.reselect <= 0 or len(self.candidates) < 2:
+            return None
+        from training.registry import cost_model_from_record
+
+        t0 = time.perf_counter()
+        seeds = {s.id: [seed_for(cfg.seed, s.id, cfg.runs + r) for r in range(cfg.reselect)] for s in self.data.train}
+        scores = []
+        for cand in self.candidates:
+            model = cost_model_from_record({"kind": self.kind, "weights": cand["weights"],
+                                            "params": self.model_params()})
+            jobs = [PlanJob(s.id, self.planner, seeds[s.id], cfg.nodes, model) for s in self.data.train]
+            results = {r["scenario"]: r["plans"] for r in self.executor.map(run_train_job, jobs)}
+            per_scene = [np.mean([float(np.mean([same_homotopy(p["path"], d.xy, s) for d in self.data.demos[s.id]]))
+                                  if p["ok"] else 0.0 for p in results[s.id]]) for s in self.data.train]
+            scores.append(float(np.mean(per_scene)))
+        k = max(range(len(scores)), key=lambda i: (scores[i], self.candidates[i]["train_homotopy"], -i))
+        chosen = self.candidates[k]
+        self.best = {**chosen, "reselect_homotopy": scores[k]}
+        out = {"reselect/epochs": [c["epoch"] for c in self.candidates], "reselect/homotopy": scores,
+               "reselect/chosen": chosen["epoch"], "t_reselect": time.perf_counter() - t0}
+        if self.log:
+            self.log[-1].update(out)
+        return out
 
     def converged(self) -> bool:
         cfg = self.config
@@ -312,4 +360,5 @@ class IrlTrainer:
             if self.converged():
                 self.log[-1]["converged"] = True
                 break
+        self.reselect()
         return self.log

@@ -298,3 +298,28 @@ def test_discriminator_accuracy_counts_only_this_epochs_planned_nodes(small_data
         with torch.no_grad():
             expected = float((tr.disc.logits(f, tr._costs(f)) <= 0).float().mean())
     assert stats["disc/acc_plan"] == pytest.approx(expected)
+
+
+def test_reselect_replans_the_best_epochs_on_fresh_seeds_and_registers_the_best(small_data):
+    ex = SerialExecutor(small_data.scenarios)
+    trainer = NnRtirlTrainer(small_data, small_config(epochs=4, reselect=2), ex)
+    log = trainer.train()
+    last = log[-1]
+    logged = sorted(log, key=lambda r: (-r["train_homotopy"], r["epoch"]))[:3]
+    assert last["reselect/epochs"] == [r["epoch"] for r in logged]
+    assert len(last["reselect/homotopy"]) == 3 and all(0.0 <= h <= 1.0 for h in last["reselect/homotopy"])
+    best_score = max(last["reselect/homotopy"])
+    assert trainer.best["epoch"] == last["reselect/chosen"]
+    assert trainer.best["reselect_homotopy"] == best_score
+    assert last["reselect/homotopy"][last["reselect/epochs"].index(trainer.best["epoch"])] == best_score
+    # the chosen candidate's weights are the ones that planned that epoch
+    assert trainer.best["weights"] == next(c["weights"] for c in trainer.candidates
+                                           if c["epoch"] == trainer.best["epoch"])
+    # deterministic: the same run chooses the same
+    again = NnRtirlTrainer(small_data, small_config(epochs=4, reselect=2), SerialExecutor(small_data.scenarios))
+    again.train()
+    assert again.best["epoch"] == trainer.best["epoch"] and again.best["weights"] == trainer.best["weights"]
+    # without the option nothing is kept or re-planned
+    plain = NnRtirlTrainer(small_data, small_config(epochs=2), SerialExecutor(small_data.scenarios))
+    plain.train()
+    assert plain.candidates == [] and "reselect/chosen" not in plain.log[-1]
