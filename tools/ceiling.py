@@ -43,14 +43,6 @@ sys.path.insert(0, str(ROOT))
 from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
 
 
-def _grid(values, scn):
-    from planner.costs import CostGrid
-
-    v = np.ascontiguousarray(values, dtype=np.float64)
-    v.setflags(write=False)
-    return CostGrid(v, (float(scn.map.origin[0]), float(scn.map.origin[1])), float(scn.map.resolution))
-
-
 def volunteer_fields(scn, demos) -> dict[str, np.ndarray]:
     """The exact field each demonstration of ``scn`` was routed on, by volunteer name ("sim-careful")."""
     from training.volunteer import demo_styles, social_field
@@ -133,6 +125,7 @@ def main() -> int:
     from planner.rrt import rrt_star
     from training.data import TrainingData
     from training.evaluate import seed_for
+    from training.volunteer import field_grid
 
     data = TrainingData.from_folder(ROOT / "static_scenarios")
     splits = (("train", data.train), ("test", data.test))
@@ -155,14 +148,14 @@ def main() -> int:
         per_a, per_cap = {}, {}
         for s in scns:
             demos = {d.volunteer: d for d in data.demos[s.id]}
-            per_a[s.id] = float(np.mean([same_homotopy(astar(s, _grid(f, s), connectivity=16).path, demos[v].xy, s)
+            per_a[s.id] = float(np.mean([same_homotopy(astar(s, field_grid(s, f), connectivity=16).path, demos[v].xy, s)
                                          for v, f in fields[s.id].items()]))
             per_cap[s.id] = max(score(d.xy, s) for d in demos.values())
         record("A* 16-connected on each volunteer's field, vs that demo", split, per_a)
         record("the demonstrations' agreement (the cap)", split, per_cap)
     for nodes in args.nodes:
-        costs = (("each volunteer's own field", lambda s: [_grid(f, s) for f in fields[s.id].values()]),
-                 ("one field per scene", lambda s: [_grid(scene_field[s.id], s)]),
+        costs = (("each volunteer's own field", lambda s: [field_grid(s, f) for f in fields[s.id].values()]),
+                 ("one field per scene", lambda s: [field_grid(s, scene_field[s.id])]),
                  ("5-10-1 regressed onto the fields", lambda s: [cost_grid_for(s, net_cost)]))
         for name, grids_of in costs:
             for split, scns in splits:

@@ -74,8 +74,10 @@ def main() -> int:
 
     per_seed = {}
     train_logs = {}
-    previous = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else {}
-    seed_minutes = {int(k): v for k, v in previous.get("seed_minutes", {}).items()} if args.reuse else {}
+    seed_minutes = {}
+    if args.reuse and (out / "results.json").exists():
+        previous = json.loads((out / "results.json").read_text())
+        seed_minutes = {int(k): v for k, v in previous.get("seed_minutes", {}).items()}
     for seed in seeds:
         db = out / f"seed{seed}.db"
         finished = finished_seed(db, seed, args) if args.reuse and db.exists() else None

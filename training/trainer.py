@@ -247,6 +247,12 @@ class IrlTrainer:
 
     # ----------------------------------------------------------------- metrics
 
+    def plan_homotopy(self, plan: dict, scn) -> float:
+        """Share of ``scn``'s demonstrations whose homotopy class the planned path is in (0 if planning failed)."""
+        if not plan["ok"]:
+            return 0.0
+        return float(np.mean([same_homotopy(plan["path"], d.xy, scn) for d in self.data.demos[scn.id]]))
+
     def batch_metrics(self, batch: PlanBatch) -> dict:
         out = {}
         for split, scenarios, plans in (("train", self.data.train, batch.train), ("test", self.data.test, batch.test)):
@@ -259,7 +265,7 @@ class IrlTrainer:
                         fails += 1
                         hom.append(0.0)
                         continue
-                    hom.append(float(np.mean([same_homotopy(p["path"], d.xy, s) for d in self.data.demos[s.id]])))
+                    hom.append(self.plan_homotopy(p, s))
                     fd.append(float(np.mean([np.abs(c - p["counts"]).sum() for c in self.demo_counts[s.id]])) / 5)
             out[f"{split}_homotopy"] = float(np.mean(hom))
             out[f"{split}_fd"] = float(np.mean(fd)) if fd else math.nan
@@ -327,9 +333,7 @@ class IrlTrainer:
                                             "params": self.model_params()})
             jobs = [PlanJob(s.id, self.planner, seeds[s.id], cfg.nodes, model) for s in self.data.train]
             results = {r["scenario"]: r["plans"] for r in self.executor.map(run_train_job, jobs)}
-            per_scene = [np.mean([float(np.mean([same_homotopy(p["path"], d.xy, s) for d in self.data.demos[s.id]]))
-                                  if p["ok"] else 0.0 for p in results[s.id]]) for s in self.data.train]
-            scores.append(float(np.mean(per_scene)))
+            scores.append(float(np.mean([self.plan_homotopy(p, s) for s in self.data.train for p in results[s.id]])))
         k = max(range(len(scores)), key=lambda i: (scores[i], self.candidates[i]["train_homotopy"], -i))
         chosen = self.candidates[k]
         self.best = {**chosen, "reselect_homotopy": scores[k]}

@@ -138,12 +138,16 @@ def social_field(scn: Scenario, style: VolunteerStyle) -> np.ndarray:
     return cost
 
 
+def field_grid(scn: Scenario, field: np.ndarray) -> CostGrid:
+    """A social field (or any per-cell cost of ``scn``'s map) as a grid the planners read."""
+    values = np.ascontiguousarray(field, dtype=np.float64)
+    values.setflags(write=False)
+    return CostGrid(values, (float(scn.map.origin[0]), float(scn.map.origin[1])), float(scn.map.resolution))
+
+
 def route(scn: Scenario, style: VolunteerStyle) -> np.ndarray:
     """The least-cost grid route over the social field (start to goal)."""
-    values = np.ascontiguousarray(social_field(scn, style))
-    values.setflags(write=False)
-    grid = CostGrid(values, (float(scn.map.origin[0]), float(scn.map.origin[1])), float(scn.map.resolution))
-    res = astar(scn, grid, connectivity=16)
+    res = astar(scn, field_grid(scn, social_field(scn, style)), connectivity=16)
     if not res.ok:
         raise RuntimeError(f"scenario {scn.id}: the volunteer found no route ({res.error})")
     return res.path
