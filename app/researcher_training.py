@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from training.budget import TRAIN_NODES
+
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 ACTIVE = ("queued", "running", "cancelling")
 RESUMABLE = ("cancelled", "interrupted", "failed")
@@ -142,7 +144,7 @@ class TrainingMonitor:
                 f"since each uses every core: wait for it to finish, or cancel it first.")
 
     def start(self, *, method: str, epochs: int, seed: int, source: str = "all", volunteer: str | None = None,
-              runs: int = 3, nodes: int = 5000, early_stop: bool = True) -> int:
+              runs: int = 3, nodes: int = TRAIN_NODES, early_stop: bool = True) -> int:
         """Create a run and start its process; returns the run id.
 
         Raises :class:`TrainingRefused` while another training is running,
@@ -384,7 +386,7 @@ class TrainingTab:
         with gui.add_folder("Advanced", expand_by_default=False):
             self.runs = gui.add_number("Plans per scenario", 3, min=1, max=20, step=1,
                                        hint="R: RRT* plans per training scenario per epoch")
-            self.nodes = gui.add_number("RRT* nodes", 5000, min=200, max=50000, step=100)
+            self.nodes = gui.add_number("RRT* nodes", TRAIN_NODES, min=200, max=50000, step=100)
             self.early = gui.add_checkbox("Stop early", True,
                                           hint="Stop when the planned paths stop changing class (after 10 epochs)")
         self.start_btn = gui.add_button("Start training", icon=viser.Icon.PLAYER_PLAY, color="green")

@@ -24,6 +24,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from training.budget import TRAIN_NODES  # noqa: E402  (after the path)
+
 TARGET_S = 600.0
 RTIRL_PUBLISHED_S_PER_PLAN = 2.0
 
@@ -83,7 +85,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--nodes", type=int, default=5000)
+    ap.add_argument("--nodes", type=int, default=TRAIN_NODES)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--baseline", action="store_true", help="also train NN-RTIRL (same loop, no D)")
     args = ap.parse_args()

@@ -12,8 +12,8 @@ scenarios with ``--runs`` planning seeds each. The table reports the mean
 over training seeds of each planner's mean over planning runs, with the
 spread (standard deviation) over training seeds and over planning runs.
 ``--eval-nodes`` plans the test split with the same models at several RRT
-node budgets: the first (the training budget) makes the main table, each
-further one a second table (training always plans with 5000 nodes).
+node budgets: the first (by default 5000, also the training budget) makes the main table, each
+further one a second table (training plans with ``TRAIN_NODES``, training/budget.py).
 With ``--bundle`` the seed-0 models are written to static_scenarios/models/.
 ``--reuse`` keeps the database of a seed that an earlier run of this command
 finished with the same settings (its models and evaluations) instead of
@@ -37,6 +37,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
+
+from training.budget import TRAIN_NODES  # noqa: E402
 
 ANALYSIS = "## Analysis"
 METHODS = ("rtirl", "nn-rtirl", "gan-rtirl")
@@ -142,7 +144,7 @@ def finished_seed(db: Path, seed: int, args) -> dict | None:
             return None
         for m in models.values():
             train = m["params"].get("train", {})
-            if train.get("seed") != seed or train.get("epochs") != args.epochs:
+            if train.get("seed") != seed or train.get("epochs") != args.epochs or train.get("nodes") != TRAIN_NODES:
                 return None
         tables = {}
         for e in store.eval_runs():
@@ -172,8 +174,8 @@ def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
         f"(`training/volunteer.py`); 1-3 demonstrations per scenario, every metric of a planned path averaged "
         f"over its scenario's demonstrations. For each training seed ({', '.join(map(str, seeds))}) RTIRL, "
         f"NN-RTIRL and GAN-RTIRL were trained (at most {args.epochs} epochs, R = 3 plans per scenario, "
-        f"5000 nodes), then every planner planned every test scenario with {args.runs} planning seeds "
-        f"(A* once), with {first} RRT nodes (the training budget)"
+        f"{_train_nodes(train_logs)} nodes), then every planner planned every test scenario with {args.runs} "
+        f"planning seeds (A* once), with {first} RRT nodes"
         + (f" and again with {', '.join(map(str, budgets[1:]))}" if len(budgets) > 1 else "")
         + ". Cells: mean over training seeds of the mean over planning runs; ± the standard "
         "deviation over training seeds, then [the mean standard deviation over planning runs]. *Search misses*: "
@@ -211,6 +213,13 @@ def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     lines += ["", f"Charts and overlays of each seed: `{args.out}/eval-seed*/` (not committed).", ""]
     return "\n".join(lines)
+
+
+def _train_nodes(train_logs) -> str:
+    """The RRT* budget the models were trained with, from their stored parameters."""
+    budgets = sorted({m["params"].get("train", {}).get("nodes") for logs in train_logs.values() for m in logs.values()},
+                     key=str)
+    return " / ".join(map(str, budgets))
 
 
 def _table(per_seed, seeds, shown) -> list[str]:

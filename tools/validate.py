@@ -113,7 +113,7 @@ def main() -> int:
     ap.add_argument("--log", default="out/validate.jsonl")
     ap.add_argument("--eval-nodes", default="5000", type=node_budgets,
                     help="RRT* node budgets to evaluate the registered model at, e.g. 5000,20000 (the first is "
-                         "the headline; training always plans with 5000)")
+                         "the headline; training plans with training/budget.py's TRAIN_NODES unless --opt nodes=N)")
     ap.add_argument("--folds", default="0", help="held-out fifths to run, e.g. 0,1,2,3,4 (cross-validation)")
     args = ap.parse_args()
 

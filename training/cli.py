@@ -6,6 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from training.budget import TRAIN_NODES
+
 
 def register(sub) -> None:
     s = sub.add_parser("synthesize", help="write synthetic-volunteer demonstrations for a dataset folder")
@@ -37,7 +39,8 @@ def register_training(sub) -> None:
     s.add_argument("--epochs", type=int, default=30, help="at most this many epochs (default 30)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--runs", type=int, default=3, help="plans per training scenario per epoch (R, default 3)")
-    s.add_argument("--nodes", type=int, default=5000, help="RRT* node budget while training")
+    s.add_argument("--nodes", type=int, default=TRAIN_NODES,
+                   help=f"RRT* node budget while training (default {TRAIN_NODES})")
     s.add_argument("--data", default=None, help="learn from a dataset folder instead of the stored demos")
     s.add_argument("--source", default="all", choices=["all", "teleop", "synthetic", "import"],
                    help="which stored demonstrations (default: all that are not excluded)")

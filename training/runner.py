@@ -17,6 +17,7 @@ import pickle
 import numpy as np
 import torch
 
+from training.budget import TRAIN_NODES
 from training.data import TrainingData
 from training.evaluate import evaluate
 from training.gan_rtirl import GanRtirlTrainer, discriminator_learned
@@ -37,7 +38,7 @@ class RunCancelled(RuntimeError):
     pass
 
 
-def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = 5000,
+def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = TRAIN_NODES,
                source: str = "all", volunteer: str | None = None, data_dir: str | None = None,
                patience: int | None = 3, activate: bool = False, workers: int | None = None,
                margin: float = TrainConfig.margin) -> int:

@@ -32,6 +32,7 @@ import numpy as np
 from planner.features import feature_params_dict
 from planner.metrics import feature_counts, homotopy_signature, same_homotopy
 from planner.planners import features_for, plan
+from training.budget import TRAIN_NODES
 from training.data import TrainingData, node_weights, path_nodes
 from training.evaluate import seed_for
 from training.executor import Executor, make_executor, worker_scenario
@@ -43,7 +44,7 @@ class TrainConfig:
     epochs: int = 30
     runs: int = 3
     """R: plans per training scenario per epoch."""
-    nodes: int = 5000
+    nodes: int = TRAIN_NODES
     seed: int = 0
     min_epochs: int = 10
     patience: int | None = 3
