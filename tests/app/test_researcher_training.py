@@ -109,7 +109,10 @@ def test_cancel_then_resume(rserver):
     app = rserver.apps["researcher"]
     with open_researcher(rserver) as c:
         sign_in(c)
-        set_training(c, epochs=20)  # long enough to be cancelled mid-way (an epoch takes ~0.2 s here)
+        # long enough to be cancelled mid-way (an epoch takes ~0.2 s here). With 20 epochs a slow moment
+        # between the Cancel button showing and the click could let the run finish first; the test
+        # failed once that way or another (not reproduced), so the run is three times as long.
+        set_training(c, epochs=60)
         c.set_value("Method", "RTIRL")
         c.click("Start training")
         c.wait_markdown("Run 1 started", timeout=20)
@@ -117,13 +120,13 @@ def test_cancel_then_resume(rserver):
         c.click("Cancel training")
         c.wait_markdown("stops after the epoch in progress", timeout=10)
         run = wait_status(c, app, 1, "cancelled")
-        assert 1 <= run["epoch"] < 20 and run["model_id"] is None
+        assert 1 <= run["epoch"] < 60 and run["model_id"] is None
         c.wait_markdown("cancelled: epoch", timeout=10)
 
         c.click("Resume training")
         c.wait_markdown("Run 1 resumes", timeout=10)
         run = wait_status(c, app, 1, "finished")
-        assert run["epoch"] == 20 and [r["epoch"] for r in run["log"]] == list(range(1, 21))
+        assert run["epoch"] == 60 and [r["epoch"] for r in run["log"]] == list(range(1, 61))
         assert rserver.store.model(run["model_id"])["ref"] == "rtirl:1"
 
 
