@@ -174,7 +174,8 @@ def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
         f"(`training/volunteer.py`); 1-3 demonstrations per scenario, every metric of a planned path averaged "
         f"over its scenario's demonstrations. For each training seed ({', '.join(map(str, seeds))}) RTIRL, "
         f"NN-RTIRL and GAN-RTIRL were trained (at most {args.epochs} epochs, R = 3 plans per scenario, "
-        f"{_train_nodes(train_logs)} nodes), then every planner planned every test scenario with {args.runs} "
+        # every model here was trained with TRAIN_NODES: by `ganrrt train`'s default, or checked by finished_seed
+        f"{TRAIN_NODES} nodes), then every planner planned every test scenario with {args.runs} "
         f"planning seeds (A* once), with {first} RRT nodes"
         + (f" and again with {', '.join(map(str, budgets[1:]))}" if len(budgets) > 1 else "")
         + ". Cells: mean over training seeds of the mean over planning runs; ± the standard "
@@ -213,13 +214,6 @@ def render(per_seed_by_nodes, train_logs, seeds, args, elapsed) -> str:
         lines.append(f"| {kind} | " + " | ".join(cells) + " |")
     lines += ["", f"Charts and overlays of each seed: `{args.out}/eval-seed*/` (not committed).", ""]
     return "\n".join(lines)
-
-
-def _train_nodes(train_logs) -> str:
-    """The RRT* budget the models were trained with, from their stored parameters."""
-    budgets = sorted({m["params"].get("train", {}).get("nodes") for logs in train_logs.values() for m in logs.values()},
-                     key=str)
-    return " / ".join(map(str, budgets))
 
 
 def _table(per_seed, seeds, shown) -> list[str]:
