@@ -6,15 +6,22 @@ study's join code (:class:`FailureWindow`, kept in memory: a restart clears
 it). Both lock the same way, by :func:`lockout_wait`: ``n``
 failures within a window lock a client until the oldest of them has left
 the window.
+
+Who a client is: its network address (:func:`client_key`). Behind a reverse
+proxy every browser arrives from the proxy's address, so ``ganrrt serve
+--trusted-proxy ADDR`` names the proxies whose ``X-Forwarded-For`` header is
+believed (:class:`ClientKeys`); from any other peer the header is ignored,
+since a browser can send one of its own.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import viser
@@ -23,19 +30,89 @@ import viser
 def client_key(client: viser.ClientHandle) -> str:
     """The client's network address (``ip:...``), or ``client:<id>`` when it is unknown.
 
-    viser 1.1.1 does not expose the address; it is read from the live
-    websocket connection (private attributes, hence the fallback). Behind a
-    reverse proxy every browser has the proxy's address: a per-client limit
-    then counts all of them together.
+    Behind a reverse proxy that is the proxy's address for every browser: a
+    per-client limit then counts all of them together (unless the proxy is
+    trusted, :class:`ClientKeys`).
+    """
+    peer, _ = _peer_and_forwarded(client)
+    return f"ip:{peer}" if peer else f"client:{client.client_id}"
+
+
+def _peer_and_forwarded(client: viser.ClientHandle) -> tuple[str | None, str | None]:
+    """(the websocket peer's host, the X-Forwarded-For header of its handshake).
+
+    viser 1.1.1 exposes neither; both are read from the live websocket
+    connection (private attributes, hence the fallback to (None, None)).
     """
     try:
         conn = client._viser_server._websock_server._live_connections[client.client_id]  # noqa: SLF001
-        host = conn.remote_address[0]
-        if host:
-            return f"ip:{host}"
+        host = conn.remote_address[0] or None
     except (AttributeError, KeyError, IndexError, TypeError):
-        pass
-    return f"client:{client.client_id}"
+        return None, None
+    try:
+        # several X-Forwarded-For headers are one comma-separated list (RFC 9110, 5.3)
+        forwarded = ", ".join(conn.request.headers.get_all("X-Forwarded-For")) or None
+    except AttributeError:
+        forwarded = None
+    return host, forwarded
+
+
+def trusted_networks(values: Iterable[str], what: str = "--trusted-proxy") -> tuple:
+    """The networks of ``values`` (addresses like ``127.0.0.1`` or networks like ``10.0.0.0/8``)."""
+    out = []
+    for v in values:
+        try:
+            out.append(ipaddress.ip_network(str(v).strip(), strict=False))
+        except ValueError:
+            raise ValueError(f"{what}: {v!r} is not an IP address or network "
+                             "(for example 127.0.0.1, ::1 or 10.0.0.0/8)") from None
+    return tuple(out)
+
+
+def _ip(text: str):
+    try:
+        ip = ipaddress.ip_address(text.strip().strip("[]"))
+    except ValueError:
+        return None
+    if ip.version == 6 and ip.ipv4_mapped is not None:
+        return ip.ipv4_mapped  # a dual-stack socket's view of an IPv4 peer
+    return ip
+
+
+def _is_trusted(text: str, trusted: Sequence) -> bool:
+    ip = _ip(text)
+    return ip is not None and any(ip in net for net in trusted if ip.version == net.version)
+
+
+def client_address(peer: str, forwarded_for: str | None, trusted: Sequence) -> str:
+    """The address a request came from, given its peer and X-Forwarded-For.
+
+    Only a trusted peer's header is read; from its right end (the entry the
+    trusted proxy itself added) leftwards, the first address that is not a
+    trusted proxy is the client (entries further left could be anything the
+    browser sent). When every entry is a trusted proxy, the leftmost is taken.
+    """
+    if not forwarded_for or not _is_trusted(peer, trusted):
+        return peer
+    hops = [h.strip() for h in forwarded_for.split(",") if h.strip()]
+    for hop in reversed(hops):
+        if not _is_trusted(hop, trusted):
+            return hop
+    return hops[0] if hops else peer
+
+
+class ClientKeys:
+    """``client -> key`` like :func:`client_key`, believing the
+    X-Forwarded-For header of the ``trusted_proxies`` (addresses or networks)."""
+
+    def __init__(self, trusted_proxies: Iterable[str] = ()):
+        self.trusted = trusted_networks(trusted_proxies)
+
+    def __call__(self, client: viser.ClientHandle) -> str:
+        peer, forwarded = _peer_and_forwarded(client)
+        if not peer:
+            return f"client:{client.client_id}"
+        return f"ip:{client_address(peer, forwarded, self.trusted)}"
 
 
 def lockout_wait(failures: Sequence[float], limit: int, window_s: float, now: float) -> float:

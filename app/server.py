@@ -23,6 +23,7 @@ import threading
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -75,13 +76,20 @@ ROLE_CHOICES = (
 )
 
 
-def default_roles() -> list[Callable[[Store], RoleApp]]:
-    """The role apps ``ganrrt serve`` offers; a later role adds its class here."""
+def default_roles(client_key: Callable[[viser.ClientHandle], str] | None = None) -> list[Callable[[Store], RoleApp]]:
+    """The role apps ``ganrrt serve`` offers; a later role adds its class here.
+
+    ``client_key``: who a client is for the rate limits of the study join and
+    the researcher sign-in (default: its network address,
+    :func:`app.attempt_limits.client_key`).
+    """
+    from app.attempt_limits import client_key as address_key
     from app.researcher import ResearcherApp
     from app.study_app import StudyApp
     from app.teleop import TeleopApp  # imported here so that role modules never import the server
 
-    return [TeleopApp, StudyApp, ResearcherApp]
+    key = client_key or address_key
+    return [TeleopApp, partial(StudyApp, client_key=key), partial(ResearcherApp, client_key=key)]
 
 
 class GanrrtServer:
@@ -89,7 +97,13 @@ class GanrrtServer:
 
     def __init__(self, db: str | Path, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  bundled: str | Path | None = None, load_bundled: bool = True, verbose: bool = True,
-                 roles: Sequence[Callable[[Store], RoleApp]] | None = None):
+                 roles: Sequence[Callable[[Store], RoleApp]] | None = None, trusted_proxies: Sequence[str] = ()):
+        """``trusted_proxies``: addresses or networks of reverse proxies whose
+        X-Forwarded-For header names the client (``--trusted-proxy``); checked
+        before anything is opened."""
+        from app.attempt_limits import ClientKeys
+
+        client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
         self.store = Store(db)
         self.load_message = self._load_bundled(bundled) if load_bundled else "bundled data not loaded (--bare)"
         self.viser = viser.ViserServer(host=host, port=port, label="ganrrt", verbose=verbose)
@@ -99,7 +113,7 @@ class GanrrtServer:
         self._role_of: dict[int, str] = {}
         self._welcome: dict[int, list] = {}
         self.apps: dict[str, RoleApp] = {}
-        for make in roles if roles is not None else default_roles():
+        for make in roles if roles is not None else default_roles(client_keys):
             self.add_app(make(self.store))
         self.viser.on_client_connect(self._on_connect)
         self.viser.on_client_disconnect(self._on_disconnect)
@@ -237,13 +251,27 @@ def _add_serve_args(p: argparse.ArgumentParser, db_default) -> None:
     # SUPPRESS under `ganrrt`: the top-level --db (and $GANRRT_DB) must not
     # be overwritten by this subparser's default.
     p.add_argument("--db", default=db_default, help=f"SQLite file (default ./{DEFAULT_DB}); created on first start")
+    p.add_argument("--trusted-proxy", action="append", default=[], metavar="ADDR", type=_proxy_address,
+                   help="a reverse proxy (address or network, e.g. 127.0.0.1) whose X-Forwarded-For header names "
+                        "the browser, so that the study-code and sign-in limits count each browser on its own; "
+                        "repeat for several. Without it, every browser behind a proxy counts as the proxy")
     p.add_argument("--bundled", default=None, help=argparse.SUPPRESS)
+
+
+def _proxy_address(text: str) -> str:
+    from app.attempt_limits import trusted_networks
+
+    try:
+        trusted_networks([text], what="a trusted proxy")
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 def run_serve(args) -> int:
     db = getattr(args, "db", None) or DEFAULT_DB
     server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),
-                          load_bundled=not getattr(args, "bare", False))
+                          load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)
     print(f"ganrrt: database {Path(db).resolve()}; {server.load_message}", flush=True)
     print(f"ganrrt: open {server.url} in a web browser", flush=True)
     if args.host in ("0.0.0.0", "::"):

@@ -296,10 +296,12 @@ class StudyApp:
     role = "participant"
 
     def __init__(self, store: Store, *, speed: float = 1.0, anim_hz: float = ANIM_HZ,
-                 clock: Callable[[], float] = time.monotonic, join_limits: JoinLimits | None = None):
+                 clock: Callable[[], float] = time.monotonic, join_limits: JoinLimits | None = None,
+                 client_key: Callable[[viser.ClientHandle], str] = client_key):
         """``speed``: how much faster than real time paths are shown (tests use > 1); a
         change of the attribute applies from the next path shown on. ``join_limits``:
-        how many wrong study codes a client may type before joining is locked."""
+        how many wrong study codes a client may type before joining is locked, counted
+        per ``client_key(client)`` (its address, :mod:`app.attempt_limits`)."""
         if not speed > 0:
             raise ValueError(f"speed must be positive, got {speed!r}")
         self.store = store
@@ -307,6 +309,7 @@ class StudyApp:
         self.anim_hz = anim_hz
         self.clock = clock
         self._join_failures = FailureWindow(join_limits)
+        self.client_key = client_key
         """Wrong study codes per client (a code is guessed by typing it)."""
         self._lock = threading.Lock()
         """Guards ``_camera_hooked``."""
@@ -334,7 +337,7 @@ class StudyApp:
         self._sessions.add(client.client_id, s)
         with s.lock, client.atomic():
             s.gui = self._build_gui(s)
-            study, who = None, client_key(client)
+            study, who = None, self.client_key(client)
             if code and self._join_failures.retry_after(who) == 0:
                 study = _study_by_code(self.store, code)
                 if study is None:  # a stored code is typed by no one, but it can be forged
@@ -383,7 +386,7 @@ class StudyApp:
         if not shown:
             self._say(s, "**Type the study code first.**")
             return
-        who = client_key(s.client)
+        who = self.client_key(s.client)
         wait = self._join_failures.retry_after(who)
         if wait > 0:
             self._say(s, f"**Too many wrong study codes.** Joining is locked; try again in {wait_in_words(wait)}.")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.attempt_limits import FailureWindow, JoinLimits, lockout_wait, wait_in_words
+from app.attempt_limits import FailureWindow, JoinLimits, client_address, lockout_wait, trusted_networks, wait_in_words
 
 
 class FakeClock:
@@ -53,3 +53,29 @@ def test_waits_are_said_in_seconds_then_minutes():
     assert wait_in_words(0.2) == "1 s"
     assert wait_in_words(45.1) == "46 s"
     assert wait_in_words(600) == "10 minutes"
+
+
+def test_the_forwarded_address_is_believed_only_from_a_trusted_proxy():
+    trusted = trusted_networks(["127.0.0.1", "10.0.0.0/8", "::1"])
+    # no proxy trusted, or the peer is not one: the header is the browser's own word, ignored
+    assert client_address("203.0.113.7", "198.51.100.1", ()) == "203.0.113.7"
+    assert client_address("203.0.113.7", "198.51.100.1", trusted) == "203.0.113.7"
+    # a trusted proxy: the entry it added (the rightmost) names the browser
+    assert client_address("127.0.0.1", "198.51.100.1", trusted) == "198.51.100.1"
+    assert client_address("::1", "198.51.100.1", trusted) == "198.51.100.1"
+    assert client_address("::ffff:127.0.0.1", "198.51.100.1", trusted) == "198.51.100.1"  # dual-stack socket
+    # a browser that forges an entry cannot choose its key: proxies append, so the forged one is further left
+    assert client_address("127.0.0.1", "1.2.3.4, 198.51.100.1", trusted) == "198.51.100.1"
+    # a chain of trusted proxies is skipped from the right
+    assert client_address("127.0.0.1", "198.51.100.1, 10.1.2.3", trusted) == "198.51.100.1"
+    assert client_address("127.0.0.1", "10.1.2.3, 10.4.5.6", trusted) == "10.1.2.3"
+    # a trusted proxy that sent no header is itself the client
+    assert client_address("127.0.0.1", None, trusted) == "127.0.0.1"
+    assert client_address("127.0.0.1", " , ", trusted) == "127.0.0.1"
+
+
+def test_a_bad_trusted_proxy_is_named():
+    assert [str(n) for n in trusted_networks(["127.0.0.1", "10.0.0.0/8", "10.1.2.3/8"])] == [
+        "127.0.0.1/32", "10.0.0.0/8", "10.0.0.0/8"]
+    with pytest.raises(ValueError, match=r"--trusted-proxy: 'proxy\.lan' is not an IP address or network"):
+        trusted_networks(["127.0.0.1", "proxy.lan"])

@@ -125,6 +125,17 @@ def test_wrong_passphrase_is_refused_and_logged_right_one_opens_the_page(rserver
     assert log[1]["name"] == "Ada" and log[1]["client"] == "ip:127.0.0.1"  # the browser's address
 
 
+def test_behind_a_trusted_proxy_the_log_names_the_browser_not_the_proxy(server_with):
+    from app.attempt_limits import ClientKeys
+
+    srv = server_with(client_key=ClientKeys(["127.0.0.1"]))
+    with open_researcher(srv, headers={"X-Forwarded-For": "203.0.113.9, 198.51.100.9"}) as c:
+        sign_in(c, name="Mallory", passphrase="not the passphrase", wait=False)
+        c.wait_markdown("Wrong passphrase")
+    # the proxy's own entry (the rightmost) is the browser; what the browser sent before it is not believed
+    assert [r["client"] for r in srv.store.researcher_attempts()] == ["ip:198.51.100.9"]
+
+
 def test_a_volunteer_never_gets_researcher_controls(rserver):
     with ResearcherClient(rserver.url).connect() as c:
         c.wait_element(RESEARCHER)

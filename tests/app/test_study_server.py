@@ -132,7 +132,7 @@ def path_points(c: ViserTestClient) -> np.ndarray:
 
 def test_whole_participant_session_from_first_screen_to_completion_code(study_server):
     srv, code = study_server
-    assert StudyApp in default_roles()
+    assert StudyApp in [getattr(make, "func", make) for make in default_roles()]  # `ganrrt serve` offers it
     app = srv.apps["participant"]
     t0 = time.time()
     p = Participant(srv, code)
@@ -500,3 +500,41 @@ def test_paths_are_driven_at_about_25_hz_in_their_own_timing(study_template, tmp
     dev = [np.linalg.norm(np.array(traj.pose_at(t - t_ref)[:2]) - (x, y)) for t, x, y in moving]
     assert max(dev) < 0.06, max(dev)
     assert np.linalg.norm(moving[-1, 1:] - start) > 0.5  # it covered ground in the 2.5 s
+
+
+def _lock_out(c, wrong: int) -> None:
+    """Type ``wrong`` wrong study codes on ``c`` (a participant's start screen)."""
+    c.click(PARTICIPANT)
+    for k in range(wrong):
+        c.set_value("Study code", f"WRONG{k}")
+        c.click("Join")
+        c.wait_markdown(f"No study has the code 'WRONG{k}'.")
+    c.wait_markdown("joining is locked for")
+
+
+@pytest.mark.parametrize("trusted", [["127.0.0.1"], []], ids=["behind-a-trusted-proxy", "header-not-believed"])
+def test_behind_a_trusted_proxy_each_browser_has_its_own_join_limit(study_template, tmp_path, trusted):
+    """With ``--trusted-proxy``, browsers behind one proxy are told apart by the
+    X-Forwarded-For header it adds; without it, the header (which any browser
+    can send) is ignored and all of them count as the one address."""
+    from app.attempt_limits import JoinLimits
+    from app.server import GanrrtServer
+
+    path, code = study_template
+    srv = GanrrtServer(copy_db(path, tmp_path / "app.db"), host="127.0.0.1", port=0, load_bundled=False,
+                       verbose=False, trusted_proxies=trusted)
+    guesser = ViserTestClient(srv.url, headers={"X-Forwarded-For": "198.51.100.1"}).connect()
+    other = ViserTestClient(srv.url, headers={"X-Forwarded-For": "198.51.100.2"}).connect()
+    try:
+        _lock_out(guesser, JoinLimits().per_client)
+        other.click(PARTICIPANT)
+        other.set_value("Study code", code)
+        other.click("Join")
+        if trusted:
+            other.wait_element("I agree to take part")
+        else:
+            other.wait_markdown("**Too many wrong study codes.** Joining is locked; try again in")
+    finally:
+        guesser.close()
+        other.close()
+        srv.close()

@@ -499,6 +499,22 @@ def test_serve_is_a_ganrrt_subcommand():
     assert (args.db, args.port, args.host) == ("lab.db", 0, "127.0.0.1")
     assert args.func.__name__ == "run_serve"
     assert build_parser().parse_args(["serve", "--db", "other.db"]).db == "other.db"
+    assert args.trusted_proxy == []
+    proxied = build_parser().parse_args(["serve", "--trusted-proxy", "127.0.0.1", "--trusted-proxy", "10.0.0.0/8"])
+    assert proxied.trusted_proxy == ["127.0.0.1", "10.0.0.0/8"]
+
+
+def test_a_bad_trusted_proxy_is_refused_before_anything_starts(tmp_path, capsys):
+    from app.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--db", str(tmp_path / "g.db"), "serve", "--port", "0", "--trusted-proxy", "proxy.lan"])
+    assert e.value.code == 2
+    assert "--trusted-proxy: a trusted proxy: 'proxy.lan' is not an IP address or network" in capsys.readouterr().err
+    assert not (tmp_path / "g.db").exists()
+    with pytest.raises(ValueError, match="'10.0.0.256'"):
+        GanrrtServer(tmp_path / "g.db", port=0, verbose=False, trusted_proxies=["10.0.0.256"])
+    assert not (tmp_path / "g.db").exists()
 
 
 def test_no_stored_scenarios_says_so(tmp_path):

@@ -71,8 +71,10 @@ class ViserTestClient:
     """One fake browser tab. Thread-safe; state is read under ``self.cond``."""
 
     def __init__(self, url: str, *, local_storage: dict[str, str] | None = None,
-                 size: tuple[int, int] = (1280, 800)):
+                 size: tuple[int, int] = (1280, 800), headers: dict[str, str] | None = None):
+        """``headers``: extra HTTP headers of the websocket handshake (what a reverse proxy adds)."""
         self.url = url.replace("http://", "ws://")
+        self.headers = dict(headers or {})
         self.local_storage: dict[str, str] = dict(local_storage or {})
         self.size = size
         self.gui: dict[str, GuiElement] = {}
@@ -93,7 +95,7 @@ class ViserTestClient:
 
     def connect(self, timeout: float = 10.0) -> ViserTestClient:
         self._ws = connect(self.url, subprotocols=[SUBPROTOCOL], open_timeout=timeout,
-                           max_size=None, compression=None)
+                           max_size=None, compression=None, additional_headers=self.headers or None)
         self._thread = threading.Thread(target=self._recv_loop, daemon=True, name="viser-test-client")
         self._thread.start()
         self.send_camera()
