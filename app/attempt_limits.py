@@ -34,8 +34,7 @@ def client_key(client: viser.ClientHandle) -> str:
     per-client limit then counts all of them together (unless the proxy is
     trusted, :class:`ClientKeys`).
     """
-    peer, _ = _peer_and_forwarded(client)
-    return f"ip:{peer}" if peer else f"client:{client.client_id}"
+    return _DIRECT(client)
 
 
 def _peer_and_forwarded(client: viser.ClientHandle) -> tuple[str | None, str | None]:
@@ -113,6 +112,10 @@ class ClientKeys:
         if not peer:
             return f"client:{client.client_id}"
         return f"ip:{client_address(peer, forwarded, self.trusted)}"
+
+
+_DIRECT = ClientKeys()
+"""No proxy trusted: the peer's own address (what :func:`client_key` returns)."""
 
 
 def lockout_wait(failures: Sequence[float], limit: int, window_s: float, now: float) -> float:
