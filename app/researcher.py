@@ -453,6 +453,7 @@ class ResearcherApp:
                                       ("studies", "Studies", viser.Icon.USERS, StudiesTab)):
             with tabs.add_tab(label, icon):
                 page.tabs[key] = cls(self, s)
+        page.tabs["data"].show_selected()  # the page opens on the Data tab: its demonstration is on the map
         self.bind(sign_out, lambda: self._end_session(s, note="Signed out."), "Sign out")
 
         def on_click(event: viser.SceneClickEvent) -> None:

@@ -1,6 +1,7 @@
-"""The researcher page's "Data" tab: demonstrations at a glance, replay,
-exclude and include, and downloads (the dataset as a zip in the interchange
-format, a study's answers as CSV)."""
+"""The researcher page's "Data" tab: demonstrations at a glance, the picked
+one on the map (the page opens with it), replay, exclude and include, and
+downloads (the dataset as a zip in the interchange format, a study's answers
+as CSV)."""
 
 from __future__ import annotations
 
@@ -110,8 +111,9 @@ class DataTab:
         self.study_ids: dict[str, int] = {}
         self.view: ScenarioView | None = None
 
-        app.bind(self.scenario, self._scenario_changed)
-        app.bind(self.demo, self._demo_changed)
+        # a researcher's pick shows it on the map; a list refreshed by the server does not take the map
+        app.bind(self.scenario, lambda: (self._scenario_changed(), self.show_selected()), "Scenario")
+        app.bind(self.demo, lambda: (self._demo_changed(), self.show_selected()), "Demo")
         app.bind(self.replay_btn, self.replay)
         app.bind(self.exclude_btn, self.exclude)
         app.bind(self.include_btn, self.include)
@@ -177,23 +179,36 @@ class DataTab:
 
     # ------------------------------------------------------------ replay
 
+    def show_selected(self) -> None:
+        """Draw the selected scenario with its demonstrations, the selected one
+        highlighted and the robot at its start (Replay drives it)."""
+        store = self.app.store
+        d = self._current()
+        demo = store.demo(d["id"]) if d is not None else None
+        sid = demo.scenario if demo is not None else self.scenario_ids.get(self.scenario.value)
+        scn = store.scenario(sid) if sid else None
+        if scn is None:
+            return
+        self.app.take_scene(self.s, "data")
+        self.app.animate(self.s, None)
+        if self.view is None or self.view.scenario.id != scn.id:
+            self.release_scene()
+            self.view = ScenarioView(self.s.client, "data", scn)
+        others = [o.xy for o in store.demos(scenario=scn.id) if demo is None or o.db_id != demo.db_id]
+        self.view.set_layer("others", others, OTHER_DEMOS, thickness=0.03)
+        self.view.set_layer("demo", [demo.xy] if demo is not None else [], PLANNER_COLOURS["demo"], thickness=0.06)
+        if demo is None:
+            self.view.remove_robot()
+            return
+        return self.view.robot_marker(tuple(np.asarray(demo.poses, dtype=np.float64)[0, 1:4]))
+
     def replay(self) -> None:
         d = self._current()
         if d is None:
             return
-        store = self.app.store
-        demo = store.demo(d["id"])
-        scn = store.scenario(demo.scenario)
-        self.app.take_scene(self.s, "data")
-        if self.view is None or self.view.scenario is not scn:
-            self.release_scene()
-            self.view = ScenarioView(self.s.client, "data", scn)
-        others = [o.xy for o in store.demos(scenario=scn.id) if o.db_id != demo.db_id]
-        self.view.set_layer("others", others, OTHER_DEMOS, thickness=0.03)
-        self.view.set_layer("demo", [demo.xy], PLANNER_COLOURS["demo"], thickness=0.06)
-        poses = np.asarray(demo.poses, dtype=np.float64).copy()
+        marker = self.show_selected()
+        poses = np.asarray(self.app.store.demo(d["id"]).poses, dtype=np.float64).copy()
         poses[:, 0] -= poses[0, 0]
-        marker = self.view.robot_marker(tuple(poses[0, 1:4]))
         self.app.animate(self.s, Animation(marker, poses, self.app.clock(), label=d["name"]))
 
     def release_scene(self) -> None:

@@ -200,6 +200,11 @@ class ScenarioView:
             self.robot.set_pose(self.client, pose)
         return self.robot
 
+    def remove_robot(self) -> None:
+        if self.robot is not None:
+            self.robot.frame.remove()  # its body and nose are children of the frame
+            self.robot = None
+
     def remove(self) -> None:
         self.root.remove()
         self.layers.clear()

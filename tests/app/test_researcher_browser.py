@@ -16,6 +16,7 @@ import pytest
 from browser_support import Projector, patch, screenshot
 from researcher_fixtures import PASSPHRASE, poll
 
+from app.researcher_scene import PLANNER_COLOURS
 from app.scene_view import COLORS
 
 pytestmark = pytest.mark.browser
@@ -91,6 +92,20 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     assert text_input(page, "Passphrase").count() == 0
     poll(lambda: len(app.sessions()) == 1, 10, "the session of the page before the reload to end")
     close_notifications(page)
+
+    # The page opens on the Data tab, and its map shows the selected demonstration at once (no click).
+    s = app.sessions()[0]
+    data = s.tab("data")
+    demo = rserver.store.demo(data._current()["id"])
+    poll(lambda: data.view is not None and data.view.robot is not None, 10, "the Data tab's map")
+    time.sleep(1.0)  # the camera and the drawing reach the browser
+    img = screenshot(page, tmp_path / "data-first.png")
+    proj = Projector(page, s.client.camera)
+    on_demo = [patch(img, proj(*xy), 1) for xy in demo.xy[len(demo.xy) // 4:: max(1, len(demo.xy) // 6)]]
+    demo_rgb = np.array(PLANNER_COLOURS["demo"])
+    assert sum(np.abs(c - demo_rgb).max() < 40 for c in on_demo) >= len(on_demo) - 1, \
+        f"the demonstration is drawn in its colour: {on_demo}"
+    assert np.allclose(data.view.robot.frame.position[:2], demo.xy[0], atol=1e-6)  # the robot waits at its start
 
     # Retraining: a short GAN-RTIRL run.
     page.get_by_role("tab", name="Retraining").click()

@@ -56,6 +56,11 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.tab_set("Data", "Scenario", "corridor_b (2 demos)")
         c.tab_set("Data", "Demo", f"#{demo.db_id} {demo.volunteer} ({demo.source})")
         c.wait_tab_markdown("Data", f"{demo.duration:.1f} s")
+        # Picking it shows it on the map at once, the robot waiting at its start until Replay.
+        c.wait_for(lambda: (n := c.node("/researcher/data/layers/demo")) is not None
+                   and np.allclose(node_points(c, n.name)[0, :2], demo.xy[0], atol=1e-4), what="the picked demo drawn")
+        assert np.allclose(c.node("/researcher/data/robot").position[:2], demo.xy[0], atol=1e-4)
+        assert len(node_points(c, "/researcher/data/layers/others")) > 0  # the scenario's other demo, in grey
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")
         drawn = node_points(c, "/researcher/data/layers/demo")
@@ -89,6 +94,24 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_for(lambda: len(c.downloads) > n, what="the second download")
         files = zipfile.ZipFile(io.BytesIO(c.downloads[-1][1])).namelist()
         assert f"ganrrt-dataset/demos/{demo.id}.json" in files
+
+
+def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone(rserver):
+    """A's Data tab lists are refreshed when B excludes a demo; what A looks at on the map (Compare) stays."""
+    with open_researcher(rserver) as a, open_researcher(rserver) as b:
+        sign_in(a, name="Ada")
+        sign_in(b, name="Bob")
+        a.tab_set("Compare", "Scenario", "corridor_b")
+        a.tab_click("Compare", "Show and plan")
+        a.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
+        a.wait_for(lambda: not any(n.startswith("/researcher/data") for n in a.scene_names()), what="Data's map gone")
+        compare_nodes = sorted(n for n in a.scene_names() if n.startswith("/researcher/compare"))
+        b.tab_set("Data", "Reason", "a test")
+        b.tab_click("Data", "Exclude this demo")
+        b.wait_tab_markdown("Data", "**Excluded** by Bob on")
+        a.wait_tab_markdown("Data", "**5 demonstrations** in use")
+        assert not any(n.startswith("/researcher/data") for n in a.scene_names())
+        assert sorted(n for n in a.scene_names() if n.startswith("/researcher/compare")) == compare_nodes
 
 
 # ---------------------------------------------------------------- Compare
