@@ -56,14 +56,14 @@ def _peer_and_forwarded(client: viser.ClientHandle) -> tuple[str | None, str | N
     return host, forwarded
 
 
-def trusted_networks(values: Iterable[str], what: str = "--trusted-proxy") -> tuple:
+def trusted_networks(values: Iterable[str], what: str = "--trusted-proxy: ") -> tuple:
     """The networks of ``values`` (addresses like ``127.0.0.1`` or networks like ``10.0.0.0/8``)."""
     out = []
     for v in values:
         try:
             out.append(ipaddress.ip_network(str(v).strip(), strict=False))
         except ValueError:
-            raise ValueError(f"{what}: {v!r} is not an IP address or network "
+            raise ValueError(f"{what}{v!r} is not an IP address or network "
                              "(for example 127.0.0.1, ::1 or 10.0.0.0/8)") from None
     return tuple(out)
 

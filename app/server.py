@@ -262,7 +262,7 @@ def _proxy_address(text: str) -> str:
     from app.attempt_limits import trusted_networks
 
     try:
-        trusted_networks([text], what="a trusted proxy")
+        trusted_networks([text], what="")  # argparse names the option
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
     return text

@@ -510,7 +510,7 @@ def test_a_bad_trusted_proxy_is_refused_before_anything_starts(tmp_path, capsys)
     with pytest.raises(SystemExit) as e:
         main(["--db", str(tmp_path / "g.db"), "serve", "--port", "0", "--trusted-proxy", "proxy.lan"])
     assert e.value.code == 2
-    assert "--trusted-proxy: a trusted proxy: 'proxy.lan' is not an IP address or network" in capsys.readouterr().err
+    assert "argument --trusted-proxy: 'proxy.lan' is not an IP address or network" in capsys.readouterr().err
     assert not (tmp_path / "g.db").exists()
     with pytest.raises(ValueError, match="'10.0.0.256'"):
         GanrrtServer(tmp_path / "g.db", port=0, verbose=False, trusted_proxies=["10.0.0.256"])
