@@ -430,6 +430,7 @@ class ResearcherApp:
     def _open_page(self, s: Session) -> None:
         with s.client.atomic():  # as for the sign-in form: controls arrive with their callbacks
             self._build_page(s)
+        s.last_active = self.clock()  # idle time counts from when the page is there, however long it took
 
     def _build_page(self, s: Session) -> None:
         from app.researcher_compare import CompareTab

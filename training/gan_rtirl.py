@@ -36,6 +36,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
                  disc_weighting: str = "scenario", disc_history: int = 5, **kw):
+        if kw.get("plan_history"):
+            raise ValueError("plan_history is NN-RTIRL's; GAN-RTIRL's memory of past plans is D's (disc_history)")
         super().__init__(data, config, executor, **kw)
         self.disc_hidden, self.disc_lr = disc_hidden, disc_lr
         self.disc_steps, self.pretrain_disc_steps = disc_steps, pretrain_disc_steps

@@ -47,9 +47,17 @@ class NnRtirlTrainer(IrlTrainer):
     planner = "nn-rrt*"
 
     def __init__(self, data, config=None, executor=None, hidden: int = 10, lr: float = 0.02, steps: int = 40,
-                 weight_decay: float = 1e-4, floor: float = COST_FLOOR):
+                 weight_decay: float = 1e-4, floor: float = COST_FLOOR, plan_history: int = 0):
         super().__init__(data, config, executor)
         self.hidden, self.lr, self.steps, self.weight_decay, self.floor = hidden, lr, steps, weight_decay, floor
+        if int(plan_history) < 0:
+            raise ValueError(f"plan_history: a number of past epochs >= 0, got {plan_history!r}")
+        self.plan_history = int(plan_history)
+        """The planned side of the signal also holds the planned nodes of this many
+        past epochs (this epoch one half, the stored ones the other), as GAN-RTIRL's
+        D remembers them (``disc_history``); 0 = none, the paper's NN-RTIRL. A
+        diagnostic of the ablation (docs/results.md), off by default."""
+        self._plan_history: list[tuple[np.ndarray, np.ndarray]] = []
         torch.manual_seed(self.config.seed)
         self.net = CostNet(hidden=hidden, floor=floor)
         self.ref = torch.as_tensor(reference_features(data, seed=self.config.seed))
@@ -82,12 +90,27 @@ class NnRtirlTrainer(IrlTrainer):
 
     def update(self, batch: PlanBatch) -> dict:
         plan_nodes, plan_weights, _ = self.collect_nodes(batch)
+        if self.plan_history:
+            plan_nodes, plan_weights = self._with_plan_history(plan_nodes, np.asarray(plan_weights, dtype=np.float64))
         plan_f = torch.as_tensor(plan_nodes)
         plan_w = torch.as_tensor(plan_weights, dtype=torch.float32)
         torch.manual_seed(self.config.seed * 1000 + self.epoch)
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
         return self.train_gen(self._demo_f, plan_f, plan_w)
+
+    def _with_plan_history(self, nodes: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """This epoch's planned nodes at half their weight, plus each of the stored
+        epochs' at 1/(2K) of theirs (the planner's recent paths, in path-length units)."""
+        past = self._plan_history
+        self._plan_history = (past + [(nodes, weights)])[-self.plan_history:]
+        if not past:
+            return nodes, weights
+        parts, ws = [nodes], [0.5 * weights]
+        for n, w in past:
+            parts.append(n)
+            ws.append(0.5 * w / len(past))
+        return np.concatenate(parts), np.concatenate(ws)
 
     def train_gen(self, demo_f, plan_f, plan_w) -> dict:
         s = float(len(self.data.train))
@@ -104,19 +127,21 @@ class NnRtirlTrainer(IrlTrainer):
         return {"gen/loss_first": first, "gen/loss": last}
 
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "net": state_dict_bytes(self.net), "opt": _opt_bytes(self.opt)}
+        return {**super().state_dict(), "net": state_dict_bytes(self.net), "opt": _opt_bytes(self.opt),
+                "plan_history": list(self._plan_history)}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         load_state_dict_bytes(self.net, state["net"])
         _load_opt(self.opt, state["opt"])
+        self._plan_history = list(state.get("plan_history", []))
 
     def weights_bytes(self) -> bytes:
         return state_dict_bytes(self.net)
 
     def model_params(self) -> dict:
         return {**super().model_params(), "hidden": self.hidden, "floor": self.floor, "lr": self.lr, "steps": self.steps,
-                "weight_decay": self.weight_decay}
+                "weight_decay": self.weight_decay, **({"plan_history": self.plan_history} if self.plan_history else {})}
 
 
 def _opt_bytes(opt) -> bytes:

@@ -323,3 +323,44 @@ def test_reselect_replans_the_best_epochs_on_fresh_seeds_and_registers_the_best(
     plain = NnRtirlTrainer(small_data, small_config(epochs=2), SerialExecutor(small_data.scenarios))
     plain.train()
     assert plain.candidates == [] and "reselect/chosen" not in plain.log[-1]
+
+
+def test_nn_rtirl_plan_history_weighs_past_epochs_as_one_half_and_survives_a_resume(small_data):
+    """``plan_history`` (a diagnostic of the ablation, off by default): the
+    NN signal's planned side is this epoch's paths at half weight and the last
+    K epochs' at 1/(2K) each, in path-length units as without it."""
+    import pickle
+
+    with SerialExecutor(small_data.scenarios) as ex:
+        tr = NnRtirlTrainer(small_data, small_config(), ex, plan_history=2)
+        first = np.zeros((10, 5), np.float32), np.full(10, 0.1)
+        assert tr._with_plan_history(*first)[0] is first[0]  # nothing stored yet: this epoch alone
+        second = np.ones((4, 5), np.float32), np.full(4, 0.2)
+        nodes, weights = tr._with_plan_history(*second)
+        assert nodes.shape == (14, 5)
+        assert weights[:4].sum() == pytest.approx(0.4) and weights[4:].sum() == pytest.approx(0.5)
+        nodes, weights = tr._with_plan_history(np.ones((6, 5), np.float32), np.full(6, 0.3))
+        assert nodes.shape == (20, 5)  # this epoch, then the first and the second
+        assert weights[:6].sum() == pytest.approx(0.9) and weights[6:16].sum() == pytest.approx(0.25)
+        assert weights[16:].sum() == pytest.approx(0.2)
+        nodes, _ = tr._with_plan_history(np.ones((2, 5), np.float32), np.full(2, 0.5))
+        assert nodes.shape == (12, 5)  # K = 2: the first epoch's paths are forgotten
+        assert NnRtirlTrainer(small_data, small_config(), ex).plan_history == 0  # the paper's NN-RTIRL
+        assert "plan_history" not in NnRtirlTrainer(small_data, small_config(), ex).model_params()
+        with pytest.raises(ValueError, match="plan_history"):
+            NnRtirlTrainer(small_data, small_config(), ex, plan_history=-1)
+        with pytest.raises(ValueError, match="disc_history"):
+            GanRtirlTrainer(small_data, small_config(), ex, plan_history=3)
+
+        straight = NnRtirlTrainer(small_data, small_config(epochs=3), ex, plan_history=2)
+        straight.train()
+        plain = NnRtirlTrainer(small_data, small_config(epochs=3), ex)
+        plain.train()
+        assert straight.weights_bytes() != plain.weights_bytes()  # the memory changes the updates
+        first_run = NnRtirlTrainer(small_data, small_config(epochs=3), ex, plan_history=2)
+        first_run.train(epochs=2)
+        resumed = NnRtirlTrainer(small_data, small_config(epochs=3), ex, plan_history=2)
+        resumed.load_state_dict(pickle.loads(pickle.dumps(first_run.state_dict())))
+        resumed.train()
+    assert resumed.weights_bytes() == straight.weights_bytes()
+    assert straight.model_params()["plan_history"] == 2
