@@ -16,6 +16,7 @@ import numpy as np
 import viser
 
 from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
+from app.scene_view import RobotMarker
 
 OTHER_DEMOS = (150, 185, 225)
 
@@ -179,9 +180,10 @@ class DataTab:
 
     # ------------------------------------------------------------ replay
 
-    def show_selected(self) -> None:
+    def show_selected(self) -> RobotMarker | None:
         """Draw the selected scenario with its demonstrations, the selected one
-        highlighted and the robot at its start (Replay drives it)."""
+        highlighted and the robot at its start (Replay drives it); returns the
+        robot, None when no demonstration is selected."""
         store = self.app.store
         d = self._current()
         demo = store.demo(d["id"]) if d is not None else None
