@@ -225,7 +225,9 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
 
         # Nothing the participant was sent names a planner or a person's drive.
         # (the app's own name, in its localStorage keys, aside)
-        leaks = {x for r in c.log[n_log:] for x in strings(r.message) if REVEALING.search(x.replace("ganrrt.", ""))}
+        # (nor the random completion code, which can happen to spell "RRT" or "GAN")
+        leaks = {x for r in c.log[n_log:] for x in strings(r.message)
+                 if REVEALING.search(x.replace("ganrrt.", "").replace(shown_code, ""))}
         assert not leaks, leaks
     finally:
         p.close()

@@ -392,7 +392,10 @@ def test_the_same_volunteer_in_a_second_window_takes_over(server):
             c2.wait_element("Continue")  # the first window's drive, as a draft
             c1.wait_markdown("You continued in another window")
             assert c1.element("Forward") is None
-            # The paused window cannot drive any more.
+            # The paused window cannot drive any more. (First the second window's robot must stand where the
+            # draft ended: its position arrives after the node itself, which starts at the origin.)
+            last = np.asarray(server.store.draft(c1.local_storage["ganrrt.volunteer"])["poses"])[-1, 1:3]
+            c2.wait_for(lambda: np.allclose(robot_xy(c2), last, atol=1e-6), what="the robot where the draft ended")
             xy = robot_xy(c2)
             c1.hold_once(c1.element("Forward", shown=None).uuid)
             time.sleep(0.3)
