@@ -147,6 +147,7 @@ class CompareTab:
         """The heat map drawn now (for checks against a screenshot)."""
 
         app.bind(self.plan_btn, self.show_and_plan)
+        app.bind(self.scenario, self.show, "Scenario")  # a researcher's pick; the editor's select() does not draw
         for key, box in self.toggles.items():
             app.bind(box, lambda k=key: self._toggle(k), f"show {key}")
         app.bind(self.heat, self.show_heat)
@@ -182,14 +183,18 @@ class CompareTab:
 
     # ------------------------------------------------------------ planning
 
-    def show_and_plan(self) -> None:
+    def show(self):
+        """Draw the chosen scenario with its demonstrations and no plans yet; returns it
+        (None, with a message, when there is none). A plan still running for the
+        scenario shown before is not drawn when it arrives."""
         store = self.app.store
         scn = store.scenario(self.scenario.value)
         if scn is None:
             self.status_md.content = "**Choose a scenario.**"
-            return
+            return None
         self.app.take_scene(self.s, "compare")
-        if self.view is None or self.view.scenario is not scn:
+        self.app.animate(self.s, None)
+        if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()
             self.view = ScenarioView(self.s.client, "compare", scn)
         self.demos = store.demos(scenario=scn.id)
@@ -198,8 +203,19 @@ class CompareTab:
         for key in PLANNER_ORDER:
             self.view.remove_layer(key)
         self.planned = {}
+        self.metrics_md.content = ""
         self._update_follow()
         self.request += 1
+        self.status_md.content = f"**{scn.id}**: {len(self.demos)} demonstration(s). **Show and plan** plans it."
+        if self.heat_ids.get(self.heat.value, -1) != -1:
+            self.show_heat()
+        return scn
+
+    def show_and_plan(self) -> None:
+        store = self.app.store
+        scn = self.show()
+        if scn is None:
+            return
         req = self.request
         seed, nodes = int(self.seed.value), int(self.nodes.value)
         self.status_md.content = (f"**{scn.id}**: {len(self.demos)} demonstration(s). Planning with "
@@ -233,8 +249,6 @@ class CompareTab:
             self.status_md.content = f"**Planning failed:** {e}"
 
         self.app.background(self.s, work, done, failed)
-        if self.heat_ids.get(self.heat.value, -1) != -1:
-            self.show_heat()
 
     def _toggle(self, key: str) -> None:
         if self.view is not None:

@@ -121,6 +121,15 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
     store = rserver.store
     with open_researcher(rserver) as c:
         sign_in(c)
+        # Picking a scenario shows its map and demonstrations at once; planning waits for the button.
+        demos_a = [d.xy for d in store.demos(scenario="corridor_c")]
+        c.tab_set("Compare", "Scenario", "corridor_c")  # not the one the list opens on: a change
+        c.wait_tab_markdown("Compare", f"**corridor_c**: {len(demos_a)} demonstration(s). **Show and plan** plans it.")
+        c.wait_for(lambda: c.node("/researcher/compare/map") is not None, what="the map")
+        drawn = node_points(c, "/researcher/compare/layers/demo")
+        assert np.allclose(drawn[0, :2], demos_a[0][0], atol=1e-4)
+        assert not [n for n in c.scene_names() if n.startswith("/researcher/compare/layers/") and
+                    not n.endswith("/demo")]  # no planned path yet
         # Without models the learned planners are skipped, with a note each.
         c.tab_set("Compare", "Scenario", "corridor_b")
         c.tab_click("Compare", "Show and plan")
