@@ -16,7 +16,6 @@ import numpy as np
 import viser
 
 from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
-from app.scene_view import RobotMarker
 
 OTHER_DEMOS = (150, 185, 225)
 
@@ -180,10 +179,10 @@ class DataTab:
 
     # ------------------------------------------------------------ replay
 
-    def show_selected(self) -> RobotMarker | None:
+    def show_selected(self):
         """Draw the selected scenario with its demonstrations, the selected one
         highlighted and the robot at its start (Replay drives it); returns the
-        robot, None when no demonstration is selected."""
+        selected demonstration (None when there is none)."""
         store = self.app.store
         d = self._current()
         demo = store.demo(d["id"]) if d is not None else None
@@ -201,17 +200,18 @@ class DataTab:
         self.view.set_layer("demo", [demo.xy] if demo is not None else [], PLANNER_COLOURS["demo"], thickness=0.06)
         if demo is None:
             self.view.remove_robot()
-            return
-        return self.view.robot_marker(tuple(np.asarray(demo.poses, dtype=np.float64)[0, 1:4]))
+            return None
+        self.view.robot_marker(tuple(np.asarray(demo.poses, dtype=np.float64)[0, 1:4]))
+        return demo
 
     def replay(self) -> None:
         d = self._current()
-        if d is None:
+        demo = self.show_selected() if d is not None else None
+        if demo is None:
             return
-        marker = self.show_selected()
-        poses = np.asarray(self.app.store.demo(d["id"]).poses, dtype=np.float64).copy()
+        poses = np.asarray(demo.poses, dtype=np.float64).copy()
         poses[:, 0] -= poses[0, 0]
-        self.app.animate(self.s, Animation(marker, poses, self.app.clock(), label=d["name"]))
+        self.app.animate(self.s, Animation(self.view.robot, poses, self.app.clock(), label=d["name"]))
 
     def release_scene(self) -> None:
         if self.view is not None:
