@@ -23,6 +23,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import viser
 
@@ -154,6 +155,15 @@ class JoinLimits:
             raise ValueError(f"window_s must be positive, got {self.window_s!r}")
 
 
+class Failed(NamedTuple):
+    """What one more failure left a client with."""
+
+    wait: float
+    """Seconds until it may try again (0: now)."""
+    left: int
+    """Failures it may still have before it is locked."""
+
+
 class FailureWindow:
     """Failed attempts per client within a sliding window, in memory (thread-safe)."""
 
@@ -179,14 +189,16 @@ class FailureWindow:
             now = self.clock()
             return lockout_wait(self._recent(client, now), self.limits.per_client, self.limits.window_s, now)
 
-    def fail(self, client: str) -> float:
-        """Count a failure of ``client``; returns the wait it now has (0: none)."""
+    def fail(self, client: str) -> Failed:
+        """Count a failure of ``client``; returns the wait it now has and the tries it has left,
+        both read under the lock that counted it (two reads would race a concurrent failure)."""
         with self._lock:
             now = self.clock()
             times = self._recent(client, now)
             times.append(now)
             self._failures[client] = times
-            return lockout_wait(times, self.limits.per_client, self.limits.window_s, now)
+            return Failed(wait=lockout_wait(times, self.limits.per_client, self.limits.window_s, now),
+                          left=max(0, self.limits.per_client - len(times)))
 
     def left(self, client: str) -> int:
         """Failures ``client`` may still have before it is locked."""

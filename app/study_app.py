@@ -393,12 +393,12 @@ class StudyApp:
             return
         study = _study_by_code(self.store, typed)
         if study is None:
-            wait = self._join_failures.fail(who)
-            if wait > 0:
-                advice = f"Too many wrong study codes: joining is locked for {wait_in_words(wait)}."
+            failed = self._join_failures.fail(who)
+            if failed.wait > 0:
+                advice = f"Too many wrong study codes: joining is locked for {wait_in_words(failed.wait)}."
             else:
                 advice = "Check the code you were given and type it again."
-                left = self._join_failures.left(who)
+                left = failed.left
                 if left <= 3:
                     advice += f" ({left} more tr{'ies' if left != 1 else 'y'} before joining is locked for a while.)"
             self._say(s, f"**No study has the code {shown!r}.** {advice}")

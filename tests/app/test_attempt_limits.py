@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
 from app.attempt_limits import FailureWindow, JoinLimits, client_address, lockout_wait, trusted_networks, wait_in_words
@@ -27,11 +29,12 @@ def test_lockout_wait_counts_from_the_oldest_failure_in_the_window():
 def test_a_client_is_locked_after_its_failures_and_free_once_they_leave_the_window():
     clock = FakeClock()
     w = FailureWindow(JoinLimits(per_client=3, window_s=60.0), clock)
-    assert w.fail("ip:a") == 0 and w.left("ip:a") == 2
+    assert w.fail("ip:a") == (0, 2) and w.left("ip:a") == 2
     clock.t += 10
-    assert w.fail("ip:a") == 0 and w.left("ip:a") == 1
+    assert w.fail("ip:a") == (0, 1) and w.left("ip:a") == 1
     clock.t += 10
-    assert w.fail("ip:a") == pytest.approx(40.0)  # the first failure leaves the window 40 s from now
+    failed = w.fail("ip:a")
+    assert failed.wait == pytest.approx(40.0) and failed.left == 0  # the first failure leaves the window 40 s from now
     assert w.retry_after("ip:a") == pytest.approx(40.0) and w.left("ip:a") == 0
     assert w.retry_after("ip:b") == 0 and w.left("ip:b") == 3  # other clients are not affected
     clock.t += 39.5
@@ -40,6 +43,26 @@ def test_a_client_is_locked_after_its_failures_and_free_once_they_leave_the_wind
     assert w.retry_after("ip:a") == 0 and w.left("ip:a") == 1
     clock.t += 60
     assert w.left("ip:a") == 3 and not w._failures  # forgotten, not kept forever
+
+
+def test_concurrent_failures_each_see_their_own_count():
+    # Many wrong codes from one address at once: each failure is told the tries left after *it*, so
+    # no two hear the same number and the last hears 0 (with a separate read of the count, a failure
+    # could hear the count after a later one).
+    w = FailureWindow(JoinLimits(per_client=200, window_s=600.0), FakeClock())
+    heard, start = [], threading.Barrier(8)
+
+    def guess():
+        start.wait()
+        for _ in range(25):
+            heard.append(w.fail("ip:a").left)
+
+    threads = [threading.Thread(target=guess) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(heard) == list(range(200))
 
 
 def test_limits_are_checked():
