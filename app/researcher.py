@@ -56,6 +56,8 @@ IDLE_TIMEOUT = 15 * 60.0
 TICK_HZ = 20.0
 HOUSEKEEPING_EVERY = 1.0
 NAME_MAX = 64
+TAB_LABELS = {"data": "Data", "training": "Retraining", "compare": "Compare", "editor": "Editor",
+              "studies": "Studies"}
 TOKEN_KEY = "ganrrt.researcher"
 """localStorage key of the browser's resume token (app.researcher_auth.ResumeTokens)."""
 
@@ -108,6 +110,10 @@ class SignInGui:
 @dataclass
 class Page:
     header_md: viser.GuiMarkdownHandle
+    map_md: viser.GuiMarkdownHandle
+    """What the map shows, and which tab drew it: viser does not tell the server when a tab is
+    switched (and a tab can be dragged out beside another), so the map keeps what the tab used last
+    drew, and this line says so."""
     tab_group: viser.GuiTabGroupHandle
     all: list
     tabs: dict = field(default_factory=dict)
@@ -444,15 +450,16 @@ class ResearcherApp:
         header = gui.add_markdown(f"Signed in as **{s.researcher}**. The session ends after {minutes:g} "
                                   f"minute{'s' if minutes != 1 else ''} without activity.")
         sign_out = gui.add_button("Sign out", icon=viser.Icon.LOGOUT)
+        map_md = gui.add_markdown("The map is empty.")
         tabs = gui.add_tab_group()
-        page = Page(header_md=header, tab_group=tabs, all=[header, sign_out, tabs])
+        page = Page(header_md=header, map_md=map_md, tab_group=tabs, all=[header, sign_out, map_md, tabs])
         s.page = page
-        for key, label, icon, cls in (("data", "Data", viser.Icon.DATABASE, DataTab),
-                                      ("training", "Retraining", viser.Icon.BRAIN, TrainingTab),
-                                      ("compare", "Compare", viser.Icon.ROUTE, CompareTab),
-                                      ("editor", "Editor", viser.Icon.PENCIL, EditorTab),
-                                      ("studies", "Studies", viser.Icon.USERS, StudiesTab)):
-            with tabs.add_tab(label, icon):
+        for key, icon, cls in (("data", viser.Icon.DATABASE, DataTab),
+                               ("training", viser.Icon.BRAIN, TrainingTab),
+                               ("compare", viser.Icon.ROUTE, CompareTab),
+                               ("editor", viser.Icon.PENCIL, EditorTab),
+                               ("studies", viser.Icon.USERS, StudiesTab)):
+            with tabs.add_tab(TAB_LABELS[key], icon):
                 page.tabs[key] = cls(self, s)
         page.tabs["data"].show_selected()  # the page opens on the Data tab: its demonstration is on the map
         self.bind(sign_out, lambda: self._end_session(s, note="Signed out."), "Sign out")
@@ -468,8 +475,10 @@ class ResearcherApp:
         if tab is not None and hasattr(tab, "scene_click"):
             tab.scene_click(event)
 
-    def take_scene(self, s: Session, owner: str) -> None:
-        """Tab ``owner`` draws the scene from now on: the others clear theirs."""
+    def take_scene(self, s: Session, owner: str, shows: str) -> None:
+        """Tab ``owner`` draws the scene from now on: the others clear theirs. ``shows``: what it
+        draws, in words (markdown), for the line above the tabs."""
+        s.page.map_md.content = f"**Map** ({TAB_LABELS[owner]} tab): {shows}"
         if s.scene_owner == owner:
             return
         s.anim = None

@@ -192,7 +192,7 @@ class CompareTab:
         if scn is None:
             self.status_md.content = "**Choose a scenario.**"
             return None
-        self.app.take_scene(self.s, "compare")
+        self.app.take_scene(self.s, "compare", f"scenario **{scn.id}** with its demonstrations and plans")
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()

@@ -190,7 +190,8 @@ class DataTab:
         scn = store.scenario(sid) if sid else None
         if scn is None:
             return
-        self.app.take_scene(self.s, "data")
+        self.app.take_scene(self.s, "data", f"scenario **{scn.id}**" + (
+            f", demonstration **{cell(demo_label(d))}** highlighted" if demo is not None else ", no demonstration"))
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()

@@ -315,7 +315,9 @@ class EditorTab:
     def show(self) -> None:
         if self.draft is None:
             return
-        self.app.take_scene(self.s, "editor")
+        self.app.take_scene(self.s, "editor", (
+            f"the draft copied from **{self.draft.base_id}**" if self.draft.base_id
+            else f"the draft on map **{self.draft.map.name}**"))
         self.release_scene()
         scene = self.s.client.scene
         self.map_node = scene.add_frame(BASE, show_axes=False)

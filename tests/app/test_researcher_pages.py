@@ -56,6 +56,9 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.tab_set("Data", "Scenario", "corridor_b (2 demos)")
         c.tab_set("Data", "Demo", f"#{demo.db_id} {demo.volunteer} ({demo.source})")
         c.wait_tab_markdown("Data", f"{demo.duration:.1f} s")
+        # The line above the tabs says what the map shows (viser does not tell the server which tab is open).
+        c.wait_markdown(f"**Map** (Data tab): scenario **corridor_b**, demonstration **#{demo.db_id} "
+                        f"{demo.volunteer} ({demo.source})** highlighted")
         # Picking it shows it on the map at once, the robot waiting at its start until Replay.
         c.wait_for(lambda: (n := c.node("/researcher/data/layers/demo")) is not None
                    and np.allclose(node_points(c, n.name)[0, :2], demo.xy[0], atol=1e-4), what="the picked demo drawn")
@@ -105,6 +108,7 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
         a.tab_click("Compare", "Show and plan")
         a.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
         a.wait_for(lambda: not any(n.startswith("/researcher/data") for n in a.scene_names()), what="Data's map gone")
+        a.wait_markdown("**Map** (Compare tab): scenario **corridor_b**")
         compare_nodes = sorted(n for n in a.scene_names() if n.startswith("/researcher/compare"))
         b.tab_set("Data", "Reason", "a test")
         b.tab_click("Data", "Exclude this demo")
@@ -112,6 +116,7 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
         a.wait_tab_markdown("Data", "**5 demonstrations** in use")
         assert not any(n.startswith("/researcher/data") for n in a.scene_names())
         assert sorted(n for n in a.scene_names() if n.startswith("/researcher/compare")) == compare_nodes
+        assert "**Map** (Compare tab): scenario **corridor_b**" in a.markdown()
 
 
 # ---------------------------------------------------------------- Compare
@@ -126,6 +131,7 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         c.tab_set("Compare", "Scenario", "corridor_c")  # not the one the list opens on: a change
         c.wait_tab_markdown("Compare", f"**corridor_c**: {len(demos_a)} demonstration(s). **Show and plan** plans it.")
         c.wait_for(lambda: c.node("/researcher/compare/map") is not None, what="the map")
+        c.wait_markdown("**Map** (Compare tab): scenario **corridor_c**")
         drawn = node_points(c, "/researcher/compare/layers/demo")
         assert np.allclose(drawn[0, :2], demos_a[0][0], atol=1e-4)
         assert not [n for n in c.scene_names() if n.startswith("/researcher/compare/layers/") and
@@ -200,6 +206,7 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.tab_set("Editor", "Map", "corridor")
         c.tab_click("Editor", "New scenario on this map")
         c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
+        c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
         assert c.node("/researcher/editor/map") is not None
         assert c.in_tab("Editor", "Clicking the map").value == "sets the start"
         # (Each click is waited for: a click is read with the mode set when its callback runs.)
