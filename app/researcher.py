@@ -202,6 +202,8 @@ class ResearcherApp:
                 return
             s.researcher, s.token = resumed
             s.signed_in_at = s.last_active = self.clock()
+            # in the sign-in log too: who got the page, from where, when (no passphrase was checked)
+            self.store.record_researcher_attempt(self.client_key(client), "resumed", s.researcher)
             self._open_page(s)
 
     def detach(self, client: viser.ClientHandle) -> None:

@@ -6,8 +6,9 @@ standard input). Only a salted scrypt hash is stored (see the researcher
 section of :class:`storage.store.Store`). Setting a new passphrase does not
 end researcher sessions already signed in; they end after inactivity.
 
-``ganrrt researcher attempts`` lists the latest sign-in attempts (failed
-ones with ``--failed``), newest first.
+``ganrrt researcher attempts`` lists the latest sign-in attempts and sessions
+resumed by a reload (only the ones that did not get in with ``--failed``),
+newest first.
 """
 
 from __future__ import annotations
@@ -78,8 +79,8 @@ def cmd_attempts(args) -> int:
     if not rows:
         print("no sign-in attempts recorded")
         return 0
-    print(f"{'when (UTC)':<20} {'outcome':<7} {'client':<22} name")
+    print(f"{'when (UTC)':<20} {'outcome':<8} {'client':<22} name")
     for r in rows:
         when = _dt.datetime.fromtimestamp(r["at"], tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-        print(f"{when:<20} {r['outcome']:<7} {r['client']:<22} {r['name']}")
+        print(f"{when:<20} {r['outcome']:<8} {r['client']:<22} {r['name']}")
     return 0

@@ -198,6 +198,24 @@ MIGRATIONS: list[str] = [
     CREATE INDEX researcher_attempts_at ON researcher_attempts(at);
     CREATE INDEX researcher_attempts_client ON researcher_attempts(client, at);
     """,
+    # 4: a session resumed by a reload (its browser's token, no passphrase) is logged
+    # too, as 'resumed'. SQLite cannot change a CHECK in place: the table is rebuilt,
+    # every row kept with its id (inside the migration's one transaction).
+    """
+    CREATE TABLE researcher_attempts_v4 (
+        id INTEGER PRIMARY KEY,
+        at REAL NOT NULL,
+        client TEXT NOT NULL,
+        name TEXT NOT NULL DEFAULT '',
+        outcome TEXT NOT NULL CHECK (outcome IN ('ok', 'wrong', 'locked', 'unset', 'resumed'))
+    );
+    INSERT INTO researcher_attempts_v4 (id, at, client, name, outcome)
+        SELECT id, at, client, name, outcome FROM researcher_attempts;
+    DROP TABLE researcher_attempts;
+    ALTER TABLE researcher_attempts_v4 RENAME TO researcher_attempts;
+    CREATE INDEX researcher_attempts_at ON researcher_attempts(at);
+    CREATE INDEX researcher_attempts_client ON researcher_attempts(client, at);
+    """,
 ]
 
 
@@ -1061,7 +1079,9 @@ class Store:
     # The researcher's page (app/researcher.py) opens with one passphrase,
     # kept here only as a salted scrypt hash in `settings` (migration 3).
     # Every sign-in attempt is a row of `researcher_attempts`: who tried, from
-    # which client, and the outcome. That table is both the audit log of
+    # which client, and the outcome; so is every session a reload resumed
+    # ('resumed', migration 4: a token, not a passphrase, so it neither counts
+    # as a failure nor clears a client's failures). That table is both the audit log of
     # failed attempts and what the page's rate limits count; the limits
     # themselves (how many failures in which window) belong to the app.
 
@@ -1069,7 +1089,7 @@ class Store:
     PASSPHRASE_MIN_LENGTH = 8
     SCRYPT_PARAMS = {"n": 2**14, "r": 8, "p": 1}
     """About 16 MiB and some 50 ms per check: cheap for one sign-in, slow for guessing."""
-    RESEARCHER_OUTCOMES = ("ok", "wrong", "locked", "unset")
+    RESEARCHER_OUTCOMES = ("ok", "wrong", "locked", "unset", "resumed")
 
     def _setting(self, key: str) -> str | None:
         rows = self._read("SELECT value FROM settings WHERE key = ?", (key,))
@@ -1130,7 +1150,8 @@ class Store:
 
     def record_researcher_attempt(self, client: str, outcome: str, name: str = "", at: float | None = None) -> None:
         """Log one sign-in attempt: ``outcome`` is 'ok', 'wrong' (passphrase),
-        'locked' (refused by the rate limit, not checked) or 'unset' (no passphrase set)."""
+        'locked' (refused by the rate limit, not checked), 'unset' (no passphrase set) or
+        'resumed' (a reload continued a signed-in session with its token)."""
         if outcome not in self.RESEARCHER_OUTCOMES:
             raise ValueError(f"outcome: one of {', '.join(self.RESEARCHER_OUTCOMES)}, got {outcome!r}")
         with self._write() as conn:
@@ -1151,8 +1172,9 @@ class Store:
         return [float(r["at"]) for r in rows]
 
     def researcher_attempts(self, limit: int = 100, failed_only: bool = False) -> list[dict]:
-        """The latest sign-in attempts, newest first."""
-        where = " WHERE outcome != 'ok'" if failed_only else ""
+        """The latest sign-in attempts (and resumed sessions), newest first; ``failed_only``: those
+        that did not get in."""
+        where = " WHERE outcome NOT IN ('ok', 'resumed')" if failed_only else ""
         rows = self._read(f"SELECT * FROM researcher_attempts{where} ORDER BY at DESC, id DESC LIMIT ?",
                           (int(limit),))
         return [dict(r) for r in rows]

@@ -93,9 +93,14 @@ def test_cli_sets_the_passphrase_from_stdin(tmp_path, monkeypatch, capsys):
     with Store(db) as store:
         assert store.verify_researcher_passphrase("from a script")
         store.record_researcher_attempt("ip:10.0.0.7", "wrong", "Mallory")
+        store.record_researcher_attempt("ip:10.0.0.8", "resumed", "Ada")
     assert main(["--db", db, "researcher", "attempts", "--failed"]) == 0
     out = capsys.readouterr().out
     assert "wrong" in out and "ip:10.0.0.7" in out and "Mallory" in out
+    assert "Ada" not in out  # a resumed session got in: not a failure
+    assert main(["--db", db, "researcher", "attempts"]) == 0
+    out = capsys.readouterr().out
+    assert "resumed  ip:10.0.0.8" in out and "Mallory" in out
 
 
 # ---------------------------------------------------------------- signing in
@@ -292,8 +297,11 @@ def test_a_reload_continues_the_session_until_sign_out(rserver):
         c.wait_markdown("Your researcher session has ended")
         assert labels(c) & PAGE_LABELS == set() and SIGN_IN_LABELS <= labels(c)
         assert "ganrrt.researcher" not in c.local_storage
-    # a resumed session is not a sign-in attempt: the log has the one sign-in
-    assert [r["outcome"] for r in rserver.store.researcher_attempts()] == ["ok"]
+    # the sign-in log has the one sign-in and the one resume (the ended token got nothing: not logged),
+    # and a resume is no failure
+    log = rserver.store.researcher_attempts()
+    assert [(r["outcome"], r["name"]) for r in reversed(log)] == [("ok", "Ada"), ("resumed", "Ada")]
+    assert log[0]["client"] == log[1]["client"] and rserver.store.researcher_attempts(failed_only=True) == []
 
 
 def test_a_forged_token_opens_nothing(rserver):

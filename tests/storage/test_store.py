@@ -44,6 +44,36 @@ def test_reopen_keeps_data_and_newer_schema_is_refused(tmp_path, small_dataset):
         Store(path)
 
 
+def test_migration_4_keeps_the_sign_in_log_and_takes_resumed_sessions(tmp_path):
+    # A database made by a ganrrt of schema 3, with a sign-in log.
+    path = tmp_path / "v3.db"
+    conn = sqlite3.connect(path)
+    for script in MIGRATIONS[:3]:
+        for stmt in (x.strip() for x in script.split(";")):
+            if stmt:
+                conn.execute(stmt)
+    conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
+                 "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong')")
+    with pytest.raises(sqlite3.IntegrityError):  # schema 3 has no 'resumed'
+        conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (12.0, 'ip:a', 'resumed')")
+    conn.execute("PRAGMA user_version = 3")
+    conn.commit()
+    conn.close()
+    with Store(path) as s:
+        assert s.schema_version == len(MIGRATIONS) >= 4
+        assert [(r["id"], r["outcome"], r["name"]) for r in s.researcher_attempts()] == [
+            (9, "wrong", "Mallory"), (7, "ok", "Ada")]
+        s.record_researcher_attempt("ip:a", "resumed", "Ada", at=13.0)
+        assert [r["outcome"] for r in s.researcher_attempts()] == ["resumed", "wrong", "ok"]
+        assert [r["outcome"] for r in s.researcher_attempts(failed_only=True)] == ["wrong"]
+        assert s.researcher_failures(0, client="ip:b") == [11.0]
+        names = {r[0] for r in s._read("SELECT name FROM sqlite_master WHERE tbl_name = 'researcher_attempts'")}
+        assert names == {"researcher_attempts", "researcher_attempts_at", "researcher_attempts_client"}
+        with pytest.raises(sqlite3.IntegrityError):
+            with s._write() as c:
+                c.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (1, 'x', 'bogus')")
+
+
 def test_a_failed_write_leaves_nothing(fresh_store, small_dataset):
     fresh_store.import_folder(small_dataset)
     before = fresh_store.counts()
