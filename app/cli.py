@@ -54,15 +54,11 @@ def cmd_import(args) -> int:
     from storage.formats import DatasetInvalid
     from storage.store import StoreError
 
-    store = open_store(args)
-    try:
-        rep = store.import_folder(args.dir, partial=args.partial)
-    except DatasetInvalid as e:
-        raise CliError(str(e)) from None
-    except StoreError as e:
-        raise CliError(str(e)) from None
-    finally:
-        store.close()
+    with open_store(args) as store:
+        try:
+            rep = store.import_folder(args.dir, partial=args.partial)
+        except (DatasetInvalid, StoreError) as e:
+            raise CliError(str(e)) from None
     print(rep.summary())
     for err in rep.rejected:
         print(f"rejected: {err}")
@@ -70,8 +66,7 @@ def cmd_import(args) -> int:
 
 
 def cmd_export(args) -> int:
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         ids = args.scenarios.split(",") if args.scenarios else None
         if ids:
             missing = [s for s in ids if store.scenario(s) is None]
@@ -81,18 +76,13 @@ def cmd_export(args) -> int:
         if out.exists() and any(out.iterdir()) and not args.force:
             raise CliError(f"{out} is not empty; pass --force to write into it")
         n_s, n_d = store.export_folder(out, ids, include_excluded=args.include_excluded)
-    finally:
-        store.close()
     print(f"wrote {n_s} scenario(s) and {n_d} demonstration(s) to {out}")
     return 0
 
 
 def cmd_scenarios(args) -> int:
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         rows = store.scenario_summaries()
-    finally:
-        store.close()
     if args.split:
         rows = [r for r in rows if r["split"] == args.split]
     print(f"{'id':<28} {'split':<6} {'map':<22} {'people':>6} {'demos':>6} {'teleop':>6}")
@@ -106,12 +96,9 @@ def cmd_scenarios(args) -> int:
 def cmd_render(args) -> int:
     from app.render import render_scenario, save_png
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         scn = resolve_scenario(store, args.scenario)
         demos = store.demos(scenario=scn.id) if not args.no_demos else []
-    finally:
-        store.close()
     img = render_scenario(scn, demos=demos, scale=args.scale)
     save_png(img, args.out)
     print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(demos)} demonstration(s))")

@@ -54,15 +54,12 @@ def cmd_set_passphrase(args) -> int:
     from app.cli import CliError, open_store
 
     passphrase = _read_passphrase(args)
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         replacing = store.researcher_passphrase_set()
         try:
             store.set_researcher_passphrase(passphrase)
         except ValueError as e:
             raise CliError(f"{e}; nothing was changed") from None
-    finally:
-        store.close()
     print(f"the researcher passphrase is {'changed' if replacing else 'set'} (only its salted scrypt hash "
           f"is stored in {args.db})")
     return 0
@@ -71,11 +68,8 @@ def cmd_set_passphrase(args) -> int:
 def cmd_attempts(args) -> int:
     from app.cli import open_store
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         rows = store.researcher_attempts(limit=args.limit, failed_only=args.failed)
-    finally:
-        store.close()
     if not rows:
         print("no sign-in attempts recorded")
         return 0

@@ -48,8 +48,7 @@ def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
     from app.studies import StudyError, create_study
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         def progress(done, total, label):
             print(f"\rplanning {done}/{total}: {label}".ljust(70), end="", file=sys.stderr, flush=True)
 
@@ -62,8 +61,6 @@ def cmd_study_create(args) -> int:
             raise CliError(str(e)) from None
         finally:
             print(file=sys.stderr)
-    finally:
-        store.close()
     cfg = study.config
     print(f"study {study.id} {study.name!r}: join code {study.code}")
     print(f"  turing: {', '.join(cfg['turing_scenarios']) or '-'}")
@@ -78,11 +75,8 @@ def cmd_study_create(args) -> int:
 def cmd_studies(args) -> int:
     from app.cli import open_store
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         rows = store.studies()
-    finally:
-        store.close()
     print(f"{'id':>4} {'code':<8} {'name':<30} {'turing':>6} {'likert':>6} {'started':>7} {'finished':>8}")
     for r in rows:
         cfg = r["config"]
@@ -97,8 +91,7 @@ def cmd_study_report(args) -> int:
     from app.studies import StudyError
     from app.study_report import study_report
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         rec = store.study(args.study)
         if rec is None:
             raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
@@ -107,8 +100,6 @@ def cmd_study_report(args) -> int:
             rep = study_report(store, args.study, out_dir=out)
         except StudyError as e:
             raise CliError(str(e)) from None
-    finally:
-        store.close()
     print(rep.text)
     for f in rep.files:
         print(f"wrote {f}")

@@ -30,8 +30,7 @@ def cmd_plan(args) -> int:
         raise CliError(f"--out: {args.out!r} must end in .png or .json")
     if args.nodes < 2:
         raise CliError(f"--nodes: must be at least 2, got {args.nodes}")
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         scn = resolve_scenario(store, args.scenario)
         model, model_ref = None, None
         if name in LEARNED_PLANNERS:
@@ -45,8 +44,6 @@ def cmd_plan(args) -> int:
         elif args.model:
             raise CliError(f"--model: planner {name!r} does not use a learned model")
         demos = store.demos(scenario=scn.id) if args.demos else []
-    finally:
-        store.close()
     try:
         result = plan(scn, name, cost_model=model, seed=args.seed, nodes=args.nodes)
     except ValueError as e:

@@ -70,8 +70,7 @@ def cmd_train(args) -> int:
     from training import runner
     from training.data import NoTrainingData
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         if args.resume is not None:
             run = store.run(args.resume)
             if run is None:
@@ -116,8 +115,6 @@ def cmd_train(args) -> int:
         finally:
             bar.close()
         m = next(x for x in store.models(store.model(model_id)["kind"]) if x["id"] == model_id)
-    finally:
-        store.close()
     _print_model(m, header=True)
     if m["kind"] == "gan-rtirl" and not m["metrics"].get("discriminator_learned", True):
         print("warning: the discriminator stayed at chance (accuracy ~50%, loss ~ln 2) in every epoch: "
@@ -144,8 +141,7 @@ def cmd_models(args) -> int:
     from app.cli import CliError, open_store
     from storage.store import StoreError
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         if args.activate:
             if not args.ref:
                 raise CliError("models activate: give a model id or kind:version")
@@ -159,8 +155,6 @@ def cmd_models(args) -> int:
             print(f"{m['ref']} is now the {m['kind']} model the app uses")
             return 0
         models = store.models()
-    finally:
-        store.close()
     if not models:
         print("no models stored; train one with `ganrrt train --method gan-rtirl`")
         return 0
@@ -172,11 +166,8 @@ def cmd_models(args) -> int:
 def cmd_runs(args) -> int:
     from app.cli import open_store
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         runs = store.runs()
-    finally:
-        store.close()
     print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':>6}  error")
     for r in runs:
         print(f"{r['id']:>4} {r['method']:<10} {r['status']:<11} {r['epoch']:>4}/{r['epochs']:<4} "
@@ -248,8 +239,7 @@ def cmd_eval(args) -> int:
     from training import evaluate as ev
     from training.registry import KIND_FOR_PLANNER, ModelNotFound, resolve_model
 
-    store = open_store(args)
-    try:
+    with open_store(args) as store:
         scenarios, demos = _load_eval_data(args, store)
         explicit = {}
         for item in args.model:
@@ -294,8 +284,6 @@ def cmd_eval(args) -> int:
         (out / "table.md").write_text(table + "\n")
         charts = ev.plot_bars(res, out)
         sheet = ev.overlay_sheet(res, scenarios, demos, out / "overlays.png", limit=args.overlays)
-    finally:
-        store.close()
     print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {args.runs} runs, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
