@@ -648,14 +648,17 @@ class StudyApp:
 
     def _show_progress(self, s: Session) -> None:
         g = s.gui
-        total = len(s.plan)
-        if s.phase is Phase.STEP and total:
-            g.progress_bar.value = 100.0 * s.step.index / total
-            g.progress_md.content = f"{s.step.index} of {total} answered"
+        # The consent (step 0) is not a question: no progress on it, and the questions count from 1
+        # after it, as the parts do ("Part 1 of 4").
+        questions = len(s.plan) - 1
+        on_question = s.phase is Phase.STEP and s.step is not None and s.step.kind != "consent"
+        if on_question:
+            g.progress_bar.value = 100.0 * (s.step.index - 1) / questions
+            g.progress_md.content = f"Question {s.step.index} of {questions}"
         elif s.phase is Phase.FINISHED:
             g.progress_bar.value = 100.0
             g.progress_md.content = "Finished"
-        g.progress_bar.visible = g.progress_md.visible = s.phase in (Phase.STEP, Phase.FINISHED)
+        g.progress_bar.visible = g.progress_md.visible = on_question or s.phase is Phase.FINISHED
         g.reset_view_btn.visible = s.phase is Phase.STEP and s.step is not None \
             and s.step.kind in ("pick", "rate")
 

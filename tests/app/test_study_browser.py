@@ -92,7 +92,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     plan = s.plan
     n = len(plan)
     for step, answer in zip(plan[1:4], ("25-34", "Like a person: the way a person would walk there", "None")):
-        page.get_by_text(f"{step.index} of {n} answered", exact=True).wait_for(timeout=10_000)
+        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=10_000)
         choose(page, "Your answer", answer)
         page.get_by_text(f"Your answer: {answer}").wait_for(timeout=10_000)
         if step.index == 1:
@@ -161,7 +161,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     ratings = {"rrt*": "2: somewhat unnatural", "nn-rrt*": "3: neither natural nor unnatural",
                "gan-rrt*": "5: very natural"}
     for step in plan[4:]:
-        page.get_by_text(f"{step.index} of {n} answered", exact=True).wait_for(timeout=10_000)
+        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=10_000)
         seen = page.get_by_text("both ways of moving" if step.stage == "stage2" else "all three ways of moving")
         seen.wait_for(timeout=30_000)
         if step.stage == "stage3":

@@ -55,11 +55,12 @@ class Participant:
         self.c.click(PARTICIPANT)
         self.c.set_value("Study code", typed or self.code)
         self.c.click("Join")
-        self.c.wait_for(lambda: "answered" in self.c.markdown() or "completed" in self.c.markdown(),
-                        what="the study to open")
+        self.c.wait_for(lambda: self.c.element("I agree to take part") is not None
+                        or "Question" in self.c.markdown() or "completed" in self.c.markdown(), what="the study to open")
 
     def answered(self, n: int) -> None:
-        self.c.wait_markdown(f"{n} of {len(self.plan)} answered")
+        """``n`` steps answered (the consent is the first): question ``n`` is shown."""
+        self.c.wait_markdown(f"Question {n} of {len(self.plan) - 1}")
 
     def next_enabled(self, label: str) -> None:
         self.c.wait_for(lambda: (e := self.c.element(label)) is not None and not e.props["disabled"],
@@ -130,6 +131,13 @@ def path_points(c: ViserTestClient) -> np.ndarray:
 # ---------------------------------------------------------------- a whole session
 
 
+def progress_bar(c) -> float | None:
+    """The value of the progress bar shown, or None when none is."""
+    with c.cond:
+        return next((el.value for el in c.gui.values()
+                     if el.type == "GuiProgressBarMessage" and c.shown(el)), None)
+
+
 def test_whole_participant_session_from_first_screen_to_completion_code(study_server):
     srv, code = study_server
     assert StudyApp in [getattr(make, "func", make) for make in default_roles()]  # `ganrrt serve` offers it
@@ -163,6 +171,8 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         assert c.local_storage["ganrrt.study"] == code
         assert QUESTIONS["consent"]["text"] in c.markdown()
         plan = p.plan
+        # The consent is not a question: no progress on it; the questions count from 1 after it.
+        assert "Question" not in c.markdown() and progress_bar(c) is None
         assert [s.trial for s in plan] == ["consent", "q1", "q2", "q3", "q4",
                                            *[s.trial for s in plan if s.stage == "stage3"], f"q6:{LIKERT[0]}"]
         p.answer(plan[0])
@@ -170,6 +180,8 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         # Question 1: "Next" stays shut until an answer is chosen, a forged
         # click stores nothing, a value that is not offered is put back.
         c.wait_markdown(plan[1].text)
+        c.wait_markdown(f"Question 1 of {len(plan) - 1}")
+        assert progress_bar(c) == 0.0
         nxt = c.wait_element("Next")
         assert nxt.props["disabled"] and c.element("Your answer").value == NOT_ANSWERED
         c.click_uuid(nxt.uuid)
