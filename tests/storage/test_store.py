@@ -12,7 +12,7 @@ from support import demo_obj, write_demo, write_small_dataset
 
 from planner.scenario import Demonstration
 from storage.formats import FormatError, read_dataset
-from storage.store import MIGRATIONS, Store, StoreError
+from storage.store import MIGRATIONS, Store, StoreError, _split_sql
 
 
 def _demo(volunteer="v9", scenario="hall_a", source="teleop") -> Demonstration:
@@ -49,9 +49,8 @@ def test_migration_4_keeps_the_sign_in_log_and_takes_resumed_sessions(tmp_path):
     path = tmp_path / "v3.db"
     conn = sqlite3.connect(path)
     for script in MIGRATIONS[:3]:
-        for stmt in (x.strip() for x in script.split(";")):
-            if stmt:
-                conn.execute(stmt)
+        for stmt in _split_sql(script):
+            conn.execute(stmt)
     conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
                  "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong')")
     with pytest.raises(sqlite3.IntegrityError):  # schema 3 has no 'resumed'
