@@ -172,6 +172,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (`ganrrt scenarios | head`): stop quietly, as a
+        # command killed by SIGPIPE would; stdout goes to devnull so that the
+        # interpreter's final flush does not raise the same error again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for it
 
 
 if __name__ == "__main__":

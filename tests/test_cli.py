@@ -52,3 +52,26 @@ def test_new_database_gets_the_bundled_scenarios(tmp_path, capsys):
     assert main(["--db", str(db), "scenarios"]) == 0
     out = capsys.readouterr().out
     assert "100 scenario(s)" in out
+
+
+def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path):
+    """`ganrrt scenarios | head -1`: once the reader has closed the pipe, no traceback, 141 as for SIGPIPE."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(root / "static_scenarios")) == 0
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the first line is written, whatever the pipe's buffer holds
+    try:
+        proc = subprocess.run([sys.executable, "-c", "from app.cli import main; raise SystemExit(main())",
+                               "--db", str(db), "--bare", "scenarios"],
+                              cwd=root, stdout=w, stderr=subprocess.PIPE, timeout=60)
+    finally:
+        os.close(w)
+    err = proc.stderr.decode()
+    assert proc.returncode == 141, err
+    assert err == ""
