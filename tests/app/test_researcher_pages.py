@@ -60,8 +60,10 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_markdown(f"**Map** (Data tab): scenario **corridor_b**, demonstration **#{demo.db_id} "
                         f"{demo.volunteer} ({demo.source})** highlighted")
         # Picking it shows it on the map at once, the robot waiting at its start until Replay.
+        # (the robot is drawn after the demo: wait for both)
         c.wait_for(lambda: (n := c.node("/researcher/data/layers/demo")) is not None
-                   and np.allclose(node_points(c, n.name)[0, :2], demo.xy[0], atol=1e-4), what="the picked demo drawn")
+                   and np.allclose(node_points(c, n.name)[0, :2], demo.xy[0], atol=1e-4)
+                   and c.node("/researcher/data/robot") is not None, what="the picked demo and the robot drawn")
         assert np.allclose(c.node("/researcher/data/robot").position[:2], demo.xy[0], atol=1e-4)
         assert len(node_points(c, "/researcher/data/layers/others")) > 0  # the scenario's other demo, in grey
         c.tab_click("Data", "Replay on the map")
@@ -74,7 +76,13 @@ def test_data_overview_replay_and_dataset_download(rserver):
             seen.append(np.array(c.node("/researcher/data/robot").position[:2]))
             return np.linalg.norm(seen[-1] - demo.xy[0]) > 0.3
 
-        c.wait_for(moved, timeout=demo.duration + 2, what="the robot to drive off the start")
+        try:
+            c.wait_for(moved, timeout=demo.duration + 2, what="the robot to drive off the start")
+        except TimeoutError as e:  # seen once in a full run on a loaded machine: say what the page had
+            distinct = np.unique(np.round(np.array(seen), 3), axis=0)
+            raise AssertionError(f"{e}: {len(seen)} robot positions read, {len(distinct)} distinct, last "
+                                 f"{seen[-1].tolist()}, start {demo.xy[0].tolist()}; server animating: "
+                                 f"{[x.anim is not None for x in rserver.app.sessions()]}") from e
         assert max(point_to_polyline(np.array(seen), demo.xy)) < 0.05, "along the demo"
         assert c.node("/researcher/data/map").type == "ImageMessage"
 

@@ -113,4 +113,8 @@ def test_the_bundled_demonstrations_are_what_the_volunteer_makes_now():
         assert [d.volunteer for d in made] == [d.volunteer for d in bundled]
         assert sorted(f"sim-{name}" for name, _ in demo_styles(scn)) == [d.volunteer for d in bundled]
         for m, b in zip(made, bundled):
-            np.testing.assert_allclose(m.poses, b.poses, atol=1e-9)
+            np.testing.assert_allclose(m.poses[:, :3], b.poses[:, :3], atol=1e-9)
+            # a heading of exactly pi is wrapped to -pi or +pi by a last-bit difference between machines'
+            # builds, then written to the mrad (-3.142 / 3.142): compare headings as angles
+            turn = (m.poses[:, 3] - b.poses[:, 3] + np.pi) % (2 * np.pi) - np.pi
+            assert np.abs(turn).max() <= 1e-3, f"{sid} {m.volunteer}: headings differ by {np.abs(turn).max()} rad"
