@@ -54,7 +54,7 @@ def test_new_database_gets_the_bundled_scenarios(tmp_path, capsys):
     assert "100 scenario(s)" in out
 
 
-def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path):
+def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path, small_dataset):
     """`ganrrt scenarios | head -1`: once the reader has closed the pipe, no traceback, 141 as for SIGPIPE."""
     import os
     import subprocess
@@ -63,7 +63,7 @@ def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path):
 
     root = Path(__file__).resolve().parent.parent
     db = tmp_path / "g.db"
-    assert run(db, "import", str(root / "static_scenarios")) == 0
+    assert run(db, "import", str(small_dataset)) == 0
     r, w = os.pipe()
     os.close(r)  # the reader is gone before the first line is written, whatever the pipe's buffer holds
     try:
