@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 from support import demo_obj, write_demo
 
@@ -56,11 +60,6 @@ def test_new_database_gets_the_bundled_scenarios(tmp_path, capsys):
 
 def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path, small_dataset):
     """`ganrrt scenarios | head -1`: once the reader has closed the pipe, no traceback, 141 as for SIGPIPE."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     root = Path(__file__).resolve().parent.parent
     db = tmp_path / "g.db"
     assert run(db, "import", str(small_dataset)) == 0

@@ -113,8 +113,10 @@ def test_the_bundled_demonstrations_are_what_the_volunteer_makes_now():
         assert [d.volunteer for d in made] == [d.volunteer for d in bundled]
         assert sorted(f"sim-{name}" for name, _ in demo_styles(scn)) == [d.volunteer for d in bundled]
         for m, b in zip(made, bundled):
-            np.testing.assert_allclose(m.poses[:, :3], b.poses[:, :3], atol=1e-9)
             # a heading of exactly pi is wrapped to -pi or +pi by a last-bit difference between machines'
-            # builds, then written to the mrad (-3.142 / 3.142): compare headings as angles
-            turn = (m.poses[:, 3] - b.poses[:, 3] + np.pi) % (2 * np.pi) - np.pi
-            assert np.abs(turn).max() <= 1e-3, f"{sid} {m.volunteer}: headings differ by {np.abs(turn).max()} rad"
+            # builds, then written to the mrad: -3.142 and 3.142 are the same heading; every other value exact
+            made_yaw, bundled_yaw = m.poses[:, 3].copy(), b.poses[:, 3].copy()
+            at_wrap = np.isclose(np.abs(made_yaw), 3.142, atol=1e-9) & np.isclose(np.abs(bundled_yaw), 3.142, atol=1e-9)
+            made_yaw[at_wrap], bundled_yaw[at_wrap] = 3.142, 3.142
+            np.testing.assert_allclose(np.column_stack([m.poses[:, :3], made_yaw]),
+                                       np.column_stack([b.poses[:, :3], bundled_yaw]), atol=1e-9)
