@@ -17,6 +17,7 @@ import numpy as np
 import viser
 
 from app.scene_view import RobotMarker, draw_scenario, fit_camera
+from planner.poses import pose_at
 from planner.scenario import Scenario
 
 ROOT = "/researcher"
@@ -133,13 +134,7 @@ class Animation:
     def pose_at(self, now: float) -> tuple[tuple[float, float, float], bool]:
         p = self.poses
         t = now - self.t0 + p[0, 0]
-        if t >= p[-1, 0] or len(p) == 1:
-            return (float(p[-1, 1]), float(p[-1, 2]), float(p[-1, 3])), True
-        k = int(np.searchsorted(p[:, 0], t, side="right")) - 1
-        a, b = p[k], p[k + 1]
-        f = (t - a[0]) / max(b[0] - a[0], 1e-9)
-        dyaw = (b[3] - a[3] + math.pi) % (2 * math.pi) - math.pi
-        return (float(a[1] + f * (b[1] - a[1])), float(a[2] + f * (b[2] - a[2])), float(a[3] + f * dyaw)), False
+        return pose_at(p[:, 0], p[:, 1:4], t), bool(t >= p[-1, 0] or len(p) == 1)
 
 
 # --------------------------------------------------------------------------- a scenario with layers

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.poses import wrap_angle
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, Scenario
 
 TICK_HZ = 20.0
@@ -70,11 +71,6 @@ class DriveLimits:
         for name in ("max_speed", "max_turn_rate", "max_accel", "max_turn_accel", "max_decel", "max_turn_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
-
-
-def wrap_angle(a: float) -> float:
-    """The same angle in [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class FreeSpace:

@@ -54,7 +54,6 @@ import viser
 
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT, stored_id
-from app.robot import wrap_angle
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
@@ -69,6 +68,7 @@ from app.studies import (
     progress,
     step_paths,
 )
+from planner.poses import pose_at, wrap_angle
 from planner.scenario import Scenario
 from storage.store import Store, StoreError
 
@@ -123,15 +123,7 @@ class Trajectory:
 
     def pose_at(self, t: float) -> tuple[float, float, float]:
         """The pose at time ``t`` (clamped to the trajectory), interpolated."""
-        if t <= 0.0 or len(self.t) == 1:
-            return tuple(map(float, self.poses[0]))
-        if t >= self.t[-1]:
-            return tuple(map(float, self.poses[-1]))
-        k = int(np.searchsorted(self.t, t, side="right")) - 1
-        a, b = self.poses[k], self.poses[k + 1]
-        f = (t - self.t[k]) / (self.t[k + 1] - self.t[k])
-        return (float(a[0] + f * (b[0] - a[0])), float(a[1] + f * (b[1] - a[1])),
-                wrap_angle(float(a[2] + f * wrap_angle(float(b[2] - a[2])))))
+        return pose_at(self.t, self.poses, t)
 
     def samples_until(self, t: float) -> int:
         """How many samples lie at or before time ``t``."""

@@ -45,11 +45,11 @@ from app.robot import (
     TICK_HZ,
     FreeSpace,
     Robot,
-    wrap_angle,
 )
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
+from planner.poses import pose_at
 from planner.scenario import PEDESTRIAN_CLEARANCE, Demonstration, Scenario
 from storage.formats import FormatError
 from storage.store import Store, StoreError
@@ -551,11 +551,7 @@ class TeleopApp:
             s.marker.set_pose(s.client, tuple(poses[-1, 1:4]))
             self._enter(s, Phase.ARRIVED)
             return
-        k = int(np.searchsorted(poses[:, 0], t, side="right")) - 1
-        a, b = poses[k], poses[k + 1]
-        f = (t - a[0]) / (b[0] - a[0])
-        yaw = a[3] + f * wrap_angle(b[3] - a[3])
-        s.marker.set_pose(s.client, (a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]), yaw))
+        s.marker.set_pose(s.client, pose_at(poses[:, 0], poses[:, 1:4], t))
 
     def _save_draft(self, s: Session):
         """Queue the recording as the volunteer's draft; returns the write's future."""

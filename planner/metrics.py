@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from planner.poses import wrap_angle
 from planner.scenario import GridMap, Scenario
 
 RESAMPLE_STEP = 0.1
@@ -131,7 +132,7 @@ def winding_numbers(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     d = loop[None, :, :] - points[:, None, :]  # (P, L, 2)
     ang = np.arctan2(d[..., 1], d[..., 0])
     dang = np.diff(ang, axis=1)
-    dang = (dang + np.pi) % (2 * np.pi) - np.pi
+    dang = wrap_angle(dang)
     return np.rint(dang.sum(axis=1) / (2 * np.pi)).astype(np.int64)
 
 

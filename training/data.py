@@ -91,3 +91,25 @@ def node_weights(path_nodes_list, per_path_weight: float) -> np.ndarray:
             w[0] = w[-1] = RESAMPLE_STEP / 2
         out.append(w * per_path_weight)
     return np.concatenate(out) if out else np.zeros(0)
+
+
+def with_past_plans(nodes: np.ndarray, weights: np.ndarray, past, per_epoch: bool):
+    """This epoch's planned nodes at half their weight, the ``past`` epochs'
+    ``(nodes, weights)`` sharing the other half equally (a memory of recent plans).
+
+    ``per_epoch``: each epoch's weights are first divided by their sum, so
+    every epoch weighs the same however long its paths (D's data, GAN-RTIRL);
+    otherwise they stay in path-length units (the NN signal of NN-RTIRL with
+    ``plan_history``). No past: the inputs, unchanged.
+    """
+    if not past:
+        return nodes, weights
+
+    def unit(w):
+        return w / w.sum() if per_epoch else w
+
+    parts, ws = [nodes], [0.5 * unit(weights)]
+    for n, w in past:
+        parts.append(n)
+        ws.append(0.5 * unit(w) / len(past))
+    return np.concatenate(parts), np.concatenate(ws)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from training.data import with_past_plans
 from training.networks import Discriminator, load_state_dict_bytes, state_dict_bytes
 from training.nn_rtirl import NnRtirlTrainer, _load_opt, _opt_bytes
 from training.trainer import PlanBatch
@@ -170,13 +171,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
     def _with_history(self, plan_nodes, plan_weights):
         """The planned side of D's data: this epoch's nodes, plus the stored
         past epochs' (each past epoch weighing the same, together one half)."""
-        if not self._history:
-            return plan_nodes, plan_weights
-        parts, weights = [plan_nodes], [0.5 * plan_weights / plan_weights.sum()]
-        for nodes, w in self._history:
-            parts.append(nodes)
-            weights.append(0.5 * w / w.sum() / len(self._history))
-        return np.concatenate(parts), np.concatenate(weights)
+        return with_past_plans(plan_nodes, plan_weights, self._history, per_epoch=True)
 
     # ----------------------------------------------------------------- state
 

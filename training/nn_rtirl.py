@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from planner.planners import features_for
+from training.data import with_past_plans
 from training.networks import COST_FLOOR, CostNet, load_state_dict_bytes, state_dict_bytes
 from training.rtirl import STAB_START, STAB_STEP
 from training.trainer import IrlTrainer, PlanBatch
@@ -104,13 +105,7 @@ class NnRtirlTrainer(IrlTrainer):
         epochs' at 1/(2K) of theirs (the planner's recent paths, in path-length units)."""
         past = self._plan_history
         self._plan_history = (past + [(nodes, weights)])[-self.plan_history:]
-        if not past:
-            return nodes, weights
-        parts, ws = [nodes], [0.5 * weights]
-        for n, w in past:
-            parts.append(n)
-            ws.append(0.5 * w / len(past))
-        return np.concatenate(parts), np.concatenate(ws)
+        return with_past_plans(nodes, weights, past, per_epoch=False)
 
     def train_gen(self, demo_f, plan_f, plan_w) -> dict:
         s = float(len(self.data.train))

@@ -40,6 +40,7 @@ from planner.astar import astar
 from planner.collision import Workspace
 from planner.costs import CostGrid
 from planner.metrics import resample
+from planner.poses import wrap_angle
 from planner.scenario import Demonstration, Scenario
 from storage.checks import check_demo
 
@@ -199,7 +200,7 @@ def _speed_profile(path: np.ndarray, style: VolunteerStyle) -> np.ndarray:
     """Speed at each point: cruise, slower in curves, accelerating from 0 and braking to 0."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     heading = np.arctan2(np.diff(path[:, 1]), np.diff(path[:, 0]))
-    dtheta = np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi)
+    dtheta = np.abs(wrap_angle(np.diff(heading)))
     kappa = np.zeros(len(path))
     kappa[1:-1] = dtheta / np.maximum((seg[:-1] + seg[1:]) / 2, 1e-6)
     # curvature from a 5 cm grid is noisy: average over ~0.5 m
@@ -228,7 +229,7 @@ def drive(path: np.ndarray, start_yaw: float, style: VolunteerStyle, rng: np.ran
 
     # a short pause and a turn on the spot toward the route, as a person at the keys does
     pause = float(rng.uniform(0.2, 0.8))
-    turn = (heading[0] - start_yaw + np.pi) % (2 * np.pi) - np.pi
+    turn = wrap_angle(heading[0] - start_yaw)
     turn_time = abs(turn) / 1.2
     t0 = pause + turn_time
     n_total = int(math.ceil((t0 + t_along[-1]) * SAMPLE_HZ)) + 1
@@ -245,7 +246,7 @@ def drive(path: np.ndarray, start_yaw: float, style: VolunteerStyle, rng: np.ran
             poses[k] = (tk, np.interp(s, t_along, p[:, 0]), np.interp(s, t_along, p[:, 1]),
                         np.interp(s, t_along, heading) - heading[0] + start_yaw + turn)
     poses[-1, 1:3] = p[-1]
-    poses[:, 3] = (poses[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    poses[:, 3] = wrap_angle(poses[:, 3])
     return poses
 
 

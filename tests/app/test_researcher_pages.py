@@ -207,6 +207,22 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
 # ---------------------------------------------------------------- Editor
 
 
+def click_mode(c, mode: str) -> None:
+    """Set what a click on the Editor's map does, and wait until the server has it
+    (a click is read with the mode set when its callback runs)."""
+    c.tab_set("Editor", "Clicking the map", mode)
+    c.wait_tab_markdown("Editor", f"Clicking the map **{mode}**")
+
+
+def place_start_and_goal(c, start, goal) -> None:
+    """Click the start (the draft's first mode), then the goal; the draft is valid after."""
+    c.click_map(*start)
+    c.wait_tab_markdown("Editor", f"Start ({start[0]:g}, {start[1]:g}), heading 0 deg.")
+    click_mode(c, "sets the goal")
+    c.click_map(*goal)
+    c.wait_tab_markdown("Editor", "Valid: passes the same checks as an import.")
+
+
 def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
     store = rserver.store
     with open_researcher(rserver) as c:
@@ -217,17 +233,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
         assert c.node("/researcher/editor/map") is not None
         assert c.in_tab("Editor", "Clicking the map").value == "sets the start"
-        # (Each click is waited for: a click is read with the mode set when its callback runs.)
-        c.click_map(1.0, 1.0)
-        c.wait_tab_markdown("Editor", "Start (1, 1), heading 0 deg.")
-        c.tab_set("Editor", "Clicking the map", "sets the goal")
-        c.wait_tab_markdown("Editor", "Clicking the map **sets the goal**")
-        c.click_map(4.0, 1.0)
-        c.wait_tab_markdown("Editor", "Valid: passes the same checks as an import.")
+        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
 
         # A person clicked into the lower wall (0 < y < 0.1): refused, next to the person.
-        c.tab_set("Editor", "Clicking the map", "adds a person")
-        c.wait_tab_markdown("Editor", "Clicking the map **adds a person**")
+        click_mode(c, "adds a person")
         c.click_map(2.5, 0.05)
         md = c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): (2.5, 0.05) stands inside an obstacle")
         assert "`pedestrians[0]`: (2.5, 0.05) stands inside an obstacle" in md
@@ -244,8 +253,7 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         assert store.scenario("corridor_s1") is None
 
         # Moved into the corridor, turned and grouped with a second person: valid.
-        c.tab_set("Editor", "Clicking the map", "moves the selected person")
-        c.wait_tab_markdown("Editor", "Clicking the map **moves the selected person**")
+        click_mode(c, "moves the selected person")
         c.click_map(2.5, 1.6)
         c.wait_tab_markdown("Editor", "Valid: passes")
         assert c.node("/researcher/editor/overlay/problems/0") is None
@@ -253,12 +261,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.tab_set("Editor", "Group", 1)
         c.wait_for(lambda: rserver.apps["researcher"].sessions()[0].tab("editor").draft.pedestrians[0].group == 1,
                    what="the person grouped")
-        c.tab_set("Editor", "Clicking the map", "adds a person")
-        c.wait_tab_markdown("Editor", "Clicking the map **adds a person**")
+        click_mode(c, "adds a person")
         c.click_map(3.2, 1.6)
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
-        c.tab_set("Editor", "Clicking the map", "turns the selected person toward it")
-        c.wait_tab_markdown("Editor", "Clicking the map **turns the selected person toward it**")
+        click_mode(c, "turns the selected person toward it")
         c.click_map(2.5, 1.6)
         c.wait_tab_markdown("Editor", "Valid: passes")
         assert c.node("/researcher/editor/overlay/groups/1") is not None
@@ -284,12 +290,10 @@ def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
         c.tab_click("Editor", "Edit a copy of it")
         c.wait_tab_markdown("Editor", "a copy of **corridor_a**, which has 2 demonstration(s) and stays as it is")
         assert c.in_tab("Editor", "New scenario id").value == "corridor_a_e1"
-        c.tab_set("Editor", "Clicking the map", "selects a person")
-        c.wait_tab_markdown("Editor", "Clicking the map **selects a person**")
+        click_mode(c, "selects a person")
         c.click_map(2.45, 1.55)
         c.wait_tab_markdown("Editor", "person 1 selected.")
-        c.tab_set("Editor", "Clicking the map", "moves the selected person")
-        c.wait_tab_markdown("Editor", "Clicking the map **moves the selected person**")
+        click_mode(c, "moves the selected person")
         c.click_map(2.0, 1.6)
         c.wait_for(lambda: rserver.apps["researcher"].sessions()[0].tab("editor").draft.pedestrians[0].x == 2.0,
                    what="the person moved")
@@ -300,8 +304,7 @@ def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
         c.wait_tab_markdown("Editor", "**Not saved:**")
         # A start next to the wall is shown at the start.
         c.tab_set("Editor", "New scenario id", "corridor_a_e1")
-        c.tab_set("Editor", "Clicking the map", "sets the start")
-        c.wait_tab_markdown("Editor", "Clicking the map **sets the start**")
+        click_mode(c, "sets the start")
         c.click_map(1.0, 0.2)
         md = c.wait_tab_markdown("Editor", "**Start:** (1, 0.2) is 0.1")
         assert "m from an obstacle; the 0.2 m robot does not fit there" in md
@@ -337,12 +340,7 @@ def test_editor_takes_an_uploaded_map_server_map(rserver):
         c.wait_tab_markdown("Editor", "Map **lab**: 100 x 40 px at 0.05 m (5.0 x 2.0 m).")
         c.tab_click("Editor", "New scenario on the uploaded map")
         c.wait_tab_markdown("Editor", "a new scenario on the uploaded map **lab**")
-        c.click_map(1.0, 1.0)
-        c.wait_tab_markdown("Editor", "Start (1, 1)")
-        c.tab_set("Editor", "Clicking the map", "sets the goal")
-        c.wait_tab_markdown("Editor", "Clicking the map **sets the goal**")
-        c.click_map(4.0, 1.0)
-        c.wait_tab_markdown("Editor", "Valid: passes")
+        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
         c.tab_set("Editor", "Split", "test")
         c.wait_for(lambda: rserver.apps["researcher"].sessions()[0].tab("editor").draft.split == "test",
                    what="the split")
