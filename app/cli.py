@@ -19,13 +19,39 @@ class CliError(Exception):
     """An error for the user: printed without a traceback, exit code 2."""
 
 
+def int_at_least(lowest: int):
+    """An argparse type: an integer >= ``lowest`` (argparse names the option in its error)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"must be at least {lowest}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {lowest}"
+    return parse
+
+
+def comma_ids(text: str | None) -> list[str] | None:
+    """``a, b,a`` -> ``['a', 'b']``: split on commas, spaces trimmed, repeats and empties dropped."""
+    if not text:
+        return None
+    return list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip())) or None
+
+
 def open_store(args):
     """Open the store; a database created just now gets the bundled scenarios."""
-    from storage.store import Store
+    from storage.store import Store, StoreError
 
     path = Path(args.db)
     new = not path.exists()
-    store = Store(path)
+    try:
+        store = Store(path)
+    except StoreError as e:
+        raise CliError(f"--db: {e}") from None
     if new and not getattr(args, "bare", False):
         rep = store.load_bundled()
         print(f"created {path} with the bundled data: {rep.summary()}", file=sys.stderr)
@@ -34,13 +60,16 @@ def open_store(args):
 
 def resolve_scenario(store, ref: str):
     """A stored scenario id, or a scenario file in the interchange format."""
-    from storage.formats import read_scenario_file
+    from storage.formats import FormatError, read_scenario_file
 
     if ref.endswith(".json") or os.sep in ref or "/" in ref:
         p = Path(ref)
         if not p.is_file():
             raise CliError(f"scenario file {ref} not found")
-        return read_scenario_file(p)
+        try:
+            return read_scenario_file(p)
+        except FormatError as e:
+            raise CliError(str(e)) from None
     scn = store.scenario(ref)
     if scn is None:
         raise CliError(f"no stored scenario {ref!r} (see `ganrrt scenarios`), and no such file")
@@ -67,7 +96,7 @@ def cmd_import(args) -> int:
 
 def cmd_export(args) -> int:
     with open_store(args) as store:
-        ids = args.scenarios.split(",") if args.scenarios else None
+        ids = comma_ids(args.scenarios)
         if ids:
             missing = [s for s in ids if store.scenario(s) is None]
             if missing:
@@ -96,6 +125,8 @@ def cmd_scenarios(args) -> int:
 def cmd_render(args) -> int:
     from app.render import render_scenario, save_png
 
+    if Path(args.out).suffix.lower() != ".png":
+        raise CliError(f"--out: {args.out!r} must end in .png")
     with open_store(args) as store:
         scn = resolve_scenario(store, args.scenario)
         demos = store.demos(scenario=scn.id) if not args.no_demos else []
@@ -135,8 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("render", help="draw a scenario and its demonstrations as a PNG")
     s.add_argument("scenario", help="stored scenario id or a scenario .json file")
-    s.add_argument("--out", required=True)
-    s.add_argument("--scale", type=int, default=3, help="image pixels per map pixel (default 3)")
+    s.add_argument("--out", required=True, help="FILE.png")
+    s.add_argument("--scale", type=int_at_least(1), default=3, help="image pixels per map pixel (default 3)")
     s.add_argument("--no-demos", action="store_true")
     s.set_defaults(func=cmd_render)
 
@@ -179,6 +210,17 @@ def main(argv=None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141  # 128 + SIGPIPE, what a shell reports for it
+    except OSError as e:
+        # a file the command had to write or read: an output folder that is
+        # a file, a name that is a folder, no permission, a full disk
+        if isinstance(e, (FileExistsError, NotADirectoryError)) and e.filename and Path(e.filename).is_file():
+            what = f"{e.filename} is a file, not a folder"  # mkdir's "File exists" does not say that
+        elif e.filename and e.strerror:
+            what = f"{e.filename}: {e.strerror}"
+        else:
+            what = str(e)
+        print(f"ganrrt {args.command}: {what}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -97,7 +97,11 @@ def save_png(img: np.ndarray, path) -> Path:
     """Write ``img`` (BGR or gray uint8) as a PNG, creating the folder; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(img)):
+    try:
+        written = cv2.imwrite(str(path), np.ascontiguousarray(img))
+    except cv2.error as e:  # e.g. a name without an image suffix
+        raise OSError(f"cannot write {path}: {e.err}") from None
+    if not written:
         raise OSError(f"cannot write {path}")
     return path
 

@@ -17,6 +17,8 @@ import datetime as _dt
 import getpass
 import sys
 
+from app.cli import int_at_least
+
 
 def register(sub) -> None:
     p = sub.add_parser("researcher", help="the researcher page: set its passphrase, list sign-in attempts")
@@ -29,7 +31,7 @@ def register(sub) -> None:
 
     s = rsub.add_parser("attempts", help="list the latest sign-in attempts on the researcher page")
     s.add_argument("--failed", action="store_true", help="only failed or refused attempts")
-    s.add_argument("--limit", type=int, default=50)
+    s.add_argument("--limit", type=int_at_least(1), default=50, help="at most this many, newest first (default 50)")
     s.set_defaults(func=cmd_attempts)
 
 

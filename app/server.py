@@ -270,8 +270,12 @@ def _proxy_address(text: str) -> str:
 
 def run_serve(args) -> int:
     db = getattr(args, "db", None) or DEFAULT_DB
-    server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),
-                          load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)
+    try:
+        server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),
+                              load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)
+    except StoreError as e:
+        print(f"ganrrt serve: --db: {e}", file=sys.stderr)
+        return 2
     print(f"ganrrt: database {Path(db).resolve()}; {server.load_message}", flush=True)
     print(f"ganrrt: open {server.url} in a web browser", flush=True)
     if args.host in ("0.0.0.0", "::"):

@@ -9,6 +9,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from app.cli import int_at_least
+
 
 def _ids(text: str | None) -> list[str] | None:
     if text is None:
@@ -31,8 +33,9 @@ def register(sub) -> None:
     c.add_argument("--gan-model", metavar="REF", help="GAN-RRT* model, id or kind:version (default: the active one)")
     c.add_argument("--demo-source", choices=["synthetic", "teleop"], default="synthetic",
                    help="which stored demonstrations are shown (default: synthetic)")
-    c.add_argument("--seed", type=int, default=0, help="seed of the scenario draw, the demos shown and the planners")
-    c.add_argument("--nodes", type=int, default=5000, help="RRT node budget per path (default 5000)")
+    c.add_argument("--seed", type=int_at_least(0), default=0,
+                   help="seed of the scenario draw, the demos shown and the planners")
+    c.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per path (default 5000)")
     c.set_defaults(func=cmd_study_create)
 
     s = sub.add_parser("studies", help="list studies with participants started and finished")

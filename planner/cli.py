@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from app.cli import int_at_least
+
 
 def register(sub) -> None:
     s = sub.add_parser("plan", help="plan a scenario with one planner; write a PNG or planned-path JSON")
     s.add_argument("scenario", help="stored scenario id or a scenario .json file")
     s.add_argument("--planner", required=True, help="rrt | astar | rrt* | rtirl | nn-rrt* | gan-rrt*")
     s.add_argument("--model", default=None, help="stored model (id or kind:version); default: the active one")
-    s.add_argument("--seed", type=int, default=1)
-    s.add_argument("--nodes", type=int, default=5000, help="tree-node budget of the RRT family")
+    s.add_argument("--seed", type=int_at_least(0), default=1)
+    s.add_argument("--nodes", type=int_at_least(2), default=5000, help="tree-node budget of the RRT family")
     s.add_argument("--out", required=True, help="FILE.png (drawn on the scenario) or FILE.json")
     s.add_argument("--tree", action="store_true", help="draw the search tree in the PNG")
     s.add_argument("--demos", action="store_true", help="draw the scenario's stored demonstrations in the PNG")
@@ -28,8 +30,6 @@ def cmd_plan(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".png", ".json"):
         raise CliError(f"--out: {args.out!r} must end in .png or .json")
-    if args.nodes < 2:
-        raise CliError(f"--nodes: must be at least 2, got {args.nodes}")
     with open_store(args) as store:
         scn = resolve_scenario(store, args.scenario)
         model, model_ref = None, None

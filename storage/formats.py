@@ -39,12 +39,16 @@ class FormatError(ValueError):
 
 
 class DatasetInvalid(ValueError):
-    """A dataset folder with at least one invalid file; nothing was written."""
+    """A dataset folder with at least one invalid file; nothing was written.
 
-    def __init__(self, errors: list[FormatError]):
+    ``consequence`` says what the caller did not do (an import: "nothing was
+    imported"); reading a folder to train or evaluate on writes nothing anyway.
+    """
+
+    def __init__(self, errors: list[FormatError], consequence: str | None = None):
         self.errors = errors
         lines = "\n".join(f"  {e}" for e in errors)
-        super().__init__(f"{len(errors)} invalid file(s); nothing was imported:\n{lines}")
+        super().__init__(f"{len(errors)} invalid file(s)" + (f"; {consequence}" if consequence else "") + f":\n{lines}")
 
 
 # --------------------------------------------------------------------------- fields
@@ -83,10 +87,9 @@ class _Fields:
         if default is not None and key not in self.obj:
             return float(default)
         v = self.raw(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(key, f"expected a number, got {_kind(v)}")
-        if not math.isfinite(v):
-            raise self.error(key, f"must be finite, got {v}")
+        problem = _number_problem(v)
+        if problem:
+            raise self.error(key, problem)
         return float(v)
 
     def integer(self, key) -> int:
@@ -112,6 +115,18 @@ class _Fields:
         if not isinstance(v, list):
             raise self.error(key, f"expected a list, got {_kind(v)}")
         return v
+
+
+def _number_problem(v) -> str | None:
+    """Why ``v`` is not a usable number (None when it is one): not a number,
+    not finite, or an integer too large for a float (JSON and YAML allow any)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return f"expected a number, got {_kind(v)}"
+    try:
+        finite = math.isfinite(v)
+    except OverflowError:
+        return f"too large for a number: an integer of {len(str(abs(v)))} digits"
+    return None if finite else f"must be finite, got {v}"
 
 
 def _kind(v) -> str:
@@ -357,10 +372,9 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
         if not isinstance(row, list) or len(row) != 4:
             raise FormatError(file, f"poses[{i}]", f"expected [t, x, y, yaw], got {_kind(row) if not isinstance(row, list) else f'{len(row)} values'}")
         for j, v in enumerate(row):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise FormatError(file, f"poses[{i}][{j}]", f"expected a number, got {_kind(v)}")
-            if not math.isfinite(v):
-                raise FormatError(file, f"poses[{i}][{j}]", f"must be finite, got {v}")
+            problem = _number_problem(v)
+            if problem:
+                raise FormatError(file, f"poses[{i}][{j}]", problem)
             poses[i, j] = v
     scn = scenario_lookup(sid)
     if scn is None:
@@ -447,6 +461,16 @@ class Dataset:
     demos: list[Demonstration] = field(default_factory=list)
     rejected: list[FormatError] = field(default_factory=list)
     """Files left out (only with ``partial=True``)."""
+    scenario_files: dict[str, Path] = field(default_factory=dict)
+    """The file each scenario was read from, by id (to name it in errors found later)."""
+
+
+def _rel(root: Path, path: Path) -> str:
+    """``path`` as written relative to the dataset folder (as the user knows it)."""
+    try:
+        return str(path.resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path)
 
 
 def map_name_for(root: Path, yaml_path: Path) -> str:
@@ -488,10 +512,18 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
             raise got
         return got
 
+    def add_map(mf: MapFile, file: Path, field_name: str | None) -> None:
+        # two files whose names map to the same stored name (maps/a.yaml and
+        # a.yaml at the top) would silently become one map
+        other = ds.maps.setdefault(mf.map.name, mf)
+        if other.yaml_path.resolve() != mf.yaml_path.resolve():
+            raise FormatError(file, field_name, f"map {_rel(root, mf.yaml_path)} would be stored as "
+                                                f"{mf.map.name!r}, the name {_rel(root, other.yaml_path)} "
+                                                "already has; rename one of the two files")
+
     for yp in sorted((root / "maps").glob("*.yaml")) if (root / "maps").is_dir() else []:
         try:
-            mf = load_map(yp)
-            ds.maps[mf.map.name] = mf
+            add_map(load_map(yp), yp, None)
         except FormatError as e:
             errors.append(e)
 
@@ -509,13 +541,15 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
                     mf = load_map(target)
                 except FormatError as e:
                     raise FormatError(sp, "map", f"map {ref!r} is invalid: {e}") from None
-                ds.maps.setdefault(mf.map.name, mf)
+                add_map(mf, sp, "map")
                 return mf.map
 
             scn = parse_scenario(obj, sp, lookup)
             if scn.id in ds.scenarios:
-                raise FormatError(sp, "id", f"duplicate scenario id {scn.id!r}")
+                raise FormatError(sp, "id", f"duplicate scenario id {scn.id!r} "
+                                            f"(also in {_rel(root, ds.scenario_files[scn.id])})")
             ds.scenarios[scn.id] = scn
+            ds.scenario_files[scn.id] = sp
         except FormatError as e:
             errors.append(e)
 

@@ -28,6 +28,7 @@ from planner.scenario import Demonstration, GridMap, Scenario
 from storage.checks import check_demo, check_scenario
 from storage.formats import (
     Dataset,
+    DatasetInvalid,
     FormatError,
     decode_map_image,
     demo_fingerprint,
@@ -38,6 +39,12 @@ from storage.formats import (
 )
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
+
+
+def _fits_row_id(n: int) -> bool:
+    """Whether ``n`` can be an SQLite row id (a signed 64-bit integer); a larger
+    number typed as an id names nothing stored, it is not an error of SQLite's."""
+    return -(2 ** 63) <= n < 2 ** 63
 ASSIGNMENT_TTL_S = 30 * 60
 """An assignment nobody drove for this long no longer reserves its scenario."""
 
@@ -276,7 +283,14 @@ class Store:
         self._closed = False
         self._maps: dict[str, GridMap] = {}
         self._scenarios: dict[str, tuple[str, Scenario]] = {}
-        self._migrate()
+        try:
+            self._migrate()
+        except sqlite3.DatabaseError as e:  # not SQLite, a folder, unreadable, ...
+            self.close()
+            raise StoreError(f"{self.path}: cannot be opened as a ganrrt database ({e})") from None
+        except StoreError:
+            self.close()
+            raise
 
     # ----------------------------------------------------------- connections
 
@@ -341,6 +355,10 @@ class Store:
         conn = self._conn()
         with self._wlock:
             current = int(conn.execute("PRAGMA user_version").fetchone()[0])
+            if current == 0 and conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchone():
+                # another program's database: do not add ganrrt's tables to it
+                raise StoreError(f"{self.path} is an SQLite database with tables, but not a ganrrt one; "
+                                 "give --db a new file or a ganrrt database")
             if current > len(MIGRATIONS):
                 raise StoreError(
                     f"{self.path} has schema version {current}, newer than this ganrrt ({len(MIGRATIONS)}); upgrade ganrrt"
@@ -640,28 +658,53 @@ class Store:
 
     # ----------------------------------------------------------- import / export
 
-    def import_dataset(self, ds: Dataset, origin: str = "import") -> ImportReport:
+    def import_dataset(self, ds: Dataset, origin: str = "import", *, partial: bool = False) -> ImportReport:
         """Write a validated dataset in one transaction.
 
-        Conflicts with what is stored (a scenario or map id reused for other
-        content) abort the whole import; identical items are skipped.
+        A conflict with what is stored (a scenario id or map name reused for
+        other content) aborts the whole import, naming the file; with
+        ``partial`` that file is rejected instead (with the scenarios on a
+        rejected map and the demos of a rejected scenario) and the rest is
+        written. Identical items are skipped.
         """
         rep = ImportReport(rejected=list(ds.rejected))
+        bad_maps: set[str] = set()
+        bad_scenarios: set[str] = set()
+
+        def conflict(file, field_name, e: StoreError) -> None:
+            problem = FormatError(file, field_name, str(e))
+            if not partial:
+                raise StoreError(f"{problem}; nothing was imported") from None
+            rep.rejected.append(problem)
+
         with self._write() as conn:
             for name, mf in sorted(ds.maps.items()):
                 try:
                     added = self._insert_map(conn, mf.map)
                 except StoreError as e:
-                    raise StoreError(f"{mf.yaml_path}: {e}; nothing was imported") from None
+                    conflict(mf.yaml_path, None, e)
+                    bad_maps.add(name)
+                    continue
                 if added:
                     rep.maps_added.append(name)
             for sid, scn in sorted(ds.scenarios.items()):
+                file = ds.scenario_files.get(sid, Path(ds.root) / "scenarios" / f"{sid}.json")
+                if scn.map.name in bad_maps:
+                    rep.rejected.append(FormatError(file, "map", f"its map {scn.map.name!r} was rejected"))
+                    bad_scenarios.add(sid)
+                    continue
                 try:
                     added = self._insert_scenario(conn, scn, origin)
                 except StoreError as e:
-                    raise StoreError(f"scenarios/{sid}.json: {e}; nothing was imported") from None
+                    conflict(file, "id", e)
+                    bad_scenarios.add(sid)
+                    continue
                 (rep.scenarios_added if added else rep.scenarios_unchanged).append(sid)
             for demo in ds.demos:
+                if demo.scenario in bad_scenarios:
+                    rep.rejected.append(FormatError(Path(ds.root) / "demos" / f"{demo.id}.json", "scenario",
+                                                    f"its scenario {demo.scenario!r} was rejected"))
+                    continue
                 if self._insert_demo(conn, demo) is None:
                     rep.demos_unchanged += 1
                 else:
@@ -669,8 +712,11 @@ class Store:
         return rep
 
     def import_folder(self, root, *, partial: bool = False, origin: str = "import") -> ImportReport:
-        ds = read_dataset(root, partial=partial, known_scenarios=self.scenario)
-        return self.import_dataset(ds, origin=origin)
+        try:
+            ds = read_dataset(root, partial=partial, known_scenarios=self.scenario)
+        except DatasetInvalid as e:
+            raise DatasetInvalid(e.errors, "nothing was imported") from None
+        return self.import_dataset(ds, origin=origin, partial=partial)
 
     BUNDLE_KEY = "bundled.sha256"
 
@@ -755,11 +801,15 @@ class Store:
     def model(self, ref) -> dict | None:
         """A model by row id (int or digits) or by 'kind:version'."""
         if isinstance(ref, int) or (isinstance(ref, str) and ref.isdigit()):
+            if not _fits_row_id(int(ref)):
+                return None
             rows = self._read("SELECT * FROM models WHERE id = ?", (int(ref),))
         else:
             kind, _, ver = str(ref).rpartition(":")
             if not kind or not ver.isdigit():
                 raise ValueError(f"model reference {ref!r}: expected an id or 'kind:version'")
+            if not _fits_row_id(int(ver)):
+                return None
             rows = self._read("SELECT * FROM models WHERE kind = ? AND version = ?", (kind, int(ver)))
         return self._model_row(rows[0]) if rows else None
 
@@ -815,6 +865,8 @@ class Store:
                 raise StoreError(f"no training run with id {run_id}")
 
     def run(self, run_id: int) -> dict | None:
+        if not _fits_row_id(int(run_id)):
+            return None
         rows = self._read("SELECT * FROM training_runs WHERE id = ?", (int(run_id),))
         if not rows:
             return None
@@ -951,6 +1003,8 @@ class Store:
     def study(self, ref) -> dict | None:
         """A study by id (int or digits) or by join code (any case, dashes and spaces ignored)."""
         if isinstance(ref, int) or (isinstance(ref, str) and ref.strip().isdigit()):
+            if not _fits_row_id(int(ref)):
+                return None
             rows = self._read("SELECT * FROM studies WHERE id = ?", (int(ref),))
         else:
             rows = self._read("SELECT * FROM studies WHERE code = ?", (self.normalise_study_code(ref),))

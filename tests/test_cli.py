@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from support import demo_obj, write_demo
 
 from app.cli import main
@@ -74,3 +75,92 @@ def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path, small_d
     err = proc.stderr.decode()
     assert proc.returncode == 141, err
     assert err == ""
+
+
+BAD_OPTIONS = [
+    (["render", "hall_a", "--out", "x.png", "--scale", "0"], "argument --scale: must be at least 1, got 0"),
+    (["plan", "hall_a", "--planner", "rrt", "--out", "x.json", "--seed", "-1"], "argument --seed: must be at least 0"),
+    (["plan", "hall_a", "--planner", "rrt", "--out", "x.json", "--nodes", "1"], "argument --nodes: must be at least 2"),
+    (["train", "--method", "rtirl", "--runs", "0"], "argument --runs: must be at least 1, got 0"),
+    (["train", "--method", "rtirl", "--workers", "-2"], "argument --workers: must be at least 1, got -2"),
+    (["train", "--method", "rtirl", "--epochs", "many"], "argument --epochs: expected an integer, got 'many'"),
+    (["eval", "--runs", "0"], "argument --runs: must be at least 1"),
+    (["eval", "--overlays", "-1"], "argument --overlays: must be at least 0"),
+    (["researcher", "attempts", "--limit", "0"], "argument --limit: must be at least 1"),
+    (["study", "create", "--name", "x", "--nodes", "0"], "argument --nodes: must be at least 2"),
+]
+
+
+@pytest.mark.parametrize("argv,words", BAD_OPTIONS, ids=[" ".join(a[:1] + a[-2:]) for a, _ in BAD_OPTIONS])
+def test_an_out_of_range_option_is_refused_by_name_before_anything_runs(tmp_path, capsys, argv, words):
+    db = tmp_path / "g.db"
+    with pytest.raises(SystemExit) as exc:
+        run(db, *argv)
+    assert exc.value.code == 2
+    assert words in capsys.readouterr().err
+    assert not db.exists()  # refused before the database was even opened
+
+
+def test_bad_files_and_folders_get_a_message_naming_them_not_a_traceback(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    capsys.readouterr()
+    not_db = tmp_path / "notes.txt"
+    not_db.write_text("hello")
+    assert main(["--db", str(not_db), "scenarios"]) == 2
+    assert f"--db: {not_db}: cannot be opened as a ganrrt database" in capsys.readouterr().err
+    assert not_db.read_text() == "hello"
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert run(db, "render", "hall_a", "--out", str(a_file / "x.png")) == 1
+    assert capsys.readouterr().err == f"ganrrt render: {a_file} is a file, not a folder\n"
+    assert run(db, "export", str(a_file)) == 1
+    assert f"{a_file} is a file, not a folder" in capsys.readouterr().err
+    (tmp_path / "dir.json").mkdir()
+    assert run(db, "plan", "hall_a", "--planner", "rrt", "--out", str(tmp_path / "dir.json")) == 1
+    assert "dir.json: Is a directory" in capsys.readouterr().err
+    assert run(db, "render", "hall_a", "--out", str(tmp_path / "x.jpg")) == 2
+    assert "--out: " in capsys.readouterr().err and not (tmp_path / "x.jpg").exists()
+
+    # an invalid scenario file given to render / plan: the format's message, no traceback
+    bad = tmp_path / "bad.json"
+    bad.write_text((small_dataset / "scenarios" / "hall_a.json").read_text().replace('"split": "train"',
+                                                                                     '"split": "later"'))
+    assert run(db, "render", str(bad), "--out", str(tmp_path / "b.png")) == 2
+    assert "bad.json: field 'split'" in capsys.readouterr().err
+    assert run(db, "plan", str(bad), "--planner", "rrt", "--out", str(tmp_path / "b.json")) == 2
+    assert "bad.json: field 'split'" in capsys.readouterr().err
+
+
+def test_model_and_id_references_that_name_nothing(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    capsys.readouterr()
+    assert run(db, "models", "activate", "abc") == 2
+    assert "model reference 'abc': expected an id or 'kind:version'" in capsys.readouterr().err
+    huge = str(10 ** 20)
+    assert run(db, "models", "activate", huge) == 2
+    assert f"no stored model '{huge}'" in capsys.readouterr().err
+    assert run(db, "train", "--resume", huge) == 2
+    assert f"--resume: no training run {huge}" in capsys.readouterr().err
+    assert run(db, "study-report", huge) == 2
+    assert f"no study '{huge}'" in capsys.readouterr().err
+
+
+def test_export_scenario_list_trims_spaces_and_repeats(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    capsys.readouterr()
+    out = tmp_path / "out"
+    assert run(db, "export", str(out), "--scenarios", " hall_a, hall_a,") == 0
+    assert "wrote 1 scenario(s) and 1 demonstration(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in (out / "demos").iterdir()) == ["hall_a__v1.json"]
+    assert run(tmp_path / "again.db", "import", str(out)) == 0  # what export writes imports again
+
+
+def test_synthesize_on_a_folder_that_is_not_a_dataset(tmp_path, capsys):
+    assert run(tmp_path / "g.db", "synthesize", "--data", str(tmp_path / "nowhere")) == 2
+    err = capsys.readouterr().err
+    assert "--data: 1 invalid file(s):" in err and "nowhere: not a folder" in err
+    assert "imported" not in err  # reading a folder imports nothing; nothing to say about it

@@ -6,13 +6,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from app.cli import int_at_least
 from training.budget import TRAIN_NODES
 
 
 def register(sub) -> None:
     s = sub.add_parser("synthesize", help="write synthetic-volunteer demonstrations for a dataset folder")
     s.add_argument("--data", default=None, help="dataset folder (default: the bundled static_scenarios/)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int_at_least(0), default=0)
     s.add_argument("--force", action="store_true", help="replace existing synthetic demo files")
     s.set_defaults(func=cmd_synthesize)
 
@@ -20,15 +21,16 @@ def register(sub) -> None:
     s.add_argument("--planners", default=None,
                    help="comma-separated (default: rrt,astar,rrt*, plus every learned planner with a model)")
     s.add_argument("--split", default="test", choices=["train", "test", "all"])
-    s.add_argument("--runs", type=int, default=5)
-    s.add_argument("--nodes", type=int, default=5000, help="RRT node budget per plan")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--runs", type=int_at_least(1), default=5, help="plans per scenario and planner (default 5)")
+    s.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per plan")
+    s.add_argument("--seed", type=int_at_least(0), default=0)
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
     s.add_argument("--model", action="append", default=[], metavar="PLANNER=REF",
                    help="model for a learned planner, e.g. gan-rrt*=gan-rtirl:2 (default: the active one)")
-    s.add_argument("--workers", type=int, default=None, help="planning processes (default: all cores)")
+    s.add_argument("--workers", type=int_at_least(1), default=None, help="planning processes (default: all cores)")
     s.add_argument("--out", default=None, help="output folder (default: out/eval-<id>)")
-    s.add_argument("--overlays", type=int, default=9, help="scenarios on the overlay sheet")
+    s.add_argument("--overlays", type=int_at_least(0), default=9,
+                   help="scenarios on the overlay sheet (default 9; 0: no sheet)")
     s.set_defaults(func=cmd_eval)
     register_training(sub)
 
@@ -36,10 +38,11 @@ def register(sub) -> None:
 def register_training(sub) -> None:
     s = sub.add_parser("train", help="learn a cost from demonstrations (RTIRL, NN-RTIRL, GAN-RTIRL)")
     s.add_argument("--method", choices=["rtirl", "nn-rtirl", "gan-rtirl"])
-    s.add_argument("--epochs", type=int, default=30, help="at most this many epochs (default 30)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--runs", type=int, default=3, help="plans per training scenario per epoch (R, default 3)")
-    s.add_argument("--nodes", type=int, default=TRAIN_NODES,
+    s.add_argument("--epochs", type=int_at_least(1), default=30, help="at most this many epochs (default 30)")
+    s.add_argument("--seed", type=int_at_least(0), default=0)
+    s.add_argument("--runs", type=int_at_least(1), default=3,
+                   help="plans per training scenario per epoch (R, default 3)")
+    s.add_argument("--nodes", type=int_at_least(2), default=TRAIN_NODES,
                    help=f"RRT* node budget while training (default {TRAIN_NODES})")
     s.add_argument("--data", default=None, help="learn from a dataset folder instead of the stored demos")
     s.add_argument("--source", default="all", choices=["all", "teleop", "synthetic", "import"],
@@ -50,8 +53,8 @@ def register_training(sub) -> None:
                         "cost up to this share less while training (training/margin.py; default 0, the plain cost)")
     s.add_argument("--no-early-stop", action="store_true", help="train every epoch even when paths stop changing")
     s.add_argument("--activate", action="store_true", help="make the new model the one the app uses")
-    s.add_argument("--workers", type=int, default=None, help="planning processes (default: all cores)")
-    s.add_argument("--resume", type=int, default=None, metavar="RUN", help="continue an interrupted run")
+    s.add_argument("--workers", type=int_at_least(1), default=None, help="planning processes (default: all cores)")
+    s.add_argument("--resume", type=int_at_least(1), default=None, metavar="RUN", help="continue an interrupted run")
     s.set_defaults(func=cmd_train)
 
     s = sub.add_parser("models", help="list stored model versions, or make one the app's model")
@@ -145,7 +148,10 @@ def cmd_models(args) -> int:
         if args.activate:
             if not args.ref:
                 raise CliError("models activate: give a model id or kind:version")
-            m = store.model(args.ref)
+            try:
+                m = store.model(args.ref)
+            except ValueError as e:
+                raise CliError(str(e)) from None
             if m is None:
                 raise CliError(f"no stored model {args.ref!r}")
             try:
@@ -178,17 +184,19 @@ def cmd_runs(args) -> int:
 def cmd_synthesize(args) -> int:
     from tqdm import tqdm
 
-    from storage.formats import demo_json, read_dataset
+    from app.cli import CliError
+    from storage.formats import DatasetInvalid, demo_json, read_dataset
     from training.volunteer import demonstrations_for
 
     root = Path(args.data) if args.data else Path(__file__).resolve().parent.parent / "static_scenarios"
-    ds = read_dataset(root)
+    try:
+        ds = read_dataset(root)
+    except DatasetInvalid as e:
+        raise CliError(f"--data: {e}") from None
     out = root / "demos"
     out.mkdir(exist_ok=True)
     existing = sorted(out.glob("*__sim-*.json"))
     if existing and not args.force:
-        from app.cli import CliError
-
         raise CliError(f"{out} already has {len(existing)} synthetic demos; pass --force to replace them")
     for p in existing:
         p.unlink()
@@ -283,10 +291,11 @@ def cmd_eval(args) -> int:
         table = ev.format_table(res)
         (out / "table.md").write_text(table + "\n")
         charts = ev.plot_bars(res, out)
-        sheet = ev.overlay_sheet(res, scenarios, demos, out / "overlays.png", limit=args.overlays)
+        if args.overlays:
+            charts.append(ev.overlay_sheet(res, scenarios, demos, out / "overlays.png", limit=args.overlays))
     print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {args.runs} runs, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
     print(f"\nstored as evaluation {eval_id}; wrote {out}/table.csv, per_scenario.csv, table.md, "
-          f"{', '.join(c.name for c in charts)}, {sheet.name}")
+          f"{', '.join(c.name for c in charts)}")
     return 0

@@ -44,8 +44,11 @@ def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int
                margin: float = TrainConfig.margin) -> int:
     if method not in TRAINERS:
         raise RunError(f"--method: unknown method {method!r}; choose one of {', '.join(TRAINERS)}")
-    if epochs < 1:
-        raise RunError(f"--epochs: must be at least 1, got {epochs}")
+    for name, value, lowest in (("epochs", epochs, 1), ("runs", runs, 1), ("nodes", nodes, 2), ("seed", seed, 0)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
+            raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
     if not 0.0 <= margin < 1.0:
         raise RunError(f"--margin: must be at least 0 and below 1, got {margin:g}")
     params = {"method": method, "epochs": epochs, "seed": seed, "runs": runs, "nodes": nodes, "source": source,

@@ -65,6 +65,14 @@ def _through_pillar(obj):
     obj["poses"] = [[0.1 * k, 0.6 + 4.8 * k / 60, 2.0, 0.0] for k in range(61)]
 
 
+def _same_map_name_twice(root):
+    # a second file that would also be stored as map 'hall': the top-level hall.yaml
+    (root / "hall.png").write_bytes((root / "maps" / "hall.png").read_bytes())
+    (root / "hall.yaml").write_text((root / "maps" / "hall.yaml").read_text().replace("free_thresh: 0.196", "free_thresh: 0.2"))
+    (root / "scenarios" / "hall_b.json").write_text(
+        _scn(root).read_text().replace('"hall_a"', '"hall_b"').replace("../maps/hall.yaml", "../hall.yaml"))
+
+
 def _duplicate_scenario(root):
     (root / "scenarios" / "hall_copy.json").write_text(_scn(root).read_text())
 
@@ -75,6 +83,10 @@ CASES = [
     ("mistyped field", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", "0.6")), "hall_a.json", "start.x", "expected a number"),
     ("mistyped list", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrians", {"x": 1})), "hall_a.json", "pedestrians", "expected a list"),
     ("NaN", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.y", math.nan)), "hall_a.json", "goal.y", "finite"),
+    ("integer too large", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", 10 ** 400)), "hall_a.json", "start.x", "too large for a number: an integer of 401 digits"),
+    ("demo integer too large", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.3.2", -(10 ** 400))), "hall_a__v1.json", "poses[3][2]", "too large for a number"),
+    ("yaml integer too large", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 400)), "hall.yaml", "resolution", "too large for a number"),
+    ("two map files, one name", _same_map_name_twice, "hall_b.json", "map", "map hall.yaml would be stored as 'hall', the name maps/hall.yaml already has"),
     ("infinity", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.3.1", math.inf)), "hall_a__v1.json", "poses[3][1]", "finite"),
     ("unknown field", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrain", [])), "hall_a.json", "pedestrain", "unknown field"),
     ("unknown map file", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "../maps/nope.yaml")), "hall_a.json", "map", "not found"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -90,10 +91,65 @@ def test_import_conflicting_scenario_aborts_whole_import(tmp_path, fresh_store, 
     p.write_text(p.read_text().replace('"x": 5.4', '"x": 5.3'))
     write_demo(other / "demos" / "new.json", demo_obj("v5") | {"poses": demo_obj()["poses"][:-1] + [[99.0, 5.3, 2.0, 0.0]]})
     before = fresh_store.counts()
-    with pytest.raises(StoreError, match=r"hall_a.json: scenario 'hall_a' is already stored with different content"):
+    with pytest.raises(StoreError, match=r"hall_a.json: field 'id': scenario 'hall_a' is already stored with different content"):
         fresh_store.import_folder(other)
     assert fresh_store.counts() == before
     assert fresh_store.scenario("hall_a").goal.x == 5.4
+
+
+def test_import_conflict_names_the_file_it_came_from_and_partial_skips_only_it(tmp_path, fresh_store,
+                                                                               small_dataset):
+    fresh_store.import_folder(small_dataset)
+    other = write_small_dataset(tmp_path / "other", with_demo=False)
+    # the conflicting scenario in a file not named after its id, plus a new valid one
+    edited = other / "scenarios" / "my_edit.json"
+    (other / "scenarios" / "hall_a.json").rename(edited)
+    edited.write_text(edited.read_text().replace('"x": 5.4', '"x": 5.3'))
+    fresh = other / "scenarios" / "hall_b.json"
+    fresh.write_text(edited.read_text().replace('"hall_a"', '"hall_b"'))
+    write_demo(other / "demos" / "on_conflict.json",
+               demo_obj("v5") | {"poses": demo_obj()["poses"][:-1] + [[99.0, 5.3, 2.0, 0.0]]})
+    write_demo(other / "demos" / "on_new.json",
+               demo_obj("v6") | {"scenario": "hall_b", "poses": demo_obj()["poses"][:-1] + [[99.0, 5.3, 2.0, 0.0]]})
+    before = fresh_store.counts()
+    with pytest.raises(StoreError, match=r"other/scenarios/my_edit\.json: field 'id': scenario 'hall_a' is already "
+                                         r"stored with different content.*nothing was imported"):
+        fresh_store.import_folder(other)
+    assert fresh_store.counts() == before
+
+    rep = fresh_store.import_folder(other, partial=True)
+    assert rep.scenarios_added == ["hall_b"] and rep.demos_added == 1
+    rejected = {Path(e.file).name: e.message for e in rep.rejected}
+    assert set(rejected) == {"my_edit.json", "on_conflict.json"}
+    assert "already stored with different content" in rejected["my_edit.json"]
+    assert rejected["on_conflict.json"] == "its scenario 'hall_a' was rejected"
+    assert fresh_store.scenario("hall_a").goal.x == 5.4  # the stored one untouched
+    assert [d.volunteer for d in fresh_store.demos(scenario="hall_b")] == ["v6"]
+
+
+def test_a_non_ganrrt_file_given_as_the_database_is_refused_and_left_alone(tmp_path):
+    text = tmp_path / "notes.txt"
+    text.write_text("not a database")
+    with pytest.raises(StoreError, match=r"notes\.txt: cannot be opened as a ganrrt database"):
+        Store(text)
+    assert text.read_text() == "not a database"
+    with pytest.raises(StoreError, match="cannot be opened as a ganrrt database"):
+        Store(tmp_path)  # a folder
+    other = tmp_path / "other_app.sqlite"
+    with sqlite3.connect(other) as conn:
+        conn.execute("CREATE TABLE notes (body TEXT)")
+    with pytest.raises(StoreError, match="an SQLite database with tables, but not a ganrrt one"):
+        Store(other)
+    with sqlite3.connect(other) as conn:
+        tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        assert tables == ["notes"] and conn.execute("PRAGMA user_version").fetchone()[0] == 0
+
+
+def test_ids_beyond_sqlite_integers_name_nothing(fresh_store):
+    huge = 10 ** 20
+    assert fresh_store.model(huge) is None and fresh_store.model(str(huge)) is None
+    assert fresh_store.model(f"gan-rtirl:{huge}") is None
+    assert fresh_store.run(huge) is None and fresh_store.study(str(huge)) is None
 
 
 def test_import_is_idempotent(fresh_store, small_dataset):

@@ -117,6 +117,22 @@ def _dataset_folder(tmp_path, bundled):
     return root
 
 
+@pytest.mark.parametrize("option,value,words", [
+    ("runs", 0, "--runs: must be an integer of at least 1, got 0"),
+    ("nodes", 1, "--nodes: must be an integer of at least 2, got 1"),
+    ("seed", -1, "--seed: must be an integer of at least 0, got -1"),
+    ("epochs", 2.5, "--epochs: must be an integer of at least 1, got 2.5"),
+    ("workers", 0, "--workers: must be at least 1"),
+])
+def test_a_run_with_impossible_settings_is_refused_before_it_exists(tmp_path, bundled, option, value, words):
+    # the CLI's option types refuse these too; this is the check the Retraining tab relies on
+    root = _dataset_folder(tmp_path, bundled)
+    with Store(tmp_path / "a.db") as store:
+        with pytest.raises(runner.RunError, match=words):
+            runner.create_run(store, "rtirl", data_dir=str(root), **{option: value})
+        assert store.runs() == []
+
+
 def test_resume_after_an_interrupted_epoch_gives_the_same_model(tmp_path, bundled):
     root = _dataset_folder(tmp_path, bundled)
     common = dict(epochs=3, seed=5, runs=1, nodes=1200, data_dir=str(root), patience=None, workers=1)
