@@ -39,12 +39,6 @@ from storage.formats import (
 )
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
-
-
-def _fits_row_id(n: int) -> bool:
-    """Whether ``n`` can be an SQLite row id (a signed 64-bit integer); a larger
-    number typed as an id names nothing stored, it is not an error of SQLite's."""
-    return -(2 ** 63) <= n < 2 ** 63
 ASSIGNMENT_TTL_S = 30 * 60
 """An assignment nobody drove for this long no longer reserves its scenario."""
 
@@ -251,6 +245,12 @@ class ImportReport:
         if self.rejected:
             parts.append(f"{len(self.rejected)} file(s) rejected")
         return "; ".join(parts)
+
+
+def _fits_row_id(n: int) -> bool:
+    """Whether ``n`` can be an SQLite row id (a signed 64-bit integer); a larger
+    number typed as an id names nothing stored, it is not an error of SQLite's."""
+    return -(2 ** 63) <= n < 2 ** 63
 
 
 def _now() -> float:
