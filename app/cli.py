@@ -173,7 +173,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     for register in _plugin_registrars():
         register(sub)
+    _accept_db_after_the_command(p)
     return p
+
+
+def _accept_db_after_the_command(parser: argparse.ArgumentParser) -> None:
+    """``ganrrt scenarios --db F`` as well as ``ganrrt --db F scenarios``: every
+    subcommand (nested ones too) takes ``--db`` and ``--bare``; given there,
+    they win over the top-level value (the default SUPPRESS leaves it alone
+    when they are not)."""
+    for action in parser._actions:
+        if not isinstance(action, argparse._SubParsersAction):
+            continue
+        for child in action.choices.values():
+            has = {o for a in child._actions for o in a.option_strings}
+            if "--db" not in has:
+                child.add_argument("--db", default=argparse.SUPPRESS,
+                                   help=f"SQLite file (default: $GANRRT_DB or ./{DEFAULT_DB}); created on first use")
+            if "--bare" not in has:
+                child.add_argument("--bare", action="store_true", default=argparse.SUPPRESS,
+                                   help="do not load the bundled scenarios into a newly created database")
+            _accept_db_after_the_command(child)
 
 
 def _plugin_registrars():

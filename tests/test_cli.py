@@ -164,3 +164,15 @@ def test_synthesize_on_a_folder_that_is_not_a_dataset(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--data: 1 invalid file(s):" in err and "nowhere: not a folder" in err
     assert "imported" not in err  # reading a folder imports nothing; nothing to say about it
+
+
+def test_db_may_follow_the_command_and_wins_over_one_before_it(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    assert main(["import", str(small_dataset), "--db", str(db), "--bare"]) == 0
+    capsys.readouterr()
+    elsewhere = tmp_path / "elsewhere.db"
+    assert main(["--db", str(elsewhere), "scenarios", "--db", str(db)]) == 0
+    assert "1 scenario(s), 1 demonstration(s)" in capsys.readouterr().out
+    assert not elsewhere.exists()
+    assert main(["researcher", "attempts", "--db", str(db)]) == 0  # a nested command takes it too
+    assert "no sign-in attempts recorded" in capsys.readouterr().out
