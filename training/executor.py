@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Protocol
@@ -40,6 +41,13 @@ def _init_worker(scenarios: Sequence[Scenario]) -> None:
     # OpenMP/BLAS threads spinning in each worker would steal from the others
     import sys
 
+    # Ctrl-C in a terminal reaches every process of the foreground group: the
+    # parent alone reacts (it stops the run, keeps the last finished epoch and
+    # shuts the pool down); a worker interrupted mid-job only printed a
+    # traceback of its own. (Ignoring it in the parent while the pool spawns,
+    # so that the workers inherit the ignore from the start, would drop a
+    # Ctrl-C typed during the seconds a spawn takes.)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _install(scenarios)
