@@ -123,6 +123,11 @@ def test_bad_files_and_folders_get_a_message_naming_them_not_a_traceback(tmp_pat
     assert run(db, "render", "hall_a", "--out", str(tmp_path / "x.jpg")) == 2
     assert "--out: " in capsys.readouterr().err and not (tmp_path / "x.jpg").exists()
 
+    assert run(db, "eval", "--planners", "rrt", "--split", "train", "--out", str(a_file)) == 2
+    assert f"--out: {a_file} is a file" in capsys.readouterr().err
+    with Store(db) as s:
+        assert s.eval_runs() == []  # refused before planning, nothing stored
+
     # an invalid scenario file given to render / plan: the format's message, no traceback
     bad = tmp_path / "bad.json"
     bad.write_text((small_dataset / "scenarios" / "hall_a.json").read_text().replace('"split": "train"',

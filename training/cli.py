@@ -247,6 +247,9 @@ def cmd_eval(args) -> int:
     from training import evaluate as ev
     from training.registry import KIND_FOR_PLANNER, ModelNotFound, resolve_model
 
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        # before the planning, which can take long, not after it
+        raise CliError(f"--out: {args.out} is a file; give a folder for the table and charts")
     with open_store(args) as store:
         scenarios, demos = _load_eval_data(args, store)
         explicit = {}
