@@ -121,6 +121,15 @@ class CostGrid:
     uniform: float | None = None
     """The constant cost when every cell has the same value (lets the planner skip lookups)."""
 
+    @classmethod
+    def from_values(cls, values, origin, resolution: float, uniform: float | None = None) -> CostGrid:
+        """A grid over ``values`` as contiguous float64 (what the planner's numba kernels
+        read), made read-only because grids are cached and shared. No copy when
+        ``values`` already is such an array: that array is then frozen too."""
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        values.setflags(write=False)
+        return cls(values, (float(origin[0]), float(origin[1])), float(resolution), uniform=uniform)
+
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.values.shape[0]), int(self.values.shape[1])
@@ -151,10 +160,8 @@ def cost_grid(model: CostModel, features: FeatureGrid) -> CostGrid:
     bad = ~(np.isfinite(c) & (c > 0))
     if bad.any():
         raise ValueError(f"{model!r} gave {int(bad.sum())} non-positive or non-finite cell costs (e.g. {c[bad][0]!r})")
-    values = np.ascontiguousarray(c.reshape(h, w))
-    values.setflags(write=False)
-    lo, hi = float(values.min()), float(values.max())
-    return CostGrid(values, features.origin, features.resolution, uniform=lo if lo == hi else None)
+    lo, hi = float(c.min()), float(c.max())
+    return CostGrid.from_values(c.reshape(h, w), features.origin, features.resolution, uniform=lo if lo == hi else None)
 
 
 def uniform_cost_grid(features_or_shape, origin=(0.0, 0.0), resolution: float = 1.0, value: float = 1.0) -> CostGrid:
@@ -163,9 +170,7 @@ def uniform_cost_grid(features_or_shape, origin=(0.0, 0.0), resolution: float = 
         shape, origin, resolution = features_or_shape.shape, features_or_shape.origin, features_or_shape.resolution
     else:
         shape = tuple(features_or_shape)
-    values = np.full(shape, float(value), dtype=np.float64)
-    values.setflags(write=False)
-    return CostGrid(values, (float(origin[0]), float(origin[1])), float(resolution), uniform=float(value))
+    return CostGrid.from_values(np.full(shape, float(value)), origin, resolution, uniform=float(value))
 
 
 # ----------------------------------------------------------------- compiled rules

@@ -50,7 +50,5 @@ def augment(grid: CostGrid, distance: np.ndarray, margin: float, reach: float) -
         raise ValueError(f"margin_reach: must be positive, got {reach}")
     if distance.shape != grid.values.shape:
         raise ValueError(f"distance grid {distance.shape} does not match the cost grid {grid.values.shape}")
-    values = grid.values * (1.0 - margin * np.minimum(distance / reach, 1.0))
-    values = np.ascontiguousarray(values)
-    values.setflags(write=False)
-    return CostGrid(values, grid.origin, grid.resolution)
+    return CostGrid.from_values(grid.values * (1.0 - margin * np.minimum(distance / reach, 1.0)),
+                                grid.origin, grid.resolution)

@@ -141,9 +141,7 @@ def social_field(scn: Scenario, style: VolunteerStyle) -> np.ndarray:
 
 def field_grid(scn: Scenario, field: np.ndarray) -> CostGrid:
     """A social field (or any per-cell cost of ``scn``'s map) as a grid the planners read."""
-    values = np.ascontiguousarray(field, dtype=np.float64)
-    values.setflags(write=False)
-    return CostGrid(values, (float(scn.map.origin[0]), float(scn.map.origin[1])), float(scn.map.resolution))
+    return CostGrid.from_values(field, scn.map.origin, scn.map.resolution)
 
 
 def route(scn: Scenario, style: VolunteerStyle) -> np.ndarray:
