@@ -111,7 +111,7 @@ class StudiesTab:
         if self.creating:
             self.create_md.content = "A study is being created already; wait for it."
             return
-        from app.studies import StudyError, create_study
+        from app.studies import StudyError, create_study, demo_source_note
 
         name = self.name.value.strip()
         if not name:
@@ -151,7 +151,9 @@ class StudiesTab:
             self.create_md.content = (f"**Study created. Join code: {study.code}** (participants type it on the "
                                       f"first screen). {len(study.turing_scenarios)} Turing and "
                                       f"{len(study.likert_scenarios)} Likert scenarios, validity scenario "
-                                      f"{study.validity_scenario}.")
+                                      f"{study.validity_scenario}."
+                                      + (f"\n\n**Note:** {note[0].upper()}{note[1:]}."
+                                         if (note := demo_source_note(study.config["demo_source"])) else ""))
             self.app.data_changed(self.s, "studies")
             label = next((k for k, v in self.study_ids.items() if v == study.id), None)
             if label:

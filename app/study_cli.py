@@ -35,7 +35,8 @@ def register(sub) -> None:
                    help="which stored demonstrations are shown (default: synthetic)")
     c.add_argument("--seed", type=int_at_least(0), default=0,
                    help="seed of the scenario draw, the demos shown and the planners")
-    c.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per path (default 5000)")
+    c.add_argument("--nodes", type=int_at_least(100), default=5000,
+                   help="RRT node budget per path (default 5000, at least 100)")
     c.set_defaults(func=cmd_study_create)
 
     s = sub.add_parser("studies", help="list studies with participants started and finished")
@@ -49,7 +50,7 @@ def register(sub) -> None:
 
 def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
-    from app.studies import StudyError, create_study
+    from app.studies import StudyError, create_study, demo_source_note
 
     with open_store(args) as store:
         def progress(done, total, label):
@@ -71,6 +72,9 @@ def cmd_study_create(args) -> int:
     print(f"  validity: {cfg['validity_scenario']}; demonstrations: {cfg['demo_source']}")
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"
     print(f"  models: {models}")
+    note = demo_source_note(cfg["demo_source"])
+    if note:
+        print(f"note: {note}", file=sys.stderr)
     print(study.code)
     return 0
 

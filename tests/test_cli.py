@@ -87,7 +87,7 @@ BAD_OPTIONS = [
     (["eval", "--runs", "0"], "argument --runs: must be at least 1"),
     (["eval", "--overlays", "-1"], "argument --overlays: must be at least 0"),
     (["researcher", "attempts", "--limit", "0"], "argument --limit: must be at least 1"),
-    (["study", "create", "--name", "x", "--nodes", "0"], "argument --nodes: must be at least 2"),
+    (["study", "create", "--name", "x", "--nodes", "99"], "argument --nodes: must be at least 100, got 99"),
 ]
 
 

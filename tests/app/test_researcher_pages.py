@@ -368,6 +368,7 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         c.tab_click("Studies", "Create the study")
         md = c.wait_tab_markdown("Studies", "**Study created. Join code: ", timeout=60)
         code = md.split("Join code: ")[1][:6]
+        assert "**Note:** The demonstrations shown are the synthetic volunteer's" in md
         study = load_study(store, code)
         assert study.name == "Pilot" and study.turing_scenarios == ["corridor_c"]
         assert study.config["models"]["gan-rrt*"]["ref"] == "gan-rtirl:1"

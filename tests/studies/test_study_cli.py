@@ -16,9 +16,12 @@ def test_create_list_report(study_template, tmp_path, capsys):
     turing, likert = ",".join(test_ids[:2]), ",".join(test_ids[2:4])
     assert main(["--db", str(db), "study", "create", "--name", "Pilot", "--turing", turing, "--likert", likert,
                  "--nodes", str(TEST_NODES), "--seed", "2"]) == 0
-    out = capsys.readouterr().out
+    cap = capsys.readouterr()
+    out = cap.out
     code = out.strip().splitlines()[-1]
     assert f"join code {code}" in out and "models: " in out
+    # the default shows the synthetic volunteer's paths as "driven by a person": said to the researcher
+    assert "note: the demonstrations shown are the synthetic volunteer's" in cap.err
     with Store(db) as s:
         study = load_study(s, code)
         assert study.turing_scenarios == test_ids[:2] and study.likert_scenarios == test_ids[2:4]

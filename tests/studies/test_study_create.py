@@ -13,10 +13,16 @@ from app.studies import (
     PLAN_ATTEMPTS,
     StudyError,
     create_study,
+    demo_source_note,
     frozen_path,
     participant_plan,
     step_paths,
 )
+
+
+def test_only_a_study_of_synthetic_demonstrations_carries_the_note():
+    assert "synthetic volunteer's" in demo_source_note("synthetic")
+    assert demo_source_note("teleop") is None  # driven by people in this app: what stage 3 says
 
 
 def test_default_study_uses_the_test_split(study_store):
