@@ -244,4 +244,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m app.cli` (how the researcher page starts a training): run the
+    # module imported as app.cli, not this __main__ copy, whose CliError is
+    # another class than the app.cli.CliError the subcommands raise
+    from app.cli import main as _main
+
+    sys.exit(_main())

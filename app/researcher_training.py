@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from storage.store import pid_alive
 from training.budget import TRAIN_NODES
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -42,24 +43,12 @@ METHODS = {"GAN-RTIRL": "gan-rtirl", "NN-RTIRL": "nn-rtirl", "RTIRL": "rtirl"}
 METHOD_LABELS = {v: k for k, v in METHODS.items()}
 SOURCES = {"all": "all", "teleop only": "teleop", "synthetic only": "synthetic", "imported only": "import",
            "one volunteer": "all"}
-START_GRACE_S = 120.0
-"""A queued run counts as starting (and blocks a second start) this long after its process was launched."""
 
 
 class TrainingRefused(RuntimeError):
     """A start, resume or cancel that cannot happen now; the message says why."""
 
 
-def _pid_alive(pid) -> bool:
-    if not pid:
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except (ProcessLookupError, ValueError, OverflowError):
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 @dataclass
@@ -114,19 +103,22 @@ class TrainingMonitor:
             proc = subprocess.Popen(cmd, cwd=self.cwd, env=env, stdin=subprocess.DEVNULL, stdout=out,
                                     stderr=subprocess.STDOUT, start_new_session=True, close_fds=True)
         self._procs[int(run_id)] = (proc, time.monotonic())
+        # the run's owner from now on (the process claims it under the same pid
+        # once it has started): other pages and servers see it as starting
+        self.store.update_run(run_id, pid=proc.pid)
 
     def _is_active(self, run: dict) -> bool:
-        status = run["status"]
-        if status in ("running", "cancelling"):
-            return _pid_alive(run.get("pid")) or self._own_alive(run["id"])
-        if status == "queued":
-            entry = self._procs.get(int(run["id"]))
-            return entry is not None and entry[0].poll() is None and time.monotonic() - entry[1] < START_GRACE_S
-        return False
-
-    def _own_alive(self, run_id: int) -> bool:
-        entry = self._procs.get(int(run_id))
-        return entry is not None and entry[0].poll() is None
+        """Whether a process trains (or is starting) ``run`` now: one this server
+        launched, or any other on this machine that owns it (``ganrrt train`` in
+        a terminal, another server), by the pid the run records."""
+        if run["status"] not in ACTIVE:
+            return False
+        entry = self._procs.get(int(run["id"]))
+        if entry is not None and entry[0].poll() is None:
+            return True
+        owner = run.get("pid")
+        # our own exited child is not alive, whatever its pid (poll() reaped it)
+        return pid_alive(owner) and (entry is None or int(owner) != entry[0].pid)
 
     def active(self) -> dict | None:
         """The run training now, if any (light row)."""
@@ -204,11 +196,14 @@ class TrainingMonitor:
             run = self.store.run_progress(rid)
             if run is None or run["status"] not in ACTIVE:
                 continue
+            owner = run.get("pid")
+            if owner and int(owner) != proc.pid and pid_alive(owner):
+                continue  # another process trains it (ours was refused, or resumed it after us)
             if run["status"] == "queued":
                 self.store.update_run(rid, status="failed", pid=None,
                                       error=f"the training process exited with code {code} before its first "
                                             f"epoch: {self.log_tail(rid)}")
-            elif not _pid_alive(run.get("pid")):
+            else:
                 self.store.update_run(rid, status="interrupted", pid=None)
 
     def log_tail(self, run_id: int, chars: int = 600) -> str:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import json
+import os
 import random
 import sqlite3
 import threading
@@ -245,6 +246,19 @@ class ImportReport:
         if self.rejected:
             parts.append(f"{len(self.rejected)} file(s) rejected")
         return "; ".join(parts)
+
+
+def pid_alive(pid) -> bool:
+    """Whether process ``pid`` exists on this machine (a training run's owner)."""
+    if not pid:
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except (ProcessLookupError, ValueError, OverflowError):
+        return False
+    except PermissionError:  # exists, another user's
+        return True
+    return True
 
 
 def _fits_row_id(n: int) -> bool:
@@ -840,13 +854,35 @@ class Store:
 
     # ----------------------------------------------------------- training runs
 
-    def create_run(self, method: str, params: dict, epochs: int) -> int:
+    def create_run(self, method: str, params: dict, epochs: int, pid: int | None = None) -> int:
+        """A queued run; ``pid``: the process that is going to train it, if known."""
         with self._write() as conn:
             now = _now()
             cur = conn.execute(
-                "INSERT INTO training_runs (method, params, status, epochs, created_at, updated_at)"
-                " VALUES (?, ?, 'queued', ?, ?, ?)", (method, json.dumps(params), int(epochs), now, now))
+                "INSERT INTO training_runs (method, params, status, epochs, pid, created_at, updated_at)"
+                " VALUES (?, ?, 'queued', ?, ?, ?, ?)", (method, json.dumps(params), int(epochs), pid, now, now))
             return int(cur.lastrowid)
+
+    def claim_run(self, run_id: int, pid: int) -> str:
+        """Make process ``pid`` the one training run ``run_id`` (status 'running');
+        returns the status the run had. In one transaction, so that of two
+        processes resuming one run at once exactly one gets it: refused while
+        another live process owns it (queued, running or cancelling under its
+        pid), and for a finished run."""
+        with self._write() as conn:
+            row = conn.execute("SELECT status, pid, model_id FROM training_runs WHERE id = ?",
+                               (int(run_id),)).fetchone()
+            if row is None:
+                raise StoreError(f"no training run with id {run_id}")
+            if row["status"] == "finished":
+                raise StoreError(f"run {run_id} has finished already (model {row['model_id']})")
+            owner = row["pid"]
+            if (row["status"] in ("queued", "running", "cancelling") and owner and int(owner) != int(pid)
+                    and pid_alive(owner)):
+                raise StoreError(f"run {run_id} is being trained by process {owner} already ({row['status']})")
+            conn.execute("UPDATE training_runs SET status = 'running', pid = ?, error = NULL, updated_at = ?"
+                         " WHERE id = ?", (int(pid), _now(), int(run_id)))
+            return str(row["status"])
 
     def update_run(self, run_id: int, **fields) -> None:
         allowed = {"status", "epoch", "epochs", "log", "checkpoint", "model_id", "error", "pid"}
@@ -878,7 +914,7 @@ class Store:
         return r
 
     def runs(self) -> list[dict]:
-        rows = self._read("SELECT id, method, status, epoch, epochs, model_id, error, created_at, updated_at"
+        rows = self._read("SELECT id, method, status, epoch, epochs, model_id, error, pid, created_at, updated_at"
                           " FROM training_runs ORDER BY id")
         return [dict(r) for r in rows]
 

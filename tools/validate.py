@@ -29,8 +29,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))  # also when loaded by file (tests), not run as a script
 
-from arguments import node_budgets  # noqa: E402  (tools/, next to this script)
+from arguments import node_budgets  # noqa: E402  (tools/arguments.py)
 
 VALIDATION_EVERY = 5
 

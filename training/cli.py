@@ -3,6 +3,7 @@ them in training/train_cli.py)."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def cmd_train(args) -> int:
                 run_id = runner.create_run(store, args.method, epochs=args.epochs, seed=args.seed, runs=args.runs,
                                            nodes=args.nodes, source=args.source, volunteer=args.volunteer,
                                            data_dir=args.data, patience=None if args.no_early_stop else 3,
-                                           activate=args.activate, workers=args.workers,
+                                           activate=args.activate, workers=args.workers, pid=os.getpid(),
                                            **({} if args.margin is None else {"margin": args.margin}))
             except (runner.RunError, NoTrainingData, ValueError) as e:
                 raise CliError(str(e)) from None
@@ -111,6 +112,8 @@ def cmd_train(args) -> int:
             model_id = runner.execute_run(store, run_id, progress=progress)
         except runner.RunCancelled:
             raise CliError(f"run {run_id} was cancelled; `ganrrt train --resume {run_id}` continues it") from None
+        except runner.RunError as e:  # e.g. another process trains this run already
+            raise CliError(str(e)) from None
         except KeyboardInterrupt:
             print(f"\ninterrupted: `ganrrt train --resume {run_id}` continues after the last finished epoch",
                   file=sys.stderr)

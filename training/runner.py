@@ -17,6 +17,7 @@ import pickle
 import numpy as np
 import torch
 
+from storage.store import StoreError
 from training.budget import TRAIN_NODES
 from training.data import TrainingData
 from training.evaluate import evaluate
@@ -41,7 +42,10 @@ class RunCancelled(RuntimeError):
 def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = TRAIN_NODES,
                source: str = "all", volunteer: str | None = None, data_dir: str | None = None,
                patience: int | None = 3, activate: bool = False, workers: int | None = None,
-               margin: float = TrainConfig.margin) -> int:
+               margin: float = TrainConfig.margin, pid: int | None = None) -> int:
+    """A queued run (validated, its data checked); ``pid``: the process that
+    will train it when it is this one (``ganrrt train``), so that the run
+    counts as starting, not as abandoned, until it is claimed."""
     if method not in TRAINERS:
         raise RunError(f"--method: unknown method {method!r}; choose one of {', '.join(TRAINERS)}")
     for name, value, lowest in (("epochs", epochs, 1), ("runs", runs, 1), ("nodes", nodes, 2), ("seed", seed, 0)):
@@ -56,7 +60,7 @@ def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int
               "workers": workers, "margin": margin}
     # fail before a run exists if there is nothing to learn from
     _load_data(store, params)
-    return store.create_run(method, params, epochs)
+    return store.create_run(method, params, epochs, pid=pid)
 
 
 def _load_data(store, params) -> TrainingData:
@@ -82,23 +86,27 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
 
     ``progress(record, trainer)`` is called after every epoch. Returns the
     new model's id. A run whose status becomes 'cancelling' stops after the
-    epoch in progress (status 'cancelled', resumable).
+    epoch in progress (status 'cancelled', resumable). The run is claimed for
+    this process before anything else (``Store.claim_run``): a second process
+    resuming the same run is refused and never trains beside the first.
     """
     run = store.run(run_id)
     if run is None:
         raise RunError(f"no training run {run_id}")
-    if run["status"] == "finished":
-        raise RunError(f"run {run_id} has finished already (model {run['model_id']})")
-    if run["status"] == "cancelling":  # cancelled while still queued: never starts
+    try:
+        previous = store.claim_run(run_id, os.getpid())
+    except StoreError as e:
+        raise RunError(str(e)) from None
+    if previous == "cancelling":  # cancelled while still queued: never starts
         store.update_run(run_id, status="cancelled", pid=None)
         raise RunCancelled()
     params = run["params"]
     torch.set_num_threads(1)  # planning workers use the other cores; keeps updates deterministic
-    trainer, data = build_trainer(store, params, executor)
+    trainer = None
     try:
+        trainer, data = build_trainer(store, params, executor)
         if run["checkpoint"] is not None:
             trainer.load_state_dict(pickle.loads(run["checkpoint"]))
-        store.update_run(run_id, status="running", pid=os.getpid(), error=None)
 
         def on_epoch(rec, tr):
             store.update_run(run_id, epoch=tr.epoch, log=tr.log, checkpoint=pickle.dumps(tr.state_dict()))
@@ -123,7 +131,8 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
         store.update_run(run_id, status="failed", error=f"{type(e).__name__}: {e}", pid=None)
         raise
     finally:
-        trainer.close()
+        if trainer is not None:
+            trainer.close()
 
 
 def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> int:
@@ -155,27 +164,3 @@ def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> i
     if params.get("activate") or store.active_model(kind) is None:
         store.set_active_model(model_id)
     return model_id
-
-
-def stale_runs(store) -> list[dict]:
-    """Runs marked running whose process is gone (killed): resumable."""
-    out = []
-    for r in store.runs():
-        if r["status"] == "running":
-            full = store.run(r["id"])
-            if not _pid_alive(full.get("pid")):
-                out.append(full)
-    return out
-
-
-def _pid_alive(pid) -> bool:
-    if not pid:
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except (ProcessLookupError, ValueError):
-        return False
-    except PermissionError:
-        return True
-    return True
-

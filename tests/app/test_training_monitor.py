@@ -1,0 +1,94 @@
+"""Who is training a run: the researcher page's TrainingMonitor and the store's
+claim, against trainings this server did not start (``ganrrt train`` in a
+terminal, another server), with real processes standing in for them."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.researcher_training import TrainingMonitor, TrainingRefused
+from storage.store import StoreError
+from training import runner
+
+PARAMS = {"method": "rtirl", "epochs": 3, "seed": 0, "runs": 1, "nodes": 1000, "source": "all"}
+
+
+@pytest.fixture
+def other_process():
+    """A live process that is not this one (the terminal's `ganrrt train`)."""
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+@pytest.fixture
+def gone_pid():
+    """The pid of a process that has exited (a training that was killed)."""
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+@pytest.mark.parametrize("status", ["queued", "running"])
+def test_a_run_another_process_owns_blocks_start_and_resume(fresh_store, other_process, status):
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
+    if status == "running":
+        fresh_store.update_run(run_id, status="running")
+    monitor = TrainingMonitor(fresh_store)
+    assert fresh_store.runs()[0]["pid"] == other_process.pid
+    assert monitor.active()["id"] == run_id
+    assert monitor.poll().active["id"] == run_id
+    assert not monitor.resumable(fresh_store.run_progress(run_id))
+    with pytest.raises(TrainingRefused, match=f"Run {run_id} .* is still training"):
+        monitor.start(method="rtirl", epochs=2, seed=0)
+    with pytest.raises(TrainingRefused, match=f"Run {run_id} is training already"):
+        monitor.resume(run_id)
+    assert monitor.processes == {} and len(fresh_store.runs()) == 1  # nothing launched, nothing created
+
+
+def test_a_run_whose_owner_is_gone_is_resumable(fresh_store, gone_pid):
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=gone_pid)
+    fresh_store.update_run(run_id, status="running")
+    monitor = TrainingMonitor(fresh_store)
+    assert monitor.active() is None
+    assert monitor.resumable(fresh_store.run_progress(run_id))
+
+
+def test_claiming_a_run_is_refused_while_another_live_process_owns_it(fresh_store, other_process, gone_pid):
+    owned = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
+    with pytest.raises(StoreError, match=f"run {owned} is being trained by process {other_process.pid} already"):
+        fresh_store.claim_run(owned, 12345678)
+    assert fresh_store.run(owned)["status"] == "queued"  # untouched
+    assert fresh_store.claim_run(owned, other_process.pid) == "queued"  # its owner claims it
+    assert (fresh_store.run(owned)["status"], fresh_store.run(owned)["pid"]) == ("running", other_process.pid)
+
+    abandoned = fresh_store.create_run("rtirl", PARAMS, 3, pid=gone_pid)
+    fresh_store.update_run(abandoned, status="running")
+    assert fresh_store.claim_run(abandoned, 12345678) == "running"  # its owner is gone: anyone may resume
+    assert fresh_store.run(abandoned)["pid"] == 12345678
+    fresh_store.update_run(abandoned, status="finished")
+    with pytest.raises(StoreError, match="has finished already"):
+        fresh_store.claim_run(abandoned, 12345678)
+
+
+def test_execute_run_on_a_run_another_process_trains_is_refused_and_leaves_it(fresh_store, other_process):
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
+    fresh_store.update_run(run_id, status="running", epoch=1)
+    with pytest.raises(runner.RunError, match=f"being trained by process {other_process.pid}"):
+        runner.execute_run(fresh_store, run_id)
+    run = fresh_store.run(run_id)
+    assert (run["status"], run["pid"], run["epoch"], run["error"]) == ("running", other_process.pid, 1, None)
+
+
+def test_the_training_process_the_page_starts_reports_errors_without_a_traceback(tmp_path):
+    # the page starts trainings as `python -m app.cli ... train --resume N`
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "--db", str(tmp_path / "g.db"), "--bare", "train",
+                           "--resume", "7"], cwd=root, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == "ganrrt train: --resume: no training run 7 (see `ganrrt runs`)"
