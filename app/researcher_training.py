@@ -49,8 +49,6 @@ class TrainingRefused(RuntimeError):
     """A start, resume or cancel that cannot happen now; the message says why."""
 
 
-
-
 @dataclass
 class Snapshot:
     """What the page shows about training, read once a second for every researcher."""
