@@ -125,7 +125,7 @@ def _number_problem(v) -> str | None:
     try:
         finite = math.isfinite(v)
     except OverflowError:
-        return f"too large for a number: an integer of {len(str(abs(v)))} digits"
+        return "too large for a number: an integer beyond 1.8e308"  # no str(v): 4300 digits raise
     return None if finite else f"must be finite, got {v}"
 
 
@@ -149,7 +149,7 @@ def _load_json(path: Path, text: str | None = None):
     try:
         # NaN/Infinity are not JSON; accept them here only to name the field later.
         return json.loads(text, parse_constant=float)
-    except json.JSONDecodeError as e:
+    except ValueError as e:  # JSONDecodeError, or an integer of more than 4300 digits
         raise FormatError(path, None, f"not valid JSON: {e}") from None
 
 
@@ -200,7 +200,7 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
     """Parse map YAML text. ``image_loader(ref) -> (bytes, format)`` reads the image."""
     try:
         obj = yaml.safe_load(text)
-    except yaml.YAMLError as e:
+    except (yaml.YAMLError, ValueError) as e:  # ValueError: e.g. an integer of more than 4300 digits
         raise FormatError(file, None, f"not valid YAML: {e}") from None
     f = _Fields(file, obj)
     f.only(MAP_FIELDS)

@@ -83,7 +83,7 @@ CASES = [
     ("mistyped field", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", "0.6")), "hall_a.json", "start.x", "expected a number"),
     ("mistyped list", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrians", {"x": 1})), "hall_a.json", "pedestrians", "expected a list"),
     ("NaN", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.y", math.nan)), "hall_a.json", "goal.y", "finite"),
-    ("integer too large", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", 10 ** 400)), "hall_a.json", "start.x", "too large for a number: an integer of 401 digits"),
+    ("integer too large", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", 10 ** 400)), "hall_a.json", "start.x", "too large for a number: an integer beyond 1.8e308"),
     ("demo integer too large", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.3.2", -(10 ** 400))), "hall_a__v1.json", "poses[3][2]", "too large for a number"),
     ("yaml integer too large", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 400)), "hall.yaml", "resolution", "too large for a number"),
     ("two map files, one name", _same_map_name_twice, "hall_b.json", "map", "map hall.yaml would be stored as 'hall', the name maps/hall.yaml already has"),
@@ -110,6 +110,8 @@ CASES = [
     ("demo bad source", lambda r: _edit_json(_demo(r), lambda o: _set(o, "source", "human")), "hall_a__v1.json", "source", "must be one of"),
     ("demo pose length", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.2", [0.2, 1.0])), "hall_a__v1.json", "poses[2]", "expected [t, x, y, yaw]"),
     ("duplicate demo", lambda r: write_demo(r / "demos" / "hall_a__v1_again.json", demo_obj()), "hall_a__v1_again.json", None, "duplicate of hall_a__v1.json"),
+    ("integer past Python's digit limit", lambda r: _scn(r).write_text(_scn(r).read_text().replace('"x": 0.6', '"x": 1' + "0" * 5000, 1)), "hall_a.json", None, "not valid JSON: Exceeds the limit (4300 digits)"),
+    ("yaml integer past the digit limit", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 5000)), "hall.yaml", None, "not valid YAML"),
     ("not JSON", lambda r: _scn(r).write_text("{ nope"), "hall_a.json", None, "not valid JSON"),
     ("bad yaml resolution", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "-1")), "hall.yaml", "resolution", "must be positive"),
 ]
