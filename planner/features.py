@@ -1,4 +1,4 @@
-"""The five navigation features of ``shared/design.md``, as grids per scenario.
+"""The five navigation features of ``docs/design.md``, as grids per scenario.
 
 ``FeatureParams.group_space`` (off) is a variant of f3 that also covers a
 conversation group's space; it was measured and not adopted

@@ -134,7 +134,7 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
 
 def planned_path_obj(result: PlanResult, scenario: Scenario, planner: str, model_ref: str | None,
                      seed: int | None, nodes: int | None) -> dict:
-    """The planned-path object of ``shared/formats.md`` (``nodes`` is null for A*)."""
+    """The planned-path object of ``docs/formats.md`` (``nodes`` is null for A*)."""
     obj = {
         "scenario": scenario.id,
         "planner": planner,

@@ -1,4 +1,4 @@
-"""Reading and writing the interchange formats of ``shared/formats.md``.
+"""Reading and writing the interchange formats of ``docs/formats.md``.
 
 Maps are ROS map_server YAML + an 8-bit grayscale image; scenarios and
 demonstrations are JSON; a dataset folder holds ``maps/``, ``scenarios/``
