@@ -46,12 +46,18 @@ def astar(scenario: Scenario, grid: CostGrid | None = None, *, connectivity: int
     ws, start, goal = checked_problem(scenario, grid)
     moves = MOVES_8 if connectivity == 8 else MOVES_16
 
+    def search():
+        return _search(
+            start[0], start[1], goal[0], goal[1], moves,
+            ws.free, ws.clearance, ws.origin[0], ws.origin[1], ws.resolution, ws.pedestrians,
+            ws.pedestrian_clearance,
+            grid.values, grid.uniform if grid.uniform is not None else 0.0, float(grid.values.min()),
+        )
+
+    if not _search.signatures:  # compile or load the kernel before the clock starts (as rrt.py does)
+        search()
     t0 = time.perf_counter()
-    found, total, cells, expanded, reached = _search(
-        start[0], start[1], goal[0], goal[1], moves,
-        ws.free, ws.clearance, ws.origin[0], ws.origin[1], ws.resolution, ws.pedestrians, ws.pedestrian_clearance,
-        grid.values, grid.uniform if grid.uniform is not None else 0.0, float(grid.values.min()),
-    )
+    found, total, cells, expanded, reached = search()
     if found:
         centres = m.cell_to_world(np.stack([cells % m.width, cells // m.width], axis=1).astype(np.float64))
         path = np.vstack([start[None], centres, goal[None]])

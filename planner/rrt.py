@@ -142,16 +142,25 @@ def _plan(scenario, grid, nodes, seed, params, star, name) -> PlanResult:
     rng = as_generator(seed)
     xmin, ymin, xmax, ymax = ws.bounds
 
+    def grow(rng, nodes):
+        return _grow_tree(
+            rng, start[0], start[1], goal[0], goal[1], float(scenario.goal_tolerance),
+            xmin, ymin, xmax, ymax,
+            ws.free, ws.clearance, ws.origin[0], ws.origin[1], ws.resolution, ws.pedestrians,
+            ws.pedestrian_clearance,
+            grid.values, grid.block_min, grid.uniform if grid.uniform is not None else 0.0,
+            star, not star, nodes, nodes * params.iteration_factor,
+            params.steer, params.goal_bias, rewire_gamma(ws.free_area, params.rewire_factor), params.max_radius,
+            params.bucket_size,
+        )
+
+    if not _grow_tree.signatures:
+        # The first call in a process compiles the kernel or loads it from numba's
+        # cache (0.5-10 s): start-up, not planning, so it happens before the clock
+        # starts (``time_s``, docs/formats.md), on a throwaway generator.
+        grow(as_generator(0), 2)
     t0 = time.perf_counter()
-    xs, ys, parent, cost, n, iterations, best, join_cost = _grow_tree(
-        rng, start[0], start[1], goal[0], goal[1], float(scenario.goal_tolerance),
-        xmin, ymin, xmax, ymax,
-        ws.free, ws.clearance, ws.origin[0], ws.origin[1], ws.resolution, ws.pedestrians, ws.pedestrian_clearance,
-        grid.values, grid.block_min, grid.uniform if grid.uniform is not None else 0.0,
-        star, not star, nodes, nodes * params.iteration_factor,
-        params.steer, params.goal_bias, rewire_gamma(ws.free_area, params.rewire_factor), params.max_radius,
-        params.bucket_size,
-    )
+    xs, ys, parent, cost, n, iterations, best, join_cost = grow(rng, nodes)
     path, total = _extract_path(xs, ys, parent, cost, best, join_cost, goal)
     elapsed = time.perf_counter() - t0
 

@@ -91,3 +91,47 @@ def test_planned_path_json_without_a_path_carries_the_error(open_room):
     obj = json.loads(planned_path_json(r, closed, "gan-rrt*", "gan-rtirl:3", 0, 500))
     assert obj["path"] == [] and obj["cost"] is None and "goal" in obj["error"]
     assert obj["model"] == "gan-rtirl:3"
+
+
+CLOCK_PROBE = """
+import sys
+import time
+import planner.astar as astar_mod
+import planner.rrt as rrt_mod
+from planner.planners import plan
+from storage.formats import read_dataset
+from storage.store import BUNDLED_DIR
+
+seen = {}
+real = time.perf_counter
+kernels = {rrt_mod.__file__: rrt_mod._grow_tree, astar_mod.__file__: astar_mod._search}
+
+
+def probe():
+    # whether the calling planner's kernel was compiled when it first read the clock
+    caller = sys._getframe(1).f_code.co_filename
+    if caller in kernels:
+        seen.setdefault(caller, bool(kernels[caller].signatures))
+    return real()
+
+
+time.perf_counter = probe  # the planners call time.perf_counter() at run time
+scn = read_dataset(BUNDLED_DIR).scenarios["corridor_01_a"]
+plan(scn, "rrt*", nodes=300, seed=1)
+plan(scn, "astar")
+print(seen[rrt_mod.__file__], seen[astar_mod.__file__])
+"""
+
+
+def test_the_first_plan_of_a_process_does_not_time_the_kernels_compilation():
+    # time_s is planning time, excluding start-up (docs/formats.md): numba compiles the
+    # kernels (or loads them from its cache, seconds) on their first call in a process,
+    # so that call happens before the clock starts. A fresh process, so nothing is loaded yet.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", CLOCK_PROBE], cwd=root, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True"]  # both kernels ready when their clocks started
