@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from storage.store import pid_alive
+from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import TRAIN_NODES
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-ACTIVE = ("queued", "running", "cancelling")
+ACTIVE = ACTIVE_RUN_STATUSES
 RESUMABLE = ("cancelled", "interrupted", "failed")
 METHODS = {"GAN-RTIRL": "gan-rtirl", "NN-RTIRL": "nn-rtirl", "RTIRL": "rtirl"}
 METHOD_LABELS = {v: k for k, v in METHODS.items()}

@@ -54,20 +54,6 @@ TURING_ROLES = (DEMO, "rrt", "gan-rrt*")
 LIKERT_PLANNERS = ("rrt*", "nn-rrt*", "gan-rrt*")
 LEARNED = ("nn-rrt*", "gan-rrt*")
 DEMO_SOURCES = ("synthetic", "teleop")
-
-
-def demo_source_note(demo_source: str) -> str | None:
-    """What a researcher should know about a study's demonstrations (None: nothing).
-
-    Stage 3 tells participants that a person drove one of the three paths
-    (the paper's wording). With the synthetic volunteer's demonstrations that
-    is not so: such a study is for trying the study out, not for results.
-    """
-    if demo_source == "synthetic":
-        return ("the demonstrations shown are the synthetic volunteer's, while stage 3 tells participants that "
-                "a person drove one of the paths: use this study to try the study out; for results, create one "
-                "with teleop demonstrations (driven by volunteers in this app)")
-    return None
 ORDINALS = ("first", "second", "third", "fourth")
 LIKERT_MIN, LIKERT_MAX = 1, 5
 DEFAULT_TURING = 10
@@ -183,6 +169,20 @@ class Study:
             return int(self.config["demo_ids"][scenario])
         except KeyError:
             raise StudyError(f"study {self.code} shows no demonstration in scenario {scenario!r}") from None
+
+
+def demo_source_note(demo_source: str) -> str | None:
+    """What a researcher should know about a study's demonstrations (None: nothing).
+
+    Stage 3 tells participants that a person drove one of the three paths
+    (the paper's wording). With the synthetic volunteer's demonstrations that
+    is not so: such a study is for trying the study out, not for results.
+    """
+    if demo_source == "synthetic":
+        return ("the demonstrations shown are the synthetic volunteer's, while stage 3 tells participants that "
+                "a person drove one of the paths: use this study to try the study out; for results, create one "
+                "with teleop demonstrations (driven by volunteers in this app)")
+    return None
 
 
 def load_study(store, ref) -> Study:

@@ -41,6 +41,8 @@ from storage.formats import (
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
 ASSIGNMENT_TTL_S = 30 * 60
+ACTIVE_RUN_STATUSES = ("queued", "running", "cancelling")
+"""A training run in these states has, or is waiting for, a process that trains it."""
 """An assignment nobody drove for this long no longer reserves its scenario."""
 
 
@@ -877,7 +879,7 @@ class Store:
             if row["status"] == "finished":
                 raise StoreError(f"run {run_id} has finished already (model {row['model_id']})")
             owner = row["pid"]
-            if (row["status"] in ("queued", "running", "cancelling") and owner and int(owner) != int(pid)
+            if (row["status"] in ACTIVE_RUN_STATUSES and owner and int(owner) != int(pid)
                     and pid_alive(owner)):
                 raise StoreError(f"run {run_id} is being trained by process {owner} already ({row['status']})")
             conn.execute("UPDATE training_runs SET status = 'running', pid = ?, error = NULL, updated_at = ?"

@@ -90,13 +90,11 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
     this process before anything else (``Store.claim_run``): a second process
     resuming the same run is refused and never trains beside the first.
     """
-    run = store.run(run_id)
-    if run is None:
-        raise RunError(f"no training run {run_id}")
     try:
-        previous = store.claim_run(run_id, os.getpid())
+        previous = store.claim_run(run_id, os.getpid())  # also refuses a run that does not exist
     except StoreError as e:
         raise RunError(str(e)) from None
+    run = store.run(run_id)  # read once it is ours: the checkpoint is the last one its owners wrote
     if previous == "cancelling":  # cancelled while still queued: never starts
         store.update_run(run_id, status="cancelled", pid=None)
         raise RunCancelled()
