@@ -1,10 +1,11 @@
-"""CLI commands of the research loop: synthesize, eval (train and models join
-them in training/train_cli.py)."""
+"""CLI commands of the research loop: synthesize, eval, train, models and runs."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 from app.cli import int_at_least
@@ -289,19 +290,43 @@ def cmd_eval(args) -> int:
         res.params["models"] = model_refs
         res.params["split"] = args.split
         res.params["data"] = str(args.data) if args.data else "store"
-        eval_id = store.save_eval_run(res.params, res.to_json())
-        out = Path(args.out) if args.out else Path("out") / f"eval-{eval_id}"
-        out.mkdir(parents=True, exist_ok=True)
-        ev.write_csv(res, out / "table.csv")
-        ev.write_per_scenario_csv(res, out / "per_scenario.csv")
         table = ev.format_table(res)
-        (out / "table.md").write_text(table + "\n")
-        charts = ev.plot_bars(res, out)
-        if args.overlays:
-            charts.append(ev.overlay_sheet(res, scenarios, demos, out / "overlays.png", limit=args.overlays))
+        eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
     print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {args.runs} runs, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
     print(f"\nstored as evaluation {eval_id}; wrote {out}/table.csv, per_scenario.csv, table.md, "
-          f"{', '.join(c.name for c in charts)}")
+          f"{', '.join(names[3:])}")
     return 0
+
+
+def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[int, Path, list[str]]:
+    """Store the evaluation and write its files, both or neither: the files are
+    written into a staging folder first and moved into place once the evaluation
+    is stored, so a full disk or a missing permission leaves no stored evaluation
+    without its table and charts (and no files of an evaluation that was not stored).
+    Returns (id, folder, file names: table.csv, per_scenario.csv, table.md, charts)."""
+    from training import evaluate as ev
+
+    final = Path(args.out) if args.out else None
+    parent = final.parent if final else Path("out")
+    parent.mkdir(parents=True, exist_ok=True)
+    if final:
+        final.mkdir(exist_ok=True)  # before the store: its failure must not leave a stored evaluation
+    staging = Path(tempfile.mkdtemp(prefix=".eval-staging-", dir=parent))
+    try:
+        ev.write_csv(res, staging / "table.csv")
+        ev.write_per_scenario_csv(res, staging / "per_scenario.csv")
+        (staging / "table.md").write_text(table + "\n")
+        charts = ev.plot_bars(res, staging)
+        if args.overlays:
+            charts.append(ev.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays))
+        names = ["table.csv", "per_scenario.csv", "table.md", *(c.name for c in charts)]
+        eval_id = store.save_eval_run(res.params, res.to_json())
+        out = final or parent / f"eval-{eval_id}"
+        out.mkdir(exist_ok=True)
+        for name in names:  # same folder tree, so a rename: it does not fail half-way for want of space
+            os.replace(staging / name, out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return eval_id, out, names

@@ -86,6 +86,39 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
     assert "no gan-rtirl model" in capsys.readouterr().err
 
 
+
+def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, capsys, monkeypatch):
+    """The stored evaluation and its files come together or not at all: a chart
+    that cannot be written (a full disk) leaves neither a stored run nor a
+    partial folder; the default folder is named after the stored run's id."""
+    from training import evaluate as ev
+
+    root = write_small_dataset(tmp_path / "ds")
+    db = tmp_path / "e.db"
+    argv = ["--db", str(db), "--bare", "eval", "--data", str(root), "--split", "train", "--planners", "rrt",
+            "--runs", "1", "--nodes", "500", "--workers", "1"]
+    monkeypatch.chdir(tmp_path)
+    real_plot = ev.plot_bars
+
+    def disk_full(res, out_dir):
+        real_plot(res, out_dir)
+        raise OSError(28, "No space left on device", str(out_dir / "homotopy_rate.png"))
+
+    monkeypatch.setattr(ev, "plot_bars", disk_full)
+    assert main(argv) == 1
+    assert "No space left on device" in capsys.readouterr().err
+    with Store(db) as s:
+        assert s.eval_runs() == []
+    assert list((tmp_path / "out").iterdir()) == []  # the staging folder is gone too
+
+    monkeypatch.setattr(ev, "plot_bars", real_plot)
+    assert main(argv) == 0
+    assert "stored as evaluation 1; wrote out/eval-1/table.csv" in capsys.readouterr().out
+    assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["eval-1"]
+    assert sorted(f.name for f in (tmp_path / "out" / "eval-1").iterdir()) == [
+        "dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png", "per_scenario.csv",
+        "table.csv", "table.md"]
+
 def test_misses_are_split_into_search_misses_and_cost_misses(tmp_path):
     """A plan in the other class than a demonstration is the search's fault
     when the demonstration, feasible for the planner, is cheaper under the
