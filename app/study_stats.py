@@ -42,13 +42,15 @@ Choices, and why:
   that Z > 0 when the second planner of the pair is rated higher; N is the
   number of participants in the comparison (pairs, zero differences
   included), not the 2N observations some texts use. With every difference
-  zero, Z = 0 and p = 1.
+  zero, Z = 0 and p = 1. Differences equal as fractions are equal as numbers
+  (``paired_differences``), so ties are ties whatever the floating point.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 from scipy import stats
@@ -243,6 +245,22 @@ def friedman(blocks: np.ndarray) -> FriedmanResult | None:
     return FriedmanResult(chi2, float(res.pvalue), n, k, chi2 / (n * (k - 1)))
 
 
+def paired_differences(first, second) -> np.ndarray:
+    """``second - first``, with equal differences equal to the bit.
+
+    The blocks are means of 1-5 ratings over each participant's scenarios, and
+    their floating-point differences need not tie where the fractions do
+    (14/3 - 10/3 and 13/3 - 3 differ in the last bit), which would drop the
+    signed-rank test's tie handling (midranks, the tie term) and move W, Z and p.
+    Each difference is snapped to the nearest fraction with a denominator of at
+    most 10^6: far below the spacing of such means' differences, far above
+    floating-point noise.
+    """
+    d = np.asarray(second, dtype=np.float64) - np.asarray(first, dtype=np.float64)
+    return np.array([float(Fraction(x).limit_denominator(1_000_000)) if math.isfinite(x) else x for x in d],
+                    dtype=np.float64).reshape(d.shape)
+
+
 def signed_rank_z(first, second) -> tuple[float, int]:
     """(Z, non-zero pairs) of the Wilcoxon signed-rank test of ``second - first``, normal approximation.
 
@@ -250,7 +268,7 @@ def signed_rank_z(first, second) -> tuple[float, int]:
     the tie correction; no continuity correction; Z > 0 when ``second`` is
     larger. Z = 0 when every difference is zero.
     """
-    d = np.asarray(second, dtype=np.float64) - np.asarray(first, dtype=np.float64)
+    d = paired_differences(first, second)
     d = d[d != 0]
     n = len(d)
     if n == 0:
@@ -306,12 +324,13 @@ def wilcoxon_pairs(blocks: np.ndarray, planners=LIKERT_PLANNERS) -> list[PairRes
         for j in range(i + 1, len(planners)):
             a, b = blocks[:, i], blocks[:, j]
             z, nz = signed_rank_z(a, b)
+            d = paired_differences(a, b)
             if nz == 0:
                 stat, p = 0.0, 1.0
             else:
-                res = stats.wilcoxon(b, a, zero_method="wilcox", alternative="two-sided", method="auto")
+                res = stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided", method="auto")
                 stat, p = float(res.statistic), float(res.pvalue)
-            raw.append((planners[i], planners[j], nz, stat, p, z, float(np.median(b - a))))
+            raw.append((planners[i], planners[j], nz, stat, p, z, float(np.median(d))))
     adj = holm([r[4] for r in raw])
     return [PairResult(a, b, n, nz, stat, p, float(ph), z, z / math.sqrt(n), med)
             for (a, b, nz, stat, p, z, med), ph in zip(raw, adj)]

@@ -15,6 +15,7 @@ from app.study_stats import (
     holm,
     likert_ratings,
     likert_table,
+    paired_differences,
     participant_means,
     signed_rank_z,
     study_stats,
@@ -134,6 +135,27 @@ def test_signed_rank_z_matches_scipy_with_ties_and_zeros():
         assert np.sign(z) == np.sign(ranks[d > 0].sum() - ranks[d < 0].sum())  # Z > 0: b rated higher
     assert signed_rank_z([1, 2], [1, 2]) == (0.0, 0)
 
+
+
+def test_differences_equal_as_fractions_are_ties():
+    """Per-participant means of three ratings: +1/3 and -1/3 (3,3,3 -> 3,3,4 and
+    4,4,3 -> 3,3,4) tie in |difference| although their floats differ in the last
+    bit; the test must see the tie (midranks), as it does on the integer sums
+    (the signed-rank test is scale-free). Before: W = 1, p = 0.125 (sums: 1.5, 0.1875)."""
+    rated = {"A": ([3, 3, 3], [3, 3, 4]), "B": ([4, 4, 3], [3, 3, 4]), "C": ([2, 2, 2], [3, 3, 3]),
+             "D": ([3, 3, 3], [4, 4, 4]), "E": ([1, 1, 1], [3, 3, 3])}
+    means = np.array([[np.mean(a), np.mean(b), 3.0] for a, b in rated.values()])
+    sums = np.array([[sum(a), sum(b), 9.0] for a, b in rated.values()])
+    assert abs(means[0, 1] - means[0, 0]) != abs(means[1, 1] - means[1, 0])  # the float trap is real
+    on_means = wilcoxon_pairs(means, planners=("a", "b", "c"))[0]
+    on_sums = wilcoxon_pairs(sums, planners=("a", "b", "c"))[0]
+    assert on_means.statistic == on_sums.statistic == 1.5
+    assert on_means.p_value == pytest.approx(on_sums.p_value) and on_means.p_value == pytest.approx(0.1875)
+    assert on_means.z == pytest.approx(on_sums.z)
+    # and Z's tie term: |d| = 1/3, 1/3, 1, 1, 2 -> ranks 1.5 1.5 3.5 3.5 5, W+ = 13.5
+    assert on_means.z == pytest.approx((13.5 - 7.5) / math.sqrt(55 / 4 - 12 / 48))
+    assert 10 / 3 - 14 / 3 != 3.0 - 13 / 3  # the reporter's example, in floats
+    assert paired_differences([14 / 3], [10 / 3])[0] == paired_differences([13 / 3], [3.0])[0] == -4 / 3
 
 def test_pairs_zero_differences_and_direction():
     blocks = np.array([[3, 4, 5], [3, 4, 5], [2, 2, 4], [3, 5, 5], [1, 3, 4], [2, 3, 3]], dtype=float)
