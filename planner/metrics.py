@@ -15,7 +15,8 @@ Definitions (design.md, "Metrics"):
   separation (the same sum divided by the planned path's length);
 * feature counts F(z) and the feature difference F_fd;
 * length, minimum distance to a pedestrian, and the share of length inside
-  the intimate (< 0.45 m) and personal (0.45-1.2 m) zones.
+  the intimate (< 0.45 m) and personal (0.45-1.2 m) zones, on the path
+  itself (its vertices kept), not on the resampling.
 """
 
 from __future__ import annotations
@@ -59,6 +60,22 @@ def resample(path, step: float = RESAMPLE_STEP) -> np.ndarray:
     n = max(1, int(np.ceil(total / step - 1e-9)))
     t = np.linspace(0.0, total, n + 1)
     return np.stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])], axis=1)
+
+
+def densify(path, step: float = RESAMPLE_STEP) -> np.ndarray:
+    """The path itself, every vertex kept, each segment cut into equal pieces
+    of at most ``step``: the same polyline, sampled finely enough for zone shares.
+
+    Unlike :func:`resample` (points at equal arc length, which cut every corner
+    they straddle), lengths and distances measured on it are the path's own.
+    """
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(p) < 2:
+        return p.copy()
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    pieces = np.maximum(1, np.ceil(seg / step - 1e-9).astype(int))
+    parts = [p[i] + (p[i + 1] - p[i]) * (np.arange(k)[:, None] / k) for i, k in enumerate(pieces)]
+    return np.concatenate([*parts, p[-1:]])
 
 
 def join_endpoints(path, start, goal) -> np.ndarray:
@@ -239,8 +256,13 @@ class SocialMetrics:
 
 def social_metrics(path, scn: Scenario, step: float = RESAMPLE_STEP) -> SocialMetrics:
     """Length, closest approach to any person, and the share of the path's length
-    whose segment midpoints lie in someone's intimate or personal zone."""
-    p = resample(path, step)
+    whose segment midpoints lie in someone's intimate or personal zone.
+
+    Measured on the path itself (:func:`densify`), not on the 0.1 m resampling
+    of the similarity metrics: that cuts corners, which shortened A*'s and RRT's
+    many-cornered paths by about 1.6% and could put a corner's closest approach
+    a centimetre further out."""
+    p = densify(path, step)
     length = path_length(p)
     if not scn.pedestrians or len(p) < 2:
         return SocialMetrics(length, float("inf"), 0.0, 0.0)

@@ -85,10 +85,15 @@ class GridMap:
 
     @cached_property
     def clearance(self) -> np.ndarray:
-        """Distance (m) from each cell centre to the nearest obstacle cell's edge.
+        """Distance (m) from each cell centre to the nearest obstacle cell's
+        centre, less half a cell.
 
         ``cv2.distanceTransform`` measures centre to centre; half a cell is
-        taken off so that a cell next to a wall has clearance 0.5 * res.
+        taken off so that a cell next to a wall has clearance 0.5 * res. That
+        is the distance to the obstacle cell's edge when it lies along a grid
+        axis, and up to (sqrt(2) - 1) / 2 = 0.21 cells (1 cm at 0.05 m) more when
+        it lies diagonally (the edge's corner is nearer than centre - half a
+        cell). Kept so: f2, ``robot_free`` and every trained model are defined on it.
         Obstacle cells have clearance 0. Without obstacles, clearance is
         infinite.
         """

@@ -170,6 +170,14 @@ def cmd_models(args) -> int:
         return 0
     for i, m in enumerate(models):
         _print_model(m, header=i == 0)
+    from training.runner import FINAL_EVAL_RUNS
+
+    # models registered before test_runs was stored were evaluated by the same runner
+    runs = sorted({m["metrics"].get("test_runs", FINAL_EVAL_RUNS) for m in models
+                   if "test_homotopy_rate" in m["metrics"]})
+    if runs:
+        print(f"\ntest columns: the test split planned {' or '.join(map(str, runs))} times per scenario when the "
+              "model was registered\n(`ganrrt eval --split test --runs 5` gives the full comparison)")
     return 0
 
 

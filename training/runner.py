@@ -155,6 +155,7 @@ def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> i
         metrics.update({f"test_{k}": row[k][0] for k in ("homotopy_rate", "dissimilarity", "mean_separation",
                                                           "feature_difference")})
         metrics["test_homotopy_rate_std"] = row["homotopy_rate"][1]
+        metrics["test_runs"] = FINAL_EVAL_RUNS
     log = [{k: (v if not isinstance(v, (np.floating, np.integer)) else v.item()) for k, v in r.items()}
            for r in trainer.log]
     model_id, _version = store.save_model(kind, {**rec["params"], "train": params}, weights,

@@ -9,11 +9,13 @@ import pytest
 from support import hall_image
 
 from planner.metrics import (
+    densify,
     dissimilarity,
     feature_counts,
     feature_difference,
     homotopy_signature,
     obstacle_representatives,
+    path_length,
     resample,
     same_homotopy,
     social_metrics,
@@ -160,3 +162,20 @@ def test_social_metrics_zones():
     assert m.intimate_share == pytest.approx(2 * math.sqrt(0.45**2 - 0.4**2) / 3.8, abs=0.03)
     personal = 2 * math.sqrt(1.2**2 - 0.4**2) / 3.8 - m.intimate_share
     assert m.personal_share == pytest.approx(personal, abs=0.03)
+
+
+def test_social_metrics_measure_the_path_itself_not_its_resampling():
+    """A 0.1 m resampling cuts each corner it straddles (these lie at 1.05 and
+    1.45 m of arc length, between samples): the path measured short, and the
+    closest approach, at a corner, further out. Length and distance are the path's own."""
+    scn = hall(peds=((2.5, 1.3, 0.0),))
+    path = [(1.45, 0.6), (2.5, 0.6), (2.5, 1.0), (3.55, 1.0)]  # corners at x = 2.5, under the person
+    m = social_metrics(path, scn)
+    assert m.length == pytest.approx(1.05 + 0.4 + 1.05, abs=1e-12)
+    assert m.min_pedestrian_distance == pytest.approx(0.3, abs=1e-9)
+    assert path_length(resample(path)) < m.length - 0.01  # what it measured before
+    dense = densify(path)
+    assert np.allclose(dense[[0, -1]], [path[0], path[-1]])
+    assert all(any(np.allclose(v, d) for d in dense) for v in path)  # every vertex kept
+    assert np.linalg.norm(np.diff(dense, axis=0), axis=1).max() <= 0.1 + 1e-12
+

@@ -35,6 +35,18 @@ def test_bundled_models_are_loaded_active_and_plan(tmp_path, capsys):
         assert gan["log"] and "disc/acc" in gan["log"][0]
         # loading the bundle again adds nothing
         assert s.load_bundled().models_added == []
+    capsys.readouterr()
+    # the listing shows each model's stored key metrics, and says what the test columns measured
+    assert main(["--db", str(db), "models"]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    assert listing[0].split()[:6] == ["model", "active", "epochs", "best", "train", "hom"]
+    rows = {line.split()[0]: line.split() for line in listing[1:4]}
+    assert sorted(rows) == ["gan-rtirl:1", "nn-rtirl:1", "rtirl:1"]
+    mt = gan["metrics"]
+    assert rows["gan-rtirl:1"][1:6] == ["yes", str(mt["epochs"]), str(mt["best_epoch"]),
+                                        f"{mt['train_homotopy']:.1%}", f"{mt['test_homotopy_rate']:.1%}"]
+    assert rows["gan-rtirl:1"][-1] == str(len(gan["training_demos"]))
+    assert "the test split planned 3 times per scenario when the model was registered" in " ".join(listing)
 
 
 def test_a_database_with_models_of_older_features_switches_to_the_bundled_ones(tmp_path):
