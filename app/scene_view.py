@@ -170,6 +170,13 @@ def draw_start_goal(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
 # --------------------------------------------------------------------------- robot and path
 
 
+# The robot's nose: a slender wedge from just behind the centre to the rim,
+# twice as long as it is wide. A wedge about as wide as long (the first one was
+# 0.17 by 0.18 m) is near-equilateral, and an equilateral triangle looks the same
+# turned by 120 degrees: volunteers read a heading of 30 degrees as straight down.
+ROBOT_NOSE = np.array([[ROBOT_RADIUS - 0.01, 0.0], [-0.01, 0.05], [-0.01, -0.05]])
+
+
 class RobotMarker:
     """The robot: a blue disc with a white nose; red while a move is blocked."""
 
@@ -180,7 +187,7 @@ class RobotMarker:
         self.body = scene.add_cylinder(f"{name}/body", radius=ROBOT_RADIUS, height=0.1,
                                        color=COLORS["robot"], position=(0.0, 0.0, 0.06),
                                        cast_shadow=False, receive_shadow=False)
-        v, f = fan_mesh(np.array([[0.17, 0.0], [0.0, 0.09], [0.0, -0.09]]), 0.115)
+        v, f = fan_mesh(ROBOT_NOSE, 0.115)
         self.nose = scene.add_mesh_simple(f"{name}/nose", v, f, color=COLORS["robot_nose"], side="double",
                                           cast_shadow=False, receive_shadow=False)
         self.blocked = False
@@ -271,6 +278,11 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
                fov: float = CAMERA_FOV, margin: float = FIT_MARGIN) -> float:
     """Look straight down on ``bounds`` so all of it fits the canvas; +y up.
 
+    On a portrait canvas the map sits at the top of the canvas, not in its
+    middle: on a phone viser shows the controls as a sheet over the lower part
+    of the canvas (up to 60% of its height), which would hide a centred map, and
+    a map fitted to a portrait canvas's width leaves room below it anyway.
+
     Returns the canvas aspect ratio the view was fitted for (the canvas
     changes size when the panel docks; callers refit when it differs).
     """
@@ -278,6 +290,8 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
     cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
     aspect = client.camera.aspect
     visible_h = max(ymax - ymin, (xmax - xmin) / aspect) * margin
+    if aspect < 1.0:
+        cy -= (visible_h - (ymax - ymin) * margin) / 2.0  # the room below the map, none above
     dist = visible_h / (2.0 * math.tan(fov / 2.0))
     cam = client.camera
     with client.atomic():

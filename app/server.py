@@ -247,7 +247,7 @@ def _add_serve_args(p: argparse.ArgumentParser, db_default) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1, this machine only; "
                         "0.0.0.0 lets other machines on the network connect)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; 0 picks a free one)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; refused if in use; 0 picks a free one)")
     # SUPPRESS under `ganrrt`: the top-level --db (and $GANRRT_DB) must not
     # be overwritten by this subparser's default.
     p.add_argument("--db", default=db_default, help=f"SQLite file (default ./{DEFAULT_DB}); created on first start")
@@ -275,6 +275,13 @@ def run_serve(args) -> int:
                               load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)
     except StoreError as e:
         print(f"ganrrt serve: --db: {e}", file=sys.stderr)
+        return 2
+    if args.port and server.port != args.port:
+        # viser moves on to the next free port by itself; a second server on
+        # another port than the one asked for leaves volunteers on the first
+        server.close()
+        print(f"ganrrt serve: --port {args.port}: the port is in use (another ganrrt serve?); stop that "
+              "server or give another --port (0 picks a free one)", file=sys.stderr)
         return 2
     print(f"ganrrt: database {Path(db).resolve()}; {server.load_message}", flush=True)
     print(f"ganrrt: open {server.url} in a web browser", flush=True)

@@ -330,9 +330,15 @@ class TeleopApp:
             s.marker.set_pose(s.client, s.robot.pose)
             s.path.set(poses[:, 1:3])
             ago = max(0.0, time.time() - float(draft["updated_at"]))
-            s.gui.draft_md.content = (
-                f"You have an unfinished drive here from {_ago(ago)} "
-                f"({poses[-1, 0] - poses[0, 0]:.0f} s recorded). Continue it, or discard it and start again?")
+            took = f"{poses[-1, 0] - poses[0, 0]:.0f} s"
+            if _within_goal(scn, *poses[-1, 1:3]):  # reached the goal, then left before submitting
+                s.gui.draft_md.content = (
+                    f"Your drive here from {_ago(ago)} reached the goal ({took}) but was not submitted yet. "
+                    "Continue to replay and submit it, or discard it and start again?")
+            else:
+                s.gui.draft_md.content = (
+                    f"You have an unfinished drive here from {_ago(ago)} ({took} recorded). "
+                    "Continue it, or discard it and start again?")
             self._enter(s, Phase.OFFER_DRAFT)
             return
         sid = self.store.assign_scenario(s.volunteer)
@@ -534,8 +540,7 @@ class TeleopApp:
 
     def _at_goal(self, s: Session) -> bool:
         x, y = s.poses[-1][1:3] if s.poses else s.robot.pose[:2]
-        g = s.scenario.goal
-        return math.hypot(x - g.x, y - g.y) <= s.scenario.goal_tolerance - ARRIVE_MARGIN
+        return _within_goal(s.scenario, x, y)
 
     def _arrive(self, s: Session) -> None:
         s.robot.halt()
@@ -746,7 +751,7 @@ class TeleopApp:
 
     @staticmethod
     def _build_draft_offer(gui):
-        with gui.add_folder("Unfinished drive", visible=False) as folder:
+        with gui.add_folder("Your last drive", visible=False) as folder:
             md = gui.add_markdown("")
             cont = gui.add_button("Continue", icon=viser.Icon.PLAYER_PLAY, color="green")
             disc = gui.add_button("Discard", icon=viser.Icon.TRASH)
@@ -798,3 +803,9 @@ def _ago(seconds: float) -> str:
     if seconds < 36 * 3600:
         return f"{seconds / 3600:.0f} hours ago"
     return f"{seconds / 86400:.0f} days ago"
+
+
+def _within_goal(scn: Scenario, x: float, y: float) -> bool:
+    """Where a drive arrives: inside the goal's tolerance, less the margin that
+    keeps a stored demonstration's last pose inside it."""
+    return math.hypot(x - scn.goal.x, y - scn.goal.y) <= scn.goal_tolerance - ARRIVE_MARGIN

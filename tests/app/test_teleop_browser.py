@@ -127,3 +127,72 @@ def test_dragging_the_robot_with_the_mouse_drives_it(page, server):
     speed = np.linalg.norm(np.diff(poses[:, 1:3], axis=0), axis=1) / np.diff(poses[:, 0])
     assert speed.max() <= 0.8 * (1 + 1e-6)
     assert poses[-1, 0] > 3.0 / 0.8
+
+
+def open_as_volunteer(page, server, viewport=None):
+    """The volunteer's page, its session, and the projection once the view is fitted."""
+    if viewport:
+        page.set_viewport_size(viewport)
+    page.goto(server.url)
+    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
+    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()
+    app = server.apps["volunteer"]
+    s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the volunteer's session")
+    poll(lambda: s.fitted_aspect is not None and abs(s.client.camera.aspect - s.fitted_aspect) < 0.02
+         and abs(s.client.camera.position[0] - 2.5) < 1e-3, 10, "the camera to be fitted")
+    time.sleep(1.0)
+    return s, Projector(page, s.client.camera)
+
+
+def test_the_robots_nose_points_where_it_drives(page, server, tmp_path):
+    """Turned to an oblique heading, the white nose on the robot is a wedge
+    clearly longer than wide whose long axis, towards its tip, is the heading
+    on screen (the first nose, near-equilateral, read 120 degrees off)."""
+    s, proj = open_as_volunteer(page, server)
+    page.mouse.click(*proj(2.0, 0.4))  # focus the page, off the robot
+    end = time.monotonic() + 0.6
+    while time.monotonic() < end:
+        page.keyboard.press("j")  # turn left on the spot
+        time.sleep(0.03)
+    poll(lambda: s.robot is not None and 0.3 < s.robot.pose[2] < 1.3, 5, "the robot to turn to an oblique heading")
+    time.sleep(1.0)  # the turn coasts to a stop, then a few frames
+    x, y, yaw = s.robot.pose
+    assert all(abs(yaw - k * math.pi / 2) > 0.2 for k in range(4)), yaw
+    img = screenshot(page, tmp_path / "turned.png")
+    cu, cv = proj(x, y)
+    r_px = proj(x + 0.2, y)[0] - cu
+    vv, uu = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    on_body = (uu - cu) ** 2 + (vv - cv) ** 2 < (0.9 * r_px) ** 2
+    assert is_blue(patch(img, proj(*behind((x, y, yaw))), 2)), "the robot is where the server has it"
+    white = on_body & (img.min(axis=2) > 225)
+    pts = np.column_stack([uu[white] - cu, cv - vv[white]]).astype(float)  # screen y up
+    assert len(pts) > 30, f"{len(pts)} nose pixels"
+    centred = pts - pts.mean(axis=0)
+    evals, evecs = np.linalg.eigh(centred.T @ centred / len(pts))
+    assert math.sqrt(evals[1] / evals[0]) > 1.6, "the nose must read as an arrow, not a triangle of no direction"
+    axis = evecs[:, 1]
+    if axis @ pts[np.argmax(np.hypot(*pts.T))] < 0:
+        axis = -axis  # towards the tip, the nose pixel farthest from the centre
+    on_screen = math.atan2(axis[1], axis[0])
+    assert abs(math.remainder(on_screen - yaw, 2 * math.pi)) < math.radians(12), (math.degrees(on_screen),
+                                                                                 math.degrees(yaw))
+
+
+def test_on_a_phone_the_map_is_above_the_control_sheet(page, server, tmp_path):
+    """At 390 x 844 viser lays the controls over the lower part of the canvas;
+    the start, the robot and the goal are still to be seen above them."""
+    s, proj = open_as_volunteer(page, server, {"width": 390, "height": 844})
+    img = screenshot(page, tmp_path / "phone.png")
+    goal = patch(img, proj(CORRIDOR_GOAL[0], CORRIDOR_GOAL[1] - 0.2))
+    assert goal[1] > goal[0] + 25 and goal[1] > goal[2] + 25, f"goal pixel {goal}"
+    assert is_blue(patch(img, proj(*behind((*CORRIDOR_START, 0.0))), 2)), "robot at the start"
+    assert proj(0.0, 0.0)[1] < 0.4 * 844, "the map's lower edge above the control sheet's highest reach"
+    # and the controls work there: hold Forward and the robot drives
+    page.get_by_role("button", name="Forward").hover()
+    page.mouse.down()
+    try:
+        poll(lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3, 10, "the robot to drive")
+    finally:
+        page.mouse.up()

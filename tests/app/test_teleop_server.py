@@ -330,6 +330,28 @@ def test_a_dropped_connection_keeps_the_drive_as_a_draft(server):
     assert server.store.draft(vid) is None
 
 
+
+def test_a_drive_that_reached_the_goal_is_offered_back_as_finished_not_unfinished(server):
+    """Reload after arriving, before Submit: the offer says the drive reached the
+    goal (not "unfinished", which asks for more driving), Continue leads to Submit."""
+    app = server.apps["volunteer"]
+    c = open_page(server)
+    sid = enter_as_volunteer(c)
+    vid = c.local_storage["ganrrt.volunteer"]
+    drive_forward_to_goal(c)
+    c.drop()
+    poll(lambda: not app.sessions(), 10.0, "the server to notice the drop")
+    assert server.store.draft(vid)["scenario"] == sid
+    with open_page(server, storage=c.local_storage) as c2:
+        c2.wait_element("Continue")
+        md = c2.markdown()
+        assert "reached the goal" in md and "not submitted yet" in md and "unfinished" not in md
+        c2.click("Continue")
+        c2.wait_markdown("You reached the goal")
+        c2.click("Submit")
+        c2.wait_markdown("Saved. Thank you!")
+    assert [d.scenario for d in server.store.demos(volunteer=vid)] == [sid]
+
 def test_a_restarted_server_offers_the_draft_and_discard_starts_over(tmp_path, corridor_dataset):
     db = tmp_path / "restart.db"
     srv = GanrrtServer(db, host="127.0.0.1", port=0, bundled=corridor_dataset, verbose=False)
@@ -519,6 +541,20 @@ def test_a_bad_trusted_proxy_is_refused_before_anything_starts(tmp_path, capsys)
         GanrrtServer(tmp_path / "g.db", port=0, verbose=False, trusted_proxies=["10.0.0.256"])
     assert not (tmp_path / "g.db").exists()
 
+
+
+def test_serve_on_a_port_in_use_is_refused_not_moved_to_the_next_one(server, tmp_path, capsys, corridor_dataset):
+    """viser would take the next free port: a second server beside the first,
+    on a port nobody asked for, with the volunteers' pages still on the first."""
+    from app.cli import main
+
+    busy = server.port
+    rc = main(["--db", str(tmp_path / "second.db"), "serve", "--port", str(busy), "--bundled", str(corridor_dataset)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert f"--port {busy}: the port is in use" in err
+    with open_page(server) as c:  # the first server goes on serving
+        c.wait_element(VOLUNTEER)
 
 def test_no_stored_scenarios_says_so(tmp_path):
     srv = GanrrtServer(tmp_path / "empty.db", host="127.0.0.1", port=0, bundled=tmp_path / "nothing",
