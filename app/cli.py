@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -42,19 +43,33 @@ def comma_ids(text: str | None) -> list[str] | None:
     return list(dict.fromkeys(p.strip() for p in text.split(",") if p.strip())) or None
 
 
-def open_store(args):
-    """Open the store; a database created just now gets the bundled scenarios."""
+def open_store(args, *, write: bool = False):
+    """Open the store; a database that holds nothing yet gets the bundled data.
+
+    "Holds nothing" rather than "did not exist": a first command killed while
+    it created the file, an empty file, or a second command that opened the
+    file the first had just created would otherwise leave it empty for good.
+    ``write``: check now that the database can be written (before long work).
+    """
     from storage.store import Store, StoreError
 
     path = Path(args.db)
-    new = not path.exists()
     try:
         store = Store(path)
     except StoreError as e:
         raise CliError(f"--db: {e}") from None
-    if new and not getattr(args, "bare", False):
-        rep = store.load_bundled()
-        print(f"created {path} with the bundled data: {rep.summary()}", file=sys.stderr)
+    try:
+        if not getattr(args, "bare", False) and store.holds_no_data() and not store.bundle_loaded():
+            rep = store.load_bundled()
+            if not rep.up_to_date:
+                print(f"created {path} with the bundled data: {rep.summary()}", file=sys.stderr)
+        if write:
+            store.check_writable()
+    except BaseException as e:
+        store.close()
+        if isinstance(e, StoreError):
+            raise CliError(f"--db: {e}") from None
+        raise
     return store
 
 
@@ -144,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--db", default=os.environ.get("GANRRT_DB", DEFAULT_DB),
                    help=f"SQLite file (default: $GANRRT_DB or ./{DEFAULT_DB}); created on first use")
     p.add_argument("--bare", action="store_true",
-                   help="do not load the bundled scenarios into a newly created database")
+                   help="do not load the bundled data into a database that holds no data yet")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("import", help="import a dataset folder (maps/, scenarios/, demos/)")
@@ -192,7 +207,7 @@ def _accept_db_after_the_command(parser: argparse.ArgumentParser) -> None:
                                    help=f"SQLite file (default: $GANRRT_DB or ./{DEFAULT_DB}); created on first use")
             if "--bare" not in has:
                 child.add_argument("--bare", action="store_true", default=argparse.SUPPRESS,
-                                   help="do not load the bundled scenarios into a newly created database")
+                                   help="do not load the bundled data into a database that holds no data yet")
             _accept_db_after_the_command(child)
 
 
@@ -241,6 +256,20 @@ def main(argv=None) -> int:
             what = str(e)
         print(f"ganrrt {args.command}: {what}", file=sys.stderr)
         return 1
+    except sqlite3.Error as e:
+        # the database refused a write (read-only, a full disk) or a read; every
+        # write is one transaction (storage/store.py), so the failed one left nothing
+        print(f"ganrrt {args.command}: --db {args.db}: {e}{_sqlite_hint(e)}", file=sys.stderr)
+        return 1
+
+
+def _sqlite_hint(e: Exception) -> str:
+    text = str(e).lower()
+    if "readonly" in text or "read-only" in text:
+        return " (the file or its folder is read-only; the write was not made)"
+    if "disk is full" in text or "disk i/o" in text:
+        return " (the write that failed was rolled back; nothing of it was stored)"
+    return ""
 
 
 if __name__ == "__main__":

@@ -52,7 +52,7 @@ def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
     from app.studies import StudyError, create_study, demo_source_note
 
-    with open_store(args) as store:
+    with open_store(args, write=True) as store:
         def progress(done, total, label):
             print(f"\rplanning {done}/{total}: {label}".ljust(70), end="", file=sys.stderr, flush=True)
 

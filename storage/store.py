@@ -2,11 +2,14 @@
 
 One :class:`Store` owns the database file. Every logical write is one
 ``BEGIN IMMEDIATE`` transaction through :meth:`Store._write`, serialised by a
-lock, so a crash or an error leaves all of it or none. Reads use one
-connection per thread. SQL always travels with parameters.
+lock, so a crash or an error leaves all of it or none; :meth:`Store.atomic`
+makes several writes one (the bundled data, a model with its run's end).
+Reads use one connection per thread. SQL always travels with parameters.
 
 The schema is numbered (``PRAGMA user_version``); :data:`MIGRATIONS` are
-applied in order on open, each in its own transaction.
+applied in order on open, all in one transaction that holds the write lock
+from reading the version on (two processes creating one file do not both
+create its tables).
 """
 
 from __future__ import annotations
@@ -303,7 +306,7 @@ class Store:
             self._migrate()
         except sqlite3.DatabaseError as e:  # not SQLite, a folder, unreadable, ...
             self.close()
-            raise StoreError(f"{self.path}: cannot be opened as a ganrrt database ({e})") from None
+            raise StoreError(f"{self.path}: cannot be opened as a ganrrt database ({e}{_folder_hint(self.path)})") from None
         except StoreError:
             self.close()
             raise
@@ -317,7 +320,7 @@ class Store:
         if conn is None:
             conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None, check_same_thread=False)
             conn.row_factory = sqlite3.Row
-            conn.execute("PRAGMA journal_mode=WAL")
+            _set_wal(conn)
             conn.execute("PRAGMA foreign_keys=ON")
             conn.execute("PRAGMA busy_timeout=30000")
             conn.execute("PRAGMA synchronous=NORMAL")
@@ -328,17 +331,50 @@ class Store:
 
     @contextmanager
     def _write(self):
-        """One logical write: an immediate transaction, all or nothing."""
+        """One logical write: an immediate transaction, all or nothing.
+
+        Inside another ``_write`` (or :meth:`atomic`) of this thread it joins
+        that transaction; an error inside dooms the whole, even if a caller
+        catches it, so that nothing half-done is committed.
+        """
         with self._wlock:
             conn = self._conn()
+            if getattr(self._local, "depth", 0):
+                self._local.depth += 1
+                try:
+                    yield conn
+                except BaseException:
+                    self._local.doomed = True
+                    raise
+                finally:
+                    self._local.depth -= 1
+                return
             conn.execute("BEGIN IMMEDIATE")
+            self._local.depth, self._local.doomed = 1, False
             try:
                 yield conn
-            except BaseException:
-                conn.execute("ROLLBACK")
-                raise
-            else:
+                if self._local.doomed:
+                    raise StoreError("a write inside this transaction failed; nothing of it was stored")
                 conn.execute("COMMIT")
+            except BaseException:
+                if conn.in_transaction:  # SQLite may have rolled back itself (a full disk)
+                    conn.execute("ROLLBACK")
+                raise
+            finally:
+                self._local.depth = 0
+
+    def atomic(self):
+        """Several writes as one transaction: ``with store.atomic(): ...``."""
+        return self._write()
+
+    def check_writable(self) -> None:
+        """Raise StoreError now, naming the file, if the database cannot be written
+        (a read-only file or folder): before long work whose result would be lost."""
+        try:
+            with self._write():
+                pass
+        except sqlite3.OperationalError as e:
+            raise StoreError(f"{self.path}: cannot be written ({e}{_folder_hint(self.path)})") from None
 
     def _read(self, sql: str, params=()) -> list[sqlite3.Row]:
         return self._conn().execute(sql, params).fetchall()
@@ -369,7 +405,11 @@ class Store:
 
     def _migrate(self) -> None:
         conn = self._conn()
-        with self._wlock:
+        if int(conn.execute("PRAGMA user_version").fetchone()[0]) == len(MIGRATIONS):
+            self._check_tables(conn)  # up to date: no write (a read-only database still opens)
+            return
+        with self._write():
+            # read again under the write lock: another process may have just created the tables
             current = int(conn.execute("PRAGMA user_version").fetchone()[0])
             if current == 0 and conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchone():
                 # another program's database: do not add ganrrt's tables to it
@@ -380,15 +420,19 @@ class Store:
                     f"{self.path} has schema version {current}, newer than this ganrrt ({len(MIGRATIONS)}); upgrade ganrrt"
                 )
             for version in range(current + 1, len(MIGRATIONS) + 1):
-                conn.execute("BEGIN IMMEDIATE")
-                try:
-                    for stmt in _split_sql(MIGRATIONS[version - 1]):
-                        conn.execute(stmt)
-                    conn.execute(f"PRAGMA user_version = {version}")
-                except BaseException:
-                    conn.execute("ROLLBACK")
-                    raise
-                conn.execute("COMMIT")
+                for stmt in _split_sql(MIGRATIONS[version - 1]):
+                    conn.execute(stmt)
+                conn.execute(f"PRAGMA user_version = {version}")
+        self._check_tables(conn)
+
+    def _check_tables(self, conn) -> None:
+        """A ganrrt database missing some of its tables (dropped by hand, a damaged
+        copy) is refused by name here, not by a traceback in the first query."""
+        have = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        missing = sorted(_schema_tables() - have)
+        if missing:
+            raise StoreError(f"{self.path}: a damaged or incomplete ganrrt database: table(s) "
+                             f"{', '.join(missing)} missing")
 
     # ----------------------------------------------------------- maps and scenarios
 
@@ -749,13 +793,18 @@ class Store:
             rep = ImportReport()
             rep.up_to_date = True
             return rep
-        rep = self.import_folder(root, origin="bundled")
-        rep.models_added = self.import_model_files(sorted((root / "models").glob("*.json")))
-        with self._write() as conn:
+        with self._write() as conn:  # all of it or nothing: an interrupted load is redone whole
+            rep = self.import_folder(root, origin="bundled")
+            rep.models_added = self.import_model_files(sorted((root / "models").glob("*.json")))
             conn.execute("INSERT INTO settings (key, value, updated_at) VALUES (?, ?, ?)"
                          " ON CONFLICT(key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at",
                          (key, digest, _now()))
         return rep
+
+    def bundle_loaded(self) -> bool:
+        """Whether bundled data was ever loaded into this database."""
+        return bool(self._read("SELECT 1 FROM settings WHERE key LIKE ? ESCAPE '\\' LIMIT 1",
+                               (_like_prefix(self.BUNDLE_KEY + ":") + "%",)))
 
     def import_model_files(self, paths) -> list[str]:
         """Register model files (see :func:`model_file_json`) not stored yet; a kind
@@ -773,14 +822,17 @@ class Store:
                 params, demos, log, metrics = obj["params"], obj["training_demos"], obj["log"], obj["metrics"]
             except (OSError, ValueError, KeyError, TypeError) as e:
                 raise FormatError(path, None, f"not a model file: {e}") from None
-            if any(m["weights"] == weights for m in self.models(kind)):
-                continue
-            model_id, version = self.save_model(kind, params, weights, demos, log, metrics)
+            same = [m for m in self.models(kind) if m["weights"] == weights]
+            if same:
+                model_id = same[0]["id"]
+            else:
+                model_id, version = self.save_model(kind, params, weights, demos, log, metrics)
+                added.append(f"{kind}:{version}")
+            # also for a model stored before: a kind left without an active model gets it
             active = self.active_model(kind)
             if active is None or (feature_params_mismatch(active["params"].get("feature_params"))
                                   and not feature_params_mismatch(params.get("feature_params"))):
                 self.set_active_model(model_id)
-            added.append(f"{kind}:{version}")
         return added
 
     def export_folder(self, root, scenario_ids=None, include_excluded: bool = False) -> tuple[int, int]:
@@ -951,6 +1003,12 @@ class Store:
                  "created_at": r["created_at"]} for r in self._read("SELECT * FROM eval_runs ORDER BY id")]
 
     # ----------------------------------------------------------- counts
+
+    def holds_no_data(self) -> bool:
+        """Not one row in any table: a database just created, or one whose first
+        command was killed before its first transaction of data committed."""
+        union = " UNION ALL ".join(f"SELECT 1 FROM {t}" for t in sorted(_schema_tables()))  # names from MIGRATIONS
+        return not self._read(f"SELECT 1 FROM ({union}) LIMIT 1")
 
     def counts(self) -> dict[str, int]:
         out = {}
@@ -1310,6 +1368,46 @@ def _safe(s: str) -> str:
     import re
 
     return re.sub(r"[^A-Za-z0-9_-]", "-", s)[:40] or "anon"
+
+
+def _set_wal(conn: sqlite3.Connection, wait: float = 10.0) -> None:
+    """WAL mode, waiting for a process that is switching the same new file to it:
+    the switch takes an exclusive lock that SQLite's busy timeout does not wait for
+    ("database is locked" at once, when several processes open a new file together)."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            conn.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)
+
+
+def _schema_tables() -> set[str]:
+    """The tables the migrations leave: created, less dropped, renames followed."""
+    import re
+
+    tables: set[str] = set()
+    for script in MIGRATIONS:
+        for stmt in _split_sql(script):
+            if m := re.match(r"\s*CREATE TABLE (?:IF NOT EXISTS )?(\w+)", stmt, re.I):
+                tables.add(m.group(1))
+            elif m := re.match(r"\s*DROP TABLE (?:IF EXISTS )?(\w+)", stmt, re.I):
+                tables.discard(m.group(1))
+            elif m := re.match(r"\s*ALTER TABLE (\w+) RENAME TO (\w+)", stmt, re.I):
+                tables.discard(m.group(1))
+                tables.add(m.group(2))
+    return tables
+
+
+def _folder_hint(path: Path) -> str:
+    """SQLite writes its -wal and -shm files beside the database: a folder that
+    cannot be written stops even reading, which its message does not say."""
+    folder = Path(path).resolve().parent
+    return f"; its folder {folder} is not writable, and SQLite keeps files beside it" if not os.access(
+        folder, os.W_OK) else ""
 
 
 def _like_prefix(s: str) -> str:

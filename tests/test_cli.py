@@ -181,3 +181,81 @@ def test_db_may_follow_the_command_and_wins_over_one_before_it(tmp_path, small_d
     assert not elsewhere.exists()
     assert main(["researcher", "attempts", "--db", str(db)]) == 0  # a nested command takes it too
     assert "no sign-in attempts recorded" in capsys.readouterr().out
+
+
+def test_a_database_whose_creation_was_interrupted_gets_the_bundled_data_next_time(tmp_path, small_dataset,
+                                                                                    monkeypatch, capsys):
+    """The bundle went only into a file that did not exist: a first command killed
+    while creating it, an empty file, or a second command opening the file the
+    first had just made left the database empty for good."""
+    import storage.store
+
+    monkeypatch.setattr(storage.store, "BUNDLED_DIR", small_dataset)
+    schema_only = tmp_path / "killed.db"
+    Store(schema_only).close()  # the tables, then the kill before any data
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    for db in (schema_only, empty):
+        assert main(["--db", str(db), "scenarios"]) == 0
+        captured = capsys.readouterr()
+        assert "with the bundled data" in captured.err and "1 scenario(s), 1 demonstration(s)" in captured.out
+    # a database made --bare and given data of its own is never filled with the bundle
+    own = tmp_path / "own.db"
+    with Store(own) as s:
+        s.save_model("rtirl", {}, b"mine", [], [], {})
+    assert main(["--db", str(own), "scenarios"]) == 0
+    assert "0 scenario(s)" in capsys.readouterr().out
+
+
+def test_a_database_that_cannot_be_written_is_named_in_one_line(tmp_path, small_dataset, capsys, monkeypatch):
+    """Read-only (or a full disk): a one-line message, not a traceback; eval and
+    study create refuse before their planning, not after it."""
+    import sqlite3
+
+    import training.evaluate
+
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    capsys.readouterr()
+
+    def readonly(*_a, **_k):
+        raise sqlite3.OperationalError("attempt to write a readonly database")
+
+    monkeypatch.setattr(Store, "set_active_model", readonly)
+    with Store(db) as s:
+        s.save_model("rtirl", {}, b"w", [], [], {})
+    assert run(db, "models", "activate", "rtirl:1") == 1
+    assert capsys.readouterr().err == (f"ganrrt models: --db {db}: attempt to write a readonly database "
+                                       "(the file or its folder is read-only; the write was not made)\n")
+
+    monkeypatch.setattr(Store, "_write", readonly)
+    monkeypatch.setattr(training.evaluate, "evaluate", lambda *a, **k: pytest.fail("planned before refusing"))
+    assert run(db, "eval", "--planners", "rrt", "--split", "train") == 2
+    assert f"--db: {db}: cannot be written (attempt to write a readonly database" in capsys.readouterr().err
+
+
+def test_runs_says_when_a_runs_process_is_gone(tmp_path, capsys):
+    db = tmp_path / "g.db"
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    with Store(db) as s:
+        rid = s.create_run("rtirl", {}, 3, pid=gone.pid)
+        s.update_run(rid, status="running", epoch=1)
+        mine = s.create_run("rtirl", {}, 3, pid=os.getpid())
+        s.update_run(mine, status="running")
+    assert run(db, "runs") == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert f"its process {gone.pid} is gone; continue it with `ganrrt train --resume {rid}`" in rows[rid]
+    assert "gone" not in rows[mine]  # a live owner: still running
+
+
+def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    rc = run(db, "train", "--method", "nn-rtirl", "--epochs", "2", "--runs", "1", "--nodes", "2",
+             "--workers", "1", "--data", str(small_dataset))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "ganrrt train: run 1 failed: every plan of epoch 1 failed to reach its goal with 2 RRT* nodes" in err
+    assert "give more --nodes" in err and "Traceback" not in err
+    with Store(db) as s:
+        assert s.run(1)["status"] == "failed" and "give more --nodes" in s.run(1)["error"]

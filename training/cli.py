@@ -74,8 +74,9 @@ def cmd_train(args) -> int:
     from app.cli import CliError, open_store
     from training import runner
     from training.data import NoTrainingData
+    from training.trainer import NoPlannedNodes
 
-    with open_store(args) as store:
+    with open_store(args, write=True) as store:
         if args.resume is not None:
             run = store.run(args.resume)
             if run is None:
@@ -115,6 +116,8 @@ def cmd_train(args) -> int:
             raise CliError(f"run {run_id} was cancelled; `ganrrt train --resume {run_id}` continues it") from None
         except runner.RunError as e:  # e.g. another process trains this run already
             raise CliError(str(e)) from None
+        except NoPlannedNodes as e:  # the run is stored as failed, with this message
+            raise CliError(f"run {run_id} failed: {e}") from None
         except KeyboardInterrupt:
             print(f"\ninterrupted: `ganrrt train --resume {run_id}` continues after the last finished epoch",
                   file=sys.stderr)
@@ -183,13 +186,18 @@ def cmd_models(args) -> int:
 
 def cmd_runs(args) -> int:
     from app.cli import open_store
+    from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 
     with open_store(args) as store:
         runs = store.runs()
     print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':>6}  error")
     for r in runs:
+        note = r["error"] or ""
+        if r["status"] in ACTIVE_RUN_STATUSES and r.get("pid") and not pid_alive(r["pid"]):
+            # killed (kill -9, a crash, a power cut): nothing set its status
+            note = f"its process {r['pid']} is gone; continue it with `ganrrt train --resume {r['id']}`"
         print(f"{r['id']:>4} {r['method']:<10} {r['status']:<11} {r['epoch']:>4}/{r['epochs']:<4} "
-              f"{r['model_id'] or '-':>6}  {r['error'] or ''}")
+              f"{r['model_id'] or '-':>6}  {note}")
     return 0
 
 
@@ -262,7 +270,7 @@ def cmd_eval(args) -> int:
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         # before the planning, which can take long, not after it
         raise CliError(f"--out: {args.out} is a file; give a folder for the table and charts")
-    with open_store(args) as store:
+    with open_store(args, write=True) as store:
         scenarios, demos = _load_eval_data(args, store)
         explicit = {}
         for item in args.model:

@@ -51,6 +51,27 @@ def _init_worker(scenarios: Sequence[Scenario]) -> None:
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _install(scenarios)
+    _exit_with_parent(os.getppid())
+
+
+def _exit_with_parent(parent: int, every: float = 0.5) -> None:
+    """A worker whose parent died (kill -9, a crash) exits within ``every`` seconds.
+
+    The pool's own shutdown needs a living parent; without this the workers of
+    a killed training went on planning its queued jobs on every core, then sat
+    idle for good, re-parented to init. A polling thread rather than Linux's
+    PR_SET_PDEATHSIG: that fires when the *thread* that spawned the worker
+    ends, and the pool spawns from whichever thread submits.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 class Executor(Protocol):

@@ -118,9 +118,7 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
         except RunCancelled:
             store.update_run(run_id, status="cancelled", pid=None)
             raise
-        model_id = register(store, run_id, trainer, data, params)
-        store.update_run(run_id, status="finished", model_id=model_id, pid=None)
-        return model_id
+        return register(store, run_id, trainer, data, params)
     except (RunCancelled, KeyboardInterrupt):
         if store.run(run_id)["status"] == "running":
             store.update_run(run_id, status="interrupted", pid=None)
@@ -134,7 +132,11 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
 
 
 def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> int:
-    """Store the model of the best training epoch, evaluated on the test split."""
+    """Store the model of the best training epoch, evaluated on the test split,
+    and finish the run with it, in one transaction: killed before it commits,
+    the run resumes from its last checkpoint and registers once; after, the run
+    is finished (it had registered its model while still 'running', and a resume
+    registered a second one)."""
     kind = trainer.kind
     best = trainer.best
     weights = best["weights"] if best and best.get("weights") else trainer.weights_bytes()
@@ -158,8 +160,10 @@ def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> i
         metrics["test_runs"] = FINAL_EVAL_RUNS
     log = [{k: (v if not isinstance(v, (np.floating, np.integer)) else v.item()) for k, v in r.items()}
            for r in trainer.log]
-    model_id, _version = store.save_model(kind, {**rec["params"], "train": params}, weights,
-                                          list(data.demo_refs), log, metrics, run_id=run_id)
-    if params.get("activate") or store.active_model(kind) is None:
-        store.set_active_model(model_id)
+    with store.atomic():  # the model, its activation and the run's end: a kill leaves all or none
+        model_id, _version = store.save_model(kind, {**rec["params"], "train": params}, weights,
+                                              list(data.demo_refs), log, metrics, run_id=run_id)
+        if params.get("activate") or store.active_model(kind) is None:
+            store.set_active_model(model_id)
+        store.update_run(run_id, status="finished", model_id=model_id, pid=None)
     return model_id

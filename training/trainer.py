@@ -39,6 +39,10 @@ from training.executor import Executor, make_executor, worker_scenario
 from training.margin import augment, demo_distance
 
 
+class NoPlannedNodes(RuntimeError):
+    """An epoch in which no plan reached its goal: the budget is too small for the maps."""
+
+
 @dataclass
 class TrainConfig:
     epochs: int = 30
@@ -234,7 +238,9 @@ class IrlTrainer:
             weights.append(node_weights(per, 1.0 / len(plans)))
             index.append(np.full(sum(len(n) for n in per), k))
         if not nodes:
-            raise RuntimeError("no planned nodes: every plan of this epoch failed")
+            raise NoPlannedNodes(f"every plan of epoch {self.epoch + 1} failed to reach its goal with "
+                                 f"{self.config.nodes} RRT* nodes, so there is nothing to learn from; "
+                                 "give more --nodes")
         return np.concatenate(nodes).astype(np.float32), np.concatenate(weights), np.concatenate(index)
 
     def mean_counts(self, batch: PlanBatch) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -4,7 +4,10 @@ models and training runs."""
 from __future__ import annotations
 
 import sqlite3
+import subprocess
+import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +16,7 @@ from support import demo_obj, write_demo, write_small_dataset
 
 from planner.scenario import Demonstration
 from storage.formats import FormatError, read_dataset
-from storage.store import MIGRATIONS, Store, StoreError, _split_sql
+from storage.store import MIGRATIONS, Store, StoreError, _split_sql, model_file_json
 
 
 def _demo(volunteer="v9", scenario="hall_a", source="teleop") -> Demonstration:
@@ -298,3 +301,96 @@ def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
     assert len(kept) == 1
     info = fresh_store.demo_info()[0]
     assert info["excluded_by"] == "researcher" and info["exclude_reason"] == "drove into a wall"
+
+
+# ---------------------------------------------------------------- crashes and concurrent opens
+
+
+def test_a_failed_write_inside_a_transaction_dooms_all_of_it(fresh_store):
+    """store.atomic() groups writes; an error inside, even one a caller catches,
+    leaves none of them stored."""
+    with pytest.raises(StoreError, match="nothing of it was stored"):
+        with fresh_store.atomic():
+            fresh_store.save_model("rtirl", {}, b"w1", [], [], {})
+            try:
+                fresh_store.set_active_model(9999)  # no such model
+            except StoreError:
+                pass
+    assert fresh_store.models() == []
+    with fresh_store.atomic():
+        mid, _ = fresh_store.save_model("rtirl", {}, b"w1", [], [], {})
+        fresh_store.set_active_model(mid)
+    assert fresh_store.active_model("rtirl")["id"] == mid
+
+
+def test_when_sqlite_has_rolled_back_itself_the_real_error_is_raised(fresh_store):
+    """A full disk: SQLite ends the transaction itself; the store's own ROLLBACK
+    raised 'cannot rollback - no transaction is active' over the real cause."""
+    with pytest.raises(sqlite3.OperationalError, match="database or disk is full"):
+        with fresh_store._write() as conn:
+            conn.execute("ROLLBACK")  # what SQLite does on SQLITE_FULL
+            raise sqlite3.OperationalError("database or disk is full")
+    fresh_store.save_model("rtirl", {}, b"w", [], [], {})  # and the store writes on
+    assert len(fresh_store.models()) == 1
+
+
+def test_the_bundled_data_loads_all_or_nothing(tmp_path, small_dataset, monkeypatch):
+    with Store(tmp_path / "b.db") as s:
+        def killed(paths):
+            raise KeyboardInterrupt  # as if the process died after the scenarios were written
+
+        monkeypatch.setattr(s, "import_model_files", killed)
+        with pytest.raises(KeyboardInterrupt):
+            s.load_bundled(small_dataset)
+        assert s.holds_no_data() and not s.bundle_loaded() and s.scenario_ids() == []
+        monkeypatch.undo()
+        rep = s.load_bundled(small_dataset)
+        assert rep.scenarios_added == ["hall_a"] and s.bundle_loaded() and not s.holds_no_data()
+
+
+def test_a_stored_model_without_an_active_one_is_activated_by_the_bundle(tmp_path, fresh_store):
+    """A database left with the bundled model stored but not active (a load
+    interrupted before loads were one transaction) got it never activated:
+    the import skipped weights it had, and planning said no model was stored."""
+    rec = {"kind": "rtirl", "params": {}, "weights": b"bundled", "training_demos": [], "log": [], "metrics": {}}
+    f = tmp_path / "rtirl.json"
+    f.write_text(model_file_json(rec))
+    mid, _ = fresh_store.save_model("rtirl", {}, b"bundled", [], [], {})
+    assert fresh_store.active_model("rtirl") is None
+    assert fresh_store.import_model_files([f]) == []  # nothing new stored
+    assert fresh_store.active_model("rtirl")["id"] == mid
+
+
+CREATE_AT = """
+import sys, time
+sys.path.insert(0, {root!r})
+from storage.store import Store
+time.sleep(max(0.0, {at} - time.time()))
+with Store({db!r}) as s:
+    print(s.schema_version)
+"""
+
+
+def test_processes_creating_one_database_at_once_all_open_it(tmp_path):
+    """The schema version was read before the write lock: a second process saw
+    version 0 and failed on 'table maps already exists'."""
+    root = str(Path(__file__).resolve().parents[2])
+    for attempt in range(4):
+        db = tmp_path / f"race{attempt}.db"
+        at = time.time() + 1.5
+        procs = [subprocess.Popen([sys.executable, "-c", CREATE_AT.format(root=root, at=at, db=str(db))],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(3)]
+        outs = [p.communicate(timeout=60) for p in procs]
+        assert [p.returncode for p in procs] == [0, 0, 0], [e for _, e in outs]
+        assert {o.strip() for o, _ in outs} == {str(len(MIGRATIONS))}
+
+
+def test_a_database_with_a_table_missing_is_refused_by_name(tmp_path):
+    db = tmp_path / "d.db"
+    Store(db).close()
+    conn = sqlite3.connect(db)
+    conn.execute("DROP TABLE demos")
+    conn.commit()
+    conn.close()
+    with pytest.raises(StoreError, match=r"d\.db: a damaged or incomplete ganrrt database: table\(s\) demos missing"):
+        Store(db)

@@ -262,6 +262,31 @@ def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
             GanRtirlTrainer(small_data, small_config(), ex, disc_weighting="nodes")
 
 
+
+def test_a_kill_while_registering_leaves_no_model_and_the_resume_registers_one(tmp_path, bundled, monkeypatch):
+    """The model, its activation and the run's end are one transaction: killed
+    between saving the model and finishing the run, the run had its model while
+    still 'running', and the resume registered a second, identical one."""
+    root = _dataset_folder(tmp_path, bundled)
+    with Store(tmp_path / "a.db") as store:
+        rid = runner.create_run(store, "rtirl", epochs=1, seed=5, runs=1, nodes=1200, data_dir=str(root),
+                                patience=None, workers=1)
+        real_update = store.update_run
+
+        def killed_at_the_end(run_id, **fields):
+            if fields.get("status") == "finished":
+                raise KeyboardInterrupt  # as if killed right after the model was saved
+            real_update(run_id, **fields)
+
+        monkeypatch.setattr(store, "update_run", killed_at_the_end)
+        with pytest.raises(KeyboardInterrupt):
+            runner.execute_run(store, rid)
+        monkeypatch.undo()
+        assert store.models() == [] and store.run(rid)["status"] == "interrupted"
+        mid = runner.execute_run(store, rid)
+        assert [m["id"] for m in store.models()] == [mid] and store.run(rid)["model_id"] == mid
+        assert store.run(rid)["status"] == "finished" and store.active_model("rtirl")["id"] == mid
+
 def test_discriminator_history_is_bounded_and_survives_a_resume(small_data):
     """With ``disc_history`` D also sees the planned nodes of past epochs: at
     most that many are kept, they travel in the checkpoint, and a trainer
