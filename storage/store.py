@@ -15,10 +15,12 @@ create its tables).
 from __future__ import annotations
 
 import base64
+import functools
 import hashlib
 import json
 import os
 import random
+import re
 import sqlite3
 import threading
 import time
@@ -371,8 +373,10 @@ class Store:
         """Raise StoreError now, naming the file, if the database cannot be written
         (a read-only file or folder): before long work whose result would be lost."""
         try:
-            with self._write():
-                pass
+            with self._write() as conn:
+                # a write that changes nothing: on a read-only file a transaction
+                # alone begins and commits fine; the first write statement fails
+                conn.execute("DELETE FROM settings WHERE 0")
         except sqlite3.OperationalError as e:
             raise StoreError(f"{self.path}: cannot be written ({e}{_folder_hint(self.path)})") from None
 
@@ -1365,8 +1369,6 @@ def _split_sql(script: str) -> list[str]:
 
 
 def _safe(s: str) -> str:
-    import re
-
     return re.sub(r"[^A-Za-z0-9_-]", "-", s)[:40] or "anon"
 
 
@@ -1385,10 +1387,9 @@ def _set_wal(conn: sqlite3.Connection, wait: float = 10.0) -> None:
             time.sleep(0.02)
 
 
-def _schema_tables() -> set[str]:
+@functools.cache
+def _schema_tables() -> frozenset[str]:
     """The tables the migrations leave: created, less dropped, renames followed."""
-    import re
-
     tables: set[str] = set()
     for script in MIGRATIONS:
         for stmt in _split_sql(script):
@@ -1399,7 +1400,7 @@ def _schema_tables() -> set[str]:
             elif m := re.match(r"\s*ALTER TABLE (\w+) RENAME TO (\w+)", stmt, re.I):
                 tables.discard(m.group(1))
                 tables.add(m.group(2))
-    return tables
+    return frozenset(tables)
 
 
 def _folder_hint(path: Path) -> str:
