@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -259,3 +260,29 @@ def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_pa
     assert "give more --nodes" in err and "Traceback" not in err
     with Store(db) as s:
         assert s.run(1)["status"] == "failed" and "give more --nodes" in s.run(1)["error"]
+
+
+def as_unprivileged(cmd: list[str]) -> list[str]:
+    """``cmd`` run so that file permissions hold (root ignores them): root drops
+    its capabilities to override them with util-linux's setpriv."""
+    if os.geteuid() != 0:
+        return cmd
+    if not shutil.which("setpriv"):
+        pytest.skip("running as root without setpriv: read-only files cannot be made")
+    caps = "-dac_override,-dac_read_search"
+    return ["setpriv", f"--inh-caps={caps}", f"--bounding-set={caps}", *cmd]
+
+
+def test_a_read_only_database_is_read_and_refused_for_writes_before_any_planning(tmp_path, small_dataset):
+    db = tmp_path / "ro.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    db.chmod(0o444)
+    ganrrt = [sys.executable, "-m", "app.cli", "--db", str(db), "--bare"]
+    cwd = Path(__file__).resolve().parents[1]
+    listed = subprocess.run(as_unprivileged([*ganrrt, "scenarios"]), capture_output=True, text=True, cwd=cwd)
+    assert listed.returncode == 0 and "1 scenario(s)" in listed.stdout
+    ev = subprocess.run(as_unprivileged([*ganrrt, "eval", "--planners", "rrt", "--split", "train", "--runs", "1"]),
+                        capture_output=True, text=True, cwd=cwd)
+    assert ev.returncode == 2
+    assert f"--db: {db}: cannot be written (attempt to write a readonly database" in ev.stderr
+    assert "planning" not in ev.stderr and "Traceback" not in ev.stderr
