@@ -72,7 +72,7 @@ QUESTIONS: dict[str, dict] = {
     "consent": {
         "text": ("This study is about how robots should move among people. You will answer three short "
                  "questions and then watch a robot cross a room with people in it, several times, and say "
-                 "what you think of the way it moves. It takes about 15 minutes. Your answers are stored "
+                 "what you think of the way it moves. It takes about {minutes} minutes. Your answers are stored "
                  "under a random id, not your name, and are used for research only. You may stop at any "
                  "time. Do you agree to take part?"),
         "options": [["yes", "I agree to take part"]],
@@ -366,9 +366,29 @@ def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=No
         "models": model_info,
         "seed": seed,
         "nodes": int(nodes),
-        "questions": json.loads(json.dumps(QUESTIONS)),
+        "questions": _questions_for(store, turing, likert, validity, demo_ids, paths),
     }
     return Study.from_record(store.create_study(str(name).strip(), config, paths))
+
+
+def _questions_for(store, turing, likert, validity, demo_ids, paths) -> dict:
+    """The questionnaire frozen with a study: the consent says how long this
+    study takes (its paths watched once, plus time to answer), not a fixed
+    guess (a fixed "15 minutes" stood in a default study that takes 30)."""
+    from app.study_timing import study_minutes
+
+    planned = {(p["scenario"], p["planner"]): np.asarray(p["path"]) for p in paths}
+
+    def shown(sid, roles):
+        yaw = store.scenario(sid).start.yaw
+        return [(store.demo(demo_ids[sid]).xy if role == DEMO else planned[(sid, role)], yaw) for role in roles]
+
+    watched = [*shown(validity, STAGE2_ROLES), *(x for sid in turing for x in shown(sid, TURING_ROLES)),
+               *(x for sid in likert for x in shown(sid, LIKERT_PLANNERS))]
+    questions = json.loads(json.dumps(QUESTIONS))
+    steps = 1 + 3 + 1 + len(turing) + len(likert)  # consent, questions 1-3, stage 2, the path trials
+    questions["consent"]["text"] = questions["consent"]["text"].format(minutes=study_minutes(watched, steps))
+    return questions
 
 
 # ------------------------------------------------------------------ a participant's plan

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from app.study_app import ACCELERATION, CRUISE_SPEED, TURN_RATE, Trajectory, demo_trajectory, path_trajectory
+from app.study_timing import ACCELERATION, CRUISE_SPEED, TURN_RATE, Trajectory, demo_trajectory, path_trajectory
 
 
 def sampled(traj: Trajectory, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:

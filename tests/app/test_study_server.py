@@ -169,7 +169,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.click("Join")
         c.wait_element("I agree to take part")
         assert c.local_storage["ganrrt.study"] == code
-        assert QUESTIONS["consent"]["text"] in c.markdown()
+        assert p.study.questions["consent"]["text"] in c.markdown()
         plan = p.plan
         # The consent is not a question: no progress on it; the questions count from 1 after it.
         assert "Question" not in c.markdown() and progress_bar(c) is None
@@ -199,6 +199,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         # it goes; nothing can be answered or replayed until both were shown.
         q4 = plan[4]
         c.wait_markdown("Now showing: **the first**")
+        assert "You can replay and answer once all of them have been shown." in c.markdown()  # why greyed out
         assert c.node("/study/map") is not None and c.node(ROBOT) is not None
         assert c.element("Your answer").props["disabled"]
         s = app.sessions()[0]
@@ -271,7 +272,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
 
 
 def app_trajectory_duration(srv, study, step):
-    from app.study_app import path_trajectory
+    from app.study_timing import path_trajectory
 
     scn = srv.store.scenario(step.scenario)
     return [path_trajectory(sp.xy, scn.start.yaw).duration
@@ -464,7 +465,7 @@ def test_paths_are_driven_at_about_25_hz_in_their_own_timing(study_template, tmp
     the path's trajectory puts it at that time since it set off (the
     demonstration's recorded timing, or the walking pace of a planned path;
     tests/app/test_study_playback.py checks the trajectories themselves)."""
-    from app.study_app import path_trajectory
+    from app.study_timing import path_trajectory
 
     path, code = study_template
     srv = make_server(copy_db(path, tmp_path / "app.db"), 1.0)

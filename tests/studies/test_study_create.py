@@ -40,6 +40,26 @@ def test_default_study_uses_the_test_split(study_store):
     assert models["nn-rrt*"]["ref"] == "nn-rtirl:1" and models["gan-rrt*"]["ref"] == "gan-rtirl:1"
 
 
+
+def test_the_consent_says_how_long_this_study_takes(study_store):
+    """Not a fixed "15 minutes": the default study's paths alone take over 20 to
+    watch. The estimate covers watching every path a participant is shown once,
+    rounded up to 5 minutes, and is frozen with the study's questions."""
+    import math
+    import re
+
+    from app.study_timing import PAUSE, path_trajectory
+
+    store, study = study_store
+    text = study.questions["consent"]["text"]
+    minutes = int(re.search(r"It takes about (\d+) minutes\.", text).group(1))
+    plan = participant_plan(study, "p-0123456789ab")
+    watching = sum(PAUSE + path_trajectory(sp.xy, store.scenario(step.scenario).start.yaw).duration
+                   for step in plan if step.scenario for sp in step_paths(store, study, step))
+    assert minutes % 5 == 0 and minutes >= math.ceil(watching / 60)
+    assert minutes <= watching / 60 + 20 * len(plan) / 60 + 5  # plus a little time per step, no more
+    assert "{minutes}" not in text
+
 def test_every_shown_path_is_frozen_in_planned_paths(study_store):
     store, study = study_store
     ids = study.config["path_ids"]
