@@ -346,10 +346,15 @@ class TeleopApp:
         if scn is None:
             self._clear_scene(s)
             self._enter(s, Phase.ALL_DONE)
-            if not self.store.scenario_ids():
+            total = len(self.store.scenario_ids())
+            driven = len({d.scenario for d in self.store.demos(volunteer=s.volunteer, include_excluded=True)})
+            if not total:
                 s.message = ("**No scenarios are stored yet.** A researcher has to add some first "
                              "(`ganrrt import DATASET_FOLDER`).")
-                self._update_status(s, force=True)
+            elif driven < total:  # the rest were skipped, and a skip is for good
+                s.message = (f"**No scenario is left for you.** You drove {driven} of the {total} scenarios "
+                             "and skipped the others, which are not offered again. Thank you for your help!")
+            self._update_status(s, force=True)
             return
         self._show_scenario(s, scn)
         self._start_fresh(s)
@@ -601,7 +606,9 @@ class TeleopApp:
         g.id_folder.visible = p in MAY_CHANGE_ID
         for c in g.commands:
             c.disabled = p not in DRIVING
-        if s.scenario is not None:
+        if p is Phase.ALL_DONE:
+            g.scenario_md.content = ""  # not the last scenario skipped, whose map is gone
+        elif s.scenario is not None:
             g.scenario_md.content = (f"Scenario **{s.scenario.id}**, {len(s.scenario.pedestrians)} "
                                      f"{'person' if len(s.scenario.pedestrians) == 1 else 'people'}.")
 
@@ -613,7 +620,7 @@ class TeleopApp:
             what = {FreeSpace.PERSON: f"too close to a person (keep {PEDESTRIAN_CLEARANCE:g} m away)",
                     FreeSpace.WALL: "a wall is in the way",
                     FreeSpace.OUTSIDE: "that is the edge of the map"}.get(s.blocked_by, "blocked")
-            return f"**Blocked:** {what}. Turn or back away."
+            return f"**Blocked:** {what}. Turn or back away (dragging: pull the robot around it)."
         if p is Phase.READY:
             return "**Ready.** Start driving whenever you like; recording begins with the first move."
         if p is Phase.RECORDING:

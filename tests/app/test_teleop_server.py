@@ -474,6 +474,12 @@ def test_skipping_a_scenario_assigns_another(server):
         c.wait_for(lambda: scenario_of(c) != sid, 5.0, "another scenario")
         c.wait_markdown("Ready.")
         assert server.store.current_assignment(vid) == scenario_of(c)
+        # Skipping the last one too: the end says so, not "you have driven every scenario"
+        c.click("Skip this scenario")
+        c.wait_markdown("No scenario is left for you")
+        md = c.markdown()
+        assert "You drove 0 of the 2 scenarios and skipped the others" in md and "driven every" not in md
+        assert "Scenario **" not in md  # no line naming the last skipped one, whose map is gone
 
 
 def test_a_volunteer_may_use_an_id_a_researcher_gave_them(server):
