@@ -13,6 +13,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Protocol
@@ -63,9 +65,6 @@ def _exit_with_parent(parent: int, every: float = 0.5) -> None:
     PR_SET_PDEATHSIG: that fires when the *thread* that spawned the worker
     ends, and the pool spawns from whichever thread submits.
     """
-    import threading
-    import time
-
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(every)

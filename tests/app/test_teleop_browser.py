@@ -30,6 +30,23 @@ def is_blue(rgb) -> bool:
     return rgb[2] > rgb[0] + 60 and rgb[2] > rgb[1] + 20
 
 
+def open_as_volunteer(page, server, viewport=None):
+    """The volunteer's page, its session, and the projection once the view is fitted."""
+    if viewport:
+        page.set_viewport_size(viewport)
+    page.goto(server.url)
+    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
+    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
+    for close in page.locator(".mantine-Notification-closeButton").all():
+        close.click()
+    app = server.apps["volunteer"]
+    s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the volunteer's session")
+    poll(lambda: s.fitted_aspect is not None and abs(s.client.camera.aspect - s.fitted_aspect) < 0.02
+         and abs(s.client.camera.position[0] - 2.5) < 1e-3, 10, "the camera to be fitted")
+    time.sleep(1.0)
+    return s, Projector(page, s.client.camera)
+
+
 def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     t_start = time.monotonic()
     page.goto(server.url)
@@ -100,17 +117,7 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
 
 
 def test_dragging_the_robot_with_the_mouse_drives_it(page, server):
-    page.goto(server.url)
-    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
-    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
-    for close in page.locator(".mantine-Notification-closeButton").all():
-        close.click()
-    app = server.apps["volunteer"]
-    s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the volunteer's session")
-    poll(lambda: s.fitted_aspect is not None and abs(s.client.camera.aspect - s.fitted_aspect) < 0.02
-         and abs(s.client.camera.position[0] - 2.5) < 1e-3, 10, "the camera to be fitted")
-    time.sleep(1.0)
-    proj = Projector(page, s.client.camera)
+    s, proj = open_as_volunteer(page, server)
 
     # Grab the robot's body (behind its nose) and pull the pointer to the goal.
     grab = behind((*CORRIDOR_START, 0.0), 0.08)
@@ -127,23 +134,6 @@ def test_dragging_the_robot_with_the_mouse_drives_it(page, server):
     speed = np.linalg.norm(np.diff(poses[:, 1:3], axis=0), axis=1) / np.diff(poses[:, 0])
     assert speed.max() <= 0.8 * (1 + 1e-6)
     assert poses[-1, 0] > 3.0 / 0.8
-
-
-def open_as_volunteer(page, server, viewport=None):
-    """The volunteer's page, its session, and the projection once the view is fitted."""
-    if viewport:
-        page.set_viewport_size(viewport)
-    page.goto(server.url)
-    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
-    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
-    for close in page.locator(".mantine-Notification-closeButton").all():
-        close.click()
-    app = server.apps["volunteer"]
-    s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the volunteer's session")
-    poll(lambda: s.fitted_aspect is not None and abs(s.client.camera.aspect - s.fitted_aspect) < 0.02
-         and abs(s.client.camera.position[0] - 2.5) < 1e-3, 10, "the camera to be fitted")
-    time.sleep(1.0)
-    return s, Projector(page, s.client.camera)
 
 
 def test_the_robots_nose_points_where_it_drives(page, server, tmp_path):
