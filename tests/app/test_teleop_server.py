@@ -233,6 +233,28 @@ def test_dragging_the_robot_follows_the_pointer_without_jumps(server):
         assert speed.max() <= lim.max_speed * (1 + 1e-6)
 
 
+
+def test_a_drag_held_into_a_wall_stays_blocked_and_says_so_until_released(server):
+    """A key held into a wall keeps the robot red and the message up; a drag held
+    still beyond the wall did too little: the bump dropped its target, and the
+    message went after 0.6 s while the pointer still pulled."""
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        grab = (*CORRIDOR_START, 0.11)
+        beyond = [(CORRIDOR_START[0], CORRIDOR_START[1] + k * 0.1) for k in range(1, 16)]  # through the upper wall
+        c.drag(BODY, beyond, grab=grab, release=False)
+        c.wait_markdown("Blocked:", timeout=5.0)
+        time.sleep(2.0)  # the pointer held still, well past the 0.6 s a bump shows for
+        assert "Blocked:** a wall is in the way" in c.markdown()
+        y_held = robot_xy(c)[1]
+        assert 1.6 < y_held < 1.9 - ROBOT_RADIUS + 0.01  # against the wall, not through it
+        app = server.apps["volunteer"]
+        with app.sessions()[0].lock:
+            assert app.sessions()[0].marker.blocked
+        c.release_drag(BODY, beyond[-1], grab=grab)
+        c.wait_for(lambda: "Blocked" not in c.markdown(), 3.0, "the message to go once the drag is released")
+        assert abs(robot_xy(c)[1] - y_held) < 0.05
+
 def test_a_move_into_a_wall_is_blocked_visibly(server):
     with open_page(server) as c:
         enter_as_volunteer(c)

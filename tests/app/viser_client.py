@@ -325,27 +325,38 @@ class ViserTestClient:
         uuid, _ = self.command(hotkey)
         self.send({"type": "CommandTriggerMessage", "uuid": uuid})
 
-    def drag(self, name: str, points, hz: float = 20.0, grab=None) -> None:
+    def drag(self, name: str, points, hz: float = 20.0, grab=None, release: bool = True) -> None:
         """Drag node ``name`` with the pointer through world ``points`` (x, y[, z]).
 
-        ``grab``: where on the node the pointer went down (default: its position).
+        ``grab``: where on the node the pointer went down (default: its position);
+        ``release=False`` keeps the button down at the last point (:meth:`release_drag`).
         """
+        g, pts = self._grab(name, grab), [self._point(p, grab, name) for p in points]
+        self.send(self._drag_message(name, "start", g, g))
+        for p in pts:
+            time.sleep(1.0 / hz)
+            self.send(self._drag_message(name, "update", g, p))
+        if release:
+            self.send(self._drag_message(name, "end", g, pts[-1] if pts else g))
+
+    def release_drag(self, name: str, at, grab=None) -> None:
+        """Let go of a drag of node ``name`` held with ``release=False``, at world ``at``."""
+        self.send(self._drag_message(name, "end", self._grab(name, grab), self._point(at, grab, name)))
+
+    def _grab(self, name: str, grab) -> tuple:
         node = self.node(name)
         if node is None:
             raise KeyError(f"no scene node {name!r}")
-        g = tuple(float(v) for v in (grab if grab is not None else node.position))
-        pts = [tuple(float(v) for v in p) + (g[2],) * (3 - len(p)) for p in points]
+        return tuple(float(v) for v in (grab if grab is not None else node.position))
 
-        def msg(phase, end):
-            return {"type": "SceneNodeDragMessage", "phase": phase, "name": name, "instance_index": None,
-                    "start_position": g, "start_screen_pos": (0.5, 0.5), "end_position": end,
-                    "end_screen_pos": (0.5, 0.5), "button": "left", "modifier": None, "owner": node.owner}
+    def _point(self, p, grab, name: str) -> tuple:
+        g = self._grab(name, grab)
+        return tuple(float(v) for v in p) + (g[2],) * (3 - len(p))
 
-        self.send(msg("start", g))
-        for p in pts:
-            time.sleep(1.0 / hz)
-            self.send(msg("update", p))
-        self.send(msg("end", pts[-1] if pts else g))
+    def _drag_message(self, name: str, phase: str, grab: tuple, end: tuple) -> dict:
+        return {"type": "SceneNodeDragMessage", "phase": phase, "name": name, "instance_index": None,
+                "start_position": grab, "start_screen_pos": (0.5, 0.5), "end_position": end,
+                "end_screen_pos": (0.5, 0.5), "button": "left", "modifier": None, "owner": self.node(name).owner}
 
 
 def _resolve(value, buffers):
