@@ -256,7 +256,7 @@ class ImportReport:
 
 
 def pid_alive(pid) -> bool:
-    """Whether process ``pid`` exists on this machine (a training run's owner)."""
+    """Whether process ``pid`` is running on this machine (a training run's owner); not a zombie."""
     if not pid:
         return False
     try:
@@ -265,7 +265,15 @@ def pid_alive(pid) -> bool:
         return False
     except PermissionError:  # exists, another user's
         return True
-    return True
+    # A zombie has exited, only nobody reaped it yet (in a container whose init
+    # does not reap, never): its run is not being trained.
+    try:
+        state = Path(f"/proc/{int(pid)}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:  # gone meanwhile, or no /proc at all (not Linux)
+        return not Path("/proc/self").exists()
+    except (OSError, IndexError):
+        return True
+    return state != "Z"
 
 
 def _fits_row_id(n: int) -> bool:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -58,6 +59,26 @@ def test_a_run_whose_owner_is_gone_is_resumable(fresh_store, gone_pid):
     assert monitor.active() is None
     assert monitor.resumable(fresh_store.run_progress(run_id))
 
+
+
+def test_a_run_whose_owner_exited_unreaped_is_resumable(fresh_store):
+    """An owner that exited but was never reaped (a zombie: an orphaned `ganrrt
+    train` under a container init that does not reap) is not training its run;
+    it had looked alive to the page for good."""
+    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        stat = Path(f"/proc/{zombie.pid}/stat")
+        deadline = time.monotonic() + 10
+        while stat.read_text().rsplit(")", 1)[1].split()[0] != "Z":  # exited; not waited for yet
+            assert time.monotonic() < deadline, "the child did not exit"
+            time.sleep(0.05)
+        run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=zombie.pid)
+        fresh_store.update_run(run_id, status="running")
+        monitor = TrainingMonitor(fresh_store)
+        assert monitor.active() is None and monitor.resumable(fresh_store.run_progress(run_id))
+        assert fresh_store.claim_run(run_id, 12345) == "running"  # the claim sees it gone too
+    finally:
+        zombie.wait()
 
 def test_claiming_a_run_is_refused_while_another_live_process_owns_it(fresh_store, other_process, gone_pid):
     owned = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
