@@ -177,6 +177,7 @@ class Robot:
         self._want = (0.0, 0.0)
         self._want_until = -math.inf
         self._target: tuple[float, float] | None = None
+        self._target_held = False
 
     # ---------------------------------------------------------------- commands
 
@@ -201,9 +202,15 @@ class Robot:
         self._want_until = now + hold_for
         self._target = None
 
-    def goto(self, xy, now: float) -> None:
-        """Drive to the point ``xy`` (and stop there) under the same limits."""
+    def goto(self, xy, now: float, held: bool = False) -> None:
+        """Drive to the point ``xy`` (and stop there) under the same limits.
+
+        ``held``: the pointer still pulls (a drag in progress): a bump does not
+        drop the target, so the robot keeps pushing against what blocks it, as
+        a held key does; a released one is dropped at a bump.
+        """
         self._target = (float(xy[0]), float(xy[1]))
+        self._target_held = bool(held)
         self._want_until = -math.inf
 
     def stop(self) -> None:
@@ -268,8 +275,9 @@ class Robot:
         if blocker is not None:
             # A bump: the robot stops where it touched. A point target
             # behind the obstacle is dropped too, so a released drag does
-            # not keep pushing; a drag still in progress sets a new one.
+            # not keep pushing; a drag still held keeps pulling.
             self.v = 0.0
-            self._target = None
+            if not self._target_held:
+                self._target = None
         moved = (self.x, self.y, self.yaw) != old
         return StepResult(moved, blocker)

@@ -176,9 +176,6 @@ class Session:
     blocked_by: str | None = None
     last_key: tuple[str, float] | None = None
     drag_offset: tuple[float, float] = (0.0, 0.0)
-    drag_target: tuple[float, float] | None = None
-    """Where a drag still held pulls the robot: pulled again after a bump, so that
-    a drag held into a wall stays blocked (and says so) as a held key does."""
     replay_t0: float = 0.0
     draft: dict | None = None
     message: str = ""
@@ -408,13 +405,11 @@ class TeleopApp:
 
     def _hold(self, s: Session, speed: float, turn: float) -> None:
         if s.phase in DRIVING:
-            s.drag_target = None
             s.robot.drive(speed, turn, self.clock(), HOLD_TIMEOUT)
 
     def _key(self, s: Session, key: str) -> None:
         if s.phase not in DRIVING:
             return
-        s.drag_target = None
         now = self.clock()
         if key == STOP_KEY:
             s.robot.stop()
@@ -428,7 +423,6 @@ class TeleopApp:
 
     def _stop_robot(self, s: Session) -> None:
         if s.phase in DRIVING:
-            s.drag_target = None
             s.robot.stop()
 
     def _drag(self, s: Session, phase: str, grab, pointer) -> None:
@@ -438,8 +432,8 @@ class TeleopApp:
             # Keep the point where the robot was grabbed under the pointer.
             s.drag_offset = (grab[0] - s.robot.x, grab[1] - s.robot.y)
         target = (pointer[0] - s.drag_offset[0], pointer[1] - s.drag_offset[1])
-        s.drag_target = None if phase == "end" else target
-        s.robot.goto(target, self.clock())
+        # held while the button is down: a drag held into a wall stays blocked, and says so
+        s.robot.goto(target, self.clock(), held=phase != "end")
 
     def _restart(self, s: Session) -> None:
         """Drive it again: back to the start, the recording and draft dropped."""
@@ -521,8 +515,6 @@ class TeleopApp:
 
     def _drive_step(self, s: Session, dt: float, now: float) -> bool:
         """One tick of driving; returns whether the robot moved."""
-        if s.drag_target is not None and s.robot.target is None:
-            s.robot.goto(s.drag_target, now)  # a bump dropped the target; the pointer still pulls
         res = s.robot.step(dt, now)
         if res.blocked:
             s.blocked_until = now + BLOCK_FLASH
@@ -594,7 +586,6 @@ class TeleopApp:
 
     def _enter(self, s: Session, phase: Phase) -> None:
         s.phase = phase
-        s.drag_target = None
         if phase is not Phase.MOVED:  # MOVED's notice is the message itself
             s.message = ""
         self._show_phase(s)

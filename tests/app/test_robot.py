@@ -126,6 +126,24 @@ def test_a_person_keeps_their_clearance(corridor):
     assert robot.target is None  # a blocked target is dropped
 
 
+
+def test_a_held_target_keeps_pushing_against_what_blocks_it(corridor):
+    """A drag still held beyond a wall: blocked on every step, the target kept,
+    the robot still against the wall; released, the next bump drops it."""
+    robot = Robot(FreeSpace(corridor), (1.0, 1.0, math.pi / 2))
+    robot.goto((1.0, 2.5), 0.0, held=True)  # beyond the upper wall
+    t, blocked = 0.0, []
+    for _ in range(80):
+        t += DT
+        blocked.append(robot.step(DT, t).blocked)
+    assert all(b == FreeSpace.WALL for b in blocked[-20:])  # still pushing at the end, not given up
+    assert robot.target == (1.0, 2.5) and robot.y <= 1.9 - ROBOT_RADIUS + 1e-9
+    robot.goto((1.0, 2.5), t)  # the pointer released there
+    for _ in range(20):
+        t += DT
+        robot.step(DT, t)
+    assert robot.target is None
+
 def test_free_space_matches_the_planner(corridor):
     free = FreeSpace(corridor)
     gm = corridor.map
