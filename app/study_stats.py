@@ -268,7 +268,11 @@ def signed_rank_z(first, second) -> tuple[float, int]:
     the tie correction; no continuity correction; Z > 0 when ``second`` is
     larger. Z = 0 when every difference is zero.
     """
-    d = paired_differences(first, second)
+    return _signed_rank_z(paired_differences(first, second))
+
+
+def _signed_rank_z(d: np.ndarray) -> tuple[float, int]:
+    """:func:`signed_rank_z` of the differences ``d`` (from :func:`paired_differences`)."""
     d = d[d != 0]
     n = len(d)
     if n == 0:
@@ -322,9 +326,8 @@ def wilcoxon_pairs(blocks: np.ndarray, planners=LIKERT_PLANNERS) -> list[PairRes
     raw = []
     for i in range(len(planners)):
         for j in range(i + 1, len(planners)):
-            a, b = blocks[:, i], blocks[:, j]
-            z, nz = signed_rank_z(a, b)
-            d = paired_differences(a, b)
+            d = paired_differences(blocks[:, i], blocks[:, j])
+            z, nz = _signed_rank_z(d)
             if nz == 0:
                 stat, p = 0.0, 1.0
             else:

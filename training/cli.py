@@ -311,8 +311,7 @@ def cmd_eval(args) -> int:
     print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {args.runs} runs, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
-    print(f"\nstored as evaluation {eval_id}; wrote {out}/table.csv, per_scenario.csv, table.md, "
-          f"{', '.join(names[3:])}")
+    print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")
     return 0
 
 
@@ -321,7 +320,7 @@ def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[i
     written into a staging folder first and moved into place once the evaluation
     is stored, so a full disk or a missing permission leaves no stored evaluation
     without its table and charts (and no files of an evaluation that was not stored).
-    Returns (id, folder, file names: table.csv, per_scenario.csv, table.md, charts)."""
+    Returns (id, folder, the names of the files written there)."""
     from training import evaluate as ev
 
     final = Path(args.out) if args.out else None
