@@ -80,7 +80,9 @@ ANIM_HZ = 25.0
 """Robot updates per second while a path is shown."""
 ROOT = "/study"
 NOT_ANSWERED = "\u2014"
-"""The first entry of every answer dropdown: nothing chosen yet."""
+"""The first entry of every answer dropdown, and the value of every answer button row: nothing chosen yet."""
+CHOSEN_MARK = " \u2713"
+"""Appended to the chosen button of a row: the one-tap rows show their choice on the button itself."""
 COUNT_WORDS = {1: "one", 2: "two", 3: "three", 4: "four"}
 PART_TITLES = {"consent": "Before you start", "stage1": "Part 1 of 4: about you",
                "stage2": "Part 2 of 4", "stage3": "Part 3 of 4", "stage4": "Part 4 of 4"}
@@ -124,9 +126,12 @@ class StepGui:
     """The join screen's study code."""
     status_md: viser.GuiMarkdownHandle | None = None
     echo_md: viser.GuiMarkdownHandle | None = None
-    answers: list[viser.GuiDropdownHandle] = field(default_factory=list)
+    answers: list[viser.GuiDropdownHandle | viser.GuiButtonGroupHandle] = field(default_factory=list)
+    """A dropdown per question (its options may be long); a row of buttons per pick or rating of
+    paths (one tap each, even at the bottom of a phone's panel, where a dropdown's list would open
+    below the screen)."""
     options: list[list[str]] = field(default_factory=list)
-    """Per answer dropdown: its options after :data:`NOT_ANSWERED`, in order."""
+    """Per answer control: its options (after a dropdown's :data:`NOT_ANSWERED`), in order."""
     replay_btns: list[viser.GuiButtonHandle] = field(default_factory=list)
     next_btn: viser.GuiButtonHandle | None = None
 
@@ -159,7 +164,7 @@ class Session:
     shown_at: float | None = None
     """Server time (epoch s) the step was put on screen: stored with its answer."""
     chosen: dict[int, str] = field(default_factory=dict)
-    """Per answer dropdown of the step: the option chosen (server-tracked)."""
+    """Per answer control of the step: the option chosen (server-tracked)."""
     trajectories: list[Trajectory] = field(default_factory=list)
     watched: set[int] = field(default_factory=set)
     """Paths of this step shown to the end at least once."""
@@ -340,18 +345,29 @@ class StudyApp:
             self._store_answer(s, True)
 
     def _choose(self, s: Session, index: int, slot: int) -> None:
-        """A dropdown changed: keep the choice if it is one, else put the dropdown back."""
+        """An answer control changed: keep the choice if it is one, else put the control back."""
         if not self._on_step(s, index, "choice", "pick", "rate") or slot >= len(s.step_gui.answers):
             return
-        handle = s.step_gui.answers[slot]
+        handle, options = s.step_gui.answers[slot], s.step_gui.options[slot]
         value = handle.value
-        if value in s.step_gui.options[slot] and (s.step.kind == "choice" or s.all_watched):
+        row = isinstance(handle, viser.GuiButtonGroupHandle)
+        if row and isinstance(value, str) and value.endswith(CHOSEN_MARK):
+            value = value[:-len(CHOSEN_MARK)]  # the chosen button tapped again
+        if value in options and (s.step.kind == "choice" or s.all_watched):
             s.chosen[slot] = value
         else:
             # Not offered (forged) or too early (the paths are still being
             # shown): undo it in the browser; the set fires no client callback.
             s.chosen.pop(slot, None)
+            if not row:
+                handle.value = NOT_ANSWERED
+        if row:
+            # A row's value is the button last tapped: back to none, so the
+            # server's state is what is chosen; the mark shows the choice.
             handle.value = NOT_ANSWERED
+            marked = tuple(o + CHOSEN_MARK if s.chosen.get(slot) == o else o for o in options)
+            if tuple(handle.options) != marked:
+                handle.options = marked
         self._show_choice(s)
 
     def _next(self, s: Session, index: int) -> None:
@@ -516,19 +532,28 @@ class StudyApp:
             self._on(btn, self._replay, step.index, k)
             g.replay_btns.append(btn)
         if step.kind == "pick":
-            self._add_answer(s, g, "Your answer", [f"The {label}" for label in step.labels], step.index)
+            self._add_answer_row(s, g, "Your answer", [f"The {label}" for label in step.labels], step.index)
         else:
             scale = s.study.questions[step.question]["scale"]
-            options = [f"{v}: {text}" for v, text in scale]
             for label in step.labels:
-                self._add_answer(s, g, f"The {label}", options, step.index)
+                self._add_answer_row(s, g, f"The {label}", [str(v) for v, _text in scale], step.index)
 
     def _add_answer(self, s: Session, g: StepGui, label: str, options: list[str], index: int) -> None:
+        """A dropdown (a question's answers, which can be long)."""
         slot = len(g.answers)
-        dd = s.client.gui.add_dropdown(label, [NOT_ANSWERED, *options], initial_value=NOT_ANSWERED,
-                                       disabled=s.step.kind != "choice")
+        dd = s.client.gui.add_dropdown(label, [NOT_ANSWERED, *options], initial_value=NOT_ANSWERED)
         dd.on_update(lambda e: self._with_session(e.client_id, self._choose, index, slot))
         g.answers.append(dd)
+        g.options.append(options)
+
+    def _add_answer_row(self, s: Session, g: StepGui, label: str, options: list[str], index: int) -> None:
+        """A row of buttons, one tap per answer; shown once every path was (viser's button
+        rows cannot be greyed out)."""
+        slot = len(g.answers)
+        row = s.client.gui.add_button_group(label, options, visible=s.all_watched)
+        row.value = NOT_ANSWERED  # viser starts a row at its first option; nothing is tapped yet
+        row.on_click(lambda e: self._with_session(e.client_id, self._choose, index, slot))
+        g.answers.append(row)
         g.options.append(options)
 
     def _title(self, s: Session, step: Step) -> str:
@@ -561,12 +586,16 @@ class StudyApp:
         if g is None or step is None or g.next_btn is None:
             return
         open_ = step.kind == "choice" or s.all_watched
-        for h in [*g.answers, *g.replay_btns]:
+        for h in g.replay_btns:
             if h.disabled != (not open_):
                 h.disabled = not open_
+        for h in g.answers:
+            if isinstance(h, viser.GuiButtonGroupHandle) and h.visible != open_:
+                h.visible = open_
         if step.kind == "rate":
-            lines = [f"The {label}: **{s.chosen[k]}**" if k in s.chosen else f"The {label}: *not rated yet*"
-                     for k, label in enumerate(step.labels)]
+            scale = dict(s.study.questions[step.question]["scale"])
+            lines = [f"The {label}: **{s.chosen[k]}: {scale[int(s.chosen[k])]}**" if k in s.chosen
+                     else f"The {label}: *not rated yet*" for k, label in enumerate(step.labels)]
             text = "  \n".join(lines) if open_ else ""
         elif 0 in s.chosen:
             text = f"Your answer: **{s.chosen[0]}**"

@@ -18,7 +18,7 @@ from browser_support import Projector, patch, poll, screenshot
 from study_app_fixtures import copy_db, make_server
 
 from app.scene_view import CAMERA_FOV
-from app.studies import DEMO, load_study
+from app.studies import DEMO, answer_step, load_study, participant_plan
 
 pytestmark = pytest.mark.browser
 
@@ -37,6 +37,12 @@ def choose(page, label: str, option: str) -> None:
     """Pick ``option`` in the dropdown labelled ``label``."""
     page.get_by_label(label, exact=True).click()
     page.get_by_role("option", name=option, exact=True).click()
+
+
+def tap(page, label: str, option: str) -> None:
+    """Tap ``option`` in the row of answer buttons labelled ``label`` (its label is the row's first text)."""
+    row = page.get_by_text(label, exact=True).locator("xpath=ancestor::*[.//button][1]")
+    row.get_by_role("button", name=option, exact=True).click()
 
 
 def is_purple(rgb) -> bool:
@@ -158,8 +164,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     assert not any(is_purple(patch(img, proj(*along(t)), 1)) for t in ahead)
 
     # The rest of the session: pick, pick (with a replay), rate, finish.
-    ratings = {"rrt*": "2: somewhat unnatural", "nn-rrt*": "3: neither natural nor unnatural",
-               "gan-rrt*": "5: very natural"}
+    ratings = {"rrt*": "2", "nn-rrt*": "3", "gan-rrt*": "5"}
     for step in plan[4:]:
         page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=10_000)
         seen = page.get_by_text("both ways of moving" if step.stage == "stage2" else "all three ways of moving")
@@ -170,10 +175,14 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
             seen.wait_for(timeout=30_000)
         if step.kind == "pick":
             role = DEMO if step.stage == "stage2" else "gan-rrt*"
-            choose(page, "Your answer", f"The {step.labels[step.shown.index(role)]}")
+            picked = f"The {step.labels[step.shown.index(role)]}"
+            page.get_by_role("button", name=picked, exact=True).click()
+            page.get_by_role("button", name=picked + " \u2713", exact=True).wait_for(timeout=10_000)
         else:
             for label, role in zip(step.labels, step.shown):
-                choose(page, f"The {label}", ratings[role])
+                tap(page, f"The {label}", ratings[role])
+            for label, role in zip(step.labels, step.shown):  # each row shows its own choice
+                page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=10_000)
         page.get_by_role("button", name="Finish" if step is plan[-1] else "Next").click()
     page.get_by_text("Thank you!").wait_for(timeout=10_000)
     shown_code = re.search(r"\b[A-Z2-9]{8}\b", page.get_by_role("heading", level=2).inner_text()).group(0)
@@ -183,6 +192,40 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     assert rows[2]["answer"] == {"choice": "2b"}
     assert rows[4]["answer"] == {"position": plan[4].shown.index(DEMO) + 1}
     assert rows[5]["answer"] == {"position": plan[5].shown.index("gan-rrt*") + 1}
-    assert rows[6]["answer"] == {"ratings": [int(ratings[r][0]) for r in plan[6].shown]}
+    assert rows[6]["answer"] == {"ratings": [int(ratings[r]) for r in plan[6].shown]}
     assert srv.store.study_participant(study.id, s.participant)["completion_code"] == shown_code
     assert time.monotonic() - t_start < 60
+
+
+def test_on_a_phone_each_path_is_rated_with_one_tap(page, short_study, tmp_path):
+    """At 390 x 844 the rating rows sit at the bottom of viser's control sheet, where a
+    dropdown's option list opened below the screen; a row of buttons takes one tap each,
+    and every button lies inside the screen's width."""
+    srv, code = short_study
+    study = load_study(srv.store, code)
+    pid = "p-0000000fade0"
+    plan = participant_plan(study, pid)
+    script = {"consent": True, "q1": "18-24", "q2": "2b", "q3": "none"}
+    for step in plan[:-1]:  # everything but the Likert room answered: the page resumes there
+        answer_step(srv.store, study, pid, step.trial, script.get(step.trial, 1), shown_at=time.time())
+    page.set_viewport_size({"width": 390, "height": 844})
+    # the browser's stored ids, under the prefix viser's client gives the server's keys
+    page.add_init_script(f"localStorage.setItem('viser-user:ganrrt.participant', '{pid}');"
+                         f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
+    page.goto(srv.url)
+    page.get_by_role("button", name="Participant: take part in a study").click(timeout=20_000)
+    step = plan[-1]
+    page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
+    ratings = {"rrt*": "1", "nn-rrt*": "4", "gan-rrt*": "5"}
+    for label, role in zip(step.labels, step.shown):
+        tap(page, f"The {label}", ratings[role])
+        page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=10_000)
+        row = page.get_by_text(f"The {label}", exact=True).locator("xpath=ancestor::*[.//button][1]")
+        for button in row.get_by_role("button").all():
+            box = button.bounding_box()
+            assert box is not None and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+    screenshot(page, tmp_path / "phone_rated.png")
+    page.get_by_role("button", name="Finish").click()
+    page.get_by_text("Thank you!").wait_for(timeout=10_000)
+    rows = srv.store.answers(study.id, pid)
+    assert rows[-1]["answer"] == {"ratings": [int(ratings[r]) for r in step.shown]}

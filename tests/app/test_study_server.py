@@ -89,9 +89,8 @@ class Participant:
                     role = q4 if step.stage == "stage2" else turing
                     c.set_value("Your answer", f"The {step.labels[step.shown.index(role)]}")
                 else:
-                    scale = dict(QUESTIONS["q6"]["scale"])
                     for label, role in zip(step.labels, step.shown):
-                        c.set_value(f"The {label}", f"{ratings[role]}: {scale[ratings[role]]}")
+                        c.set_value(f"The {label}", str(ratings[role]))
             button = "Finish" if last else "Next"
             self.next_enabled(button)
             c.click(button)
@@ -201,16 +200,25 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.wait_markdown("Now showing: **the first**")
         assert "You can replay and answer once all of them have been shown." in c.markdown()  # why greyed out
         assert c.node("/study/map") is not None and c.node(ROBOT) is not None
-        assert c.element("Your answer").props["disabled"]
+        assert c.element("Your answer") is None  # the row of answer buttons is not shown yet
+        row = c.element("Your answer", shown=None)
+        assert list(row.props["options"]) == ["The first", "The second"]
         s = app.sessions()[0]
         with s.lock:
             assert s.step.trial == "q4" and s.play is not None and not s.all_watched
-        c.set_value("Your answer", "The first")
+        c.set_value_uuid(row.uuid, "The first")
         c.click_uuid(c.element("Watch the second again", shown=None).uuid)
         p.watched()
         with s.lock:
             assert s.chosen == {}  # the early choice was refused, not kept
-        assert c.element("Your answer").value == NOT_ANSWERED
+        assert list(c.wait_element("Your answer").props["options"]) == ["The first", "The second"]  # none marked
+        # One tap chooses, and the chosen button says so; a forged option is refused.
+        c.set_value("Your answer", "The second")
+        c.wait_markdown("Your answer: **The second**")
+        assert list(c.element("Your answer").props["options"]) == ["The first", "The second \u2713"]
+        c.set_value("Your answer", "The third")
+        c.wait_markdown("*Not answered yet.*")
+        assert list(c.element("Your answer").props["options"]) == ["The first", "The second"]
         paths = step_paths(srv.store, p.study, q4)
         drawn = path_points(c)
         last_xy = paths[-1].xy[-1]
@@ -227,7 +235,15 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         p.watched()
         scale = dict(QUESTIONS["q6"]["scale"])
         for label, role in list(zip(step.labels, step.shown))[:2]:
-            c.set_value(f"The {label}", f"{RATINGS[role]}: {scale[RATINGS[role]]}")
+            c.set_value(f"The {label}", str(RATINGS[role]))
+            c.wait_markdown(f"The {label}: **{RATINGS[role]}: {scale[RATINGS[role]]}**")
+        # The first path's rating changed with one tap (the mark moves), then put back.
+        first = f"The {step.labels[0]}"
+        c.set_value(first, "1")
+        c.wait_markdown(f"{first}: **1: {scale[1]}**")
+        assert list(c.element(first).props["options"]) == ["1 \u2713", "2", "3", "4", "5"]
+        c.set_value(first, str(RATINGS[step.shown[0]]))
+        c.wait_markdown(f"{first}: **{RATINGS[step.shown[0]]}: {scale[RATINGS[step.shown[0]]]}**")
         c.wait_markdown("*not rated yet*")
         c.click_uuid(c.element("Finish").uuid)
         c.wait_markdown("Answer the question first")
@@ -375,9 +391,8 @@ def test_a_second_completion_is_refused_with_a_clear_message(study_server):
 
         # The second window finishes too: refused, and told why.
         b.watched()
-        scale = dict(QUESTIONS["q6"]["scale"])
         for label in plan[-1].labels:
-            b.c.set_value(f"The {label}", f"1: {scale[1]}")
+            b.c.set_value(f"The {label}", "1")
         b.next_enabled("Finish")
         b.c.click("Finish")
         b.c.wait_markdown("You have already completed this study")

@@ -304,8 +304,11 @@ class ViserTestClient:
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
 
     def set_value(self, label: str, value) -> None:
-        el = self.wait_element(label)
-        self.send({"type": "GuiUpdateMessage", "uuid": el.uuid, "updates": {"value": value}})
+        self.set_value_uuid(self.wait_element(label).uuid, value)
+
+    def set_value_uuid(self, uuid: str, value) -> None:
+        """What a browser sends for a changed input, or a tapped button of a button row."""
+        self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
 
     def hold(self, label: str, seconds: float, hz: float = 20.0) -> None:
         """Press and hold a button: hold messages at ``hz`` for ``seconds`` (as the browser sends them)."""
