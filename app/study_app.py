@@ -19,7 +19,8 @@ What a participant sees and answers is :func:`app.studies.participant_plan`
 for their anonymous id (kept in the browser's localStorage, with the code
 of the study they joined): the same steps, orders and paths every time, so
 a reload or a dropped connection resumes at the first unanswered step
-(:func:`app.studies.next_step`). Each answer goes to
+(:func:`app.studies.next_step`), without showing again the step's paths
+already shown to the end (kept in memory while the server runs). Each answer goes to
 :func:`app.studies.answer_step` the moment it is given, with the server's
 time of showing the step as ``shown_at`` (a step shown again after a
 reconnect is timed from then); the store adds when it was answered.
@@ -210,9 +211,13 @@ class StudyApp:
         self.client_key = client_key
         """Wrong study codes per client (a code is guessed by typing it)."""
         self._lock = threading.Lock()
-        """Guards ``_camera_hooked``."""
+        """Guards ``_camera_hooked`` and ``_seen``."""
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
+        self._seen: dict[tuple[int, str, int], frozenset[int]] = {}
+        """Per (study id, participant, step index) not answered yet: the paths shown to the end.
+        A reload or a dropped connection shows only the others again (all of them after a
+        server restart: this is memory, not the store)."""
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
         self._animator = threading.Thread(target=self._run, name="study-anim", daemon=True)
@@ -394,8 +399,17 @@ class StudyApp:
             return g.options[0].index(picks[0]) + 1
         return [g.options[k].index(p) + 1 for k, p in enumerate(picks)]
 
+    def _seen_key(self, s: Session) -> tuple[int, str, int]:
+        return s.study.id, s.participant, s.step.index
+
+    def _remember_seen(self, s: Session) -> None:
+        with self._lock:
+            self._seen[self._seen_key(s)] = frozenset(s.watched)
+
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step
+        with self._lock:
+            self._seen.pop(self._seen_key(s), None)
         fut = self._writer.submit(answer_step, self.store, s.study, s.participant, step.trial, answer,
                                   shown_at=s.shown_at)
         try:
@@ -494,6 +508,8 @@ class StudyApp:
         self._show_progress(s)
         if step.kind in ("pick", "rate"):
             self._show_scenario(s, step)
+            with self._lock:
+                s.watched = set(self._seen.get(self._seen_key(s), ()))
         else:
             self._clear_scene(s)
         gui = s.client.gui
@@ -517,7 +533,11 @@ class StudyApp:
                 self._on(g.next_btn, self._next, step.index)
         s.step_gui = g
         if step.kind in ("pick", "rate"):
-            self._play(s, list(range(len(s.trajectories))), replay=False)
+            unseen = [k for k in range(len(s.trajectories)) if k not in s.watched]
+            if unseen:
+                self._play(s, unseen, replay=False)
+            else:
+                self._show_status(s)
         self._show_choice(s)
 
     def _build_path_step(self, s: Session, g: StepGui, step: Step) -> None:
@@ -701,6 +721,7 @@ class StudyApp:
         if t >= traj.duration:
             s.path.flush(force=True)
             s.watched.add(p.current)
+            self._remember_seen(s)
             if p.queue:
                 s.play = Playback(current=p.queue[0], queue=p.queue[1:], start_at=now + PAUSE / self.speed,
                                   speed=self.speed, replay=p.replay)

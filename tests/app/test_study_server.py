@@ -369,6 +369,64 @@ def test_a_dropped_session_resumes_at_the_next_unanswered_step(study_server):
     assert rows[6]["shown_at"] >= t_back  # shown again in the resumed session, and timed from then
 
 
+def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tmp_path):
+    """A reload mid-step shows only the paths not yet shown to the end; a reload after all
+    were shown opens the answers at once. A minute of watching is not asked for twice."""
+    path, code = study_template
+    srv = make_server(copy_db(path, tmp_path / "app.db"), 4.0)
+    app = srv.apps["participant"]
+    study = load_study(srv.store, code)
+    pid = "p-0000000beef0"
+    plan = participant_plan(study, pid)
+    script = {"consent": True, "q1": "18-24", "q2": "2b", "q3": "none", "q4": 1}
+    for step in plan[:5]:
+        answer_step(srv.store, study, pid, step.trial, script[step.trial], shown_at=time.time())
+    storage = {"ganrrt.role": "participant", "ganrrt.participant": pid, "ganrrt.study": code}
+    room = plan[5]
+
+    def session():
+        return poll(lambda: app.sessions() and app.sessions()[0], 10, "the participant's session")
+
+    def drop(p):
+        p.c.drop()
+        poll(lambda: not app.sessions(), 10, "the server to notice the drop")
+
+    try:
+        # Dropped after the first path was shown to the end, the second not.
+        p = Participant(srv, code, dict(storage))
+        s = session()
+        poll(lambda: s.watched == {0}, 30, "the first path shown")
+        drop(p)
+        p = Participant(srv, code, dict(storage))
+        s = session()
+        p.c.wait_markdown(f"**the {room.labels[1]}** of three ways of moving")
+        with s.lock:
+            assert s.step == room and s.watched == {0}
+            assert s.play is not None and s.play.current == 1 and s.play.queue == [2]
+        p.watched()
+        drop(p)
+
+        # Back after all three were shown: the answers are open at once, nothing plays.
+        p = Participant(srv, code, dict(storage))
+        s = session()
+        p.c.wait_markdown("You have seen all three ways of moving")
+        p.c.wait_element("Your answer")
+        with s.lock:
+            assert s.play is None and s.all_watched
+        p.answer(room)
+        # The next room starts from its first path, as every step does.
+        p.c.wait_markdown(f"**the {plan[6].labels[0]}** of three ways of moving")
+        with s.lock:
+            assert s.step == plan[6] and s.watched == set()
+        with app._lock:
+            assert (study.id, pid, room.index) not in app._seen  # forgotten once answered
+        p.close()
+        rows = srv.store.answers(study.id, pid)
+        assert [r["trial"] for r in rows] == [st.trial for st in plan[:6]]
+    finally:
+        srv.close()
+
+
 def test_a_second_completion_is_refused_with_a_clear_message(study_server):
     srv, code = study_server
     study = load_study(srv.store, code)
