@@ -63,6 +63,8 @@ class StudiesTab:
             self.create_md = gui.add_markdown("")
         self.study = gui.add_dropdown("Study", ("-",))
         self.info_md = gui.add_markdown("No study yet.")
+        self.close_btn = gui.add_button("Close to new participants", icon=viser.Icon.LOCK,
+                                        hint="Those who started may still finish; you can reopen it")
         self.report_btn = gui.add_button("Open the report", icon=viser.Icon.REPORT)
         self.csv_btn = gui.add_button("Download answers (CSV)", icon=viser.Icon.DOWNLOAD)
         self.report_folder = gui.add_folder("Report", visible=False)
@@ -74,6 +76,7 @@ class StudiesTab:
 
         app.bind(self.create_btn, self.create)
         app.bind(self.study, self._show_info)
+        app.bind(self.close_btn, self.toggle_closed)
         app.bind(self.report_btn, self.open_report)
         app.bind(self.csv_btn, self.download_csv)
         self.refresh("models")
@@ -179,15 +182,23 @@ class StudiesTab:
 
     def _show_info(self, studies=None) -> None:
         st = self._current(studies if isinstance(studies, list) else None)
-        self.report_btn.disabled = self.csv_btn.disabled = st is None
+        self.report_btn.disabled = self.csv_btn.disabled = self.close_btn.disabled = st is None
         if st is None:
             self.info_md.content = "No study yet."
             return
         cfg = st["config"]
         models = ", ".join(f"{p} = {m['ref']}" for p, m in (cfg.get("models") or {}).items() if m) or "none"
+        closed = st["closed_at"] is not None
+        label = "Reopen to new participants" if closed else "Close to new participants"
+        if self.close_btn.label != label:
+            self.close_btn.label = label
+            self.close_btn.icon = viser.Icon.LOCK_OPEN if closed else viser.Icon.LOCK
+        status = (f"**Closed** to new participants since {when(st['closed_at'])} (those who started may finish)"
+                  if closed else "**Open**: participants join with the code")
         self.info_md.content = (
             f"### Join code: {st['code']}\n\n**{st['name']}**, created {when(st['created_at'])}.\n\n"
-            f"Participants: **{st['participants_started']} started, {st['participants_finished']} finished.**\n\n"
+            f"{status}. Participants: **{st['participants_started']} started, "
+            f"{st['participants_finished']} finished.**\n\n"
             f"Turing: {', '.join(cfg.get('turing_scenarios', [])) or '-'}; Likert: "
             f"{', '.join(cfg.get('likert_scenarios', [])) or '-'}; validity: {cfg.get('validity_scenario')}; "
             f"{cfg.get('demo_source')} demos; models: {models}.")
@@ -196,6 +207,13 @@ class StudiesTab:
     def tick(self, now: float, snapshot) -> None:
         if now - self.last_refresh >= REFRESH_EVERY and self.study_ids:
             self._show_info()
+
+    def toggle_closed(self) -> None:
+        st = self._current()
+        if st is None:
+            return
+        self.app.store.set_study_closed(st["id"], st["closed_at"] is None)
+        self._show_info()
 
     def open_report(self) -> None:
         sid = self.study_ids.get(self.study.value)

@@ -69,7 +69,7 @@ from app.studies import (
 )
 from app.study_timing import PAUSE, Trajectory, path_trajectory
 from planner.scenario import Scenario
-from storage.store import Store, StoreError
+from storage.store import Store, StoreError, StudyClosedError
 
 PARTICIPANT_KEY = "ganrrt.participant"
 """localStorage key of the browser's anonymous participant id."""
@@ -87,6 +87,9 @@ CHOSEN_MARK = " \u2713"
 COUNT_WORDS = {1: "one", 2: "two", 3: "three", 4: "four"}
 PART_TITLES = {"consent": "Before you start", "stage1": "Part 1 of 4: about you",
                "stage2": "Part 2 of 4", "stage3": "Part 3 of 4", "stage4": "Part 4 of 4"}
+
+CLOSED_TEXT = ("**This study is closed:** it takes no new participants. "
+               "Thank you for your interest; you may close this page.")
 
 JOIN_TEXT = ("### Take part in a study\n\n"
              "Type the **study code** you were given (six letters and digits), then press *Join*.")
@@ -309,7 +312,14 @@ class StudyApp:
         self._enter_study(s, study)
 
     def _enter_study(self, s: Session, study: Study) -> None:
-        """Open ``study`` for the participant: at their next step, or their completion."""
+        """Open ``study`` for the participant: at their next step, or their completion.
+
+        A closed study lets in only those who had started it (they may finish)."""
+        rec = self.store.study(study.id)
+        if (rec is None or rec["closed_at"] is not None) \
+                and self.store.study_participant(study.id, s.participant) is None:
+            self._closed(s)
+            return
         s.study = study
         s.plan = participant_plan(study, s.participant)
         s.client.local_storage.set_item(STUDY_KEY, study.code)
@@ -325,6 +335,11 @@ class StudyApp:
         self._show_step(s, step)
         if step.index > 0:
             self._say(s, "**Welcome back.** You continue where you stopped; your earlier answers are kept.")
+
+    def _closed(self, s: Session) -> None:
+        s.client.local_storage.remove_item(STUDY_KEY)
+        self._show_join(s)
+        self._say(s, CLOSED_TEXT)
 
     def _decline(self, s: Session, index: int) -> None:
         if not self._on_step(s, index, "consent"):
@@ -414,6 +429,9 @@ class StudyApp:
                                   shown_at=s.shown_at)
         try:
             fut.result()
+        except StudyClosedError:
+            self._closed(s)  # closed between showing the consent and agreeing to it
+            return
         except (StudyError, StoreError) as e:
             # Answered meanwhile in another window, or the study was completed
             # there: go on from what is stored.

@@ -1,4 +1,4 @@
-"""CLI commands of the studies: ``study create``, ``studies``, ``study-report``.
+"""CLI commands of the studies: ``study create|close|reopen``, ``studies``, ``study-report``.
 
 ``app.cli`` finds this module and calls :func:`register`; the handlers import
 the heavy modules (planning, statistics, matplotlib) only when they run.
@@ -7,6 +7,7 @@ the heavy modules (planning, statistics, matplotlib) only when they run.
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from app.cli import int_at_least
@@ -38,6 +39,11 @@ def register(sub) -> None:
     c.add_argument("--nodes", type=int_at_least(100), default=5000,
                    help="RRT node budget per path (default 5000, at least 100)")
     c.set_defaults(func=cmd_study_create)
+    for action, helptext in (("close", "take no new participants (those who started may finish)"),
+                             ("reopen", "take new participants again")):
+        c = ssub.add_parser(action, help=helptext)
+        c.add_argument("study", metavar="STUDY", help="join code or id")
+        c.set_defaults(func=cmd_study_close, close=action == "close")
 
     s = sub.add_parser("studies", help="list studies with participants started and finished")
     s.set_defaults(func=cmd_studies)
@@ -79,16 +85,38 @@ def cmd_study_create(args) -> int:
     return 0
 
 
+def cmd_study_close(args) -> int:
+    from app.cli import CliError, open_store
+
+    with open_store(args, write=True) as store:
+        rec = store.study(args.study)
+        if rec is None:
+            raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
+        was = rec["closed_at"]
+        rec = store.set_study_closed(rec["id"], args.close)
+        started = next(st for st in store.studies() if st["id"] == rec["id"])
+    unfinished = started["participants_started"] - started["participants_finished"]
+    if args.close:
+        since = time.strftime('%Y-%m-%d %H:%M', time.localtime(rec['closed_at']))
+        print(f"study {rec['id']} {rec['code']} {rec['name']!r}: {'already closed since' if was else 'closed'} "
+              f"{since}: no new participants; {unfinished} who started and have not finished may still finish")
+    else:
+        print(f"study {rec['id']} {rec['code']} {rec['name']!r}: open to new participants"
+              + ("" if was is not None else " (it was not closed)"))
+    return 0
+
+
 def cmd_studies(args) -> int:
     from app.cli import open_store
 
     with open_store(args) as store:
         rows = store.studies()
-    print(f"{'id':>4} {'code':<8} {'name':<30} {'turing':>6} {'likert':>6} {'started':>7} {'finished':>8}")
+    print(f"{'id':>4} {'code':<8} {'name':<30} {'turing':>6} {'likert':>6} {'started':>7} {'finished':>8}  status")
     for r in rows:
         cfg = r["config"]
         print(f"{r['id']:>4} {r['code']:<8} {r['name'][:30]:<30} {len(cfg['turing_scenarios']):>6}"
-              f" {len(cfg['likert_scenarios']):>6} {r['participants_started']:>7} {r['participants_finished']:>8}")
+              f" {len(cfg['likert_scenarios']):>6} {r['participants_started']:>7} {r['participants_finished']:>8}"
+              f"  {'closed' if r['closed_at'] is not None else 'open'}")
     print(f"{len(rows)} study(ies)")
     return 0
 

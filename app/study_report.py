@@ -88,7 +88,8 @@ def _scale_note(study: Study) -> str:
     return f"Ratings {scale[0][0]} ({scale[0][1]}) to {scale[-1][0]} ({scale[-1][1]})."
 
 
-def _sections(study: Study, st: StudyStats, started: int, finished: int, markdown: bool) -> str:
+def _sections(study: Study, st: StudyStats, started: int, finished: int, markdown: bool,
+              closed_at: float | None = None) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     out = []
     title = f"Study {study.code}: {study.name}"
@@ -97,6 +98,8 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"
     out.append(f"Demonstrations: {cfg['demo_source']}; models: {models}; paths planned once with seed "
                f"{cfg['seed']} and {cfg['nodes']} nodes.")
+    out.append(f"Closed to new participants since {_iso(closed_at)} (UTC)." if closed_at is not None
+               else "Open to new participants (`ganrrt study close` closes it).")
 
     out.append(h("Participants"))
     out.append(_table(["", "count"], [
@@ -284,9 +287,10 @@ def study_report(store, study, out_dir=None) -> Report:
     completed = {p["participant"] for p in parts if p["completed_at"] is not None}
     st = study_stats(answers, turing_scenarios=study.turing_scenarios, likert_scenarios=study.likert_scenarios)
     started, finished = len(parts), len(completed)
+    closed_at = store.study(study.id)["closed_at"]
     rep = Report(study=study, stats=st, participants_started=started, participants_finished=finished,
-                 text=_sections(study, st, started, finished, markdown=False),
-                 markdown=_sections(study, st, started, finished, markdown=True),
+                 text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at),
+                 markdown=_sections(study, st, started, finished, markdown=True, closed_at=closed_at),
                  rows=answer_rows(study, answers, st.validity, completed))
     if out_dir is not None:
         out = Path(out_dir)

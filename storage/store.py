@@ -59,6 +59,10 @@ class StoreClosedError(StoreError):
     pass
 
 
+class StudyClosedError(StoreError):
+    """A first answer to a study closed to new participants."""
+
+
 MIGRATIONS: list[str] = [
     # 1: the foundation
     """
@@ -224,6 +228,10 @@ MIGRATIONS: list[str] = [
     ALTER TABLE researcher_attempts_v4 RENAME TO researcher_attempts;
     CREATE INDEX researcher_attempts_at ON researcher_attempts(at);
     CREATE INDEX researcher_attempts_client ON researcher_attempts(client, at);
+    """,
+    # 5: a study can be closed to new participants (those who started may finish)
+    """
+    ALTER TABLE studies ADD COLUMN closed_at REAL;
     """,
 ]
 
@@ -1061,7 +1069,24 @@ class Store:
 
     def _study_row(self, r) -> dict:
         return {"id": int(r["id"]), "code": r["code"], "name": r["name"], "config": json.loads(r["config"]),
-                "created_at": r["created_at"]}
+                "created_at": r["created_at"], "closed_at": r["closed_at"]}
+
+    def set_study_closed(self, study_id: int, closed: bool) -> dict:
+        """Close a study to new participants (``closed``) or open it again; returns the study.
+
+        A closed study takes no first answer from anyone (:meth:`record_answer`);
+        participants who had started may finish. Closing a closed study keeps
+        the time it was first closed.
+        """
+        with self._write() as conn:
+            if conn.execute("SELECT 1 FROM studies WHERE id = ?", (int(study_id),)).fetchone() is None:
+                raise StoreError(f"no study with id {study_id}")
+            if closed:
+                conn.execute("UPDATE studies SET closed_at = ? WHERE id = ? AND closed_at IS NULL",
+                             (_now(), int(study_id)))
+            else:
+                conn.execute("UPDATE studies SET closed_at = NULL WHERE id = ?", (int(study_id),))
+        return self.study(int(study_id))
 
     def create_study(self, name: str, config: dict, paths: list[dict]) -> dict:
         """Store a study with its frozen paths; returns the study record.
@@ -1146,7 +1171,8 @@ class Store:
         answer again (a retried request) returns the stored row unchanged; a
         different answer to an answered trial raises :class:`StoreError`
         (answers are final). After the participant's completion no answer is
-        accepted. The first answer registers the participant as started.
+        accepted. The first answer registers the participant as started; a
+        closed study (:meth:`set_study_closed`) refuses it.
         ``answer`` and ``shown`` must be JSON-serialisable.
         """
         self._check_participant_id(participant)
@@ -1155,13 +1181,16 @@ class Store:
         answer_json = json.dumps(answer, sort_keys=True)
         shown_json = json.dumps(shown)
         with self._write() as conn:
-            if conn.execute("SELECT 1 FROM studies WHERE id = ?", (int(study_id),)).fetchone() is None:
+            study = conn.execute("SELECT closed_at FROM studies WHERE id = ?", (int(study_id),)).fetchone()
+            if study is None:
                 raise StoreError(f"no study with id {study_id}")
             part = conn.execute("SELECT completed_at FROM study_participants WHERE study_id = ? AND participant = ?",
                                 (int(study_id), participant)).fetchone()
             if part is not None and part["completed_at"] is not None:
                 raise StoreError(f"participant {participant!r} has completed study {study_id}; "
                                  f"no further answers are accepted")
+            if part is None and study["closed_at"] is not None:
+                raise StudyClosedError(f"study {study_id} is closed: it takes no new participants")
             old = conn.execute(
                 "SELECT * FROM responses WHERE study_id = ? AND participant = ? AND stage = ? AND trial = ?",
                 (int(study_id), participant, stage, trial)).fetchone()

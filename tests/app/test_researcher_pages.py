@@ -13,10 +13,12 @@ import zipfile
 
 import cv2
 import numpy as np
+import pytest
 from researcher_fixtures import ALICE, open_researcher, register_models, sign_in
 from teleop_fixtures import corridor_map
 
 from planner.metrics import point_to_polyline
+from storage.store import StudyClosedError
 
 
 def node_points(c, name: str) -> np.ndarray:
@@ -389,6 +391,19 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         name, data = c.wait_download()
         assert name == f"study-{code}-answers.csv" and data.decode().startswith("study,participant,valid")
         assert "p-1" in data.decode()
+
+        # Closed: no one new starts, who started goes on; reopened: new participants again.
+        assert "**Open**: participants join with the code" in c.tab_markdown("Studies")
+        c.tab_click("Studies", "Close to new participants")
+        c.wait_tab_markdown("Studies", "**Closed** to new participants since", timeout=10)
+        assert store.study(study.id)["closed_at"] is not None
+        with pytest.raises(StudyClosedError, match="closed: it takes no new participants"):
+            answer_step(store, study, "p-2", step.trial, True)
+        answer_step(store, study, "p-1", participant_plan(study, "p-1")[1].trial, "18-24")
+        c.tab_click("Studies", "Reopen to new participants")
+        c.wait_tab_markdown("Studies", "**Open**: participants join with the code", timeout=10)
+        answer_step(store, study, "p-2", step.trial, True)
+        c.wait_tab_markdown("Studies", "2 started, 0 finished", timeout=10)
 
 
 def test_a_study_that_cannot_be_created_says_why(rserver):

@@ -427,6 +427,41 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
         srv.close()
 
 
+def test_a_closed_study_takes_no_new_participants_and_lets_started_ones_finish(study_server):
+    srv, code = study_server
+    study = load_study(srv.store, code)
+    started = "p-00000000cafe"
+    answer_step(srv.store, study, started, "consent", True, shown_at=time.time())
+    # Someone reads the consent while the researcher closes the study.
+    reading = Participant(srv, code)
+    reading.enter_and_join()
+    srv.store.set_study_closed(study.id, True)
+    newcomer = Participant(srv, code)
+    back = Participant(srv, code, {"ganrrt.role": "participant", "ganrrt.participant": started,
+                                   "ganrrt.study": code})
+    try:
+        newcomer.c.click(PARTICIPANT)
+        newcomer.c.set_value("Study code", code)
+        newcomer.c.click("Join")
+        newcomer.c.wait_markdown("**This study is closed:** it takes no new participants.")
+        assert newcomer.c.element("I agree to take part") is None and newcomer.c.element("Study code")
+        assert "ganrrt.study" not in newcomer.c.local_storage  # a reload does not try it again
+
+        reading.c.click(QUESTIONS["consent"]["options"][0][1])  # agrees after the closing
+        reading.c.wait_markdown("**This study is closed:** it takes no new participants.")
+        assert reading.c.element("Study code") is not None
+
+        back.answered(1)  # the one who had started goes on at question 1
+        back.answer(back.plan[1])
+        back.answered(2)
+    finally:
+        for p in (reading, newcomer, back):
+            p.close()
+    assert srv.store.study_participant(study.id, newcomer.pid) is None
+    assert srv.store.study_participant(study.id, reading.pid) is None
+    assert [r["trial"] for r in srv.store.answers(study.id, started)] == ["consent", "q1"]
+
+
 def test_a_second_completion_is_refused_with_a_clear_message(study_server):
     srv, code = study_server
     study = load_study(srv.store, code)

@@ -1,12 +1,13 @@
-"""``ganrrt study create``, ``ganrrt studies`` and ``ganrrt study-report``."""
+"""``ganrrt study create|close|reopen``, ``ganrrt studies`` and ``ganrrt study-report``."""
 
 from __future__ import annotations
 
+import pytest
 from study_fixtures import TEST_NODES, copy_db, run_participant
 
 from app.cli import main
 from app.studies import load_study
-from storage.store import Store
+from storage.store import Store, StudyClosedError
 
 
 def test_create_list_report(study_template, tmp_path, capsys):
@@ -32,8 +33,30 @@ def test_create_list_report(study_template, tmp_path, capsys):
     assert main(["--db", str(db), "studies"]) == 0
     lines = capsys.readouterr().out.splitlines()
     row = [ln for ln in lines if code in ln][0].split()
-    assert row[-4:] == ["2", "2", "2", "1"]  # turing, likert, started, finished
+    assert row[-5:] == ["2", "2", "2", "1", "open"]  # turing, likert, started, finished, status
     assert lines[-1] == "2 study(ies)"
+
+    # Closed to new participants: p2, who started, may finish; p3 may not start. Reopened: p3 may.
+    assert main(["--db", str(db), "study", "close", code]) == 0
+    out = capsys.readouterr().out
+    assert f"{code} 'Pilot': closed " in out and "1 who started and have not finished may still finish" in out
+    assert main(["--db", str(db), "study", "close", code]) == 0
+    assert "already closed since" in capsys.readouterr().out
+    assert main(["--db", str(db), "studies"]) == 0
+    assert [ln for ln in capsys.readouterr().out.splitlines() if code in ln][0].split()[-1] == "closed"
+    with Store(db) as s:
+        run_participant(s, study, "p2", complete=True)
+        with pytest.raises(StudyClosedError):
+            run_participant(s, study, "p3", until="q1")
+        assert s.study_participant(study.id, "p3") is None
+    assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep2")]) == 0
+    assert "Closed to new participants since 20" in capsys.readouterr().out
+    assert main(["--db", str(db), "study", "reopen", code.lower()]) == 0
+    assert "open to new participants" in capsys.readouterr().out
+    with Store(db) as s:
+        run_participant(s, study, "p3", until="q1")
+    assert main(["--db", str(db), "study", "close", "NOPE22"]) == 2
+    assert "no study 'NOPE22'" in capsys.readouterr().err
 
     out_dir = tmp_path / "rep"
     assert main(["--db", str(db), "study-report", code.lower(), "--out", str(out_dir)]) == 0

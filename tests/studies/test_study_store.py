@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from storage.store import Store, StoreError
+from storage.store import Store, StoreError, StudyClosedError
 
 LINE = np.array([[0.6, 2.0], [3.0, 2.6], [5.4, 2.0]])
 
@@ -106,3 +106,21 @@ def test_bad_ids_are_refused(hall_store):
     with pytest.raises(ValueError, match="participant"):
         hall_store.record_answer(sid, "x" * 129, "stage1", "q1", "a", ["a"])
     assert hall_store.answers(sid) == []
+
+
+def test_a_closed_study_refuses_new_participants_only(hall_store):
+    sid = make_study(hall_store)["id"]
+    hall_store.record_answer(sid, "p1", "stage1", "q1", {"choice": "a"}, ["a"])
+    assert hall_store.study(sid)["closed_at"] is None
+    first = hall_store.set_study_closed(sid, True)["closed_at"]
+    assert first is not None
+    assert hall_store.set_study_closed(sid, True)["closed_at"] == first  # closing again keeps when
+    with pytest.raises(StudyClosedError, match=f"study {sid} is closed"):
+        hall_store.record_answer(sid, "p2", "stage1", "q1", {"choice": "a"}, ["a"])
+    assert hall_store.study_participant(sid, "p2") is None and len(hall_store.answers(sid)) == 1
+    hall_store.record_answer(sid, "p1", "stage1", "q2", {"choice": "a"}, ["a"])  # who started goes on
+    hall_store.complete_participant(sid, "p1")
+    assert hall_store.set_study_closed(sid, False)["closed_at"] is None
+    hall_store.record_answer(sid, "p2", "stage1", "q1", {"choice": "a"}, ["a"])
+    with pytest.raises(StoreError, match="no study with id 999"):
+        hall_store.set_study_closed(999, True)
