@@ -136,6 +136,8 @@ class TeleopGui:
     stop_btn: viser.GuiButtonHandle
     restart_btn: viser.GuiButtonHandle
     skip_btn: viser.GuiButtonHandle
+    skip_confirm: viser.GuiFolderHandle
+    """"Skip for good?", with its yes and no: a skip is not undone, so one tap does not make it."""
     result_folder: viser.GuiFolderHandle
     replay_btn: viser.GuiButtonHandle
     redo_btn: viser.GuiButtonHandle
@@ -178,6 +180,8 @@ class Session:
     drag_offset: tuple[float, float] = (0.0, 0.0)
     replay_t0: float = 0.0
     draft: dict | None = None
+    confirm_skip: bool = False
+    """The volunteer asked to skip and has not said yes or no yet (cleared on any phase change)."""
     message: str = ""
     """A one-off notice shown instead of the status (errors); cleared on the next phase."""
     status_text: str = ""
@@ -391,8 +395,13 @@ class TeleopApp:
         self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
         self._start_fresh(s)
 
+    def _ask_skip(self, s: Session, ask: bool) -> None:
+        if s.phase is Phase.READY:
+            s.confirm_skip = ask
+            self._show_phase(s)
+
     def _skip(self, s: Session) -> None:
-        if s.phase is not Phase.READY:
+        if s.phase is not Phase.READY or not s.confirm_skip:
             return
         self._writer.submit(self._write, self.store.skip_assignment, s.volunteer, s.scenario.id).result()
         self._load_assignment(s)
@@ -586,6 +595,7 @@ class TeleopApp:
 
     def _enter(self, s: Session, phase: Phase) -> None:
         s.phase = phase
+        s.confirm_skip = False
         if phase is not Phase.MOVED:  # MOVED's notice is the message itself
             s.message = ""
         self._show_phase(s)
@@ -599,7 +609,8 @@ class TeleopApp:
         g.draft_folder.visible = p is Phase.OFFER_DRAFT
         g.drive_folder.visible = p in DRIVING
         g.restart_btn.visible = p is Phase.RECORDING
-        g.skip_btn.visible = p is Phase.READY
+        g.skip_btn.visible = p is Phase.READY and not s.confirm_skip
+        g.skip_confirm.visible = p is Phase.READY and s.confirm_skip
         g.result_folder.visible = p in (Phase.ARRIVED, Phase.REPLAYING)
         g.replay_btn.disabled = p is not Phase.ARRIVED
         g.next_btn.visible = p is Phase.SUBMITTED
@@ -726,7 +737,7 @@ class TeleopApp:
         g = TeleopGui(
             scenario_md=scenario_md, status_md=status_md, draft_folder=draft_folder, draft_md=draft_md,
             drive_folder=drive[0], hold_buttons=drive[1], stop_btn=drive[2], restart_btn=drive[3],
-            skip_btn=drive[4], result_folder=result[0], replay_btn=result[1], redo_btn=result[2],
+            skip_btn=drive[4], skip_confirm=drive[5][0], result_folder=result[0], replay_btn=result[1], redo_btn=result[2],
             submit_btn=result[3], next_btn=next_btn, reset_view_btn=reset_view, id_folder=id_folder,
             id_md=id_md, id_text=id_text, id_btn=id_btn, commands=self._build_hotkeys(gui), all=top)
 
@@ -739,7 +750,9 @@ class TeleopApp:
                         callback_hz=self.tick_hz)
         self._on(g.stop_btn, self._stop_robot)
         self._on(g.restart_btn, self._restart)
-        self._on(g.skip_btn, self._skip)
+        self._on(g.skip_btn, self._ask_skip, True)
+        self._on(drive[5][1], self._skip)
+        self._on(drive[5][2], self._ask_skip, False)
         self._on(g.replay_btn, self._replay)
         self._on(g.redo_btn, self._restart)
         self._on(g.submit_btn, self._submit)
@@ -774,7 +787,11 @@ class TeleopApp:
             restart = gui.add_button("Start again", icon=viser.Icon.ARROW_BACK_UP, visible=False,
                                      hint="Back to the start; this drive is thrown away")
             skip = gui.add_button("Skip this scenario", icon=viser.Icon.PLAYER_SKIP_FORWARD, visible=False)
-        return folder, holds, stop, restart, skip
+            with gui.add_folder("Skip this scenario?", visible=False) as confirm:
+                gui.add_markdown("It will not be offered to you again.")
+                yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color="red")
+                no = gui.add_button("No, keep it", icon=viser.Icon.X)
+        return folder, holds, stop, restart, skip, (confirm, yes, no)
 
     @staticmethod
     def _build_result_controls(gui):

@@ -492,12 +492,25 @@ def test_skipping_a_scenario_assigns_another(server):
     with open_page(server) as c:
         sid = enter_as_volunteer(c)
         vid = c.local_storage["ganrrt.volunteer"]
+        # A skip is for good: one tap only asks; "No" keeps the scenario; a forged "Yes"
+        # while nothing was asked does nothing.
+        c.click_uuid(c.element("Yes, skip it", shown=None).uuid)
         c.click("Skip this scenario")
+        c.wait_markdown("It will not be offered to you again.")
+        assert c.element("Skip this scenario") is None and scenario_of(c) == sid
+        c.click("No, keep it")
+        c.wait_element("Skip this scenario")
+        assert c.element("Yes, skip it") is None and scenario_of(c) == sid
+        assert server.store.current_assignment(vid) == sid
+        c.click("Skip this scenario")
+        c.click("Yes, skip it")
         c.wait_for(lambda: scenario_of(c) != sid, 5.0, "another scenario")
         c.wait_markdown("Ready.")
         assert server.store.current_assignment(vid) == scenario_of(c)
+        assert c.element("Yes, skip it") is None and c.element("Skip this scenario") is not None
         # Skipping the last one too: the end says so, not "you have driven every scenario"
         c.click("Skip this scenario")
+        c.click("Yes, skip it")
         c.wait_markdown("No scenario is left for you")
         md = c.markdown()
         assert "You drove 0 of the 2 scenarios and skipped the others" in md and "driven every" not in md
