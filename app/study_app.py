@@ -172,6 +172,8 @@ class Session:
     trajectories: list[Trajectory] = field(default_factory=list)
     watched: set[int] = field(default_factory=set)
     """Paths of this step shown to the end at least once."""
+    on_map: int | None = None
+    """The path drawn on the map now that nothing plays (the last one shown to its end)."""
     play: Playback | None = None
     completion_code: str | None = None
     scenario: Scenario | None = None
@@ -476,6 +478,7 @@ class StudyApp:
         s.chosen = {}
         s.trajectories = []
         s.watched = set()
+        s.on_map = None
         if s.step_gui is not None:
             s.step_gui.folder.remove()
             s.step_gui = None
@@ -701,6 +704,8 @@ class StudyApp:
         if p is None:
             both = "both" if n == 2 else f"all {COUNT_WORDS.get(n, n)}"
             text = f"You have seen {both} ways of moving. Watch any of them again, or answer below."
+            if s.on_map is not None:
+                text += f" The map shows **the {step.labels[s.on_map]}**."
         else:
             label = step.labels[p.current]
             if p.replay:
@@ -739,6 +744,7 @@ class StudyApp:
         if t >= traj.duration:
             s.path.flush(force=True)
             s.watched.add(p.current)
+            s.on_map = p.current
             self._remember_seen(s)
             if p.queue:
                 s.play = Playback(current=p.queue[0], queue=p.queue[1:], start_at=now + PAUSE / self.speed,

@@ -223,6 +223,11 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         drawn = path_points(c)
         last_xy = paths[-1].xy[-1]
         assert np.linalg.norm(drawn[-1, :2] - last_xy) < 0.05  # the second path, drawn to its end
+        assert f"The map shows **the {q4.labels[1]}**." in c.markdown()  # and said which it is
+        c.click("Watch the first again")
+        c.wait_markdown(f"Showing **the {q4.labels[0]}** again.")
+        c.wait_markdown(f"The map shows **the {q4.labels[0]}**.")
+        assert np.linalg.norm(path_points(c)[-1, :2] - paths[0].xy[-1]) < 0.05
         p.answer(q4, q4=DEMO)
 
         # Stage 3: two rooms, three paths each; one replay.
