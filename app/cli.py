@@ -59,7 +59,11 @@ def open_store(args, *, write: bool = False):
     except StoreError as e:
         raise CliError(f"--db: {e}") from None
     try:
-        if not getattr(args, "bare", False) and store.holds_no_data() and not store.bundle_loaded():
+        if getattr(args, "bare", False):
+            if store.holds_no_data():
+                # made --bare: stays without the bundle, even when a later command forgets --bare
+                store.decline_bundle()
+        elif store.holds_no_data() and not store.bundle_loaded():
             rep = store.load_bundled()
             if not rep.up_to_date:
                 print(f"created {path} with the bundled data: {rep.summary()}", file=sys.stderr)

@@ -105,7 +105,7 @@ class GanrrtServer:
 
         client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
         self.store = Store(db)
-        self.load_message = self._load_bundled(bundled) if load_bundled else "bundled data not loaded (--bare)"
+        self.load_message = self._load_bundled(bundled) if load_bundled else self._bare()
         self.viser = viser.ViserServer(host=host, port=port, label="ganrrt", verbose=verbose)
         self.host = host
         self._harden()
@@ -123,7 +123,14 @@ class GanrrtServer:
     def add_app(self, app: RoleApp) -> None:
         self.apps[app.role] = app
 
+    def _bare(self) -> str:
+        if self.store.holds_no_data():
+            self.store.decline_bundle()  # made --bare: stays without the bundle
+        return "bundled data not loaded (--bare)"
+
     def _load_bundled(self, bundled) -> str:
+        if self.store.bundle_declined():
+            return "bundled data not loaded: this database was made with --bare"
         try:
             rep = self.store.load_bundled(Path(bundled) if bundled else None)
         except (DatasetInvalid, StoreError) as e:

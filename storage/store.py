@@ -826,6 +826,23 @@ class Store:
         return bool(self._read("SELECT 1 FROM settings WHERE key LIKE ? ESCAPE '\\' LIMIT 1",
                                (_like_prefix(self.BUNDLE_KEY + ":") + "%",)))
 
+    BUNDLE_DECLINED_KEY = "bundled.declined"
+
+    def decline_bundle(self) -> bool:
+        """Remember that this database is to hold only its own data (``--bare``): the
+        bundle is then never loaded into it, by a later command or the server, even
+        while it holds nothing else. True if this call recorded it; no-op once the
+        bundle is in."""
+        if self.bundle_loaded() or self.bundle_declined():
+            return False
+        with self._write() as conn:
+            conn.execute("INSERT OR IGNORE INTO settings (key, value, updated_at) VALUES (?, '1', ?)",
+                         (self.BUNDLE_DECLINED_KEY, _now()))
+        return True
+
+    def bundle_declined(self) -> bool:
+        return self._setting(self.BUNDLE_DECLINED_KEY) is not None
+
     def import_model_files(self, paths) -> list[str]:
         """Register model files (see :func:`model_file_json`) not stored yet; a kind
         without an active model gets the imported one, and so does a kind whose

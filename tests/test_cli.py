@@ -206,6 +206,21 @@ def test_a_database_whose_creation_was_interrupted_gets_the_bundled_data_next_ti
         s.save_model("rtirl", {}, b"mine", [], [], {})
     assert main(["--db", str(own), "scenarios"]) == 0
     assert "0 scenario(s)" in capsys.readouterr().out
+    # nor is one made --bare and still empty, by a later command without --bare or by the server
+    bare = tmp_path / "bare.db"
+    assert main(["--db", str(bare), "--bare", "scenarios"]) == 0
+    capsys.readouterr()
+    assert main(["--db", str(bare), "scenarios"]) == 0
+    captured = capsys.readouterr()
+    assert "0 scenario(s)" in captured.out and "bundled" not in captured.err
+    from app.server import GanrrtServer
+
+    srv = GanrrtServer(bare, port=0, verbose=False, roles=[])
+    try:
+        assert srv.load_message == "bundled data not loaded: this database was made with --bare"
+        assert srv.store.counts()["scenarios"] == 0
+    finally:
+        srv.close()
 
 
 def test_a_database_that_cannot_be_written_is_named_in_one_line(tmp_path, small_dataset, capsys, monkeypatch):
