@@ -6,6 +6,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from app.cli import int_at_least
@@ -315,6 +316,22 @@ def cmd_eval(args) -> int:
     return 0
 
 
+STAGING_PREFIX = ".eval-staging-"
+STALE_STAGING_S = 3600.0
+"""A staging folder lives for the seconds its files take to write; one this old was left by
+an evaluation killed before it moved them (its stored evaluation has no files)."""
+
+
+def _remove_stale_staging(parent: Path) -> None:
+    now = time.time()
+    for old in parent.glob(STAGING_PREFIX + "*"):
+        try:
+            if old.is_dir() and now - old.stat().st_mtime > STALE_STAGING_S:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:
+            pass  # gone meanwhile, or not ours to read: not this evaluation's business
+
+
 def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[int, Path, list[str]]:
     """Store the evaluation and write its files, both or neither: the files are
     written into a staging folder first and moved into place once the evaluation
@@ -328,7 +345,8 @@ def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[i
     parent.mkdir(parents=True, exist_ok=True)
     if final:
         final.mkdir(exist_ok=True)  # before the store: its failure must not leave a stored evaluation
-    staging = Path(tempfile.mkdtemp(prefix=".eval-staging-", dir=parent))
+    _remove_stale_staging(parent)
+    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=parent))
     try:
         ev.write_csv(res, staging / "table.csv")
         ev.write_per_scenario_csv(res, staging / "per_scenario.csv")

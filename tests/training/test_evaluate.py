@@ -4,6 +4,9 @@ and the stored run."""
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import time
 
 import cv2
 import numpy as np
@@ -111,9 +114,18 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
         assert s.eval_runs() == []
     assert list((tmp_path / "out").iterdir()) == []  # the staging folder is gone too
 
+    # A staging folder an evaluation killed before moving its files left an hour ago is
+    # removed by the next one; one that young may be another evaluation's, kept.
+    stale, young = tmp_path / "out" / ".eval-staging-killed", tmp_path / "out" / ".eval-staging-writing"
+    for d in (stale, young):
+        d.mkdir()
+        (d / "table.csv").write_text("x")
+    os.utime(stale, (time.time() - 3700, time.time() - 3700))
     monkeypatch.setattr(ev, "plot_bars", real_plot)
     assert main(argv) == 0
     assert "stored as evaluation 1; wrote out/eval-1/table.csv" in capsys.readouterr().out
+    assert not stale.exists() and (young / "table.csv").is_file()
+    shutil.rmtree(young)
     assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["eval-1"]
     assert sorted(f.name for f in (tmp_path / "out" / "eval-1").iterdir()) == [
         "dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png", "per_scenario.csv",
