@@ -102,8 +102,14 @@ class TrainingMonitor:
                                     stderr=subprocess.STDOUT, start_new_session=True, close_fds=True)
         self._procs[int(run_id)] = (proc, time.monotonic())
         # the run's owner from now on (the process claims it under the same pid
-        # once it has started): other pages and servers see it as starting
-        self.store.update_run(run_id, pid=proc.pid)
+        # once it has started): other pages and servers see it as starting. A
+        # resumed run is 'queued' again until then: left 'interrupted' (or
+        # cancelled, failed), it looked idle, and Start began a second training.
+        run = self.store.run_progress(run_id)
+        if run is not None and run["status"] not in ACTIVE:
+            self.store.update_run(run_id, pid=proc.pid, status="queued")
+        else:
+            self.store.update_run(run_id, pid=proc.pid)
 
     def _is_active(self, run: dict) -> bool:
         """Whether a process trains (or is starting) ``run`` now: one this server
@@ -174,6 +180,11 @@ class TrainingMonitor:
                 return f"Run {run_id} is already stopping after epoch {run['epoch'] + 1}."
             if run["status"] != "running" or not self._is_active(run):
                 raise TrainingRefused(f"Run {run_id} is not training (it is {run['status']}).")
+            if run["epoch"] + 1 >= run["epochs"]:
+                # a cancelled last epoch would leave every epoch trained and no model
+                raise TrainingRefused(f"Run {run_id} is in its last epoch ({run['epochs']} of {run['epochs']}): "
+                                      f"it finishes with it and registers its model (you need not make it "
+                                      f"the app's).")
             self.store.update_run(run_id, status="cancelling")
             return (f"Run {run_id} stops after the epoch in progress (epoch {run['epoch'] + 1}); "
                     f"Resume continues it from there.")
@@ -199,8 +210,8 @@ class TrainingMonitor:
                 continue  # another process trains it (ours was refused, or resumed it after us)
             if run["status"] == "queued":
                 self.store.update_run(rid, status="failed", pid=None,
-                                      error=f"the training process exited with code {code} before its first "
-                                            f"epoch: {self.log_tail(rid)}")
+                                      error=f"the training process exited with code {code} before it began "
+                                            f"training: {self.log_tail(rid)}")
             else:
                 self.store.update_run(rid, status="interrupted", pid=None)
 

@@ -85,8 +85,11 @@ def cmd_train(args) -> int:
             if run["status"] == "finished":
                 raise CliError(f"--resume: run {args.resume} has finished already (model {run['model_id']})")
             run_id = args.resume
-            print(f"resuming run {run_id} ({run['method']}) after epoch {run['epoch']} of {run['epochs']}",
-                  file=sys.stderr)
+            if run["epoch"] == 0:  # queued, say by the researcher page, which starts every run this way
+                print(f"training run {run_id} ({run['method']}): {run['epochs']} epochs", file=sys.stderr)
+            else:
+                print(f"resuming run {run_id} ({run['method']}) after epoch {run['epoch']} of {run['epochs']}",
+                      file=sys.stderr)
         else:
             if not args.method:
                 raise CliError("--method is required (rtirl, nn-rtirl or gan-rtirl), or --resume RUN")

@@ -116,8 +116,13 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
         try:
             trainer.train(callback=on_epoch)
         except RunCancelled:
-            store.update_run(run_id, status="cancelled", pid=None)
-            raise
+            if trainer.epoch < trainer.config.epochs:
+                store.update_run(run_id, status="cancelled", pid=None)
+                raise
+            # cancelled in its last epoch: every epoch is trained, so the run
+            # finishes as train() would have (a cancelled run with no epoch left
+            # had no model, and its resume registered one without training)
+            trainer.reselect()
         return register(store, run_id, trainer, data, params)
     except (RunCancelled, KeyboardInterrupt):
         if store.run(run_id)["status"] == "running":

@@ -80,6 +80,48 @@ def test_a_run_whose_owner_exited_unreaped_is_resumable(fresh_store):
     finally:
         zombie.wait()
 
+def test_a_resumed_run_counts_as_training_before_its_process_claims_it(fresh_store, tmp_path, gone_pid):
+    """Resume, then Start at once: the resumed run stayed 'interrupted' until its
+    process claimed it, so Start began a second training beside it."""
+    slow = tmp_path / "slow-python"
+    slow.write_text("#!/bin/sh\nsleep 60\n")  # a training process that has not claimed its run yet
+    slow.chmod(0o755)
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=gone_pid)
+    fresh_store.update_run(run_id, status="interrupted", epoch=1, pid=None)
+    monitor = TrainingMonitor(fresh_store, python=str(slow), cwd=tmp_path)
+    monitor.resume(run_id)
+    try:
+        run = fresh_store.run(run_id)
+        assert run["status"] == "queued" and run["pid"] == monitor.processes[run_id].pid
+        assert monitor.active()["id"] == run_id and not monitor.resumable(fresh_store.run_progress(run_id))
+        with pytest.raises(TrainingRefused, match=f"Run {run_id} .* is still training"):
+            monitor.start(method="rtirl", epochs=2, seed=0)
+        with pytest.raises(TrainingRefused, match=f"Run {run_id} is training already"):
+            monitor.resume(run_id)
+        assert len(fresh_store.runs()) == 1 and len(monitor.processes) == 1
+    finally:
+        monitor.processes[run_id].kill()
+        monitor.processes[run_id].wait()
+    # its process died before claiming the run: failed, and resumable from epoch 1 again
+    monitor.poll()
+    run = fresh_store.run(run_id)
+    assert run["status"] == "failed" and "before it began training" in run["error"] and run["epoch"] == 1
+    assert monitor.resumable(fresh_store.run_progress(run_id))
+
+
+def test_a_run_in_its_last_epoch_is_not_cancelled(fresh_store, other_process):
+    """Cancelled in its last epoch, a run had every epoch trained and no model."""
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
+    fresh_store.update_run(run_id, status="running", epoch=2)
+    monitor = TrainingMonitor(fresh_store)
+    with pytest.raises(TrainingRefused, match=f"Run {run_id} is in its last epoch .*registers its model"):
+        monitor.cancel(run_id)
+    assert fresh_store.run(run_id)["status"] == "running"
+    fresh_store.update_run(run_id, epoch=1)
+    assert "stops after the epoch in progress (epoch 2)" in monitor.cancel(run_id)
+    assert fresh_store.run(run_id)["status"] == "cancelling"
+
+
 def test_claiming_a_run_is_refused_while_another_live_process_owns_it(fresh_store, other_process, gone_pid):
     owned = fresh_store.create_run("rtirl", PARAMS, 3, pid=other_process.pid)
     with pytest.raises(StoreError, match=f"run {owned} is being trained by process {other_process.pid} already"):

@@ -287,6 +287,27 @@ def test_a_kill_while_registering_leaves_no_model_and_the_resume_registers_one(t
         assert [m["id"] for m in store.models()] == [mid] and store.run(rid)["model_id"] == mid
         assert store.run(rid)["status"] == "finished" and store.active_model("rtirl")["id"] == mid
 
+def test_a_cancel_that_reaches_the_last_epoch_finishes_the_run(tmp_path, bundled):
+    """A cancel (set by the page, or another process) that arrives during the last
+    epoch: every epoch is trained, so the run registers its model instead of ending
+    'cancelled' without one."""
+    root = _dataset_folder(tmp_path, bundled)
+    with Store(tmp_path / "a.db") as store:
+        rid = runner.create_run(store, "rtirl", epochs=2, seed=5, runs=1, nodes=1200, data_dir=str(root),
+                                patience=None, workers=1)
+
+        def cancel_in(epoch):
+            return lambda rec, tr: store.update_run(rid, status="cancelling") if tr.epoch == epoch else None
+
+        with pytest.raises(runner.RunCancelled):
+            runner.execute_run(store, rid, progress=cancel_in(1))  # epoch 2 is left: cancelled
+        assert (store.run(rid)["status"], store.run(rid)["epoch"], store.models()) == ("cancelled", 1, [])
+        mid = runner.execute_run(store, rid, progress=cancel_in(2))
+        run = store.run(rid)
+        assert (run["status"], run["epoch"], run["model_id"]) == ("finished", 2, mid)
+        assert [m["id"] for m in store.models()] == [mid]
+
+
 def test_discriminator_history_is_bounded_and_survives_a_resume(small_data):
     """With ``disc_history`` D also sees the planned nodes of past epochs: at
     most that many are kept, they travel in the checkpoint, and a trainer
