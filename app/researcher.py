@@ -47,7 +47,7 @@ import viser
 from app.attempt_limits import client_key
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
-from app.researcher_scene import ROOT, Animation
+from app.researcher_scene import ROOT, Animation, fit_view
 from app.session_registry import SessionRegistry
 from storage.store import Store
 
@@ -141,6 +141,8 @@ class Session:
     click_cb: Callable | None = None
     generation: int = 0
     """Bumped whenever a session ends, so late background results are dropped."""
+    fitted: tuple[tuple[float, float, float, float], float] | None = None
+    """(map bounds, canvas aspect) the view was last framed for: refit when the canvas changes shape."""
 
     @property
     def signed_in(self) -> bool:
@@ -173,7 +175,8 @@ class ResearcherApp:
         self.refused = 0
         """Researcher messages refused because the client had no live session."""
         self._lock = threading.Lock()
-        """Guards ``refused``."""
+        """Guards ``refused`` and ``_camera_hooked``."""
+        self._camera_hooked: set[int] = set()
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
@@ -192,6 +195,13 @@ class ResearcherApp:
             token = None
         s = Session(client=client, leave=leave)
         self._sessions.add(client.client_id, s)
+        cid = client.client_id
+        with self._lock:
+            # viser cannot unregister a camera callback: once per client, for every later session
+            first = cid not in self._camera_hooked
+            self._camera_hooked.add(cid)
+        if first:
+            client.camera.on_update(lambda _cam: self._with_lock(cid, self._camera_moved))
         with s.lock:
             resumed = self.tokens.resume(token)
             if resumed is None:
@@ -206,7 +216,17 @@ class ResearcherApp:
             self.store.record_researcher_attempt(self.client_key(client), "resumed", s.researcher)
             self._open_page(s)
 
+    def _with_lock(self, client_id: int, fn: Callable[[Session], None]) -> None:
+        """``fn(session)`` under its lock: for what the browser reports by itself (no user action)."""
+        s = self.session(client_id)
+        if s is not None:
+            with s.lock:
+                if not s.closed:
+                    fn(s)
+
     def detach(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._camera_hooked.discard(client.client_id)
         s = self._sessions.pop(client.client_id)
         if s is None:
             return
@@ -476,6 +496,18 @@ class ResearcherApp:
         tab = s.tab(s.scene_owner) if s.scene_owner else None
         if tab is not None and hasattr(tab, "scene_click"):
             tab.scene_click(event)
+
+    def fit(self, s: Session, bounds) -> None:
+        """Frame ``bounds`` top-down; framed again whenever the browser's canvas changes shape."""
+        s.fitted = (tuple(bounds), fit_view(s.client, bounds))
+
+    def _camera_moved(self, s: Session) -> None:
+        # The canvas changed shape (a reload reports its size after the page was
+        # framed, the panel docked, the window was resized); a zoom or pan does not.
+        if s.fitted is not None and not s.closed:
+            bounds, aspect = s.fitted
+            if abs(s.client.camera.aspect - aspect) > 0.01 * aspect:
+                self.fit(s, bounds)
 
     def take_scene(self, s: Session, owner: str, shows: str) -> None:
         """Tab ``owner`` draws the scene from now on: the others clear theirs. ``shows``: what it

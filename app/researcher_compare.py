@@ -197,6 +197,7 @@ class CompareTab:
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()
             self.view = ScenarioView(self.s.client, "compare", scn)
+            self.app.fit(self.s, scn.map.bounds)
         self.demos = store.demos(scenario=scn.id)
         self.view.set_layer("demo", [d.xy for d in self.demos], PLANNER_COLOURS["demo"], thickness=0.05,
                             visible=self.toggles["demo"].value)

@@ -196,6 +196,7 @@ class DataTab:
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()
             self.view = ScenarioView(self.s.client, "data", scn)
+            self.app.fit(self.s, scn.map.bounds)
         others = [o.xy for o in store.demos(scenario=scn.id) if demo is None or o.db_id != demo.db_id]
         self.view.set_layer("others", others, OTHER_DEMOS, thickness=0.03)
         self.view.set_layer("demo", [demo.xy] if demo is not None else [], PLANNER_COLOURS["demo"], thickness=0.06)

@@ -27,7 +27,7 @@ from pathlib import PurePath
 import numpy as np
 import viser
 
-from app.researcher_scene import HIGHLIGHT, ROOT, fit_view, ring_segments
+from app.researcher_scene import HIGHLIGHT, ROOT, ring_segments
 from app.scene_view import (
     COLORS,
     Z_MARK,
@@ -322,7 +322,7 @@ class EditorTab:
         scene = self.s.client.scene
         self.map_node = scene.add_frame(BASE, show_axes=False)
         draw_map(scene, self.draft.map, f"{BASE}/map")
-        fit_view(self.s.client, self.draft.map.bounds)
+        self.app.fit(self.s, self.draft.map.bounds)
         self.validate()
 
     def release_scene(self) -> None:

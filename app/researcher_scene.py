@@ -144,6 +144,7 @@ class ScenarioView:
     """One scenario under ``ROOT/<name>`` with switchable layers."""
 
     def __init__(self, client: viser.ClientHandle, name: str, scn: Scenario):
+        """Draws ``scn``; the caller frames it (``ResearcherApp.fit``)."""
         self.client = client
         self.scenario = scn
         self.base = f"{ROOT}/{name}"
@@ -153,7 +154,6 @@ class ScenarioView:
         self.layers: dict[str, object] = {}
         self.heat = None
         self.robot: RobotMarker | None = None
-        self.fitted_aspect = fit_view(client, scn.map.bounds)
 
     def set_layer(self, key: str, paths, colour, thickness: float = 0.05, z: float = Z_LINE,
                   visible: bool = True) -> None:

@@ -9,12 +9,13 @@ from __future__ import annotations
 import io
 import math
 import sqlite3
+import time
 import zipfile
 
 import cv2
 import numpy as np
 import pytest
-from researcher_fixtures import ALICE, open_researcher, register_models, sign_in
+from researcher_fixtures import ALICE, open_researcher, poll, register_models, sign_in
 from teleop_fixtures import corridor_map
 
 from planner.metrics import point_to_polyline
@@ -107,6 +108,31 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_for(lambda: len(c.downloads) > n, what="the second download")
         files = zipfile.ZipFile(io.BytesIO(c.downloads[-1][1])).namelist()
         assert f"ganrrt-dataset/demos/{demo.id}.json" in files
+
+
+def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
+    """A reload framed the map for the canvas size known before the browser reported its
+    own, and nothing framed it again (the start sat under the panel); a zoom stays."""
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_markdown("**Map** (Data tab)")
+        s = poll(lambda: app.sessions() and app.sessions()[0], 5, "the session")
+        bounds = corridor_map().bounds
+        poll(lambda: s.fitted is not None and abs(s.fitted[1] - 1280 / 800) < 1e-3, 5, "the first framing")
+        assert s.fitted[0] == tuple(bounds)
+        wide = tuple(s.client.camera.position)
+        c.send_camera(position=(2.0, 1.0, 4.0), look_at=(2.0, 1.0, 0.0))  # the researcher zooms in: kept
+        poll(lambda: abs(s.client.camera.position[2] - 4.0) < 1e-6, 5, "the zoom to arrive")
+        time.sleep(0.3)
+        assert abs(s.client.camera.position[2] - 4.0) < 1e-6 and abs(s.fitted[1] - 1280 / 800) < 1e-3
+        c.size = (400, 800)  # a portrait canvas: framed again, the whole map in view
+        c.send_camera(position=(2.0, 1.0, 4.0), look_at=(2.0, 1.0, 0.0))
+        poll(lambda: abs(s.fitted[1] - 0.5) < 1e-3, 5, "the map to be framed again")
+        cam = s.client.camera
+        xmin, ymin, xmax, ymax = bounds
+        half_w = cam.position[2] * math.tan(cam.fov / 2) * 0.5  # the half height times the aspect
+        assert cam.position[2] > wide[2] and half_w >= (xmax - xmin) / 2 * 0.999
 
 
 def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone(rserver):
