@@ -257,9 +257,25 @@ class ResearcherApp:
     # ================================================================ the gate
 
     def _live(self, s: Session, now: float | None = None) -> bool:
-        """Signed in and not idle for longer than the timeout."""
+        """Signed in, not idle for longer than the timeout, and under the passphrase it signed in with."""
+        return self._why_ended(s, now) is None
+
+    def _why_ended(self, s: Session, now: float | None = None) -> str | None:
         now = self.clock() if now is None else now
-        return s.signed_in and now - s.last_active <= self.idle_timeout
+        if not s.signed_in:
+            return "not signed in"
+        if now - s.last_active > self.idle_timeout:
+            return "session expired"
+        if self.tokens.outdated(s.token):
+            return "passphrase changed"
+        return None
+
+    def _end_for(self, s: Session, why: str) -> None:
+        if why == "passphrase changed":
+            self._end_session(s, note="**The researcher passphrase was set again**, which ends every "
+                                      "session. Sign in with the new one to continue.")
+        else:
+            self._end_session(s, expired=True)
 
     def _act(self, client_id: int | None, fn: Callable[[Session], None], what: str = "") -> None:
         """Run a researcher action ``fn(session)`` for ``client_id``, if it may act.
@@ -278,10 +294,11 @@ class ResearcherApp:
             if s.closed:
                 return
             now = self.clock()
-            if not self._live(s, now):
-                self._refuse(client_id, what, "not signed in" if not s.signed_in else "session expired")
+            why = self._why_ended(s, now)
+            if why is not None:
+                self._refuse(client_id, what, why)
                 if s.signed_in:
-                    self._end_session(s, expired=True)
+                    self._end_for(s, why)
                 return
             s.last_active = now
             self.tokens.touch(s.token)
@@ -595,8 +612,9 @@ class ResearcherApp:
             try:
                 if s.closed or not s.signed_in:
                     continue
-                if not self._live(s, now):
-                    self._end_session(s, expired=True)
+                why = self._why_ended(s, now)
+                if why is not None:
+                    self._end_for(s, why)
                     continue
                 for tab in s.page.tabs.values():
                     if hasattr(tab, "tick"):

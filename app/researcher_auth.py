@@ -18,7 +18,8 @@ session without the passphrase: at sign-in the browser gets a random token
 in its localStorage, the server keeps only the token's SHA-256, in memory.
 A token lasts while its session is used: it is dropped at sign-out, after
 the idle timeout without a researcher action, when the server restarts, and
-when the passphrase is set again.
+when the passphrase is set again (which ends the open pages' sessions too:
+:meth:`ResumeTokens.outdated`).
 
 A "client" is a string from :func:`app.attempt_limits.client_key`: the browser's network
 address where viser lets us read it, else its connection id.
@@ -151,6 +152,14 @@ class ResumeTokens:
                 return None
             tok.last_active = now
             return tok.name, key
+
+    def outdated(self, key: str | None) -> bool:
+        """Whether the passphrase was set again since the token ``key`` was issued (its
+        session must end, not only its reloads)."""
+        version = self.store.researcher_passphrase_version()
+        with self._lock:
+            tok = self._tokens.get(key) if key else None
+            return tok is None or tok.passphrase_version != version
 
     def revoke(self, key: str | None) -> None:
         with self._lock:

@@ -329,3 +329,24 @@ def test_an_idle_or_superseded_token_no_longer_resumes(server_with):
         c.wait_markdown("Your researcher session has ended")
         assert labels(c) & PAGE_LABELS == set()
     assert len(app.tokens) == 0
+
+
+def test_setting_the_passphrase_again_ends_the_pages_open_now(server_with):
+    """After a leak the passphrase is set again: the pages already open end too (within
+    the housekeeping period), and no action of theirs goes through meanwhile."""
+    srv = server_with(housekeeping_every=60.0)  # the check at the next action, not the housekeeping
+    app = srv.apps["researcher"]
+    with open_researcher(srv) as c:
+        sign_in(c)
+        srv.store.set_researcher_passphrase(PASSPHRASE)
+        refused = app.refused
+        c.tab_click("Data", "Exclude this demo")
+        c.wait_markdown("**The researcher passphrase was set again**, which ends every session.")
+        assert labels(c) & PAGE_LABELS == set() and app.refused == refused + 1
+        assert len(srv.store.demos()) == len(srv.store.demos(include_excluded=True))  # nothing was excluded
+        sign_in(c)  # the new one (the same text, set again) opens it
+    srv2 = server_with(housekeeping_every=0.2)
+    with open_researcher(srv2) as c:
+        sign_in(c)
+        srv2.store.set_researcher_passphrase(PASSPHRASE)
+        c.wait_markdown("**The researcher passphrase was set again**", timeout=5)  # no click needed
