@@ -249,7 +249,8 @@ class DataTab:
             self.zip_btn.disabled = False
             name = f"ganrrt-dataset-{time.strftime('%Y%m%d-%H%M')}.zip"
             self.download_md.content = (f"**{name}**: {n_s} scenarios, {n_d} demonstrations"
-                                        f"{' (excluded ones too)' if include else ''}, {len(data) / 1e6:.1f} MB.")
+                                        f"{' (excluded ones too, listed in excluded.csv)' if include else ''}, "
+                                        f"{len(data) / 1e6:.1f} MB.")
             self.s.client.send_file_download(name, data, save_immediately=True)
 
         def failed(e):

@@ -9,7 +9,10 @@ anyone writes anything from it.
 
 from __future__ import annotations
 
+import csv
+import datetime as _dt
 import hashlib
+import io
 import json
 import math
 import re
@@ -25,6 +28,18 @@ from storage.checks import check_demo, check_scenario
 
 ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 DEMO_SOURCES = ("teleop", "synthetic", "import")
+EXCLUDED_FILE = "excluded.csv"
+"""Optional, at a dataset's top: the demonstrations a researcher excluded from training."""
+EXCLUDED_COLUMNS = ("demo", "excluded_by", "excluded_at", "reason")
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """Why a demonstration is left out of training: who, when (epoch s), and the reason given."""
+
+    by: str
+    at: float
+    reason: str = ""
 
 
 class FormatError(ValueError):
@@ -463,6 +478,8 @@ class Dataset:
     """Files left out (only with ``partial=True``)."""
     scenario_files: dict[str, Path] = field(default_factory=dict)
     """The file each scenario was read from, by id (to name it in errors found later)."""
+    excluded: dict[str, Exclusion] = field(default_factory=dict)
+    """Demos (by file stem, ``Demonstration.id``) the dataset's ``excluded.csv`` lists."""
 
 
 def _rel(root: Path, path: Path) -> str:
@@ -570,18 +587,72 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
         except FormatError as e:
             errors.append(e)
 
+    excluded_path = root / EXCLUDED_FILE
+    if excluded_path.is_file():
+        ds.excluded = _read_exclusions(excluded_path, {d.id for d in ds.demos}, errors)
+
     if errors and not partial:
         raise DatasetInvalid(errors)
     ds.rejected = errors
     return ds
 
 
-def write_dataset(root: Path | str, scenarios, demos, maps=None) -> None:
+def _read_exclusions(path: Path, demo_ids: set[str], errors: list[FormatError]) -> dict[str, Exclusion]:
+    """``excluded.csv``: one row per excluded demo; a bad row is an error naming its line and column."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        errors.append(FormatError(path, None, f"cannot be read: {e}"))
+        return {}
+    rows = csv.DictReader(io.StringIO(text))
+    missing = [c for c in EXCLUDED_COLUMNS if c not in (rows.fieldnames or [])]
+    if missing:
+        errors.append(FormatError(path, None, f"needs the columns {', '.join(EXCLUDED_COLUMNS)} "
+                                              f"(missing {', '.join(missing)})"))
+        return {}
+    out: dict[str, Exclusion] = {}
+    for line, row in enumerate(rows, start=2):
+        demo, by = (row["demo"] or "").strip(), (row["excluded_by"] or "").strip()
+        try:
+            if demo not in demo_ids:
+                raise FormatError(path, f"line {line}: demo", f"no demos/{demo}.json in this dataset")
+            if demo in out:
+                raise FormatError(path, f"line {line}: demo", f"{demo!r} is listed twice")
+            if not by:
+                raise FormatError(path, f"line {line}: excluded_by", "who excluded it is missing")
+            try:
+                at = _dt.datetime.fromisoformat((row["excluded_at"] or "").strip())
+            except ValueError:
+                raise FormatError(path, f"line {line}: excluded_at",
+                                  f"{row['excluded_at']!r} is not an ISO 8601 time") from None
+            if at.tzinfo is None:
+                at = at.replace(tzinfo=_dt.UTC)
+            out[demo] = Exclusion(by, at.timestamp(), (row["reason"] or "").strip())
+        except FormatError as e:
+            errors.append(e)
+    return out
+
+
+def exclusions_csv(rows) -> str:
+    """``excluded.csv`` for ``(demo file stem, Exclusion)`` pairs."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(EXCLUDED_COLUMNS)
+    for name, ex in rows:
+        at = _dt.datetime.fromtimestamp(float(ex.at), tz=_dt.UTC).isoformat(timespec="seconds")
+        w.writerow([name, ex.by, at, ex.reason])
+    return buf.getvalue()
+
+
+def write_dataset(root: Path | str, scenarios, demos, maps=None, excluded=None) -> None:
     """Write scenarios (with their maps) and demos as a dataset folder.
 
     Demo files are named by ``demo.id`` when it is set and unique, else
-    ``<scenario>__<volunteer>__<n>``.
+    ``<scenario>__<volunteer>__<n>``. ``excluded``: an :class:`Exclusion` per
+    demo (None where it is not excluded), aligned with ``demos``, written to
+    ``excluded.csv`` (only when one is).
     """
+    excluded = list(excluded) if excluded is not None else [None] * len(demos)
     root = Path(root)
     for sub in ("maps", "scenarios", "demos"):
         (root / sub).mkdir(parents=True, exist_ok=True)
@@ -597,6 +668,7 @@ def write_dataset(root: Path | str, scenarios, demos, maps=None) -> None:
             scenario_json(scn, f"../maps/{scn.map.name}.yaml"), encoding="utf-8"
         )
     used: set[str] = set()
+    names: list[str] = []
     counters: dict[tuple[str, str], int] = {}
     for demo in demos:
         name = demo.id if demo.id and ID_RE.match(str(demo.id)) and str(demo.id) not in used else None
@@ -609,6 +681,10 @@ def write_dataset(root: Path | str, scenarios, demos, maps=None) -> None:
                     break
         used.add(name)
         (root / "demos" / f"{name}.json").write_text(demo_json(demo), encoding="utf-8")
+        names.append(name)
+    listed = [(name, ex) for name, ex in zip(names, excluded) if ex is not None]
+    if listed:
+        (root / EXCLUDED_FILE).write_text(exclusions_csv(listed), encoding="utf-8")
 
 
 def read_scenario_file(path: Path | str) -> Scenario:

@@ -243,6 +243,8 @@ class ImportReport:
     scenarios_unchanged: list[str] = field(default_factory=list)
     demos_added: int = 0
     demos_unchanged: int = 0
+    demos_excluded: int = 0
+    """Of those added, how many the dataset's excluded.csv lists (stored excluded)."""
     rejected: list[FormatError] = field(default_factory=list)
     models_added: list[str] = field(default_factory=list)
     up_to_date: bool = False
@@ -252,7 +254,9 @@ class ImportReport:
         if self.up_to_date:
             return "already loaded, unchanged"
         parts = [
-            f"{len(self.maps_added)} map(s), {len(self.scenarios_added)} scenario(s), {self.demos_added} demo(s) added",
+            f"{len(self.maps_added)} map(s), {len(self.scenarios_added)} scenario(s), {self.demos_added} demo(s) added"
+            + (f" ({self.demos_excluded} of them excluded from training, as excluded.csv says)"
+               if self.demos_excluded else ""),
         ]
         if self.scenarios_unchanged or self.demos_unchanged:
             parts.append(f"{len(self.scenarios_unchanged)} scenario(s) and {self.demos_unchanged} demo(s) already stored")
@@ -785,10 +789,16 @@ class Store:
                     rep.rejected.append(FormatError(Path(ds.root) / "demos" / f"{demo.id}.json", "scenario",
                                                     f"its scenario {demo.scenario!r} was rejected"))
                     continue
-                if self._insert_demo(conn, demo) is None:
-                    rep.demos_unchanged += 1
-                else:
-                    rep.demos_added += 1
+                new_id = self._insert_demo(conn, demo)
+                if new_id is None:
+                    rep.demos_unchanged += 1  # stored already: its exclusion, or not, stays as it is
+                    continue
+                rep.demos_added += 1
+                ex = ds.excluded.get(demo.id)
+                if ex is not None:
+                    conn.execute("UPDATE demos SET excluded_at = ?, excluded_by = ?, exclude_reason = ?"
+                                 " WHERE id = ?", (ex.at, ex.by, ex.reason, new_id))
+                    rep.demos_excluded += 1
         return rep
 
     def import_folder(self, root, *, partial: bool = False, origin: str = "import") -> ImportReport:
@@ -873,12 +883,19 @@ class Store:
         return added
 
     def export_folder(self, root, scenario_ids=None, include_excluded: bool = False) -> tuple[int, int]:
-        from storage.formats import write_dataset
+        """Write scenarios and their demos as a dataset folder; with ``include_excluded``
+        the excluded demos too, listed with who, when and why in its ``excluded.csv``
+        (an import of the folder stores them excluded again)."""
+        from storage.formats import Exclusion, write_dataset
 
         ids = scenario_ids or self.scenario_ids()
         scenarios = [self.scenario(s) for s in ids]
         demos = [d for s in ids for d in self.demos(scenario=s, include_excluded=include_excluded)]
-        write_dataset(root, scenarios, demos)
+        info = {r["id"]: r for r in self.demo_info()} if include_excluded else {}
+        excluded = [Exclusion(r["excluded_by"] or "", r["excluded_at"], r["exclude_reason"] or "")
+                    if (r := info.get(d.db_id)) is not None and r["excluded_at"] is not None else None
+                    for d in demos]
+        write_dataset(root, scenarios, demos, excluded=excluded)
         return len(scenarios), len(demos)
 
     # ----------------------------------------------------------- models

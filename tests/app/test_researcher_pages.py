@@ -99,6 +99,7 @@ def test_data_overview_replay_and_dataset_download(rserver):
         assert name.startswith("ganrrt-dataset-") and name.endswith(".zip")
         files = zipfile.ZipFile(io.BytesIO(data)).namelist()
         assert "ganrrt-dataset/maps/corridor.yaml" in files and "ganrrt-dataset/scenarios/corridor_c.json" in files
+        assert "ganrrt-dataset/excluded.csv" not in files
         demos_in_zip = [f for f in files if f.startswith("ganrrt-dataset/demos/")]
         assert len(demos_in_zip) == 5 and f"ganrrt-dataset/demos/{demo.id}.json" not in demos_in_zip
         c.wait_tab_markdown("Data", ": 3 scenarios, 5 demonstrations, ")
@@ -106,8 +107,11 @@ def test_data_overview_replay_and_dataset_download(rserver):
         n = len(c.downloads)
         c.tab_click("Data", "Download the dataset (zip)")
         c.wait_for(lambda: len(c.downloads) > n, what="the second download")
-        files = zipfile.ZipFile(io.BytesIO(c.downloads[-1][1])).namelist()
-        assert f"ganrrt-dataset/demos/{demo.id}.json" in files
+        zf = zipfile.ZipFile(io.BytesIO(c.downloads[-1][1]))
+        assert f"ganrrt-dataset/demos/{demo.id}.json" in zf.namelist()
+        listed = zf.read("ganrrt-dataset/excluded.csv").decode().splitlines()  # which one, by whom, why
+        assert len(listed) == 2 and listed[1].startswith(f"{demo.id},")
+        c.wait_tab_markdown("Data", "(excluded ones too, listed in excluded.csv)")
 
 
 def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):

@@ -303,6 +303,40 @@ def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
     assert info["excluded_by"] == "researcher" and info["exclude_reason"] == "drove into a wall"
 
 
+def test_an_export_with_excluded_demos_says_so_and_its_import_excludes_them_again(tmp_path, fresh_store,
+                                                                                   small_dataset):
+    """An export with the excluded demos wrote them as ordinary ones: re-imported, they went into training."""
+    from storage.formats import DatasetInvalid
+
+    fresh_store.import_folder(small_dataset)
+    d = fresh_store.demos()[0]
+    fresh_store.exclude_demo(d.db_id, by="Ada, lab", reason='drove into a wall, "twice"')
+    before = fresh_store.demo_info()[0]
+    plain, full = tmp_path / "plain", tmp_path / "full"
+    fresh_store.export_folder(plain)
+    assert not (plain / "excluded.csv").exists() and not list((plain / "demos").glob("*.json"))
+    fresh_store.export_folder(full, include_excluded=True)
+    lines = (full / "excluded.csv").read_text().splitlines()
+    assert lines[0] == "demo,excluded_by,excluded_at,reason" and lines[1].startswith(f"{d.id},")
+    with Store(tmp_path / "again.db") as other:
+        rep = other.import_folder(full)
+        assert rep.demos_added == 1 and rep.demos_excluded == 1 and "1 of them excluded" in rep.summary()
+        assert other.demos() == []
+        got = other.demo_info()[0]
+        assert (got["excluded_by"], got["exclude_reason"]) == ("Ada, lab", 'drove into a wall, "twice"')
+        assert abs(got["excluded_at"] - before["excluded_at"]) < 1.0  # written to the second
+    # a bad row names its line and column; nothing is imported
+    (full / "excluded.csv").write_text("demo,excluded_by,excluded_at,reason\nnowhere,Ada,2026-12-18T10:00:00,x\n"
+                                       f"{d.id},Ada,yesterday,x\n")
+    with Store(tmp_path / "third.db") as third:
+        with pytest.raises(DatasetInvalid) as err:
+            third.import_folder(full)
+        text = str(err.value)
+        assert "excluded.csv: field 'line 2: demo': no demos/nowhere.json" in text
+        assert "excluded.csv: field 'line 3: excluded_at': 'yesterday' is not an ISO 8601 time" in text
+        assert third.counts()["demos"] == 0
+
+
 # ---------------------------------------------------------------- crashes and concurrent opens
 
 
