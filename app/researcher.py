@@ -201,7 +201,7 @@ class ResearcherApp:
             first = cid not in self._camera_hooked
             self._camera_hooked.add(cid)
         if first:
-            client.camera.on_update(lambda _cam: self._with_lock(cid, self._camera_moved))
+            client.camera.on_update(lambda _cam: self._with_session(cid, self._camera_moved))
         with s.lock:
             resumed = self.tokens.resume(token)
             if resumed is None:
@@ -215,14 +215,6 @@ class ResearcherApp:
             # in the sign-in log too: who got the page, from where, when (no passphrase was checked)
             self.store.record_researcher_attempt(self.client_key(client), "resumed", s.researcher)
             self._open_page(s)
-
-    def _with_lock(self, client_id: int, fn: Callable[[Session], None]) -> None:
-        """``fn(session)`` under its lock: for what the browser reports by itself (no user action)."""
-        s = self.session(client_id)
-        if s is not None:
-            with s.lock:
-                if not s.closed:
-                    fn(s)
 
     def detach(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -410,11 +402,12 @@ class ResearcherApp:
         if g is None or s.signed_in:
             return
         name = g.name.value.strip()
-        passphrase = g.passphrase.value
-        g.passphrase.value = ""  # not kept on the server longer than the check
         if not name or len(name) > NAME_MAX:
+            # nothing was checked: what was typed as the passphrase stays in its field
             g.status_md.content = f"**Please give your name** (1-{NAME_MAX} characters); it is recorded with your changes."
             return
+        passphrase = g.passphrase.value
+        g.passphrase.value = ""  # not kept on the server longer than the check
         result = self.gate.attempt(self.client_key(s.client), name, passphrase)
         if not result.ok:
             g.status_md.content = f"**{result.message}**"

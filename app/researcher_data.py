@@ -20,6 +20,11 @@ from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
 OTHER_DEMOS = (150, 185, 225)
 
 
+def count_of(n: int, noun: str, plural: str | None = None) -> str:
+    """``1 demo``, ``2 demos``; ``plural`` where it is not noun + s (``people``)."""
+    return f"{n} {noun if n == 1 else (plural or noun + 's')}"
+
+
 def when(t: float | None) -> str:
     return time.strftime("%Y-%m-%d %H:%M", time.localtime(float(t))) if t else "-"
 
@@ -131,7 +136,9 @@ class DataTab:
             summaries = store.scenario_summaries()
             self.summary_md.content, self.scenarios_md.content = overview(self.info, summaries)
             counts = Counter(d["scenario"] for d in self.info)
-            labels = {f"{r['id']} ({counts.get(r['id'], 0)} demos)": r["id"] for r in summaries}
+            out = Counter(d["scenario"] for d in self.info if d["excluded_at"] is not None)
+            labels = {f"{r['id']} ({count_of(counts.get(r['id'], 0), 'demo')}"
+                      + (f", {out[r['id']]} excluded" if out.get(r["id"]) else "") + ")": r["id"] for r in summaries}
             keep = self.scenario_ids.get(self.scenario.value)
             self.scenario_ids = labels
             self.scenario.options = tuple(labels) or ("-",)
@@ -229,6 +236,7 @@ class DataTab:
         self.app.store.exclude_demo(d["id"], by=self.s.researcher, reason=self.reason.value.strip())
         self.reason.value = ""
         self.app.data_changed(self.s, "demos")
+        self._redraw_if_shown()
 
     def include(self) -> None:
         d = self._current()
@@ -236,6 +244,13 @@ class DataTab:
             return
         self.app.store.include_demo(d["id"])
         self.app.data_changed(self.s, "demos")
+        self._redraw_if_shown()
+
+    def _redraw_if_shown(self) -> None:
+        # the map's line names the demonstration as excluded or not; the other
+        # demonstrations drawn are those training uses
+        if self.s.scene_owner == "data":
+            self.show_selected()
 
     # ------------------------------------------------------------ downloads
 
@@ -268,7 +283,7 @@ class DataTab:
         def done(res):
             name, data = res
             rows = max(0, data.count(b"\n") - 1)
-            self.download_md.content = f"**{name}**: {rows} answer rows."
+            self.download_md.content = f"**{name}**: {count_of(rows, 'answer row')} (one per step answered)."
             self.s.client.send_file_download(name, data, save_immediately=True)
 
         self.app.background(self.s, lambda: study_csv(self.app.store, sid), done,

@@ -27,6 +27,7 @@ from pathlib import PurePath
 import numpy as np
 import viser
 
+from app.researcher_data import count_of
 from app.researcher_scene import HIGHLIGHT, ROOT, ring_segments
 from app.scene_view import (
     COLORS,
@@ -491,7 +492,7 @@ class EditorTab:
         for f, m in self._problems_for("person"):
             i = _person_index(f)
             people.append(f"**Person {i + 1}** at ({d.pedestrians[i].x:g}, {d.pedestrians[i].y:g}): {m}")
-        head = (f"{len(d.pedestrians)} people; " + (f"person {self.selected + 1} selected."
+        head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; " + (f"person {self.selected + 1} selected."
                                                     if self.selected is not None else "none selected."))
         self.person_md.content = head + ("\n\n" + "\n\n".join(people) if people else "")
         marks = [f"**{f.capitalize()}:** {m}" for f, m in self.problems if f in ("start", "goal", "goal_tolerance")]
@@ -585,7 +586,7 @@ class EditorTab:
             self.saved_md.content = f"**Not saved:** an identical scenario {sid!r} is stored already."
             return
         self.saved_id = sid
-        self.saved_md.content = (f"**Saved as {sid}** ({len(d.pedestrians)} people, split {d.split or 'none'}); "
+        self.saved_md.content = (f"**Saved as {sid}** ({count_of(len(d.pedestrians), 'person', 'people')}, split {d.split or 'none'}); "
                                  f"volunteers are offered it from now on.")
         self.compare_btn.visible = True
         self.app.data_changed(self.s, "scenarios")

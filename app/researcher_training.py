@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.researcher_data import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import TRAIN_NODES
 
@@ -454,7 +455,7 @@ class TrainingTab:
 
         def done(run_id):
             self.start_btn.disabled = False
-            what = f"{self.method.value}, {params['epochs']} epochs, seed {params['seed']}, " \
+            what = f"{self.method.value}, {count_of(params['epochs'], 'epoch')}, seed {params['seed']}, " \
                    f"{self.source.value}" + (f" ({volunteer})" if volunteer else "")
             self.message_md.content = (f"**Run {run_id} started** ({what}). Its output goes to "
                                        f"`{self.monitor.log_path(run_id)}`.")

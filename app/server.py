@@ -16,6 +16,7 @@ serves every client from one event loop and one Python interpreter.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import socket
 import sys
@@ -257,7 +258,8 @@ def _add_serve_args(p: argparse.ArgumentParser, db_default) -> None:
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; refused if in use; 0 picks a free one)")
     # SUPPRESS under `ganrrt`: the top-level --db (and $GANRRT_DB) must not
     # be overwritten by this subparser's default.
-    p.add_argument("--db", default=db_default, help=f"SQLite file (default ./{DEFAULT_DB}); created on first start")
+    p.add_argument("--db", default=db_default,
+                   help=f"SQLite file (default: $GANRRT_DB or ./{DEFAULT_DB}); created on first start")
     p.add_argument("--trusted-proxy", action="append", default=[], metavar="ADDR", type=_proxy_address,
                    help="a reverse proxy (address or network, e.g. 127.0.0.1) whose X-Forwarded-For header names "
                         "the browser, so that the study-code and sign-in limits count each browser on its own; "
@@ -310,7 +312,7 @@ def run_serve(args) -> int:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.server", description="Start the ganrrt web app.")
-    _add_serve_args(p, db_default=DEFAULT_DB)
+    _add_serve_args(p, db_default=os.environ.get("GANRRT_DB", DEFAULT_DB))
     return run_serve(p.parse_args(argv))
 
 

@@ -99,7 +99,7 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
     out.append(f"Demonstrations: {cfg['demo_source']}; models: {models}; paths planned once with seed "
                f"{cfg['seed']} and {cfg['nodes']} nodes.")
     out.append(f"Closed to new participants since {_iso(closed_at)} (UTC)." if closed_at is not None
-               else "Open to new participants (`ganrrt study close` closes it).")
+               else "Open to new participants (close it on the Studies tab or with `ganrrt study close`).")
 
     out.append(h("Participants"))
     out.append(_table(["", "count"], [

@@ -119,6 +119,10 @@ def test_wrong_passphrase_is_refused_and_logged_right_one_opens_the_page(rserver
         # The field is cleared on the server after each attempt.
         app = rserver.apps["researcher"]
         assert app.sessions()[0].sign_in.passphrase.value == ""
+        # No name: nothing is checked (nor logged), and what was typed stays to be used with a name.
+        sign_in(c, name="", passphrase="typed once", wait=False)
+        c.wait_markdown("Please give your name")
+        assert app.sessions()[0].sign_in.passphrase.value == "typed once"
 
         sign_in(c, name="Ada")
         assert PAGE_LABELS <= labels(c)
