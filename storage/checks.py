@@ -49,6 +49,10 @@ def check_scenario(scn: Scenario) -> list[Problem]:
             d = math.hypot(p.x - pose.x, p.y - pose.y)
             if d < PEDESTRIAN_CLEARANCE:
                 problems.append((f, f"stands {d:.2f} m from the {name}; the robot needs {PEDESTRIAN_CLEARANCE} m"))
+    d = math.hypot(scn.goal.x - scn.start.x, scn.goal.y - scn.start.y)
+    if scn.goal_tolerance > 0 and d <= scn.goal_tolerance:
+        problems.append(("goal", f"lies {d:.2f} m from the start, within its tolerance of {scn.goal_tolerance:g} m: "
+                                 "a drive would arrive before it set off"))
     if not problems and not scn.connected():
         problems.append(
             ("goal", f"not reachable from the start for a {ROBOT_RADIUS} m robot keeping "

@@ -77,6 +77,10 @@ def _duplicate_scenario(root):
     (root / "scenarios" / "hall_copy.json").write_text(_scn(root).read_text())
 
 
+def _goal_at_start(o):
+    o["goal"]["x"], o["goal"]["y"] = o["start"]["x"] + 0.1, o["start"]["y"]
+
+
 CASES = [
     # (name, mutate(root), file that must be named, field that must be named, words in the message)
     ("missing field", lambda r: _edit_json(_scn(r), lambda o: o["start"].pop("x")), "hall_a.json", "start.x", "missing"),
@@ -100,6 +104,8 @@ CASES = [
     ("goal outside map", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.x", 40.0)), "hall_a.json", "goal", "outside the map"),
     ("pedestrian in obstacle", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrians.1.y", 2.0)), "hall_a.json", "pedestrians[1]", "inside an obstacle"),
     ("not connected", _wall_across, "hall_a.json", "goal", "not reachable"),
+    ("goal at the start", lambda r: _edit_json(_scn(r), _goal_at_start), "hall_a.json", "goal",
+     "from the start, within its tolerance"),
     ("bad split", lambda r: _edit_json(_scn(r), lambda o: _set(o, "split", "val")), "hall_a.json", "split", "'train' or 'test'"),
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),
