@@ -214,7 +214,7 @@ class EditorTab:
         app.bind(self.image_up, self._uploaded)
         app.bind(self.upload_btn, self.new_on_upload)
         app.bind(self.show_btn, self.show)
-        app.bind(self.mode, self._update_panel, "Clicking the map")
+        app.bind(self.mode, self._mode_changed, "Clicking the map")
         app.bind(self.person, self._person_chosen)
         app.bind(self.facing, self._facing_changed)
         app.bind(self.group, self._group_changed)
@@ -374,7 +374,7 @@ class EditorTab:
                 d.pedestrians[self.selected] = replace(p0, yaw=math.atan2(y - p0.y, x - p0.x))
         if mode in ("selects a person", "turns the selected person toward it"):
             self._sync_person_controls()
-        self.validate()
+        self.validate(keep_message=True)
 
     def _sync_person_controls(self) -> None:
         """The facing and group inputs show the selected person (after a click or a choice;
@@ -454,11 +454,19 @@ class EditorTab:
         if self.draft is not None:
             self.validate()
 
+    def _mode_changed(self) -> None:
+        self.message = ""  # about the last click
+        self._update_panel()
+
     # ------------------------------------------------------------ checking and drawing
 
-    def validate(self) -> None:
+    def validate(self, keep_message: bool = False) -> None:
+        """Check the draft and redraw it; the last click's message goes unless ``keep_message``
+        (it is about that click, stale after anything else)."""
         if self.draft is None:
             return
+        if not keep_message:
+            self.message = ""
         self.problems = problems_of(self.draft, self.new_id.value.strip(), self.app.store)
         self._draw()
         self._update_panel()

@@ -271,8 +271,13 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         assert c.in_tab("Editor", "Clicking the map").value == "sets the start"
         place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
 
+        # A click off the map says so, until the next action (it had stayed for good).
+        c.click_map(8.0, -5.0)
+        c.wait_tab_markdown("Editor", "**(8, -5) is outside the map.**")
+
         # A person clicked into the lower wall (0 < y < 0.1): refused, next to the person.
         click_mode(c, "adds a person")
+        assert "is outside the map" not in c.tab_markdown("Editor")
         c.click_map(2.5, 0.05)
         md = c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): (2.5, 0.05) stands inside an obstacle")
         assert "`pedestrians[0]`: (2.5, 0.05) stands inside an obstacle" in md
