@@ -353,6 +353,18 @@ def render_curves(run: dict) -> np.ndarray:
 # ------------------------------------------------------------ the tab
 
 
+def _seconds_per_epoch(log: list[dict]) -> float | None:
+    """Wall seconds an epoch takes, from when the last few ended (the median of their gaps:
+    a resume's pause is one outlier); with fewer than two ends known, the last epoch's own
+    time, which leaves out what the training does between epochs (its checkpoint)."""
+    ends = [r["at"] for r in log[-6:] if isinstance(r.get("at"), (int, float))]
+    gaps = np.diff(ends) if len(ends) >= 2 else []
+    if len(gaps):
+        return float(np.median(gaps))
+    t = log[-1].get("t_epoch")
+    return float(t) if isinstance(t, (int, float)) else None
+
+
 def _fmt(v, spec: str) -> str:
     return format(v, spec) if isinstance(v, (int, float)) and np.isfinite(v) else "-"
 
@@ -567,7 +579,7 @@ class TrainingTab:
         log = run["log"]
         if log:
             last = log[-1]
-            t = last.get("t_epoch")
+            t = _seconds_per_epoch(log)
             parts = [f"train homotopy {_fmt(last.get('train_homotopy'), '.0%')}",
                      f"test {_fmt(last.get('test_homotopy'), '.0%')}", f"train F_fd {_fmt(last.get('train_fd'), '.3f')}"]
             if "disc/acc" in last:

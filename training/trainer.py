@@ -305,7 +305,7 @@ class IrlTrainer:
         t_update = time.perf_counter() - t1
         rec = {"epoch": self.epoch + 1, **metrics, **stats,
                "t_plan_cpu": batch.t_plan, "t_collect_cpu": batch.t_collect, "t_plan_wall": batch.wall,
-               "t_update": t_update, "t_epoch": time.perf_counter() - t0}
+               "t_update": t_update, "t_epoch": time.perf_counter() - t0, "at": time.time()}
         self.epoch += 1
         self.log.append(rec)
         # the model that planned this epoch's paths is the one before the update;

@@ -173,3 +173,14 @@ def test_an_excluded_demo_is_left_out_of_the_next_training(rserver):
         c.click("Include it again")
         c.wait_for(lambda: next(d for d in store.demo_info() if d["id"] == alice.db_id)["excluded_at"] is None,
                    what="the demo to be included")
+
+
+def test_the_time_per_epoch_is_read_from_when_epochs_ended():
+    """An epoch's own time (planning and updates) left out its checkpoint and the rest: the
+    page's estimate read 1.3-4.6 s where epochs took 4.7-12 s."""
+    from app.researcher_training import _seconds_per_epoch
+
+    log = [{"epoch": k + 1, "t_epoch": 1.0, "at": at} for k, at in enumerate([100.0, 110.0, 120.0, 600.0, 610.0])]
+    assert _seconds_per_epoch(log) == 10.0  # the pause of a resume (480 s) does not count
+    assert _seconds_per_epoch(log[:1]) == 1.0  # one epoch: its own time
+    assert _seconds_per_epoch([{"epoch": 1}]) is None
