@@ -20,7 +20,8 @@ for their anonymous id (kept in the browser's localStorage, with the code
 of the study they joined): the same steps, orders and paths every time, so
 a reload or a dropped connection resumes at the first unanswered step
 (:func:`app.studies.next_step`), without showing again the step's paths
-already shown to the end (kept in memory while the server runs). Each answer goes to
+already shown to the end, and with the answers chosen there and not yet
+confirmed with Next (kept in memory while the server runs). Each answer goes to
 :func:`app.studies.answer_step` the moment it is given, with the server's
 time of showing the step as ``shown_at`` (a step shown again after a
 reconnect is timed from then); the store adds when it was answered.
@@ -216,13 +217,14 @@ class StudyApp:
         self.client_key = client_key
         """Wrong study codes per client (a code is guessed by typing it)."""
         self._lock = threading.Lock()
-        """Guards ``_camera_hooked`` and ``_seen``."""
+        """Guards ``_camera_hooked`` and ``_kept``."""
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
-        self._seen: dict[tuple[int, str, int], frozenset[int]] = {}
-        """Per (study id, participant, step index) not answered yet: the paths shown to the end.
-        A reload or a dropped connection shows only the others again (all of them after a
-        server restart: this is memory, not the store)."""
+        self._kept: dict[tuple[int, str, int], tuple[frozenset[int], dict[int, str]]] = {}
+        """Per (study id, participant, step index) not answered yet: the paths shown to the end
+        and the answers chosen, not yet confirmed with Next. A reload or a dropped connection
+        shows only the other paths again, the choices made (none of it after a server restart:
+        this is memory; the store holds only confirmed answers)."""
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
         self._animator = threading.Thread(target=self._run, name="study-anim", daemon=True)
@@ -384,13 +386,19 @@ class StudyApp:
             if not row:
                 handle.value = NOT_ANSWERED
         if row:
-            # A row's value is the button last tapped: back to none, so the
-            # server's state is what is chosen; the mark shows the choice.
-            handle.value = NOT_ANSWERED
-            marked = tuple(o + CHOSEN_MARK if s.chosen.get(slot) == o else o for o in options)
-            if tuple(handle.options) != marked:
-                handle.options = marked
+            self._mark_row(s.step_gui, slot, s.chosen.get(slot))
+        self._remember(s)
         self._show_choice(s)
+
+    @staticmethod
+    def _mark_row(g: StepGui, slot: int, chosen: str | None) -> None:
+        # A row's value is the button last tapped: back to none, so the
+        # server's state is what is chosen; the mark shows the choice.
+        handle = g.answers[slot]
+        handle.value = NOT_ANSWERED
+        marked = tuple(o + CHOSEN_MARK if chosen == o else o for o in g.options[slot])
+        if tuple(handle.options) != marked:
+            handle.options = marked
 
     def _next(self, s: Session, index: int) -> None:
         if not self._on_step(s, index, "choice", "pick", "rate"):
@@ -416,17 +424,17 @@ class StudyApp:
             return g.options[0].index(picks[0]) + 1
         return [g.options[k].index(p) + 1 for k, p in enumerate(picks)]
 
-    def _seen_key(self, s: Session) -> tuple[int, str, int]:
+    def _kept_key(self, s: Session) -> tuple[int, str, int]:
         return s.study.id, s.participant, s.step.index
 
-    def _remember_seen(self, s: Session) -> None:
+    def _remember(self, s: Session) -> None:
         with self._lock:
-            self._seen[self._seen_key(s)] = frozenset(s.watched)
+            self._kept[self._kept_key(s)] = (frozenset(s.watched), dict(s.chosen))
 
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step
         with self._lock:
-            self._seen.pop(self._seen_key(s), None)
+            self._kept.pop(self._kept_key(s), None)
         fut = self._writer.submit(answer_step, self.store, s.study, s.participant, step.trial, answer,
                                   shown_at=s.shown_at)
         try:
@@ -529,10 +537,12 @@ class StudyApp:
         self._show_progress(s)
         if step.kind in ("pick", "rate"):
             self._show_scenario(s, step)
-            with self._lock:
-                s.watched = set(self._seen.get(self._seen_key(s), ()))
         else:
             self._clear_scene(s)
+        with self._lock:
+            watched, chosen = self._kept.get(self._kept_key(s), ((), {}))
+        if step.kind in ("pick", "rate"):
+            s.watched = set(watched)
         gui = s.client.gui
         with gui.add_folder(self._title(s, step), order=10) as folder:
             g = StepGui(folder=folder)
@@ -553,6 +563,13 @@ class StudyApp:
                                             icon=viser.Icon.ARROW_RIGHT, color="green", disabled=True)
                 self._on(g.next_btn, self._next, step.index)
         s.step_gui = g
+        for slot, value in chosen.items():  # chosen before a reload, not confirmed yet
+            if slot < len(g.answers) and value in g.options[slot]:
+                s.chosen[slot] = value
+                if isinstance(g.answers[slot], viser.GuiButtonGroupHandle):
+                    self._mark_row(g, slot, value)
+                else:
+                    g.answers[slot].value = value
         if step.kind in ("pick", "rate"):
             unseen = [k for k in range(len(s.trajectories)) if k not in s.watched]
             if unseen:
@@ -745,7 +762,7 @@ class StudyApp:
             s.path.flush(force=True)
             s.watched.add(p.current)
             s.on_map = p.current
-            self._remember_seen(s)
+            self._remember(s)
             if p.queue:
                 s.play = Playback(current=p.queue[0], queue=p.queue[1:], start_at=now + PAUSE / self.speed,
                                   speed=self.speed, replay=p.replay)

@@ -409,13 +409,19 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
             assert s.step == room and s.watched == {0}
             assert s.play is not None and s.play.current == 1 and s.play.queue == [2]
         p.watched()
+        picked = f"The {room.labels[room.shown.index('gan-rrt*')]}"
+        p.c.set_value("Your answer", picked)  # chosen, not confirmed with Next
+        p.c.wait_markdown(f"Your answer: **{picked}**")
         drop(p)
 
-        # Back after all three were shown: the answers are open at once, nothing plays.
+        # Back after all three were shown: the answers are open at once, nothing plays,
+        # and the answer chosen is still chosen.
         p = Participant(srv, code, dict(storage))
         s = session()
         p.c.wait_markdown("You have seen all three ways of moving")
-        p.c.wait_element("Your answer")
+        p.c.wait_markdown(f"Your answer: **{picked}**")
+        assert f"{picked} \u2713" in p.c.element("Your answer").props["options"]
+        p.next_enabled("Next")
         with s.lock:
             assert s.play is None and s.all_watched
         p.answer(room)
@@ -424,7 +430,7 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
         with s.lock:
             assert s.step == plan[6] and s.watched == set()
         with app._lock:
-            assert (study.id, pid, room.index) not in app._seen  # forgotten once answered
+            assert (study.id, pid, room.index) not in app._kept  # forgotten once answered
         p.close()
         rows = srv.store.answers(study.id, pid)
         assert [r["trial"] for r in rows] == [st.trial for st in plan[:6]]
