@@ -175,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("export", help="write stored scenarios and demos as a dataset folder")
     s.add_argument("dir")
     s.add_argument("--scenarios", help="comma-separated scenario ids (default: all)")
-    s.add_argument("--include-excluded", action="store_true", help="also write demos a researcher excluded, listed in the folder's excluded.csv "
+    s.add_argument("--include-excluded", action="store_true",
+                   help="also write demos a researcher excluded, listed in the folder's excluded.csv "
                         "(import stores them excluded again)")
     s.add_argument("--force", action="store_true", help="write into a non-empty folder")
     s.set_defaults(func=cmd_export)

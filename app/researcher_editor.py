@@ -500,8 +500,8 @@ class EditorTab:
         for f, m in self._problems_for("person"):
             i = _person_index(f)
             people.append(f"**Person {i + 1}** at ({d.pedestrians[i].x:g}, {d.pedestrians[i].y:g}): {m}")
-        head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; " + (f"person {self.selected + 1} selected."
-                                                    if self.selected is not None else "none selected."))
+        head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; "
+                + (f"person {self.selected + 1} selected." if self.selected is not None else "none selected."))
         self.person_md.content = head + ("\n\n" + "\n\n".join(people) if people else "")
         marks = [f"**{f.capitalize()}:** {m}" for f, m in self.problems if f in ("start", "goal", "goal_tolerance")]
         pos = []
@@ -594,7 +594,8 @@ class EditorTab:
             self.saved_md.content = f"**Not saved:** an identical scenario {sid!r} is stored already."
             return
         self.saved_id = sid
-        self.saved_md.content = (f"**Saved as {sid}** ({count_of(len(d.pedestrians), 'person', 'people')}, split {d.split or 'none'}); "
+        people = count_of(len(d.pedestrians), "person", "people")
+        self.saved_md.content = (f"**Saved as {sid}** ({people}, split {d.split or 'none'}); "
                                  f"volunteers are offered it from now on.")
         self.compare_btn.visible = True
         self.app.data_changed(self.s, "scenarios")

@@ -212,7 +212,9 @@ class StudiesTab:
         st = self._current()
         if st is None:
             return
-        self.app.store.set_study_closed(st["id"], st["closed_at"] is None)
+        # what the button said when clicked, not a toggle of the stored state: a page that
+        # had not yet seen another researcher close the study would have reopened it
+        self.app.store.set_study_closed(st["id"], self.close_btn.label.startswith("Close"))
         self._show_info()
 
     def open_report(self) -> None:

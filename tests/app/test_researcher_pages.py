@@ -442,6 +442,12 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         c.tab_click("Studies", "Reopen to new participants")
         c.wait_tab_markdown("Studies", "**Open**: participants join with the code", timeout=10)
         answer_step(store, study, "p-2", step.trial, True)
+        # Closed meanwhile elsewhere (another researcher, the command line), before this page
+        # refreshed: its "Close" closes, it does not reopen.
+        store.set_study_closed(study.id, True)
+        c.tab_click("Studies", "Close to new participants")
+        c.wait_tab_markdown("Studies", "**Closed** to new participants since", timeout=10)
+        assert store.study(study.id)["closed_at"] is not None
         c.wait_tab_markdown("Studies", "2 started, 0 finished", timeout=10)
 
 
