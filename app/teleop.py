@@ -789,8 +789,9 @@ class TeleopApp:
             skip = gui.add_button("Skip this scenario", icon=viser.Icon.PLAYER_SKIP_FORWARD, visible=False)
             with gui.add_folder("Skip this scenario?", visible=False) as confirm:
                 gui.add_markdown("It will not be offered to you again.")
-                yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color="red")
+                # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
+                yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color="red")
         return folder, holds, stop, restart, skip, (confirm, yes, no)
 
     @staticmethod

@@ -24,6 +24,9 @@ Problem = tuple[str, str]
 
 START_TOLERANCE = 0.3
 """How far (m) a demonstration's first pose may be from the scenario's start."""
+PERSON_MIN_SPACING = 0.3
+"""m between two people's centres at the least: a body drawn 0.3 m deep (chest to back), so
+closer than this two people would stand inside each other whichever way they face."""
 
 
 def check_scenario(scn: Scenario) -> list[Problem]:
@@ -49,6 +52,11 @@ def check_scenario(scn: Scenario) -> list[Problem]:
             d = math.hypot(p.x - pose.x, p.y - pose.y)
             if d < PEDESTRIAN_CLEARANCE:
                 problems.append((f, f"stands {d:.2f} m from the {name}; the robot needs {PEDESTRIAN_CLEARANCE} m"))
+        for j, q in enumerate(scn.pedestrians[:i]):
+            d = math.hypot(p.x - q.x, p.y - q.y)
+            if d < PERSON_MIN_SPACING:
+                problems.append((f, f"stands {d:.2f} m from person {j + 1}: two people are at least "
+                                    f"{PERSON_MIN_SPACING:g} m apart (chest to back), or they stand in each other"))
     d = math.hypot(scn.goal.x - scn.start.x, scn.goal.y - scn.start.y)
     if scn.goal_tolerance > 0 and d <= scn.goal_tolerance:
         problems.append(("goal", f"lies {d:.2f} m from the start, within its tolerance of {scn.goal_tolerance:g} m: "

@@ -77,6 +77,10 @@ def _duplicate_scenario(root):
     (root / "scenarios" / "hall_copy.json").write_text(_scn(root).read_text())
 
 
+def _people_in_one_place(o):
+    o["pedestrians"][1]["x"], o["pedestrians"][1]["y"] = o["pedestrians"][0]["x"] + 0.1, o["pedestrians"][0]["y"]
+
+
 def _goal_at_start(o):
     o["goal"]["x"], o["goal"]["y"] = o["start"]["x"] + 0.1, o["start"]["y"]
 
@@ -106,6 +110,8 @@ CASES = [
     ("not connected", _wall_across, "hall_a.json", "goal", "not reachable"),
     ("goal at the start", lambda r: _edit_json(_scn(r), _goal_at_start), "hall_a.json", "goal",
      "from the start, within its tolerance"),
+    ("two people in one place", lambda r: _edit_json(_scn(r), _people_in_one_place), "hall_a.json", "pedestrians[1]",
+     "from person 1: two people are at least 0.3 m apart"),
     ("bad split", lambda r: _edit_json(_scn(r), lambda o: _set(o, "split", "val")), "hall_a.json", "split", "'train' or 'test'"),
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),
