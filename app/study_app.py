@@ -220,11 +220,11 @@ class StudyApp:
         """Guards ``_camera_hooked`` and ``_kept``."""
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
-        self._kept: dict[tuple[int, str, int], tuple[frozenset[int], dict[int, str]]] = {}
-        """Per (study id, participant, step index) not answered yet: the paths shown to the end
-        and the answers chosen, not yet confirmed with Next. A reload or a dropped connection
-        shows only the other paths again, the choices made (none of it after a server restart:
-        this is memory; the store holds only confirmed answers)."""
+        self._kept: dict[tuple[int, str, int], tuple[frozenset[int], dict[int, str], int | None]] = {}
+        """Per (study id, participant, step index) not answered yet: the paths shown to the end,
+        the answers chosen and not yet confirmed with Next, and the path on the map. A reload or
+        a dropped connection shows only the other paths again, the choices made, the same map
+        (none of it after a server restart: this is memory; the store holds confirmed answers)."""
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
         self._animator = threading.Thread(target=self._run, name="study-anim", daemon=True)
@@ -429,7 +429,7 @@ class StudyApp:
 
     def _remember(self, s: Session) -> None:
         with self._lock:
-            self._kept[self._kept_key(s)] = (frozenset(s.watched), dict(s.chosen))
+            self._kept[self._kept_key(s)] = (frozenset(s.watched), dict(s.chosen), s.on_map)
 
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step
@@ -540,9 +540,14 @@ class StudyApp:
         else:
             self._clear_scene(s)
         with self._lock:
-            watched, chosen = self._kept.get(self._kept_key(s), ((), {}))
+            watched, chosen, on_map = self._kept.get(self._kept_key(s), ((), {}, None))
         if step.kind in ("pick", "rate"):
             s.watched = set(watched)
+            if s.all_watched and on_map is not None:  # nothing plays: the map as it was left
+                s.on_map = on_map
+                poses = s.trajectories[on_map].poses
+                s.path.set(poses[:, :2])
+                s.marker.set_pose(s.client, poses[-1])
         gui = s.client.gui
         with gui.add_folder(self._title(s, step), order=10) as folder:
             g = StepGui(folder=folder)

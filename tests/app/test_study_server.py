@@ -420,6 +420,10 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
         s = session()
         p.c.wait_markdown("You have seen all three ways of moving")
         p.c.wait_markdown(f"Your answer: **{picked}**")
+        p.c.wait_markdown(f"The map shows **the {room.labels[2]}**.")  # drawn as it was left
+        last = step_paths(srv.store, study, room)[2].xy[-1]
+        p.c.wait_for(lambda: len(path_points(p.c)) and np.linalg.norm(path_points(p.c)[-1, :2] - last) < 0.05,
+                     what="the last path shown drawn again")
         assert f"{picked} \u2713" in p.c.element("Your answer").props["options"]
         p.next_enabled("Next")
         with s.lock:
