@@ -130,8 +130,13 @@ class GanrrtServer:
         return "bundled data not loaded (--bare)"
 
     def _load_bundled(self, bundled) -> str:
+        """The bundle into a database that holds nothing yet, or an update of the bundle into
+        one that has it (its content hash changed); never into one with only data of its own."""
         if self.store.bundle_declined():
             return "bundled data not loaded: this database was made with --bare"
+        if not self.store.bundle_loaded() and not self.store.holds_no_data():
+            return ("bundled data not loaded: this database holds data of its own "
+                    "(`ganrrt import static_scenarios` adds the bundled scenarios)")
         try:
             rep = self.store.load_bundled(Path(bundled) if bundled else None)
         except (DatasetInvalid, StoreError) as e:

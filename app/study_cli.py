@@ -97,7 +97,7 @@ def cmd_study_close(args) -> int:
         started = next(st for st in store.studies() if st["id"] == rec["id"])
     unfinished = started["participants_started"] - started["participants_finished"]
     if args.close:
-        since = time.strftime('%Y-%m-%d %H:%M', time.localtime(rec['closed_at']))
+        since = time.strftime('%Y-%m-%d %H:%M %Z', time.localtime(rec['closed_at']))
         print(f"study {rec['id']} {rec['code']} {rec['name']!r}: {'already closed since' if was else 'closed'} "
               f"{since}: no new participants; {unfinished} who started and have not finished may still finish")
     else:

@@ -589,7 +589,18 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
 
     excluded_path = root / EXCLUDED_FILE
     if excluded_path.is_file():
-        ds.excluded = _read_exclusions(excluded_path, {d.id for d in ds.demos}, errors)
+        ds.excluded, bad_rows = _read_exclusions(excluded_path, {d.id for d in ds.demos})
+        if bad_rows and partial:
+            # A demo whose exclusion could not be read is held back: imported, it would be
+            # trained on although the dataset meant to leave it out.
+            held = {demo for demo, _ in bad_rows if demo}
+            for demo, e in bad_rows:
+                errors.append(FormatError(root / "demos" / f"{demo}.json", None,
+                                          f"held back: its row in {EXCLUDED_FILE} is invalid ({e})")
+                              if demo else e)
+            ds.demos = [d for d in ds.demos if d.id not in held]
+        else:
+            errors.extend(e for _, e in bad_rows)
 
     if errors and not partial:
         raise DatasetInvalid(errors)
@@ -597,40 +608,69 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     return ds
 
 
-def _read_exclusions(path: Path, demo_ids: set[str], errors: list[FormatError]) -> dict[str, Exclusion]:
-    """``excluded.csv``: one row per excluded demo; a bad row is an error naming its line and column."""
+def _read_exclusions(path: Path, demo_ids: set[str]) -> tuple[dict[str, Exclusion], list[tuple[str | None, FormatError]]]:
+    """``excluded.csv``: one row per excluded demo. Returns the exclusions read and the bad
+    rows as (the demo it names, if one of this dataset's, the error naming its line and column).
+
+    A file that cannot be read as a whole (not text, no header, a broken quote) is refused
+    even with ``--partial``: which demos it meant to exclude cannot be told, and importing
+    them as ordinary demonstrations would train on them.
+    """
+    def fatal(message: str) -> DatasetInvalid:
+        return DatasetInvalid([FormatError(path, None, f"{message}; a dataset whose {EXCLUDED_FILE} cannot be "
+                                                       "read is not imported, even with --partial (which "
+                                                       "demonstrations it excludes cannot be told)")])
+
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's "CSV UTF-8" starts with a BOM
     except (OSError, UnicodeDecodeError) as e:
-        errors.append(FormatError(path, None, f"cannot be read: {e}"))
-        return {}
-    rows = csv.DictReader(io.StringIO(text))
-    missing = [c for c in EXCLUDED_COLUMNS if c not in (rows.fieldnames or [])]
+        raise fatal(f"cannot be read as UTF-8 text: {e}") from None
+    if not text.strip():
+        return {}, []  # an empty file lists nobody
+    reader = csv.reader(io.StringIO(text), strict=True)
+    try:
+        records = []
+        first = 1
+        for row in reader:
+            records.append((first, row))
+            first = reader.line_num + 1
+    except csv.Error as e:
+        raise fatal(f"line {first}: not valid CSV ({e}; an unclosed quote?)") from None
+    header = [h.strip() for h in records[0][1]]
+    missing = [c for c in EXCLUDED_COLUMNS if c not in header]
     if missing:
-        errors.append(FormatError(path, None, f"needs the columns {', '.join(EXCLUDED_COLUMNS)} "
-                                              f"(missing {', '.join(missing)})"))
-        return {}
+        raise fatal(f"line 1 needs the columns {', '.join(EXCLUDED_COLUMNS)} (missing {', '.join(missing)})")
+    col = {c: header.index(c) for c in EXCLUDED_COLUMNS}
     out: dict[str, Exclusion] = {}
-    for line, row in enumerate(rows, start=2):
-        demo, by = (row["demo"] or "").strip(), (row["excluded_by"] or "").strip()
+    bad: list[tuple[str | None, FormatError]] = []
+    for line, values in records[1:]:
+        if not any(v.strip() for v in values):
+            continue  # a blank line
+        row = {c: values[i].strip() if i < len(values) else None for c, i in col.items()}
+        demo = row["demo"] or ""
+        known = demo if demo in demo_ids and demo not in out else None
         try:
             if demo not in demo_ids:
                 raise FormatError(path, f"line {line}: demo", f"no demos/{demo}.json in this dataset")
             if demo in out:
                 raise FormatError(path, f"line {line}: demo", f"{demo!r} is listed twice")
-            if not by:
+            for c in ("excluded_by", "excluded_at"):
+                if row[c] is None:
+                    raise FormatError(path, f"line {line}: {c}", f"missing: the row has {len(values)} of "
+                                                                 f"{len(EXCLUDED_COLUMNS)} columns")
+            if not row["excluded_by"]:
                 raise FormatError(path, f"line {line}: excluded_by", "who excluded it is missing")
             try:
-                at = _dt.datetime.fromisoformat((row["excluded_at"] or "").strip())
+                at = _dt.datetime.fromisoformat(row["excluded_at"])
             except ValueError:
                 raise FormatError(path, f"line {line}: excluded_at",
                                   f"{row['excluded_at']!r} is not an ISO 8601 time") from None
             if at.tzinfo is None:
                 at = at.replace(tzinfo=_dt.UTC)
-            out[demo] = Exclusion(by, at.timestamp(), (row["reason"] or "").strip())
+            out[demo] = Exclusion(row["excluded_by"], at.timestamp(), row["reason"] or "")
         except FormatError as e:
-            errors.append(e)
-    return out
+            bad.append((known, e))
+    return out, bad
 
 
 def exclusions_csv(rows) -> str:
@@ -640,7 +680,7 @@ def exclusions_csv(rows) -> str:
     w.writerow(EXCLUDED_COLUMNS)
     for name, ex in rows:
         at = _dt.datetime.fromtimestamp(float(ex.at), tz=_dt.UTC).isoformat(timespec="seconds")
-        w.writerow([name, ex.by, at, ex.reason])
+        w.writerow([name, ex.by.strip() or "unknown", at, ex.reason])  # an import needs a name
     return buf.getvalue()
 
 

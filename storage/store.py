@@ -245,6 +245,8 @@ class ImportReport:
     demos_unchanged: int = 0
     demos_excluded: int = 0
     """Of those added, how many the dataset's excluded.csv lists (stored excluded)."""
+    exclusions_not_applied: int = 0
+    """Demos excluded.csv lists that were stored already: their stored state is kept."""
     rejected: list[FormatError] = field(default_factory=list)
     models_added: list[str] = field(default_factory=list)
     up_to_date: bool = False
@@ -260,6 +262,9 @@ class ImportReport:
         ]
         if self.scenarios_unchanged or self.demos_unchanged:
             parts.append(f"{len(self.scenarios_unchanged)} scenario(s) and {self.demos_unchanged} demo(s) already stored")
+        if self.exclusions_not_applied:
+            parts.append(f"{self.exclusions_not_applied} demo(s) excluded.csv lists were stored already: "
+                         "excluded or not, they stay as stored (exclude them on the Data tab)")
         if self.models_added:
             parts.append(f"model(s) {', '.join(self.models_added)} added")
         if self.rejected:
@@ -792,6 +797,8 @@ class Store:
                 new_id = self._insert_demo(conn, demo)
                 if new_id is None:
                     rep.demos_unchanged += 1  # stored already: its exclusion, or not, stays as it is
+                    if demo.id in ds.excluded:
+                        rep.exclusions_not_applied += 1
                     continue
                 rep.demos_added += 1
                 ex = ds.excluded.get(demo.id)

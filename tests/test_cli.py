@@ -221,6 +221,13 @@ def test_a_database_whose_creation_was_interrupted_gets_the_bundled_data_next_ti
         assert srv.store.counts()["scenarios"] == 0
     finally:
         srv.close()
+    # nor does the server fill one that holds data of its own and never had the bundle
+    srv = GanrrtServer(own, port=0, verbose=False, roles=[])
+    try:
+        assert "this database holds data of its own" in srv.load_message
+        assert srv.store.counts()["scenarios"] == 0
+    finally:
+        srv.close()
 
 
 def test_a_database_that_cannot_be_written_is_named_in_one_line(tmp_path, small_dataset, capsys, monkeypatch):

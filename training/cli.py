@@ -363,6 +363,8 @@ def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[i
         out.mkdir(exist_ok=True)
         for name in names:  # same folder tree, so a rename: it does not fail half-way for want of space
             os.replace(staging / name, out / name)
+        if "overlays.png" not in names:  # --overlays 0 into a folder an earlier evaluation wrote
+            (out / "overlays.png").unlink(missing_ok=True)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return eval_id, out, names

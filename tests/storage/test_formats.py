@@ -111,7 +111,7 @@ CASES = [
     ("goal at the start", lambda r: _edit_json(_scn(r), _goal_at_start), "hall_a.json", "goal",
      "from the start, within its tolerance"),
     ("two people in one place", lambda r: _edit_json(_scn(r), _people_in_one_place), "hall_a.json", "pedestrians[1]",
-     "from person 1: two people are at least 0.3 m apart"),
+     "from pedestrians[0] (person 1): two people are at least 0.3 m apart"),
     ("bad split", lambda r: _edit_json(_scn(r), lambda o: _set(o, "split", "val")), "hall_a.json", "split", "'train' or 'test'"),
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),

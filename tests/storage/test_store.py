@@ -337,6 +337,59 @@ def test_an_export_with_excluded_demos_says_so_and_its_import_excludes_them_agai
         assert third.counts()["demos"] == 0
 
 
+
+def test_a_broken_or_partly_bad_exclusion_list_never_lets_an_excluded_demo_in(tmp_path, fresh_store, small_dataset):
+    """Found by the QA pass: an unclosed quote swallowed the next rows (that demo was imported
+    included), --partial imported the demo of a bad row as an ordinary one, line numbers
+    counted records, a BOM read as a missing column, and an import onto stored demos dropped
+    the exclusions without a word."""
+    from storage.formats import DatasetInvalid
+
+    fresh_store.import_folder(small_dataset)
+    d = fresh_store.demos()[0]
+    fresh_store.exclude_demo(d.db_id, by="Ada", reason="r")
+    full = tmp_path / "full"
+    fresh_store.export_folder(full, include_excluded=True)
+    csv_file = full / "excluded.csv"
+    head = "demo,excluded_by,excluded_at,reason\n"
+
+    def refused(text, *words, partial=False):
+        csv_file.write_bytes(text.encode("utf-8") if isinstance(text, str) else text)
+        with Store(tmp_path / f"t{len(list(tmp_path.glob('t*.db')))}.db") as st:
+            with pytest.raises(DatasetInvalid) as err:
+                st.import_folder(full, partial=partial)
+            assert st.counts()["demos"] == 0
+        for w in words:
+            assert w in str(err.value), str(err.value)
+
+    # an unclosed quote: the whole file is unreadable, refused even with --partial, naming the line
+    refused(head + f'{d.id},Ada,2026-12-18T10:00:00,"oops\nnowhere,Bob,2026-12-18T10:00:00,y\n',
+            "line 2: not valid CSV", "even with --partial", partial=True)
+    # a bad time after a reason over three lines: the line where its row starts
+    refused(head + f'{d.id},Ada,2026-12-18T10:00:00,"a\nlong\nreason"\nx,Bob,bad,y\n', "field 'line 5: demo'")
+    # a spreadsheet's BOM is fine
+    csv_file.write_bytes(b"\xef\xbb\xbf" + (head + f"{d.id},Ada,2026-12-18T10:00:00+00:00,r\n").encode())
+    with Store(tmp_path / "bom.db") as st:
+        assert st.import_folder(full).demos_excluded == 1 and st.demos() == []
+    # --partial with a bad row: its demo is held back, not imported as one to train on
+    csv_file.write_text(head + f"{d.id},Ada,yesterday,r\n")
+    with Store(tmp_path / "partial.db") as st:
+        rep = st.import_folder(full, partial=True)
+        assert rep.demos_added == 0 and st.counts()["demos"] == 0
+        assert any(f"{d.id}.json: held back: its row in excluded.csv is invalid" in str(e) for e in rep.rejected)
+    # a short row names the missing column; an empty file lists nobody
+    refused(head + f"{d.id},Ada\n", "field 'line 2: excluded_at': missing: the row has 2 of 4 columns")
+    csv_file.write_text("")
+    with Store(tmp_path / "empty.db") as st:
+        assert st.import_folder(full).demos_excluded == 0 and len(st.demos()) == 1
+    # onto a store that has the demo already: said, the stored state kept
+    csv_file.write_text(head + f"{d.id},Ada,2026-12-18T10:00:00,r\n")
+    fresh_store.include_demo(d.db_id)
+    rep = fresh_store.import_folder(full)
+    assert rep.exclusions_not_applied == 1 and "stay as stored" in rep.summary()
+    assert len(fresh_store.demos()) == 1
+
+
 # ---------------------------------------------------------------- crashes and concurrent opens
 
 

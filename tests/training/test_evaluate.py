@@ -130,6 +130,9 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
     assert sorted(f.name for f in (tmp_path / "out" / "eval-1").iterdir()) == [
         "dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png", "per_scenario.csv",
         "table.csv", "table.md"]
+    # again into that folder without overlays: the first one's sheet does not stay beside the new table
+    assert main([*argv, "--out", str(tmp_path / "out" / "eval-1"), "--overlays", "0"]) == 0
+    assert not (tmp_path / "out" / "eval-1" / "overlays.png").exists()
 
 def test_misses_are_split_into_search_misses_and_cost_misses(tmp_path):
     """A plan in the other class than a demonstration is the search's fault
