@@ -589,7 +589,10 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
 
     excluded_path = root / EXCLUDED_FILE
     if excluded_path.is_file():
-        ds.excluded, bad_rows = _read_exclusions(excluded_path, {d.id for d in ds.demos})
+        try:
+            ds.excluded, bad_rows = _read_exclusions(excluded_path, {d.id for d in ds.demos})
+        except DatasetInvalid as e:  # unreadable as a whole: with every other problem found
+            raise DatasetInvalid([*errors, *e.errors]) from None
         if bad_rows and partial:
             # A demo whose exclusion could not be read is held back: imported, it would be
             # trained on although the dataset meant to leave it out.
