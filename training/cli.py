@@ -312,7 +312,8 @@ def cmd_eval(args) -> int:
         res.params["data"] = str(args.data) if args.data else "store"
         table = ev.format_table(res)
         eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
-    print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {args.runs} runs, "
+    runs = f"{args.runs} run{'' if args.runs == 1 else 's'}"
+    print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {runs}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
     print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")
