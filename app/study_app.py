@@ -132,12 +132,15 @@ class StepGui:
     status_md: viser.GuiMarkdownHandle | None = None
     echo_md: viser.GuiMarkdownHandle | None = None
     answers: list[viser.GuiDropdownHandle | viser.GuiButtonGroupHandle] = field(default_factory=list)
-    """A dropdown per question (its options may be long); a row of buttons per pick or rating of
-    paths (one tap each, even at the bottom of a phone's panel, where a dropdown's list would open
-    below the screen)."""
+    """A dropdown per question (its options may be long); a row of buttons per rating of a path
+    (one tap each, even at the bottom of a phone's panel, where a dropdown's list would open
+    below the screen). A pick has its own buttons (``pick_btns``) and no entry here."""
     options: list[list[str]] = field(default_factory=list)
-    """Per answer control: its options (after a dropdown's :data:`NOT_ANSWERED`), in order."""
+    """Per answer: its options (after a dropdown's :data:`NOT_ANSWERED`), in order; a pick's at 0."""
     replay_btns: list[viser.GuiButtonHandle] = field(default_factory=list)
+    pick_btns: list[viser.GuiButtonHandle] = field(default_factory=list)
+    """A pick of paths (stage 2, the Turing test): one full-size button per path, a tap picks
+    it (the button turns green with a check), greyed out until every path was shown."""
     next_btn: viser.GuiButtonHandle | None = None
 
 
@@ -390,6 +393,24 @@ class StudyApp:
         self._remember(s)
         self._show_choice(s)
 
+    def _pick(self, s: Session, index: int, k: int) -> None:
+        """A pick button tapped: that path is the answer (until another is tapped)."""
+        if not self._on_step(s, index, "pick") or not 0 <= k < len(s.step_gui.pick_btns):
+            return
+        if not s.all_watched:  # a forged tap: the buttons are greyed out until then
+            return
+        s.chosen[0] = s.step_gui.options[0][k]
+        self._mark_pick(s.step_gui, k)
+        self._remember(s)
+        self._show_choice(s)
+
+    @staticmethod
+    def _mark_pick(g: StepGui, k: int) -> None:
+        for i, btn in enumerate(g.pick_btns):
+            colour, icon = ("green", viser.Icon.CHECK) if i == k else (None, None)
+            if btn.color != colour or btn.icon != icon:
+                btn.color, btn.icon = colour, icon
+
     @staticmethod
     def _mark_row(g: StepGui, slot: int, chosen: str | None) -> None:
         # A row's value is the button last tapped: back to none, so the
@@ -415,7 +436,7 @@ class StudyApp:
         step, g = s.step, s.step_gui
         if step.kind != "choice" and not s.all_watched:
             return None
-        picks = [s.chosen.get(k) for k in range(len(g.answers))]
+        picks = [s.chosen.get(k) for k in range(len(g.options))]
         if any(p is None for p in picks):
             return None
         if step.kind == "choice":
@@ -569,9 +590,11 @@ class StudyApp:
                 self._on(g.next_btn, self._next, step.index)
         s.step_gui = g
         for slot, value in chosen.items():  # chosen before a reload, not confirmed yet
-            if slot < len(g.answers) and value in g.options[slot]:
+            if slot < len(g.options) and value in g.options[slot]:
                 s.chosen[slot] = value
-                if isinstance(g.answers[slot], viser.GuiButtonGroupHandle):
+                if g.pick_btns:
+                    self._mark_pick(g, g.options[slot].index(value))
+                elif isinstance(g.answers[slot], viser.GuiButtonGroupHandle):
                     self._mark_row(g, slot, value)
                 else:
                     g.answers[slot].value = value
@@ -595,7 +618,12 @@ class StudyApp:
             self._on(btn, self._replay, step.index, k)
             g.replay_btns.append(btn)
         if step.kind == "pick":
-            self._add_answer_row(s, g, "Your answer", [f"The {label}" for label in step.labels], step.index)
+            gui.add_markdown("**Your answer:**")
+            g.options.append([f"The {label}" for label in step.labels])
+            for k, option in enumerate(g.options[0]):
+                btn = gui.add_button(option, disabled=not s.all_watched)
+                self._on(btn, self._pick, step.index, k)
+                g.pick_btns.append(btn)
         else:
             scale = s.study.questions[step.question]["scale"]
             for label in step.labels:
@@ -649,7 +677,7 @@ class StudyApp:
         if g is None or step is None or g.next_btn is None:
             return
         open_ = step.kind == "choice" or s.all_watched
-        for h in g.replay_btns:
+        for h in [*g.replay_btns, *g.pick_btns]:
             if h.disabled != (not open_):
                 h.disabled = not open_
         for h in g.answers:

@@ -177,7 +177,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
             role = DEMO if step.stage == "stage2" else "gan-rrt*"
             picked = f"The {step.labels[step.shown.index(role)]}"
             page.get_by_role("button", name=picked, exact=True).click()
-            page.get_by_role("button", name=picked + " \u2713", exact=True).wait_for(timeout=10_000)
+            page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
         else:
             for label, role in zip(step.labels, step.shown):
                 tap(page, f"The {label}", ratings[role])
@@ -197,16 +197,17 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     assert time.monotonic() - t_start < 60
 
 
-def test_on_a_phone_each_path_is_rated_with_one_tap(page, short_study, tmp_path):
-    """At 390 x 844 the rating rows sit at the bottom of viser's control sheet, where a
-    dropdown's option list opened below the screen; a row of buttons takes one tap each,
-    and every button lies inside the screen's width."""
+def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, short_study, tmp_path):
+    """At 390 x 844 the answers sit at the bottom of viser's control sheet, where a
+    dropdown's option list opened below the screen. The Turing pick: one full-size button
+    per path; the ratings: a row of buttons each; one tap each, every button inside the
+    screen's width."""
     srv, code = short_study
     study = load_study(srv.store, code)
     pid = "p-0000000fade0"
     plan = participant_plan(study, pid)
     script = {"consent": True, "q1": "18-24", "q2": "2b", "q3": "none"}
-    for step in plan[:-1]:  # everything but the Likert room answered: the page resumes there
+    for step in plan[:-2]:  # everything but the Turing and the Likert room: the page resumes there
         answer_step(srv.store, study, pid, step.trial, script.get(step.trial, 1), shown_at=time.time())
     page.set_viewport_size({"width": 390, "height": 844})
     # the browser's stored ids, under the prefix viser's client gives the server's keys
@@ -214,7 +215,19 @@ def test_on_a_phone_each_path_is_rated_with_one_tap(page, short_study, tmp_path)
                          f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
     page.goto(srv.url)
     page.get_by_role("button", name="Participant: take part in a study").click(timeout=20_000)
+    turing = plan[-2]
+    page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
+    picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
+    button = page.get_by_role("button", name=picked, exact=True)
+    box = button.bounding_box()
+    # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen
+    assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+    button.click()
+    page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
+    screenshot(page, tmp_path / "phone_picked.png")
+    page.get_by_role("button", name="Next").click()
     step = plan[-1]
+    page.get_by_text("Part 4 of 4").wait_for(timeout=10_000)
     page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
     ratings = {"rrt*": "1", "nn-rrt*": "4", "gan-rrt*": "5"}
     for label, role in zip(step.labels, step.shown):
@@ -228,4 +241,5 @@ def test_on_a_phone_each_path_is_rated_with_one_tap(page, short_study, tmp_path)
     page.get_by_role("button", name="Finish").click()
     page.get_by_text("Thank you!").wait_for(timeout=10_000)
     rows = srv.store.answers(study.id, pid)
+    assert rows[-2]["answer"] == {"position": turing.shown.index("gan-rrt*") + 1}
     assert rows[-1]["answer"] == {"ratings": [int(ratings[r]) for r in step.shown]}

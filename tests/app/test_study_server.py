@@ -87,7 +87,7 @@ class Participant:
                     self.watched()
                 if step.kind == "pick":
                     role = q4 if step.stage == "stage2" else turing
-                    c.set_value("Your answer", f"The {step.labels[step.shown.index(role)]}")
+                    c.click(f"The {step.labels[step.shown.index(role)]}")
                 else:
                     for label, role in zip(step.labels, step.shown):
                         c.set_value(f"The {label}", str(ratings[role]))
@@ -200,25 +200,27 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.wait_markdown("Now showing: **the first**")
         assert "You can replay and answer once all of them have been shown." in c.markdown()  # why greyed out
         assert c.node("/study/map") is not None and c.node(ROBOT) is not None
-        assert c.element("Your answer") is None  # the row of answer buttons is not shown yet
-        row = c.element("Your answer", shown=None)
-        assert list(row.props["options"]) == ["The first", "The second"]
+        first, second = c.element("The first"), c.element("The second")
+        assert first.props["disabled"] and second.props["disabled"]  # the pick buttons, greyed out
         s = app.sessions()[0]
         with s.lock:
             assert s.step.trial == "q4" and s.play is not None and not s.all_watched
-        c.set_value_uuid(row.uuid, "The first")
+        c.click_uuid(first.uuid)  # a forged early tap
         c.click_uuid(c.element("Watch the second again", shown=None).uuid)
         p.watched()
         with s.lock:
             assert s.chosen == {}  # the early choice was refused, not kept
-        assert list(c.wait_element("Your answer").props["options"]) == ["The first", "The second"]  # none marked
-        # One tap chooses, and the chosen button says so; a forged option is refused.
-        c.set_value("Your answer", "The second")
+        c.wait_for(lambda: not c.element("The first").props["disabled"], what="the pick buttons to open")
+        assert c.element("The first").props["color"] is None  # none marked
+        # One tap picks, and the picked button says so (green, a check); another tap moves it.
+        c.click("The second")
         c.wait_markdown("Your answer: **The second**")
-        assert list(c.element("Your answer").props["options"]) == ["The first", "The second \u2713"]
-        c.set_value("Your answer", "The third")
-        c.wait_markdown("*Not answered yet.*")
-        assert list(c.element("Your answer").props["options"]) == ["The first", "The second"]
+        c.wait_for(lambda: c.element("The second").props["color"] == "green", what="the pick marked")
+        assert c.element("The second").props["_icon_html"] and c.element("The first").props["color"] is None
+        c.click("The first")
+        c.wait_markdown("Your answer: **The first**")
+        c.wait_for(lambda: c.element("The second").props["color"] is None, what="the mark to move")
+        assert c.element("The first").props["color"] == "green"
         paths = step_paths(srv.store, p.study, q4)
         drawn = path_points(c)
         last_xy = paths[-1].xy[-1]
@@ -410,7 +412,7 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
             assert s.play is not None and s.play.current == 1 and s.play.queue == [2]
         p.watched()
         picked = f"The {room.labels[room.shown.index('gan-rrt*')]}"
-        p.c.set_value("Your answer", picked)  # chosen, not confirmed with Next
+        p.c.click(picked)  # chosen, not confirmed with Next
         p.c.wait_markdown(f"Your answer: **{picked}**")
         drop(p)
 
@@ -424,7 +426,7 @@ def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tm
         last = step_paths(srv.store, study, room)[2].xy[-1]
         p.c.wait_for(lambda: len(path_points(p.c)) and np.linalg.norm(path_points(p.c)[-1, :2] - last) < 0.05,
                      what="the last path shown drawn again")
-        assert f"{picked} \u2713" in p.c.element("Your answer").props["options"]
+        assert p.c.element(picked).props["color"] == "green"
         p.next_enabled("Next")
         with s.lock:
             assert s.play is None and s.all_watched
