@@ -311,7 +311,30 @@ def run_serve(args) -> int:
     except KeyboardInterrupt:
         pass
     print("ganrrt: stopping (saving unfinished drives)", flush=True)
-    server.close()
+    return close_within(server.close, SHUTDOWN_LIMIT)
+
+
+SHUTDOWN_LIMIT = 15.0
+"""s a stopping server may take (drafts are saved first, in its first second or so)."""
+
+
+def close_within(close: Callable[[], None], limit: float) -> int:
+    """Run ``close()``; a stop that hangs (seen once: a SIGTERM left a server stopping for good,
+    not reproduced since) ends the process after ``limit`` s, and so does a second Ctrl+C or
+    SIGTERM. Returns the exit status for a clean stop."""
+    def force(*_args, why: str = "a second signal") -> None:
+        print(f"ganrrt: {why}: exiting without waiting for the rest of the shutdown", file=sys.stderr, flush=True)
+        os._exit(1)
+
+    signal.signal(signal.SIGTERM, force)
+    signal.signal(signal.SIGINT, force)
+    timer = threading.Timer(limit, force, kwargs={"why": f"stopping took more than {limit:g} s"})
+    timer.daemon = True
+    timer.start()
+    try:
+        close()
+    finally:
+        timer.cancel()
     return 0
 
 

@@ -1,0 +1,48 @@
+"""``ganrrt serve`` stops on SIGTERM (a service manager) as on Ctrl+C, and never hangs there."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_sigterm_stops_the_server_as_ctrl_c_does(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "--db", str(tmp_path / "s.db"), "serve", "--port", "0"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, "the server exited before it served"
+            if "ganrrt: open " in line:
+                url = line.split("ganrrt: open ", 1)[1].split()[0]
+        assert url, "no address printed"
+        assert urllib.request.urlopen(url, timeout=10).status == 200
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 0, out
+        assert "ganrrt: stopping (saving unfinished drives)" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_stop_that_hangs_ends_the_process_after_the_limit():
+    """Seen once: a server that went on 'stopping' for good after SIGTERM (not reproduced)."""
+    code = ("import sys, time\nfrom app.server import close_within\n"
+            "sys.exit(close_within(lambda: time.sleep(60), 1.0))")
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1 and time.monotonic() - t0 < 30
+    assert "stopping took more than 1 s: exiting without waiting" in proc.stderr
+    clean = subprocess.run([sys.executable, "-c", "import sys\nfrom app.server import close_within\n"
+                            "sys.exit(close_within(lambda: None, 1.0))"], cwd=ROOT, capture_output=True, timeout=60)
+    assert clean.returncode == 0
