@@ -48,6 +48,7 @@ from app.attempt_limits import client_key
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
+from app.scene_view import canvas_reshaped
 from app.session_registry import SessionRegistry
 from storage.store import Store
 
@@ -512,12 +513,8 @@ class ResearcherApp:
         s.fitted = (tuple(bounds), fit_view(s.client, bounds))
 
     def _camera_moved(self, s: Session) -> None:
-        # The canvas changed shape (a reload reports its size after the page was
-        # framed, the panel docked, the window was resized); a zoom or pan does not.
-        if s.fitted is not None and not s.closed:
-            bounds, aspect = s.fitted
-            if abs(s.client.camera.aspect - aspect) > 0.01 * aspect:
-                self.fit(s, bounds)
+        if s.fitted is not None and not s.closed and canvas_reshaped(s.client, s.fitted[1]):
+            self.fit(s, s.fitted[0])
 
     def take_scene(self, s: Session, owner: str, shows: str) -> None:
         """Tab ``owner`` draws the scene from now on: the others clear theirs. ``shows``: what it

@@ -304,3 +304,10 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
         cam.far = max(1000.0, 4.0 * dist)
         cam.max_orbit_distance = 3.0 * dist
     return aspect
+
+
+def canvas_reshaped(client: viser.ClientHandle, fitted_aspect: float | None) -> bool:
+    """Whether the canvas changed shape since the view was fitted for ``fitted_aspect``
+    (the panel docked, the window was resized, a reload reported its size): the old
+    framing would crop the map. A zoom or pan leaves the shape, and the view, alone."""
+    return fitted_aspect is not None and abs(client.camera.aspect - fitted_aspect) > 0.01 * fitted_aspect

@@ -46,7 +46,7 @@ from app.robot import (
     FreeSpace,
     Robot,
 )
-from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera
+from app.scene_view import PathDrawing, RobotMarker, canvas_reshaped, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
 from planner.poses import pose_at
@@ -478,10 +478,7 @@ class TeleopApp:
             s.fitted_aspect = fit_camera(s.client, s.scenario.map.bounds)
 
     def _camera_moved(self, s: Session) -> None:
-        # The canvas changed shape (the panel docked, the window was
-        # resized): the old framing would crop the map.
-        if s.scenario is not None and s.fitted_aspect is not None \
-                and abs(s.client.camera.aspect - s.fitted_aspect) > 0.01 * s.fitted_aspect:
+        if s.scenario is not None and canvas_reshaped(s.client, s.fitted_aspect):
             self._reset_view(s)
 
     def _leave(self, s: Session) -> None:
