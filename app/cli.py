@@ -60,9 +60,7 @@ def open_store(args, *, write: bool = False):
         raise CliError(f"--db: {e}") from None
     try:
         if getattr(args, "bare", False):
-            if store.holds_no_data():
-                # made --bare: stays without the bundle, even when a later command forgets --bare
-                store.decline_bundle()
+            store.decline_bundle()  # made --bare: stays without the bundle, even when a later command forgets it
         elif store.holds_no_data() and not store.bundle_loaded():
             rep = store.load_bundled()
             if not rep.up_to_date:

@@ -125,8 +125,7 @@ class GanrrtServer:
         self.apps[app.role] = app
 
     def _bare(self) -> str:
-        if self.store.holds_no_data():
-            self.store.decline_bundle()  # made --bare: stays without the bundle
+        self.store.decline_bundle()  # made --bare (if it holds nothing yet): stays without the bundle
         return "bundled data not loaded (--bare)"
 
     def _load_bundled(self, bundled) -> str:

@@ -846,11 +846,11 @@ class Store:
     BUNDLE_DECLINED_KEY = "bundled.declined"
 
     def decline_bundle(self) -> bool:
-        """Remember that this database is to hold only its own data (``--bare``): the
-        bundle is then never loaded into it, by a later command or the server, even
-        while it holds nothing else. True if this call recorded it; no-op once the
-        bundle is in."""
-        if self.bundle_loaded() or self.bundle_declined():
+        """``--bare`` on a database that holds nothing yet: remember that it is to hold
+        only its own data, so the bundle is never loaded into it, by a later command or
+        the server, even while it holds nothing else. A database with data (the bundle,
+        its own, or this mark) is left as it is. True if this call recorded it."""
+        if not self.holds_no_data():
             return False
         with self._write() as conn:
             conn.execute("INSERT OR IGNORE INTO settings (key, value, updated_at) VALUES (?, '1', ?)",
