@@ -16,13 +16,9 @@ import numpy as np
 import viser
 
 from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
+from app.wording import count_of
 
 OTHER_DEMOS = (150, 185, 225)
-
-
-def count_of(n: int, noun: str, plural: str | None = None) -> str:
-    """``1 demo``, ``2 demos``; ``plural`` where it is not noun + s (``people``)."""
-    return f"{n} {noun if n == 1 else (plural or noun + 's')}"
 
 
 def when(t: float | None) -> str:

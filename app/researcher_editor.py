@@ -27,7 +27,6 @@ from pathlib import PurePath
 import numpy as np
 import viser
 
-from app.researcher_data import count_of
 from app.researcher_scene import HIGHLIGHT, ROOT, ring_segments
 from app.scene_view import (
     COLORS,
@@ -39,6 +38,7 @@ from app.scene_view import (
     ellipse_rim,
     fan_mesh,
 )
+from app.wording import count_of
 from planner.scenario import GOAL_TOLERANCE, PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, GridMap, Pedestrian, Pose, Scenario
 from storage.checks import check_scenario
 from storage.formats import ID_RE, FormatError, parse_map_yaml

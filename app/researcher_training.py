@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from app.researcher_data import count_of
+from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import TRAIN_NODES
 

@@ -49,6 +49,7 @@ from app.robot import (
 from app.scene_view import PathDrawing, RobotMarker, canvas_reshaped, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
+from app.wording import count_of
 from planner.poses import pose_at
 from planner.scenario import PEDESTRIAN_CLEARANCE, Demonstration, Scenario
 from storage.formats import FormatError
@@ -618,8 +619,8 @@ class TeleopApp:
         if p is Phase.ALL_DONE:
             g.scenario_md.content = ""  # not the last scenario skipped, whose map is gone
         elif s.scenario is not None:
-            g.scenario_md.content = (f"Scenario **{s.scenario.id}**, {len(s.scenario.pedestrians)} "
-                                     f"{'person' if len(s.scenario.pedestrians) == 1 else 'people'}.")
+            g.scenario_md.content = (f"Scenario **{s.scenario.id}**, "
+                                     f"{count_of(len(s.scenario.pedestrians), 'person', 'people')}.")
 
     def _status(self, s: Session, now: float) -> str:
         if s.message:

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from app.cli import int_at_least
+from app.wording import count_of
 from training.budget import TRAIN_NODES
 
 
@@ -312,8 +313,8 @@ def cmd_eval(args) -> int:
         res.params["data"] = str(args.data) if args.data else "store"
         table = ev.format_table(res)
         eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
-    runs = f"{args.runs} run{'' if args.runs == 1 else 's'}"
-    print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, {runs}, "
+    print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, "
+          f"{count_of(args.runs, 'run')}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
     print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")
