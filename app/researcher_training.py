@@ -357,8 +357,7 @@ def _seconds_per_epoch(log: list[dict]) -> float | None:
     """Wall seconds an epoch takes, from when the last few ended (the median of their gaps:
     a resume's pause is one outlier); with fewer than two ends known, the last epoch's own
     time, which leaves out what the training does between epochs (its checkpoint)."""
-    ends = [r["at"] for r in log[-6:] if isinstance(r.get("at"), (int, float))]
-    gaps = np.diff(ends) if len(ends) >= 2 else []
+    gaps = np.diff([r["at"] for r in log[-6:] if isinstance(r.get("at"), (int, float))])
     if len(gaps):
         return float(np.median(gaps))
     t = log[-1].get("t_epoch")

@@ -372,8 +372,9 @@ class StudyApp:
             self._store_answer(s, True)
 
     def _choose(self, s: Session, index: int, slot: int) -> None:
-        """An answer control changed: keep the choice if it is one, else put the control back."""
-        if not self._on_step(s, index, "choice", "pick", "rate") or slot >= len(s.step_gui.answers):
+        """A question's dropdown or a rating row changed: keep the choice if it is one, else
+        put the control back (a pick has its own buttons: :meth:`_pick`)."""
+        if not self._on_step(s, index, "choice", "rate") or slot >= len(s.step_gui.answers):
             return
         handle, options = s.step_gui.answers[slot], s.step_gui.options[slot]
         value = handle.value
