@@ -279,8 +279,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         click_mode(c, "adds a person")
         assert "is outside the map" not in c.tab_markdown("Editor")
         c.click_map(2.5, 0.05)
-        md = c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): (2.5, 0.05) stands inside an obstacle")
-        assert "`pedestrians[0]`: (2.5, 0.05) stands inside an obstacle" in md
+        c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): (2.5, 0.05) stands inside an obstacle")
+        # the panel's markdown blocks arrive one message each: wait for the problems list too (a
+        # snapshot taken between them once read the list before its update, in a CI run)
+        c.wait_tab_markdown("Editor", "`pedestrians[0]`: (2.5, 0.05) stands inside an obstacle")
         assert c.in_tab("Editor", "Save as a new scenario").props["disabled"]
         ring = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0"), what="the red ring")
         assert tuple(np.asarray(ring.props["colors"]).reshape(-1, 3)[0]) == (230, 30, 30)
