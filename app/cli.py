@@ -60,7 +60,10 @@ def open_store(args, *, write: bool = False):
         raise CliError(f"--db: {e}") from None
     try:
         if getattr(args, "bare", False):
-            store.decline_bundle()  # made --bare: stays without the bundle, even when a later command forgets it
+            # made --bare: stays without the bundle, even when a later command forgets it
+            if not store.decline_bundle() and store.bundle_loaded() and not store.bundle_declined():
+                print(f"--bare: {path} already holds the bundled data; --bare applies only to a database "
+                      "that holds nothing yet (give --db a new file)", file=sys.stderr)
         elif store.holds_no_data() and not store.bundle_loaded():
             rep = store.load_bundled()
             if not rep.up_to_date:

@@ -125,7 +125,10 @@ class GanrrtServer:
         self.apps[app.role] = app
 
     def _bare(self) -> str:
-        self.store.decline_bundle()  # made --bare (if it holds nothing yet): stays without the bundle
+        # made --bare (if it holds nothing yet): stays without the bundle
+        if not self.store.decline_bundle() and self.store.bundle_loaded() and not self.store.bundle_declined():
+            return ("--bare: this database already holds the bundled data; --bare applies only to a database "
+                    "that holds nothing yet (give --db a new file)")
         return "bundled data not loaded (--bare)"
 
     def _load_bundled(self, bundled) -> str:

@@ -215,6 +215,18 @@ def test_a_database_whose_creation_was_interrupted_gets_the_bundled_data_next_ti
     assert "0 scenario(s)" in captured.out and "bundled" not in captured.err
     from app.server import GanrrtServer
 
+    assert main(["--db", str(bare), "--bare", "scenarios"]) == 0  # again --bare: nothing to say
+    assert capsys.readouterr().err == ""
+    # --bare on a database that already holds the bundle cannot make it bare: it says so
+    assert main(["--db", str(empty), "--bare", "scenarios"]) == 0
+    captured = capsys.readouterr()
+    assert "1 scenario(s)" in captured.out
+    assert f"--bare: {empty} already holds the bundled data" in captured.err and "new file" in captured.err
+    srv = GanrrtServer(empty, port=0, verbose=False, roles=[], load_bundled=False)  # serve --bare
+    try:
+        assert srv.load_message.startswith("--bare: this database already holds the bundled data")
+    finally:
+        srv.close()
     srv = GanrrtServer(bare, port=0, verbose=False, roles=[])
     try:
         assert srv.load_message == "bundled data not loaded: this database was made with --bare"

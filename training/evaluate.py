@@ -40,7 +40,7 @@ METRIC_LABELS = {
     "intimate_share": "intimate share",
     "personal_share": "personal share",
     "time_s": "plan time (s)",
-    "failures": "failed plans",
+    "failures": "failed plans per run",
 }
 PERCENT_METRICS = ("homotopy_rate", "search_miss")
 """Shares of plans, shown in percent."""
@@ -213,8 +213,8 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
         cells = []
         for m in metrics:
             mean, std = row[m]
-            if m == "failures":
-                cells.append(f"{mean:.1f}")
+            if m == "failures":  # "2 of 25": a count per run of the scenarios (A* runs once)
+                cells.append(f"{round(mean, 1):g} of {len(res.params['scenarios'])}")
             elif m == "time_s":
                 cells.append(f"{mean * 1000:.1f} ms")
             elif m in PERCENT_METRICS:

@@ -42,7 +42,9 @@ def test_homotopy_rate_counts_matches_per_demonstration(tmp_path):
     astar_path = res2.paths[("astar", "hall_a", 0)]
     above = bool(np.interp(3.0, astar_path[:, 0], astar_path[:, 1]) > 2.0)
     assert res2.table["astar"]["homotopy_rate"][0] == (1.0 if above else 0.0)
-    assert "| astar |" in format_table(res2)
+    table = format_table(res2).splitlines()
+    assert table[0].endswith("| failed plans per run |") and table[2].startswith("| astar |")
+    assert table[2].endswith("| 0 of 1 |")  # a count of the scenarios, not "0.0"
     assert len(res.per_scenario) == 1 + 2  # astar once, rrt* twice
 
 
