@@ -32,7 +32,7 @@ import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from app.attempt_limits import lockout_wait, wait_in_words
 from storage.store import Store
@@ -105,6 +105,8 @@ class _Token:
     name: str
     last_active: float
     passphrase_version: str | None
+    kept: dict = field(default_factory=dict)
+    """What the session's tabs keep for a reload (the Editor's unsaved draft); goes with the token."""
 
 
 class ResumeTokens:
@@ -160,6 +162,24 @@ class ResumeTokens:
         with self._lock:
             tok = self._tokens.get(key) if key else None
             return tok is None or tok.passphrase_version != version
+
+    def keep(self, key: str | None, what: str, value) -> None:
+        """Keep ``value`` under ``what`` for the session holding ``key`` (``None`` forgets it): a
+        reload or a second tab of the session gets it back; signing out, the idle timeout, a new
+        passphrase and a server restart forget it with the token."""
+        with self._lock:
+            tok = self._tokens.get(key) if key else None
+            if tok is None:
+                return
+            if value is None:
+                tok.kept.pop(what, None)
+            else:
+                tok.kept[what] = value
+
+    def kept(self, key: str | None, what: str):
+        with self._lock:
+            tok = self._tokens.get(key) if key else None
+            return tok.kept.get(what) if tok is not None else None
 
     def revoke(self, key: str | None) -> None:
         with self._lock:

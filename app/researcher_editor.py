@@ -15,6 +15,10 @@ red and the message written beside them on the map; the start's and goal's
 in theirs. Saving stores a *new* scenario (``Store.save_scenario`` refuses
 an id already used), so a scenario that has demonstrations is never
 changed: editing one saves a copy under a new id.
+
+The unsaved draft is kept with the sign-in session (:meth:`app.researcher_auth.
+ResumeTokens.keep`): a reload or a dropped connection gets it back; signing
+out, the idle timeout and a server restart forget it.
 """
 
 from __future__ import annotations
@@ -54,6 +58,20 @@ Z_OVERLAY = 0.035
 BASE = f"{ROOT}/editor"
 
 
+KEEP_KEY = "editor"
+"""Under this name the session keeps the unsaved draft for a reload (ResumeTokens.keep)."""
+
+
+@dataclass(frozen=True)
+class KeptDraft:
+    """The editor's state a reload gets back: the draft and what the panel held beside it."""
+
+    draft: Draft
+    new_id: str
+    selected: int | None
+    mode: str
+
+
 @dataclass
 class Draft:
     map: GridMap
@@ -65,6 +83,10 @@ class Draft:
     origin: str = ""
     """Where it came from, in words (shown in the panel)."""
     base_id: str = ""
+
+    def copy(self) -> Draft:
+        """A copy whose people list is its own (people, poses and the map are immutable)."""
+        return replace(self, pedestrians=list(self.pedestrians))
 
     def scenario(self, sid: str = "draft") -> Scenario | None:
         if self.start is None or self.goal is None:
@@ -226,7 +248,31 @@ class EditorTab:
         app.bind(self.save_btn, self.save)
         app.bind(self.compare_btn, self.compare)
         self.refresh("scenarios")
+        self._restore()
         self._update_panel()
+
+    # ------------------------------------------------------------ kept over a reload
+
+    def _keep(self) -> None:
+        """The session keeps a copy of the draft: a reload, or the session's other tab, gets it back."""
+        kept = None
+        if self.draft is not None:
+            kept = KeptDraft(self.draft.copy(), self.new_id.value, self.selected, self.mode.value)
+        self.app.tokens.keep(self.s.token, KEEP_KEY, kept)
+
+    def _restore(self) -> None:
+        """The draft the session kept (after a reload), back in the panel; the map is left to the
+        Data tab the page opens on, and says how to show the draft."""
+        kept = self.app.tokens.kept(self.s.token, KEEP_KEY)
+        if kept is None:
+            return
+        self._open_panel(kept.draft.copy(), kept.new_id)
+        n = len(self.draft.pedestrians)
+        self.selected = kept.selected if kept.selected is not None and kept.selected < n else None
+        self.mode.value = kept.mode if kept.mode in CLICK_MODES else self.mode.value
+        self._sync_person_controls()
+        self.message = "Your unsaved draft is back (kept for this session over the reload)."
+        self.validate(keep_message=True)
 
     # ------------------------------------------------------------ lists
 
@@ -301,6 +347,10 @@ class EditorTab:
                    self._free_id(gm.name, "_s"))
 
     def _open(self, draft: Draft, sid: str) -> None:
+        self._open_panel(draft, sid)
+        self.show()
+
+    def _open_panel(self, draft: Draft, sid: str) -> None:
         self.draft = draft
         self.selected = None
         self.saved_id = None
@@ -311,7 +361,6 @@ class EditorTab:
         self.tolerance.value = draft.goal_tolerance
         self.start_heading.value = int(round(math.degrees(draft.start.yaw) / 5) * 5) if draft.start else 0
         self.mode.value = CLICK_MODES[0] if draft.start is not None else CLICK_MODES[1]
-        self.show()
 
     def show(self) -> None:
         if self.draft is None:
@@ -457,6 +506,8 @@ class EditorTab:
     def _mode_changed(self) -> None:
         self.message = ""  # about the last click
         self._update_panel()
+        if self.draft is not None:
+            self._keep()
 
     # ------------------------------------------------------------ checking and drawing
 
@@ -470,6 +521,7 @@ class EditorTab:
         self.problems = problems_of(self.draft, self.new_id.value.strip(), self.app.store)
         self._draw()
         self._update_panel()
+        self._keep()
 
     def _problems_for(self, key: str) -> list[tuple[str, str]]:
         return [(f, m) for f, m in self.problems if _field_of(f) == key]

@@ -15,7 +15,7 @@ import zipfile
 import cv2
 import numpy as np
 import pytest
-from researcher_fixtures import ALICE, open_researcher, poll, register_models, sign_in
+from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
 from teleop_fixtures import corridor_map
 
 from planner.metrics import point_to_polyline
@@ -321,6 +321,47 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
     assert (scn.start.xy, scn.goal.xy, scn.split) == ((1.0, 1.0), (4.0, 1.0), "train")
     origin = sqlite3.connect(store.path).execute("SELECT origin FROM scenarios WHERE id = 'corridor_s1'").fetchone()
     assert origin == ("editor",)
+
+
+def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
+    """A reload lost the draft (the tab's state is per connection): minutes of placing people gone."""
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.tab_set("Editor", "Map", "corridor")
+        c.tab_click("Editor", "New scenario on this map")
+        c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
+        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
+        click_mode(c, "adds a person")
+        c.click_map(2.5, 1.6)
+        c.wait_tab_markdown("Editor", "1 person; person 1 selected.")
+        c.tab_set("Editor", "New scenario id", "kept_draft")
+        poll(lambda: rserver.apps["researcher"].sessions()[0].tab("editor").new_id.value == "kept_draft", 5,
+             "the id on the server")
+        storage = dict(c.local_storage)
+
+    with ResearcherClient(rserver.url, local_storage=storage).connect() as c:  # the reload
+        c.wait_markdown("Signed in as **Ada**", timeout=15)
+        md = c.wait_tab_markdown("Editor", "Your unsaved draft is back")
+        assert "1 person; person 1 selected." in md and "Start (1, 1), heading 0 deg; goal (4, 1)." in md
+        assert c.in_tab("Editor", "New scenario id").value == "kept_draft"
+        assert c.in_tab("Editor", "Clicking the map").value == "adds a person"
+        c.wait_markdown("**Map** (Data tab)")  # the page opens on the Data tab; the draft waits for Show
+        c.tab_click("Editor", "Show the draft on the map")
+        c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
+        c.wait_for(lambda: c.node("/researcher/editor/overlay/people/0"), what="the kept person drawn")
+        c.click_map(3.5, 0.6)  # and it goes on being edited: a second person
+        c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
+        assert "Your unsaved draft is back" not in c.tab_markdown("Editor")
+        c.tab_click("Editor", "Save as a new scenario")
+        c.wait_tab_markdown("Editor", "**Saved as kept_draft**")
+        c.click("Sign out")
+        c.wait_markdown("Signed out.")
+    scn = rserver.store.scenario("kept_draft")
+    assert [p.xy for p in scn.pedestrians] == [(2.5, 1.6), (3.5, 0.6)] and scn.start.xy == (1.0, 1.0)
+
+    with open_researcher(rserver) as c:  # signed out: a new session starts without a draft
+        sign_in(c)
+        c.wait_tab_markdown("Editor", "No draft yet")
 
 
 def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
