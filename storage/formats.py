@@ -43,14 +43,30 @@ class Exclusion:
 
 
 class FormatError(ValueError):
-    """A problem in one file, naming the field."""
+    """A problem in one file, naming the field; ``more``: the file's further problems, as
+    (field, message), when the checks found several (each is named, so one round of fixes
+    can mend them all)."""
 
-    def __init__(self, file: str | Path, field: str | None, message: str):
+    def __init__(self, file: str | Path, field: str | None, message: str,
+                 more: tuple[tuple[str | None, str], ...] = ()):
         self.file = str(file)
         self.field = field
         self.message = message
-        where = f"{self.file}: field '{field}'" if field else self.file
-        super().__init__(f"{where}: {message}")
+        self.more = tuple(more)
+        text = f"{self.file}: {_problem_text(field, message)}"
+        if self.more:
+            text += "; " + "; ".join(_problem_text(f, m) for f, m in self.more)
+        super().__init__(text)
+
+    @classmethod
+    def of_problems(cls, file: str | Path, problems) -> FormatError:
+        """All of a check's (field, message) problems in one error."""
+        (field, message), *more = problems
+        return cls(file, field, message, tuple(more))
+
+
+def _problem_text(field: str | None, message: str) -> str:
+    return f"field '{field}': {message}" if field else message
 
 
 class DatasetInvalid(ValueError):
@@ -338,7 +354,7 @@ def parse_scenario(obj, file, map_lookup) -> Scenario:
                    goal_tolerance=tol, map_ref=map_ref)
     problems = check_scenario(scn)
     if problems:
-        raise FormatError(file, *problems[0])
+        raise FormatError.of_problems(file, problems)
     return scn
 
 
@@ -397,7 +413,7 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
     demo = Demonstration(scenario=sid, volunteer=volunteer, source=source, poses=poses)
     problems = check_demo(demo, scn)
     if problems:
-        raise FormatError(file, *problems[0])
+        raise FormatError.of_problems(file, problems)
     return demo
 
 
@@ -544,7 +560,10 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
         except FormatError as e:
             errors.append(e)
 
+    invalid_scenarios: dict[str, Path] = {}
+    """Ids of the scenario files rejected: their demos are not of an 'unknown' scenario."""
     for sp in sorted((root / "scenarios").glob("*.json")):
+        obj = None
         try:
             obj = _load_json(sp)
 
@@ -569,14 +588,22 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
             ds.scenario_files[scn.id] = sp
         except FormatError as e:
             errors.append(e)
+            sid = obj.get("id") if isinstance(obj, dict) else None
+            if isinstance(sid, str) and sid not in ds.scenarios:
+                invalid_scenarios.setdefault(sid, sp)
 
     seen: dict[str, Path] = {}
     for dp in sorted((root / "demos").glob("*.json")) if (root / "demos").is_dir() else []:
         try:
             obj = _load_json(dp)
 
-            def scn_lookup(sid):
-                return ds.scenarios.get(sid) or (known_scenarios(sid) if known_scenarios else None)
+            def scn_lookup(sid, dp=dp):
+                got = ds.scenarios.get(sid) or (known_scenarios(sid) if known_scenarios else None)
+                if got is None and sid in invalid_scenarios:
+                    raise FormatError(dp, "scenario", f"scenario {sid!r} is invalid (see "
+                                                      f"{_rel(root, invalid_scenarios[sid])}); this demonstration "
+                                                      "is checked once it is mended")
+                return got
 
             demo = parse_demo(obj, dp, scn_lookup)
             fp = demo_fingerprint(demo)

@@ -484,7 +484,7 @@ class Store:
     def _insert_scenario(self, conn, scn: Scenario, origin: str) -> bool:
         problems = check_scenario(scn)
         if problems:
-            raise FormatError(f"scenario {scn.id}", *problems[0])
+            raise FormatError.of_problems(f"scenario {scn.id}", problems)
         self._insert_map(conn, scn.map)
         spec = _scenario_spec(scn)
         row = conn.execute("SELECT spec FROM scenarios WHERE id = ?", (scn.id,)).fetchone()
@@ -598,7 +598,7 @@ class Store:
             raise FormatError(f"demo of {demo.volunteer}", "scenario", f"unknown scenario {demo.scenario!r}")
         problems = check_demo(demo, scn)
         if problems:
-            raise FormatError(f"demo of {demo.volunteer} on {demo.scenario}", *problems[0])
+            raise FormatError.of_problems(f"demo of {demo.volunteer} on {demo.scenario}", problems)
         with self._write() as conn:
             demo_id = self._insert_demo(conn, demo, started_at, finished_at)
             if demo_id is None:

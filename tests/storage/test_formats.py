@@ -158,6 +158,27 @@ def test_bad_file_is_rejected_and_store_unchanged(tmp_path, fresh_store, name, m
     assert fresh_store.scenario("hall_a") is None
 
 
+def test_every_problem_the_checks_find_in_a_file_is_named(tmp_path, fresh_store):
+    """An import named only the first of a file's problems: fix it, import, and meet the next one."""
+    bad = write_small_dataset(tmp_path / "bad")
+
+    def two_problems(o):
+        _set(o, "goal.x", 0.05)  # into the wall
+        _people_in_one_place(o)  # the second person next to the first
+    _edit_json(_scn(bad), two_problems)
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    err, demo_err = exc.value.errors  # the scenario file, all of its problems in its line; its demo
+    assert demo_err.file.endswith("hall_a__v1.json") and demo_err.field == "scenario"
+    assert "scenario 'hall_a' is invalid (see scenarios/hall_a.json)" in demo_err.message  # not "unknown"
+    assert err.file.endswith("hall_a.json") and err.field == "goal" and "in an obstacle" in err.message
+    assert [f for f, _m in err.more] == ["pedestrians[1]"]
+    line = str(err)
+    assert line.count("hall_a.json") == 1 and "field 'goal'" in line
+    assert "field 'pedestrians[1]'" in line and "0.3 m apart" in line
+    assert fresh_store.counts()["scenarios"] == 0
+
+
 def test_partial_import_keeps_the_valid_files_and_lists_the_rest(tmp_path, fresh_store):
     root = write_small_dataset(tmp_path / "ds")
     write_demo(root / "demos" / "hall_a__v2.json", demo_obj("v2"))
