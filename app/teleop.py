@@ -70,6 +70,15 @@ ARRIVE_MARGIN = 0.005
 """Recording stops this far inside the goal tolerance (m), so the stored
 last pose passes the store's own check however it rounds."""
 
+MAX_DRIVE_S = 600.0
+"""A drive that has not reached the goal after this long (s) is stopped and started over: no
+scenario needs it (the bundled ones take under a minute), and a page left driving in circles
+would grow its recording, and the draft rewritten every second, without end. On a large map
+the limit is longer: ``DRIVE_LIMIT_FACTOR`` times the straight line at full speed."""
+DRIVE_LIMIT_FACTOR = 10.0
+DRIVE_LIMIT_WARNING = 60.0
+"""The status line says when the drive will be stopped, this long before (s)."""
+
 ROOT = "/teleop"
 
 KEYS: dict[str, tuple[float, float, str]] = {
@@ -537,9 +546,20 @@ class TeleopApp:
             s.marker.set_pose(s.client, s.robot.pose)
         if s.phase is Phase.RECORDING and self._at_goal(s):
             self._arrive(s)
+        elif s.phase is Phase.RECORDING and s.poses[-1][0] >= drive_limit_s(s.scenario, s.robot.limits.max_speed):
+            self._too_long(s)
         elif s.phase is Phase.RECORDING and now - s.last_draft >= DRAFT_EVERY:
             self._save_draft(s)
         return res.moved
+
+    def _too_long(self, s: Session) -> None:
+        """The drive took longer than any scenario needs: back to the start, and say why."""
+        limit = drive_limit_s(s.scenario, s.robot.limits.max_speed)
+        self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
+        self._start_fresh(s)
+        s.message = (f"**This drive was stopped after {_minutes(limit)}** without reaching the goal, and not "
+                     "kept. Drive it again from the start (the goal is the green area), or skip this scenario.")
+        self._update_status(s, force=True)
 
     def _start_recording(self, s: Session, now: float, dt: float) -> None:
         scn = s.scenario
@@ -637,7 +657,10 @@ class TeleopApp:
             t = s.poses[-1][0] if s.poses else 0.0
             g = s.scenario.goal
             d = math.hypot(s.robot.x - g.x, s.robot.y - g.y)
-            return f"**Recording:** {t:.0f} s, {d:.1f} m to the goal."
+            limit = drive_limit_s(s.scenario, s.robot.limits.max_speed)
+            late = (f" The drive stops at {_minutes(limit)} if it has not reached the goal."
+                    if t >= limit - DRIVE_LIMIT_WARNING else "")
+            return f"**Recording:** {t:.0f} s, {d:.1f} m to the goal.{late}"
         if p is Phase.ARRIVED:
             t = s.poses[-1][0] if s.poses else 0.0
             return (f"**You reached the goal** in {t:.1f} s. Replay it, drive it again, "
@@ -827,6 +850,17 @@ def _ago(seconds: float) -> str:
     if seconds < 36 * 3600:
         return f"{seconds / 3600:.0f} hours ago"
     return f"{seconds / 86400:.0f} days ago"
+
+
+def drive_limit_s(scn: Scenario, max_speed: float) -> float:
+    """How long a drive of ``scn`` may record before it is stopped (see ``MAX_DRIVE_S``)."""
+    line = math.hypot(scn.goal.x - scn.start.x, scn.goal.y - scn.start.y)
+    return max(MAX_DRIVE_S, DRIVE_LIMIT_FACTOR * line / max_speed)
+
+
+def _minutes(seconds: float) -> str:
+    m, sec = divmod(int(round(seconds)), 60)
+    return f"{m} min" if sec == 0 else (f"{m} min {sec} s" if m else f"{sec} s")
 
 
 def _within_goal(scn: Scenario, x: float, y: float) -> bool:

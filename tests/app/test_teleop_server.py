@@ -374,6 +374,30 @@ def test_a_drive_that_reached_the_goal_is_offered_back_as_finished_not_unfinishe
         c2.wait_markdown("Saved. Thank you!")
     assert [d.scenario for d in server.store.demos(volunteer=vid)] == [sid]
 
+def test_a_drive_that_goes_on_past_the_limit_is_stopped_and_started_over(server, monkeypatch):
+    """A page left recording (driving in circles, or forgotten) grew its recording and the draft
+    rewritten every second without end; past the limit the drive starts over, and says so."""
+    import app.teleop
+
+    monkeypatch.setattr(app.teleop, "MAX_DRIVE_S", 3.0)  # 10 minutes in use
+    monkeypatch.setattr(app.teleop, "DRIVE_LIMIT_FACTOR", 0.1)  # the corridor's 3 m would allow 37.5 s
+    c = open_page(server)
+    enter_as_volunteer(c)
+    vid = c.local_storage["ganrrt.volunteer"]
+    c.hold("Forward", 0.6)
+    c.wait_markdown("The drive stops at 3 s if it has not reached the goal.")  # the warning, while recording
+    poll(lambda: server.store.draft(vid) is not None, 5.0, "a draft")
+    md = c.wait_markdown("This drive was stopped after 3 s", timeout=10)
+    assert "not kept" in md and "Drive it again from the start" in md
+    assert np.allclose(wait_still(c), CORRIDOR_START, atol=1e-6)  # back at the start, ready
+    poll(lambda: server.store.draft(vid) is None, 5.0, "the draft to be dropped")
+    assert c.element("Start again") is None  # ready, nothing recorded: the recording's button is hidden
+    c.hold("Forward", 0.3)  # driving again starts a new recording, and the notice goes
+    c.wait_markdown("Recording:")
+    assert "was stopped" not in c.markdown()
+    assert server.store.demos(volunteer=vid) == []
+
+
 def test_a_restarted_server_offers_the_draft_and_discard_starts_over(tmp_path, corridor_dataset):
     db = tmp_path / "restart.db"
     srv = GanrrtServer(db, host="127.0.0.1", port=0, bundled=corridor_dataset, verbose=False)
