@@ -200,8 +200,8 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
 def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, short_study, tmp_path):
     """At 390 x 844 the answers sit at the bottom of viser's control sheet, where a
     dropdown's option list opened below the screen. The Turing pick: one full-size button
-    per path; the ratings: a row of buttons each; one tap each, every button inside the
-    screen's width."""
+    per path; the ratings: a row of buttons each, each a finger's size; one tap each, every
+    button inside the screen's width."""
     srv, code = short_study
     study = load_study(srv.store, code)
     pid = "p-0000000fade0"
@@ -220,8 +220,9 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
     button = page.get_by_role("button", name=picked, exact=True)
     box = button.bounding_box()
-    # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen
-    assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+    # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen; the sheet is
+    # the screen's width (app/phone_layout.py: viser's is 20 em, against the right edge)
+    assert box["width"] >= 330 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
     button.click()
     page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
     screenshot(page, tmp_path / "phone_picked.png")
@@ -237,6 +238,7 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
         for button in row.get_by_role("button").all():
             box = button.bounding_box()
             assert box is not None and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+            assert box["height"] >= 43 and box["width"] >= 44, box  # a finger's size (viser's row: 18 px high)
     screenshot(page, tmp_path / "phone_rated.png")
     page.get_by_role("button", name="Finish").click()
     page.get_by_text("Thank you!").wait_for(timeout=10_000)
