@@ -709,9 +709,12 @@ class Store:
                 return None
             least = rows[0]["load"]
             ties = [r["id"] for r in rows if r["load"] == least]
-            # A per-volunteer shuffle among equals, so that volunteers don't all walk
-            # the scenarios in alphabetical order (stable for the same volunteer).
-            pick = random.Random(volunteer).choice(ties)
+            # Among equals, the first in an order of the volunteer's own (a hash of their
+            # id and the scenario's), so that volunteers don't all walk the scenarios in
+            # alphabetical order. (A choice from random.Random(volunteer) drew the same
+            # number every time: as the list shrank by the one just driven, it picked the
+            # next one along, in alphabetical order after the first.)
+            pick = min(ties, key=lambda sid: hashlib.sha256(f"{volunteer}\0{sid}".encode()).digest())
             conn.execute("INSERT INTO assignments (volunteer, scenario, assigned_at) VALUES (?, ?, ?)",
                          (volunteer, pick, now))
             return pick

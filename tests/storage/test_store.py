@@ -230,6 +230,30 @@ def test_assignment_spreads_volunteers_and_skips_driven(tmp_path, fresh_store, s
     assert fresh_store.assign_scenario("dave") == a, "bob's open assignment counts: dave gets the scenario bob is not on"
 
 
+def test_each_volunteer_walks_the_scenarios_in_an_order_of_their_own(tmp_path):
+    """After the first scenario every volunteer went on in alphabetical order (a skip or a
+    drive at a time): all of them met the same neighbours, and a new scenario late in the
+    alphabet was reached after dozens of others with just as few demonstrations."""
+    with Store(tmp_path / "s.db") as store:
+        store.load_bundled()  # 100 scenarios, only synthetic demos: every one equally needed
+        ids = sorted(store.scenario_ids())
+        walks = {}
+        for v in ("vol-a", "vol-b", "vol-c"):
+            walk = []
+            for _ in range(30):
+                sid = store.assign_scenario(v)
+                walk.append(sid)
+                store.skip_assignment(v, sid)
+            walks[v] = walk
+    for v, walk in walks.items():
+        assert len(set(walk)) == 30, "no scenario twice"
+        pos = [ids.index(sid) for sid in walk]
+        next_along = sum(b == a + 1 for a, b in zip(pos, pos[1:]))
+        assert next_along <= 3, f"{v} walked alphabetically: {walk}"
+    # and the volunteers' walks differ from the first step on
+    assert len({w[0] for w in walks.values()}) == 3 and walks["vol-a"][:5] != walks["vol-b"][:5]
+
+
 def _hall_b_poses():
     o = demo_obj("alice")
     poses = np.array(o["poses"])
