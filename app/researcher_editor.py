@@ -70,6 +70,8 @@ class KeptDraft:
     new_id: str
     selected: int | None
     mode: str
+    saved_id: str | None = None
+    saved_content: tuple | None = None
 
 
 @dataclass
@@ -83,6 +85,11 @@ class Draft:
     origin: str = ""
     """Where it came from, in words (shown in the panel)."""
     base_id: str = ""
+
+    def content(self) -> tuple:
+        """What a saved scenario would hold, the id aside: a draft equal to the one just saved
+        would be stored a second time under the next id."""
+        return (self.map.name, self.start, self.goal, tuple(self.pedestrians), self.split, self.goal_tolerance)
 
     def copy(self) -> Draft:
         """A copy whose people list is its own (people, poses and the map are immutable)."""
@@ -226,6 +233,8 @@ class EditorTab:
         self.problems: list[tuple[str, str]] = []
         self.uploaded_map: GridMap | None = None
         self.saved_id: str | None = None
+        self.saved_content: tuple | None = None
+        """The content of the scenario saved last from this draft (Save waits for a change)."""
         self.map_node = None
         self.overlay = None
         self.message = ""
@@ -257,7 +266,8 @@ class EditorTab:
         """The session keeps a copy of the draft: a reload, or the session's other tab, gets it back."""
         kept = None
         if self.draft is not None:
-            kept = KeptDraft(self.draft.copy(), self.new_id.value, self.selected, self.mode.value)
+            kept = KeptDraft(self.draft.copy(), self.new_id.value, self.selected, self.mode.value,
+                             self.saved_id, self.saved_content)
         self.app.tokens.keep(self.s.token, KEEP_KEY, kept)
 
     def _restore(self) -> None:
@@ -267,11 +277,14 @@ class EditorTab:
         if kept is None:
             return
         self._open_panel(kept.draft.copy(), kept.new_id)
+        self.saved_id, self.saved_content = kept.saved_id, kept.saved_content  # Save still waits for a change
         n = len(self.draft.pedestrians)
         self.selected = kept.selected if kept.selected is not None and kept.selected < n else None
         self.mode.value = kept.mode if kept.mode in CLICK_MODES else self.mode.value
         self._sync_person_controls()
-        self.message = "Your unsaved draft is back (kept for this session over the reload)."
+        self.message = (f"Your draft is back (saved as {self.saved_id}, unchanged since)."
+                        if self._unchanged_since_saved() else
+                        "Your unsaved draft is back (kept for this session over the reload).")
         self.validate(keep_message=True)
 
     # ------------------------------------------------------------ lists
@@ -354,6 +367,7 @@ class EditorTab:
         self.draft = draft
         self.selected = None
         self.saved_id = None
+        self.saved_content = None
         self.saved_md.content = ""
         self.compare_btn.visible = False
         self.new_id.value = sid
@@ -563,12 +577,20 @@ class EditorTab:
             pos.append(f"goal ({d.goal.x:g}, {d.goal.y:g})")
         self.marks_md.content = ("; ".join(pos).capitalize() + "." if pos else "") + \
             ("\n\n" + "\n\n".join(marks) if marks else "")
+        unchanged = self._unchanged_since_saved()
         if self.problems:
             self.problems_md.content = "**Fix before saving:**\n\n" + "\n".join(
                 f"- `{f}`: {m}" for f, m in self.problems)
+        elif unchanged:
+            self.problems_md.content = (f"Saved as **{self.saved_id}**; change something to save another "
+                                        "scenario.")
         else:
             self.problems_md.content = "Valid: passes the same checks as an import."
-        self.save_btn.disabled = bool(self.problems)
+        self.save_btn.disabled = bool(self.problems) or unchanged
+
+    def _unchanged_since_saved(self) -> bool:
+        return self.saved_content is not None and self.draft is not None and \
+            self.draft.content() == self.saved_content
 
     def _draw(self) -> None:
         if not self.showing:
@@ -632,6 +654,11 @@ class EditorTab:
             return
         sid = self.new_id.value.strip()
         self.validate()
+        if self._unchanged_since_saved():
+            # a second click (or a double click) on Save: the draft is what was just stored
+            self.saved_md.content = (f"**Not saved again:** this draft is saved as **{self.saved_id}**; "
+                                     "change something to save another scenario.")
+            return
         if self.problems:
             self.saved_md.content = "**Not saved:** fix the problems listed above first."
             return
@@ -646,6 +673,7 @@ class EditorTab:
             self.saved_md.content = f"**Not saved:** an identical scenario {sid!r} is stored already."
             return
         self.saved_id = sid
+        self.saved_content = d.content()
         people = count_of(len(d.pedestrians), "person", "people")
         self.saved_md.content = (f"**Saved as {sid}** ({people}, split {d.split or 'none'}); "
                                  f"volunteers are offered it from now on.")

@@ -312,9 +312,19 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.wait_tab_markdown("Editor", "Valid: passes")
         assert c.node("/researcher/editor/overlay/groups/1") is not None
         assert c.in_tab("Editor", "New scenario id").value == "corridor_s1"
+        save = c.in_tab("Editor", "Save as a new scenario").uuid
+        c.click_uuid(save)
+        c.click_uuid(save)  # a double click: the second found the id moved on, and stored a copy
+        c.wait_tab_markdown("Editor", "**Not saved again:** this draft is saved as **corridor_s1**")
+        assert "Saved as **corridor_s1**; change something to save another" in c.tab_markdown("Editor")
+        assert c.in_tab("Editor", "Save as a new scenario").props["disabled"]
+        assert store.scenario("corridor_s1_e1") is None
+        c.tab_set("Editor", "Facing (deg)", 90)  # a change: Save again makes the next copy
+        c.wait_tab_markdown("Editor", "Valid: passes")
         c.tab_click("Editor", "Save as a new scenario")
-        c.wait_tab_markdown("Editor", "**Saved as corridor_s1**")
+        c.wait_tab_markdown("Editor", "**Saved as corridor_s1_e1**")
 
+    assert math.isclose(store.scenario("corridor_s1_e1").pedestrians[1].yaw, math.pi / 2)  # person 2, selected
     scn = store.scenario("corridor_s1")
     assert [(p.x, p.y, p.group) for p in scn.pedestrians] == [(2.5, 1.6, 1), (3.2, 1.6, 1)]
     assert math.isclose(scn.pedestrians[0].yaw, math.pi) and math.isclose(abs(scn.pedestrians[1].yaw), math.pi)
