@@ -134,11 +134,14 @@ def cmd_scenarios(args) -> int:
         rows = store.scenario_summaries()
     if args.split:
         rows = [r for r in rows if r["split"] == args.split]
-    print(f"{'id':<28} {'split':<6} {'map':<22} {'people':>6} {'demos':>6} {'teleop':>6}")
+    print(f"{'id':<28} {'split':<6} {'map':<22} {'people':>6} {'demos':>6} {'teleop':>6} {'excluded':>8}")
     for r in rows:
         print(f"{r['id']:<28} {r['split'] or '-':<6} {r['map']:<22} {r['pedestrians']:>6} {r['demos']:>6}"
-              f" {r['teleop_demos']:>6}")
-    print(f"{len(rows)} scenario(s), {sum(r['demos'] for r in rows)} demonstration(s)")
+              f" {r['teleop_demos']:>6} {r['excluded_demos'] or '':>8}")
+    excluded = sum(r["excluded_demos"] for r in rows)
+    # demos and teleop count the demonstrations in use: an excluded one is stored, not lost
+    print(f"{len(rows)} scenario(s), {sum(r['demos'] for r in rows)} demonstration(s) in use"
+          + (f", {excluded} excluded (stored, left out of training and evaluation)" if excluded else ""))
     return 0
 
 

@@ -555,13 +555,16 @@ class Store:
                       (SELECT COUNT(*) FROM demos d WHERE d.scenario = s.id AND d.excluded_at IS NULL
                           AND d.source != 'synthetic') AS human_demos,
                       (SELECT COUNT(*) FROM demos d WHERE d.scenario = s.id AND d.excluded_at IS NULL
-                          AND d.source = 'teleop') AS teleop_demos
+                          AND d.source = 'teleop') AS teleop_demos,
+                      (SELECT COUNT(*) FROM demos d WHERE d.scenario = s.id
+                          AND d.excluded_at IS NOT NULL) AS excluded_demos
                FROM scenarios s ORDER BY s.id"""
         )
         return [
             {"id": r["id"], "split": r["split"], "map": r["map"],
              "pedestrians": len(json.loads(r["spec"]).get("pedestrians", [])),
-             "demos": r["demos"], "human_demos": r["human_demos"], "teleop_demos": r["teleop_demos"]}
+             "demos": r["demos"], "human_demos": r["human_demos"], "teleop_demos": r["teleop_demos"],
+             "excluded_demos": r["excluded_demos"]}
             for r in rows
         ]
 

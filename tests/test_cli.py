@@ -26,7 +26,15 @@ def test_import_then_list_then_export(tmp_path, small_dataset, capsys):
     assert "1 scenario(s), 1 demo(s) added" in capsys.readouterr().out
     assert run(db, "scenarios") == 0
     out = capsys.readouterr().out
-    assert "hall_a" in out and "1 scenario(s), 1 demonstration(s)" in out
+    assert "hall_a" in out and "1 scenario(s), 1 demonstration(s) in use" in out and "excluded (" not in out
+    with Store(db) as s:  # an excluded demo is counted as excluded, not silently dropped from the count
+        s.exclude_demo(s.demos()[0].db_id, by="test")
+    assert run(db, "scenarios") == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[-1] == "excluded" and lines[1].split()[-3:] == ["0", "0", "1"]
+    assert lines[-1] == "1 scenario(s), 0 demonstration(s) in use, 1 excluded (stored, left out of training and evaluation)"
+    with Store(db) as s:
+        s.include_demo(s.demos(include_excluded=True)[0].db_id)
     assert run(db, "export", str(tmp_path / "out")) == 0
     exported = json.loads((tmp_path / "out" / "scenarios" / "hall_a.json").read_text())
     assert exported["map"] == "../maps/hall.yaml" and exported["goal"] == {"x": 5.4, "y": 2.0}
@@ -278,10 +286,15 @@ def test_runs_says_when_a_runs_process_is_gone(tmp_path, capsys):
         s.update_run(rid, status="running", epoch=1)
         mine = s.create_run("rtirl", {}, 3, pid=os.getpid())
         s.update_run(mine, status="running")
+        done = s.create_run("rtirl", {}, 3, pid=gone.pid)
+        s.save_model("rtirl", {}, b"w1", [], [], {})  # rtirl:1, id 1
+        mid, _ = s.save_model("rtirl", {}, b"w2", [], [], {})  # rtirl:2
+        s.update_run(done, status="finished", epoch=3, model_id=mid)
     assert run(db, "runs") == 0
     rows = capsys.readouterr().out.splitlines()
     assert f"its process {gone.pid} is gone; continue it with `ganrrt train --resume {rid}`" in rows[rid]
     assert "gone" not in rows[mine]  # a live owner: still running
+    assert rows[done].split()[3:] == ["3/3", "rtirl:2"]  # the model as `ganrrt models` names it, not its id
 
 
 def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_path, small_dataset, capsys):

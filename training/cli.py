@@ -195,14 +195,16 @@ def cmd_runs(args) -> int:
 
     with open_store(args) as store:
         runs = store.runs()
-    print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':>6}  error")
+        refs = {m["id"]: m["ref"] for m in store.models()}  # as `ganrrt models` names them
+    print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':<14} error")
     for r in runs:
         note = r["error"] or ""
         if r["status"] in ACTIVE_RUN_STATUSES and r.get("pid") and not pid_alive(r["pid"]):
             # killed (kill -9, a crash, a power cut): nothing set its status
             note = f"its process {r['pid']} is gone; continue it with `ganrrt train --resume {r['id']}`"
+        model = refs.get(r["model_id"], "-") if r["model_id"] else "-"
         print(f"{r['id']:>4} {r['method']:<10} {r['status']:<11} {r['epoch']:>4}/{r['epochs']:<4} "
-              f"{r['model_id'] or '-':>6}  {note}")
+              f"{model:<14} {note}".rstrip())
     return 0
 
 
@@ -313,7 +315,9 @@ def cmd_eval(args) -> int:
         res.params["data"] = str(args.data) if args.data else "store"
         table = ev.format_table(res)
         eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
-    print(f"\n{len(scenarios)} {args.split} scenarios, {res.params['demos']} demonstrations, "
+    which = (count_of(len(scenarios), "scenario") + " (all splits)" if args.split == "all"
+             else count_of(len(scenarios), f"{args.split} scenario"))
+    print(f"\n{which}, {res.params['demos']} demonstrations, "
           f"{count_of(args.runs, 'run')}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)

@@ -39,7 +39,7 @@ METRIC_LABELS = {
     "min_ped_distance": "min ped. dist (m)",
     "intimate_share": "intimate share",
     "personal_share": "personal share",
-    "time_s": "plan time (s)",
+    "time_s": "plan time",
     "failures": "failed plans per run",
 }
 PERCENT_METRICS = ("homotopy_rate", "search_miss")
@@ -204,8 +204,14 @@ def _mean(rows, key) -> float:
 # --------------------------------------------------------------------------- output
 
 
+def planner_label(res: EvalResult, planner: str, sep: str = " ") -> str:
+    """The planner, and for a learned one the model it planned with: "gan-rrt* (gan-rtirl:3)"."""
+    model = res.params.get("models", {}).get(planner)
+    return f"{planner}{sep}({model})" if model else planner
+
+
 def format_table(res: EvalResult, metrics=METRICS) -> str:
-    """A Markdown table: one row per planner, mean ± std over runs."""
+    """A Markdown table: one row per planner (and its model), mean ± std over runs."""
     head = "| planner | " + " | ".join(METRIC_LABELS[m] for m in metrics) + " |"
     sep = "|---|" + "---|" * len(metrics)
     lines = [head, sep]
@@ -221,16 +227,17 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
                 cells.append(f"{100 * mean:.1f}% ± {100 * std:.1f}")
             else:
                 cells.append(f"{mean:.3f} ± {std:.3f}")
-        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+        lines.append(f"| {planner_label(res, p)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def write_csv(res: EvalResult, path: Path) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["planner"] + [f"{m}_{s}" for m in METRICS for s in ("mean", "std")])
+        w.writerow(["planner", "model"] + [f"{m}_{s}" for m in METRICS for s in ("mean", "std")])
+        models = res.params.get("models", {})
         for p, row in res.table.items():
-            w.writerow([p] + [f"{v:.6g}" for m in METRICS for v in row[m]])
+            w.writerow([p, models.get(p, "")] + [f"{v:.6g}" for m in METRICS for v in row[m]])
 
 
 def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
@@ -262,12 +269,13 @@ def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     planners = list(res.table)
+    ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     files = []
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
-        ax.bar(planners, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
+        ax.bar(ticks, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
         ax.set_title(METRIC_LABELS[m])
         ax.tick_params(axis="x", rotation=30)
         ax.grid(axis="y", alpha=0.3)
@@ -280,7 +288,7 @@ def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     means = [100 * res.table[p]["homotopy_rate"][0] for p in planners]
     stds = [100 * res.table[p]["homotopy_rate"][1] for p in planners]
-    bars = ax.bar(planners, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
+    bars = ax.bar(ticks, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
     for b, v in zip(bars, means):
         ax.text(b.get_x() + b.get_width() / 2, v + 1.5, f"{v:.0f}%", ha="center", fontsize=8)
     ax.set_ylim(0, 108)

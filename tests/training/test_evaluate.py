@@ -73,9 +73,9 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
                "--runs", "2", "--nodes", "2000", "--workers", "1", "--out", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
-    assert "| rrt* |" in printed and "homotopy rate" in printed
+    assert "| rrt* |" in printed and "homotopy rate" in printed and "1 test scenario, 1 demonstrations" in printed
     rows = (out / "table.csv").read_text().splitlines()
-    assert rows[0].startswith("planner,homotopy_rate_mean") and len(rows) == 4
+    assert rows[0].startswith("planner,model,homotopy_rate_mean") and len(rows) == 4 and rows[1].startswith("rrt,,")
     for name in ("dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png"):
         img = cv2.imread(str(out / name))
         assert img is not None and img.shape[0] > 200
@@ -90,6 +90,22 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
     assert rc == 2
     assert "no gan-rtirl model" in capsys.readouterr().err
 
+
+
+def test_the_outputs_name_the_model_each_learned_planner_used(tmp_path, capsys):
+    """The table, CSV and charts said only "rtirl": which model it was stood only in the store."""
+    root = write_small_dataset(tmp_path / "ds")
+    db, out = tmp_path / "m.db", tmp_path / "out"
+    rc = main(["--db", str(db), "eval", "--data", str(root), "--split", "all", "--planners", "rrt,rtirl",
+               "--runs", "1", "--nodes", "1000", "--workers", "1", "--overlays", "0", "--out", str(out)])
+    assert rc == 0
+    with Store(db) as s:
+        ref = next(m["ref"] for m in s.models("rtirl") if m.get("active"))  # the bundled one
+    printed = capsys.readouterr().out
+    assert "1 scenario (all splits)" in printed
+    assert f"| rtirl ({ref}) |" in printed and "| rrt |" in printed
+    assert f"| rtirl ({ref}) |" in (out / "table.md").read_text()
+    assert f"rtirl,{ref}," in (out / "table.csv").read_text()
 
 
 def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, capsys, monkeypatch):
