@@ -69,6 +69,8 @@ class StudiesTab:
         self.csv_btn = gui.add_button("Download answers (CSV)", icon=viser.Icon.DOWNLOAD)
         self.report_folder = gui.add_folder("Report", visible=False)
         self.report_handles: list = []
+        self.report_study: int | None = None
+        """The study whose report the folder shows."""
         self.study_ids: dict[str, int] = {}
         self.model_refs: dict[str, dict[str, str | None]] = {}
         self.last_refresh = 0.0
@@ -183,6 +185,8 @@ class StudiesTab:
     def _show_info(self, studies=None) -> None:
         st = self._current(studies if isinstance(studies, list) else None)
         self.report_btn.disabled = self.csv_btn.disabled = self.close_btn.disabled = st is None
+        if self.report_study is not None and (st is None or st["id"] != self.report_study):
+            self._hide_report()  # another study chosen: its report is not that one's
         if st is None:
             self.info_md.content = "No study yet."
             return
@@ -216,6 +220,15 @@ class StudiesTab:
         # had not yet seen another researcher close the study would have reopened it
         self.app.store.set_study_closed(st["id"], self.close_btn.label.startswith("Close"))
         self._show_info()
+        if self.report_study == st["id"]:
+            self.open_report()  # the report says open or closed: made again, not left contradicting the line above
+
+    def _hide_report(self) -> None:
+        for h in self.report_handles:
+            h.remove()
+        self.report_handles = []
+        self.report_folder.visible = False
+        self.report_study = None
 
     def open_report(self) -> None:
         sid = self.study_ids.get(self.study.value)
@@ -226,8 +239,11 @@ class StudiesTab:
         def done(res):
             markdown, charts = res
             self.report_btn.disabled = False
+            if self.study_ids.get(self.study.value) != sid:
+                return  # another study was chosen while it was made
             for h in self.report_handles:
                 h.remove()
+            self.report_study = sid
             gui = self.s.client.gui
             with self.report_folder:
                 self.report_handles = [gui.add_markdown(markdown)]

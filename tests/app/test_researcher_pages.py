@@ -486,8 +486,12 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
 
         # Closed: no one new starts, who started goes on; reopened: new participants again.
         assert "**Open**: participants join with the code" in c.tab_markdown("Studies")
+        assert "Open to new participants (close it" in c.tab_markdown("Studies")  # the report says it too
         c.tab_click("Studies", "Close to new participants")
         c.wait_tab_markdown("Studies", "**Closed** to new participants since", timeout=10)
+        # the report open below is made again: it had gone on saying "Open to new participants"
+        c.wait_tab_markdown("Studies", "Closed to new participants since 20", timeout=20)
+        assert "Open to new participants (close it" not in c.tab_markdown("Studies")
         assert store.study(study.id)["closed_at"] is not None
         with pytest.raises(StudyClosedError, match="closed: it takes no new participants"):
             answer_step(store, study, "p-2", step.trial, True)
