@@ -29,7 +29,7 @@ from pathlib import Path
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 
-CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "scenario", "shown_order",
+CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "question", "scenario", "shown_order",
                "position", "answer", "picked_planner", "rating_planner", "shown_at", "answered_at", "seconds"]
 COLOURS = {"demo": "#1f6ec8", "rrt": "#a0a0a0", "rrt*": "#dc3232", "nn-rrt*": "#3caa3c", "gan-rrt*": "#7828aa"}
 
@@ -174,7 +174,23 @@ def _iso(t: float | None) -> str:
 
 
 def answer_rows(study: Study, answers, validity: dict, completed: set[str]) -> list[dict]:
-    """The long-format rows: one per answer, one per rated path for Likert answers."""
+    """The long-format rows: one per answer, one per rated path for Likert answers.
+
+    ``question``: the number the participant's page showed ("Question 5 of 7"; the consent is
+    0). ``trial`` names what was asked (``q5:SCENARIO`` is the Turing question about that
+    scenario, asked once per room), so the two differ; both are given."""
+    from app.studies import StudyError, participant_plan
+
+    numbers: dict[str, dict[str, int]] = {}
+
+    def question_of(pid: str, trial: str):
+        if pid not in numbers:
+            try:
+                numbers[pid] = {st.trial: st.index for st in participant_plan(study, pid)}
+            except StudyError:
+                numbers[pid] = {}
+        return numbers[pid].get(trial, "")
+
     rows = []
     for a in answers:
         scenario = a["trial"].split(":", 1)[1] if ":" in a["trial"] else (
@@ -182,7 +198,7 @@ def answer_rows(study: Study, answers, validity: dict, completed: set[str]) -> l
         v = validity.get(a["participant"])
         base = {"study": study.code, "participant": a["participant"], "valid": "" if v is None else int(v),
                 "completed": int(a["participant"] in completed), "stage": a["stage"], "trial": a["trial"],
-                "scenario": scenario, "shown_order": "|".join(a["shown"]), "position": "", "answer": "",
+                "question": question_of(a["participant"], a["trial"]), "scenario": scenario, "shown_order": "|".join(a["shown"]), "position": "", "answer": "",
                 "picked_planner": "", "rating_planner": "", "shown_at": _iso(a["shown_at"]),
                 "answered_at": _iso(a["answered_at"]),
                 "seconds": "" if a["shown_at"] is None else round(a["answered_at"] - a["shown_at"], 3)}
@@ -236,10 +252,9 @@ def plot_likert(st: StudyStats, out: Path) -> Path:
                       color=COLOURS.get(p), label=PLANNER_LABELS[p])
         for b, m in zip(bars, means):
             if not math.isnan(m):
-                ax.text(b.get_x() + b.get_width() / 2, 0.08, f"{m:.2f}", ha="center", va="bottom", fontsize=7,
-                        color="white", rotation=90)
+                label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90)
     ax.set_xticks(x, groups)
-    ax.set_ylim(0, 5.3)
+    ax.set_ylim(0, 6.3)  # above 5 (and the error bars): room for the legend, off the bars
     ax.set_yticks(range(0, 6))
     ax.set_ylabel("mean rating (1-5)")
     ax.set_title(f"Likert ratings, {lt.n_participants} valid participant(s) (± 1 s.e.)")
@@ -249,6 +264,15 @@ def plot_likert(st: StudyStats, out: Path) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def label_bar(ax, bar, text: str, *, inside_from: float, pad: float, **kw):
+    """The bar's value written in white inside it, at its foot, or in black just above it when
+    the bar is lower than ``inside_from`` (a 0% bar's white label stood on the white page)."""
+    inside = bar.get_height() >= inside_from
+    y = pad if inside else bar.get_height() + pad
+    return ax.text(bar.get_x() + bar.get_width() / 2, y, text, ha="center", va="bottom",
+                   color="white" if inside else "black", **kw)
 
 
 def plot_turing(st: StudyStats, out: Path) -> Path:
@@ -263,7 +287,7 @@ def plot_turing(st: StudyStats, out: Path) -> Path:
     bars = ax.bar([PLANNER_LABELS[r] for r in roles], shares, yerr=[lo, hi], capsize=4,
                   color=[COLOURS[r] for r in roles])
     for b, s in zip(bars, shares):
-        ax.text(b.get_x() + b.get_width() / 2, 1.5, f"{s:.1f}%", ha="center", va="bottom", fontsize=8, color="white")
+        label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize=8)
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")
     ax.set_ylim(0, 100)
     ax.set_ylabel("picked as driven by a person (%)")

@@ -102,6 +102,7 @@ def test_charts_and_long_csv(table3_study, tmp_path):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = matplotlib.image.imread(out / png)
         assert img.shape[0] > 200 and img.shape[1] > 300 and img.std() > 0.05
+
     rows = list(csv.DictReader(io.StringIO((out / "answers.csv").read_text())))
     assert list(rows[0]) == CSV_COLUMNS
     per_full = 1 + 3 + 1 + len(study.turing_scenarios) + 3 * len(study.likert_scenarios)
@@ -116,10 +117,34 @@ def test_charts_and_long_csv(table3_study, tmp_path):
         assert r["shown_order"].split("|")[int(r["position"]) - 1] == r["rating_planner"]
     picks = [r for r in rows if r["stage"] == "stage3" and r["participant"] == "x1"]
     assert {r["picked_planner"] for r in picks} == {"rrt"} and all(r["scenario"] for r in picks)
+    from app.studies import participant_plan
+
+    plan = participant_plan(study, "v03")  # the number the page showed, beside the trial's name
+    assert {(r["trial"], int(r["question"])) for r in rows if r["participant"] == "v03"} == \
+        {(st.trial, st.index) for st in plan}
+    assert [r["question"] for r in rows if r["participant"] == "v03" and r["trial"] == "consent"] == ["0"]
     q4 = [r for r in rows if r["trial"] == "q4" and r["participant"] == "v01"][0]
     assert q4["picked_planner"] == "demo" and q4["scenario"] == study.validity_scenario
     assert all(1.5 < float(r["seconds"]) < 60 for r in rows)
     assert all(r["shown_at"] < r["answered_at"] for r in rows)
+
+
+def test_a_bars_value_is_written_where_it_can_be_read():
+    """A 0% bar's white label stood on the white page: a low bar's value goes above it, in black."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from app.study_report import label_bar
+
+    fig, ax = plt.subplots()
+    low, high = ax.bar(["rrt", "demo"], [0.0, 40.0])
+    a, b = label_bar(ax, low, "0.0%", inside_from=8.0, pad=1.5), label_bar(ax, high, "40.0%", inside_from=8.0, pad=1.5)
+    plt.close(fig)
+    assert (a.get_color(), a.get_position()[1]) == ("black", 1.5)
+    assert (b.get_color(), b.get_position()[1]) == ("white", 1.5)
+    assert label_bar(ax, ax.bar(["x"], [5.0])[0], "5", inside_from=8.0, pad=1.5).get_position()[1] == 6.5
 
 
 def test_report_of_a_study_without_answers(study_store, tmp_path):
