@@ -54,6 +54,8 @@ PROBLEM_COLOUR = (230, 30, 30)
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 MAX_MAP_PX = 4096
 SELECT_RADIUS = 0.6
+DOUBLE_CLICK_S = 0.5
+"""A second click this soon on (nearly) the same spot is a double click's, not another person."""
 Z_OVERLAY = 0.035
 BASE = f"{ROOT}/editor"
 
@@ -181,6 +183,21 @@ def parse_upload(yaml_file, image_file, store) -> tuple[GridMap, str]:
     return replace(gm, name=name), "; ".join(note)
 
 
+def in_editor_words(message: str, at: tuple[float, float] | None = None) -> str:
+    """A check's message as the Editor names things: people by their number in the panel
+    ("person 2"; the file's ``pedestrians[1]`` counts from 0), without the coordinates the
+    panel already gives for ``at``."""
+    message = re.sub(r"pedestrians\[(\d+)\]", lambda m: f"person {int(m.group(1)) + 1}", message)
+    if at is not None:
+        message = message.removeprefix(f"({at[0]:g}, {at[1]:g}) ")
+    return message
+
+
+def _short(message: str) -> str:
+    """What goes beside a ring on the map: the message up to its explanation (the panel has it all)."""
+    return re.split(r"[;:] ", message, maxsplit=1)[0]
+
+
 def _field_of(f: str) -> str:
     return "person" if f.startswith("pedestrians[") else f
 
@@ -238,6 +255,8 @@ class EditorTab:
         self.map_node = None
         self.overlay = None
         self.message = ""
+        self.last_added: tuple[float, float, float] | None = None
+        """(when, x, y) of the last person added by a click."""
 
         app.bind(self.copy_btn, self.edit_copy)
         app.bind(self.new_btn, self.new_on_map)
@@ -416,8 +435,13 @@ class EditorTab:
         mode = self.mode.value
         self.message = ""
         if mode == "adds a person":
+            now = self.app.clock()
+            last = self.last_added
+            if last is not None and now - last[0] < DOUBLE_CLICK_S and math.hypot(x - last[1], y - last[2]) < 0.1:
+                return  # a double click's second click: one person, not two in one place
             d.pedestrians.append(Pedestrian(x, y, math.radians(float(self.facing.value)), self._group_value()))
             self.selected = len(d.pedestrians) - 1
+            self.last_added = (now, x, y)
         elif mode == "sets the start":
             d.start = Pose(x, y, math.radians(float(self.start_heading.value)))
         elif mode == "sets the goal":
@@ -565,7 +589,8 @@ class EditorTab:
         people = []
         for f, m in self._problems_for("person"):
             i = _person_index(f)
-            people.append(f"**Person {i + 1}** at ({d.pedestrians[i].x:g}, {d.pedestrians[i].y:g}): {m}")
+            at = d.pedestrians[i].xy
+            people.append(f"**Person {i + 1}** at ({at[0]:g}, {at[1]:g}): {in_editor_words(m, at)}")
         head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; "
                 + (f"person {self.selected + 1} selected." if self.selected is not None else "none selected."))
         self.person_md.content = head + ("\n\n" + "\n\n".join(people) if people else "")
@@ -580,7 +605,7 @@ class EditorTab:
         unchanged = self._unchanged_since_saved()
         if self.problems:
             self.problems_md.content = "**Fix before saving:**\n\n" + "\n".join(
-                f"- `{f}`: {m}" for f, m in self.problems)
+                f"- `{self._named(f)}`: {in_editor_words(m, self._where(f))}" for f, m in self.problems)
         elif unchanged:
             self.problems_md.content = (f"Saved as **{self.saved_id}**; change something to save another "
                                         "scenario.")
@@ -626,25 +651,40 @@ class EditorTab:
             p = d.pedestrians[self.selected]
             scene.add_line_segments(f"{root}/selected", ring_segments(p.x, p.y, PEDESTRIAN_CLEARANCE + 0.08,
                                                                       Z_OVERLAY), colors=HIGHLIGHT, thickness=0.04)
-        # Each problem next to what it is about: a red ring and the message beside it.
-        for k, (fld, msg) in enumerate(self.problems):
-            i = _person_index(fld)
-            if i is not None:
-                where, r, what = d.pedestrians[i].xy, PEDESTRIAN_CLEARANCE + 0.15, f"person {i + 1}"
-            elif fld == "start" and d.start is not None:
-                where, r, what = d.start.xy, ROBOT_RADIUS + 0.15, "start"
-            elif fld == "goal" and d.goal is not None:
-                where, r, what = d.goal.xy, max(d.goal_tolerance, ROBOT_RADIUS) + 0.1, "goal"
-            else:
-                continue
+        # Each thing with problems gets one red ring and one label beside it, its problems in
+        # short (one label per problem overlapped where a person had two; the panel has them whole).
+        marked: dict[str, list[str]] = {}
+        for fld, msg in self.problems:
+            if self._where(fld) is not None:
+                marked.setdefault(fld, []).append(_short(in_editor_words(msg, self._where(fld))))
+        xmin, _, xmax, _ = d.map.bounds
+        for k, (fld, msgs) in enumerate(marked.items()):
+            where = self._where(fld)
+            r = (PEDESTRIAN_CLEARANCE + 0.15 if fld.startswith("pedestrians[") else
+                 ROBOT_RADIUS + 0.15 if fld == "start" else max(d.goal_tolerance, ROBOT_RADIUS) + 0.1)
             scene.add_line_segments(f"{root}/problems/{k}", ring_segments(where[0], where[1], r, Z_OVERLAY),
                                     colors=PROBLEM_COLOUR, thickness=0.05)
             # Beside the ring, on the side facing the middle of the map, so it stays on screen.
-            xmin, _, xmax, _ = d.map.bounds
             left = where[0] > (xmin + xmax) / 2
-            scene.add_label(f"{root}/problems/{k}_label", f"{what}: {msg}",
+            scene.add_label(f"{root}/problems/{k}_label", f"{self._named(fld)}: {'; '.join(msgs)}",
                             position=(where[0] - r if left else where[0] + r, where[1], 0.1),
                             anchor="center-right" if left else "center-left")
+
+    def _where(self, fld: str) -> tuple[float, float] | None:
+        """Where on the map the problem of field ``fld`` is (None: not a place, as the id)."""
+        d, i = self.draft, _person_index(fld)
+        if i is not None and i < len(d.pedestrians):
+            return d.pedestrians[i].xy
+        if fld == "start" and d.start is not None:
+            return d.start.xy
+        if fld == "goal" and d.goal is not None:
+            return d.goal.xy
+        return None
+
+    @staticmethod
+    def _named(fld: str) -> str:
+        i = _person_index(fld)
+        return f"person {i + 1}" if i is not None else fld
 
     # ------------------------------------------------------------ saving
 

@@ -55,9 +55,8 @@ def check_scenario(scn: Scenario) -> list[Problem]:
         for j, q in enumerate(scn.pedestrians[:i]):
             d = math.hypot(p.x - q.x, p.y - q.y)
             if d < PERSON_MIN_SPACING - 1e-9:  # 0.3 apart as written in a file is allowed
-                problems.append((f, f"stands {d:.2f} m from pedestrians[{j}] (person {j + 1}): two people are at "
-                                    f"least {PERSON_MIN_SPACING:g} m apart (chest to back), or they stand in each "
-                                    "other"))
+                problems.append((f, f"stands {d:.2f} m from pedestrians[{j}]; two people need at least "
+                                    f"{PERSON_MIN_SPACING:g} m between them (chest to back)"))
     d = math.hypot(scn.goal.x - scn.start.x, scn.goal.y - scn.start.y)
     if scn.goal_tolerance > 0 and d <= scn.goal_tolerance:
         problems.append(("goal", f"lies {d:.2f} m from the start, within its tolerance of {scn.goal_tolerance:g} m: "

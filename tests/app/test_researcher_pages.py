@@ -279,17 +279,17 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         click_mode(c, "adds a person")
         assert "is outside the map" not in c.tab_markdown("Editor")
         c.click_map(2.5, 0.05)
-        c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): (2.5, 0.05) stands inside an obstacle")
+        c.wait_tab_markdown("Editor", "**Person 1** at (2.5, 0.05): stands inside an obstacle")
         # the panel's markdown blocks arrive one message each: wait for the problems list too (a
         # snapshot taken between them once read the list before its update, in a CI run)
-        c.wait_tab_markdown("Editor", "`pedestrians[0]`: (2.5, 0.05) stands inside an obstacle")
+        c.wait_tab_markdown("Editor", "`person 1`: stands inside an obstacle")
         assert c.in_tab("Editor", "Save as a new scenario").props["disabled"]
         ring = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0"), what="the red ring")
         assert tuple(np.asarray(ring.props["colors"]).reshape(-1, 3)[0]) == (230, 30, 30)
         assert np.allclose(node_points(c, "/researcher/editor/overlay/problems/0")[:, :2].mean(axis=0),
                            (2.5, 0.05), atol=0.05)
         label = c.node("/researcher/editor/overlay/problems/0_label")
-        assert label.props["text"] == "person 1: (2.5, 0.05) stands inside an obstacle"
+        assert label.props["text"] == "person 1: stands inside an obstacle"
         # The server checks again on save, whatever the browser's button state.
         c.click_uuid(c.in_tab("Editor", "Save as a new scenario").uuid)
         c.wait_tab_markdown("Editor", "**Not saved:** fix the problems")
@@ -306,6 +306,17 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
                    what="the person grouped")
         click_mode(c, "adds a person")
         c.click_map(3.2, 1.6)
+        c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
+        c.click_map(3.2, 1.6)  # a double click's second click: it had added person 3 where person 2 stands
+        c.click_map(3.4, 1.6)  # a person 0.2 m from person 2: named as the panel numbers them
+        md = c.wait_tab_markdown("Editor", "3 people; person 3 selected.")
+        assert "**Person 3** at (3.4, 1.6): stands 0.20 m from person 2; two people need at least 0.3 m " \
+               "between them (chest to back)" in md and "pedestrians[" not in md
+        label = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0_label"), what="the label")
+        assert label.props["text"] == "person 3: stands 0.20 m from person 2"  # short beside the ring
+        c.tab_click("Editor", "Remove this person")
+        c.wait_tab_markdown("Editor", "2 people; none selected.")
+        c.tab_set("Editor", "Person", "person 2")
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
         click_mode(c, "turns the selected person toward it")
         c.click_map(2.5, 1.6)

@@ -111,7 +111,7 @@ CASES = [
     ("goal at the start", lambda r: _edit_json(_scn(r), _goal_at_start), "hall_a.json", "goal",
      "from the start, within its tolerance"),
     ("two people in one place", lambda r: _edit_json(_scn(r), _people_in_one_place), "hall_a.json", "pedestrians[1]",
-     "from pedestrians[0] (person 1): two people are at least 0.3 m apart"),
+     "stands 0.10 m from pedestrians[0]; two people need at least 0.3 m between them (chest to back)"),
     ("bad split", lambda r: _edit_json(_scn(r), lambda o: _set(o, "split", "val")), "hall_a.json", "split", "'train' or 'test'"),
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),
@@ -175,7 +175,7 @@ def test_every_problem_the_checks_find_in_a_file_is_named(tmp_path, fresh_store)
     assert [f for f, _m in err.more] == ["pedestrians[1]"]
     line = str(err)
     assert line.count("hall_a.json") == 1 and "field 'goal'" in line
-    assert "field 'pedestrians[1]'" in line and "0.3 m apart" in line
+    assert "field 'pedestrians[1]'" in line and "0.3 m between them" in line
     assert fresh_store.counts()["scenarios"] == 0
 
 
