@@ -255,6 +255,9 @@ class EditorTab:
         self.map_node = None
         self.overlay = None
         self.message = ""
+        self.drawn_people: list[Pedestrian] = []
+        """The people as drawn now: a change redraws only whom it changed (redrawing every person on
+        every click took seconds with 70 people in a software-rendered browser, which lost clicks)."""
         self.last_added: tuple[float, float, float] | None = None
         """(when, x, y) of the last person added by a click."""
 
@@ -410,8 +413,9 @@ class EditorTab:
 
     def release_scene(self) -> None:
         if self.map_node is not None:
-            self.map_node.remove()
+            self.map_node.remove()  # and everything under it: the people drawn too
         self.map_node = self.overlay = None
+        self.drawn_people = []
         self._update_panel()
 
     @property
@@ -628,8 +632,7 @@ class EditorTab:
         self.overlay = scene.add_frame(root, show_axes=False)
         probe = Scenario(id="draft", map=d.map, start=Pose(0, 0), goal=Pose(0, 0), pedestrians=tuple(d.pedestrians))
         draw_groups(scene, probe, f"{root}/groups")
-        for i, p in enumerate(d.pedestrians):
-            draw_person(scene, f"{root}/people/{i}", p.x, p.y, p.yaw)
+        self._draw_people()
         if d.start is not None:
             st = d.start
             scene.add_line_segments(f"{root}/start", circle_segments(st.xy, ROBOT_RADIUS + 0.05, Z_MARK),
@@ -669,6 +672,20 @@ class EditorTab:
             scene.add_label(f"{root}/problems/{k}_label", f"{self._named(fld)}: {'; '.join(msgs)}",
                             position=(where[0] - r if left else where[0] + r, where[1], 0.1),
                             anchor="center-right" if left else "center-left")
+
+    def _draw_people(self) -> None:
+        """Bring the people on the map up to the draft: draw whom a change moved, turned,
+        added or removed, and leave the rest."""
+        scene, people = self.s.client.scene, self.draft.pedestrians
+        for i, p in enumerate(people):
+            if i < len(self.drawn_people) and self.drawn_people[i] == p:
+                continue
+            if i < len(self.drawn_people):
+                scene.remove_by_name(f"{BASE}/people/{i}")
+            draw_person(scene, f"{BASE}/people/{i}", p.x, p.y, p.yaw)
+        for i in range(len(people), len(self.drawn_people)):
+            scene.remove_by_name(f"{BASE}/people/{i}")
+        self.drawn_people = list(people)
 
     def _where(self, fld: str) -> tuple[float, float] | None:
         """Where on the map the problem of field ``fld`` is (None: not a place, as the id)."""

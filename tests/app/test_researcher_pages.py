@@ -369,9 +369,15 @@ def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
         c.wait_markdown("**Map** (Data tab)")  # the page opens on the Data tab; the draft waits for Show
         c.tab_click("Editor", "Show the draft on the map")
         c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
-        c.wait_for(lambda: c.node("/researcher/editor/overlay/people/0"), what="the kept person drawn")
+        c.wait_for(lambda: c.node("/researcher/editor/people/0"), what="the kept person drawn")
+        sent: list[str] = []  # which people the next click draws: only the new one (all were redrawn)
+        c.listeners.append(lambda rec: sent.append(rec.message.get("name", "")))
         c.click_map(3.5, 0.6)  # and it goes on being edited: a second person
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
+        c.wait_for(lambda: c.node("/researcher/editor/people/1/body"), what="person 2 drawn")
+        drawn = {n.split("/")[4] for n in sent if n.startswith("/researcher/editor/people/")}
+        assert drawn == {"1"}, drawn
+        assert c.node("/researcher/editor/people/0/body") is not None
         assert "Your unsaved draft is back" not in c.tab_markdown("Editor")
         c.tab_click("Editor", "Save as a new scenario")
         c.wait_tab_markdown("Editor", "**Saved as kept_draft**")
