@@ -286,8 +286,27 @@ def _proxy_address(text: str) -> str:
     return text
 
 
+CODE_PACKAGES = ("app", "planner", "storage", "training")
+
+
+def preload_code() -> None:
+    """Import every module of the project now. Pages import some of theirs on first use (the
+    researcher's tabs at sign-in): a server running while its code was updated (a ``git pull``)
+    then joined new modules to old ones, and the researcher page broke until a restart
+    (``'ResumeTokens' object has no attribute 'kept'``). Loaded up front, a running server runs
+    the code it started with; restart it to run new code. About 2 s at start."""
+    import importlib
+    import pkgutil
+
+    for name in CODE_PACKAGES:
+        pkg = importlib.import_module(name)
+        for info in pkgutil.walk_packages(pkg.__path__, f"{name}."):
+            importlib.import_module(info.name)
+
+
 def run_serve(args) -> int:
     db = getattr(args, "db", None) or DEFAULT_DB
+    preload_code()
     try:
         server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),
                               load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)

@@ -46,3 +46,16 @@ def test_a_stop_that_hangs_ends_the_process_after_the_limit():
     clean = subprocess.run([sys.executable, "-c", "import sys\nfrom app.server import close_within\n"
                             "sys.exit(close_within(lambda: None, 1.0))"], cwd=ROOT, capture_output=True, timeout=60)
     assert clean.returncode == 0
+
+
+def test_the_server_loads_all_of_its_code_when_it_starts():
+    """The researcher's tabs were imported at the first sign-in: a server whose code was updated
+    while it ran joined new modules to old ones, and the page broke until a restart."""
+    code = ("import sys\nimport app.server\n"
+            "lazy = ['app.researcher_editor', 'app.study_report', 'training.runner', 'planner.cli']\n"
+            "before = [m for m in lazy if m in sys.modules]\n"
+            "app.server.preload_code()\n"
+            "print(before, [m for m in lazy if m not in sys.modules])\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[] []"  # none loaded by importing the server alone; all loaded after
