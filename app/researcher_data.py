@@ -19,6 +19,9 @@ from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
 from app.wording import count_of
 
 OTHER_DEMOS = (150, 185, 225)
+DETOUR_FLAG = 2.0
+"""A demo at least this many times as long as the shortest way is flagged for a look (the bundled
+synthetic volunteers' go up to 1.8 times; a drive in circles is stored like any other)."""
 
 
 def when(t: float | None) -> str:
@@ -88,6 +91,7 @@ def study_csv(store, study_id: int) -> tuple[str, bytes]:
 class DataTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
+        self.shortest: dict[str, float | None] = {}
         gui = s.client.gui
         self.summary_md = gui.add_markdown("")
         with gui.add_folder("Per scenario", expand_by_default=False):
@@ -172,6 +176,10 @@ class DataTab:
         demo = self.app.store.demo(d["id"])
         lines = [f"**{cell(d['name'])}**: {d['source']} by **{cell(d['volunteer'])}**, {demo.length:.1f} m in "
                  f"{demo.duration:.1f} s, {len(demo.poses)} poses, stored {when(d['created_at'])}."]
+        shortest = self._shortest(demo.scenario)
+        if shortest and demo.length >= DETOUR_FLAG * shortest:
+            lines.append(f"**{demo.length / shortest:.1f} times as long as the shortest way** ({shortest:.1f} m): "
+                         "a detour, or driving in circles? Replay it before training on it.")
         if d["excluded_at"]:
             lines.append(f"**Excluded** by {cell(d['excluded_by'])} on {when(d['excluded_at'])}"
                          + (f": {cell(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training leaves it out.")
@@ -179,6 +187,17 @@ class DataTab:
         self.exclude_btn.visible = not d["excluded_at"]
         self.reason.visible = not d["excluded_at"]
         self.include_btn.visible = bool(d["excluded_at"])
+
+    def _shortest(self, sid: str) -> float | None:
+        """The shortest way from start to goal (A*, the path-length cost), once per scenario
+        (a stored scenario never changes)."""
+        if sid not in self.shortest:
+            from planner.planners import plan
+
+            scn = self.app.store.scenario(sid)
+            res = plan(scn, "astar") if scn is not None else None
+            self.shortest[sid] = res.length if res is not None and res.ok else None
+        return self.shortest[sid]
 
     # ------------------------------------------------------------ replay
 

@@ -118,6 +118,37 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_tab_markdown("Data", "(excluded ones too, listed in excluded.csv)")
 
 
+def test_a_demo_far_longer_than_the_shortest_way_is_flagged(rserver):
+    """Circling drives were stored and listed like any other: nothing told the researcher to look."""
+    from planner.planners import plan
+    from planner.scenario import Demonstration
+
+    store = rserver.store
+    corners = np.array([[1.0, 1.0], [1.0, 0.6], [4.5, 0.6], [1.5, 0.6], [4.5, 0.6], [4.0, 1.0]])
+    pts = [corners[0]]
+    for a, b in zip(corners[:-1], corners[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / 0.05)))
+        pts += [a + (b - a) * k / n for k in range(1, n + 1)]
+    xy = np.array(pts)
+    heading = np.arctan2(*np.diff(xy, axis=0, append=xy[-1:] + (xy[-1:] - xy[-2:-1]))[:, ::-1].T)
+    poses = np.column_stack([0.1 * np.arange(len(xy)), xy, heading])
+    store.save_demo(Demonstration("corridor_a", "bob", "teleop", poses))
+    circling = store.demos(scenario="corridor_a", volunteer="bob")[0]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.tab_set("Data", "Scenario", "corridor_a (3 demos)")
+        c.tab_set("Data", "Demo", f"#{circling.db_id} bob (teleop)")
+        md = c.wait_tab_markdown("Data", "times as long as the shortest way")
+        shortest = plan(store.scenario("corridor_a"), "astar").length  # the corridor's 3 m, in A*'s steps
+        assert 2.9 < shortest < 3.3 and circling.length > 10
+        assert f"**{circling.length / shortest:.1f} times as long as the shortest way** ({shortest:.1f} m)" in md
+        assert "a detour, or driving in circles? Replay it before training on it." in md
+        other = store.demos(scenario="corridor_a", volunteer=ALICE)[0]  # an ordinary drive: no flag
+        c.tab_set("Data", "Demo", f"#{other.db_id} {ALICE} ({other.source})")
+        c.wait_tab_markdown("Data", f"{other.duration:.1f} s")
+        assert "shortest way" not in c.tab_markdown("Data")
+
+
 def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
     """A reload framed the map for the canvas size known before the browser reported its
     own, and nothing framed it again (the start sat under the panel); a zoom stays."""
