@@ -198,7 +198,8 @@ def answer_rows(study: Study, answers, validity: dict, completed: set[str]) -> l
         v = validity.get(a["participant"])
         base = {"study": study.code, "participant": a["participant"], "valid": "" if v is None else int(v),
                 "completed": int(a["participant"] in completed), "stage": a["stage"], "trial": a["trial"],
-                "question": question_of(a["participant"], a["trial"]), "scenario": scenario, "shown_order": "|".join(a["shown"]), "position": "", "answer": "",
+                "question": question_of(a["participant"], a["trial"]), "scenario": scenario,
+                "shown_order": "|".join(a["shown"]), "position": "", "answer": "",
                 "picked_planner": "", "rating_planner": "", "shown_at": _iso(a["shown_at"]),
                 "answered_at": _iso(a["answered_at"]),
                 "seconds": "" if a["shown_at"] is None else round(a["answered_at"] - a["shown_at"], 3)}
