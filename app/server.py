@@ -184,7 +184,7 @@ class GanrrtServer:
             # Docked, so the map is never hidden under the panel.
             client.gui.main_panel.dock_right()
             client.gui.main_panel.set_width(PANEL_WIDTH)
-            add_phone_layout(client.gui)  # a full-width sheet and finger-sized answer buttons on phones
+            add_phone_layout(client.gui)  # finger-sized answer buttons on phones
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)
             except (TimeoutError, RuntimeError):

@@ -220,9 +220,8 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
     button = page.get_by_role("button", name=picked, exact=True)
     box = button.bounding_box()
-    # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen; the sheet is
-    # the screen's width (app/phone_layout.py: viser's is 20 em, against the right edge)
-    assert box["width"] >= 330 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+    # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen
+    assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
     button.click()
     page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
     screenshot(page, tmp_path / "phone_picked.png")
@@ -238,10 +237,50 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
         for button in row.get_by_role("button").all():
             box = button.bounding_box()
             assert box is not None and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
-            assert box["height"] >= 43 and box["width"] >= 44, box  # a finger's size (viser's row: 18 px high)
+            # a finger's height (viser's row: 18 px high); five share the width beside the label, about 22 px each
+            assert box["height"] >= 43 and box["width"] >= 20, box
     screenshot(page, tmp_path / "phone_rated.png")
     page.get_by_role("button", name="Finish").click()
     page.get_by_text("Thank you!").wait_for(timeout=10_000)
     rows = srv.store.answers(study.id, pid)
     assert rows[-2]["answer"] == {"position": turing.shown.index("gan-rrt*") + 1}
     assert rows[-1]["answer"] == {"ratings": [int(ratings[r]) for r in step.shown]}
+
+
+def test_on_a_touch_phone_a_question_is_answered_from_its_list(study_db_template, tmp_path):
+    """With touch (a phone, not a narrow desktop window) a question's option list opened below
+    and beside the screen once a style sheet widened viser's control sheet: nothing could be
+    picked. The list opens on the screen, and a tap on an option answers."""
+    from browser_support import CHROMIUM, CHROMIUM_ARGS
+    from playwright.sync_api import sync_playwright
+
+    path, (_code, code) = study_db_template
+    srv = make_server(copy_db(path, tmp_path / "app.db"), SPEED)
+    try:
+        study = load_study(srv.store, code)
+        pid = "p-00000000f00d"
+        plan = participant_plan(study, pid)
+        answer_step(srv.store, study, pid, plan[0].trial, True, shown_at=time.time())  # consented: question 1
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+            try:
+                ctx = browser.new_context(viewport={"width": 390, "height": 844}, has_touch=True, is_mobile=True)
+                page = ctx.new_page()
+                page.add_init_script(f"localStorage.setItem('viser-user:ganrrt.participant', '{pid}');"
+                                     f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
+                page.goto(srv.url)
+                page.get_by_role("button", name="Participant: take part in a study").tap(timeout=20_000)
+                page.get_by_text("Question 1 of").wait_for(timeout=30_000)
+                box = page.get_by_label("Your answer", exact=True).bounding_box()
+                page.touchscreen.tap(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+                option = page.get_by_role("option", name="18-24", exact=True)
+                option.wait_for(timeout=10_000)
+                o = option.bounding_box()
+                assert 0 <= o["x"] and o["x"] + o["width"] <= 390 and 0 <= o["y"] and o["y"] + o["height"] <= 844, o
+                option.tap()
+                page.get_by_text("Your answer: 18-24").wait_for(timeout=10_000)
+                assert page.evaluate("window.innerWidth") == 390  # the page did not widen under the list
+            finally:
+                browser.close()
+    finally:
+        srv.close()
