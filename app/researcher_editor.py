@@ -54,8 +54,9 @@ PROBLEM_COLOUR = (230, 30, 30)
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024
 MAX_MAP_PX = 4096
 SELECT_RADIUS = 0.6
-DOUBLE_CLICK_S = 0.5
-"""A second click this soon on (nearly) the same spot is a double click's, not another person."""
+SAME_SPOT = 0.1
+"""A click to add a person this close to someone (m) adds nobody: a double click, or a click on
+them (two people must stand 0.3 m apart anyway)."""
 Z_OVERLAY = 0.035
 BASE = f"{ROOT}/editor"
 
@@ -258,8 +259,6 @@ class EditorTab:
         self.drawn_people: list[Pedestrian] = []
         """The people as drawn now: a change redraws only whom it changed (redrawing every person on
         every click took seconds with 70 people in a software-rendered browser, which lost clicks)."""
-        self.last_added: tuple[float, float, float] | None = None
-        """(when, x, y) of the last person added by a click."""
 
         app.bind(self.copy_btn, self.edit_copy)
         app.bind(self.new_btn, self.new_on_map)
@@ -439,13 +438,17 @@ class EditorTab:
         mode = self.mode.value
         self.message = ""
         if mode == "adds a person":
-            now = self.app.clock()
-            last = self.last_added
-            if last is not None and now - last[0] < DOUBLE_CLICK_S and math.hypot(x - last[1], y - last[2]) < 0.1:
-                return  # a double click's second click: one person, not two in one place
+            there = next((i for i, p in enumerate(d.pedestrians) if math.hypot(p.x - x, p.y - y) < SAME_SPOT), None)
+            if there is not None:
+                # a double click's second click (however late the server reads it), or a click on
+                # someone: one person stands there, not two in one place
+                self.selected = there
+                self.message = f"Person {there + 1} stands there already (selected)."
+                self._sync_person_controls()
+                self.validate(keep_message=True)
+                return
             d.pedestrians.append(Pedestrian(x, y, math.radians(float(self.facing.value)), self._group_value()))
             self.selected = len(d.pedestrians) - 1
-            self.last_added = (now, x, y)
         elif mode == "sets the start":
             d.start = Pose(x, y, math.radians(float(self.start_heading.value)))
         elif mode == "sets the goal":
@@ -712,9 +715,8 @@ class EditorTab:
         sid = self.new_id.value.strip()
         self.validate()
         if self._unchanged_since_saved():
-            # a second click (or a double click) on Save: the draft is what was just stored
-            self.saved_md.content = (f"**Not saved again:** this draft is saved as **{self.saved_id}**; "
-                                     "change something to save another scenario.")
+            # a second click (or a double click) on Save: the draft is what was just stored, and
+            # the panel says so already ("Saved as ...; change something to save another")
             return
         if self.problems:
             self.saved_md.content = "**Not saved:** fix the problems listed above first."

@@ -34,7 +34,9 @@ def check_scenario(scn: Scenario) -> list[Problem]:
     m = scn.map
     for name, pose in (("start", scn.start), ("goal", scn.goal)):
         if not m.contains(pose.xy):
-            problems.append((name, f"({pose.x:g}, {pose.y:g}) lies outside the map {m.bounds}"))
+            x0, y0, x1, y1 = m.bounds
+            problems.append((name, f"({pose.x:g}, {pose.y:g}) lies outside the map ({x0:g} to {x1:g}, "
+                                   f"{y0:g} to {y1:g})"))
         elif m.is_occupied(pose.xy):
             problems.append((name, f"({pose.x:g}, {pose.y:g}) lies in an obstacle"))
         elif m.clearance_at(pose.xy) < ROBOT_RADIUS:

@@ -339,6 +339,8 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.click_map(3.2, 1.6)
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
         c.click_map(3.2, 1.6)  # a double click's second click: it had added person 3 where person 2 stands
+        c.wait_tab_markdown("Editor", "**Person 2 stands there already (selected).**")
+        assert "2 people; person 2 selected." in c.tab_markdown("Editor")
         c.click_map(3.4, 1.6)  # a person 0.2 m from person 2: named as the panel numbers them
         md = c.wait_tab_markdown("Editor", "3 people; person 3 selected.")
         assert "**Person 3** at (3.4, 1.6): stands 0.20 m from person 2; two people need at least 0.3 m " \
@@ -357,9 +359,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         save = c.in_tab("Editor", "Save as a new scenario").uuid
         c.click_uuid(save)
         c.click_uuid(save)  # a double click: the second found the id moved on, and stored a copy
-        c.wait_tab_markdown("Editor", "**Not saved again:** this draft is saved as **corridor_s1**")
-        assert "Saved as **corridor_s1**; change something to save another" in c.tab_markdown("Editor")
-        assert c.in_tab("Editor", "Save as a new scenario").props["disabled"]
+        c.wait_tab_markdown("Editor", "Saved as **corridor_s1**; change something to save another")
+        c.wait_for(lambda: c.in_tab("Editor", "Save as a new scenario").props["disabled"], what="Save disabled")
+        c.tab_set("Editor", "Split", "train")  # an action after both clicks: they have been handled
+        c.wait_tab_markdown("Editor", "**Saved as corridor_s1** (2 people, split train)")
         assert store.scenario("corridor_s1_e1") is None
         c.tab_set("Editor", "Facing (deg)", 90)  # a change: Save again makes the next copy
         c.wait_tab_markdown("Editor", "Valid: passes")

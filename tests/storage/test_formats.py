@@ -105,7 +105,7 @@ CASES = [
     ("image 16-bit", _16bit_image, "hall.yaml", "image", "not 8-bit grayscale"),
     ("start in obstacle", lambda r: _edit_json(_scn(r), lambda o: _set(o, "start.x", 3.0)), "hall_a.json", "start", "in an obstacle"),
     ("goal in obstacle", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.x", 0.05)), "hall_a.json", "goal", "in an obstacle"),
-    ("goal outside map", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.x", 40.0)), "hall_a.json", "goal", "outside the map"),
+    ("goal outside map", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.x", 40.0)), "hall_a.json", "goal", "(40, 2) lies outside the map (0 to 6, 0 to 4)"),
     ("pedestrian in obstacle", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrians.1.y", 2.0)), "hall_a.json", "pedestrians[1]", "inside an obstacle"),
     ("not connected", _wall_across, "hall_a.json", "goal", "not reachable"),
     ("goal at the start", lambda r: _edit_json(_scn(r), _goal_at_start), "hall_a.json", "goal",
