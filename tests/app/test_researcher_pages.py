@@ -558,6 +558,21 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         assert store.study(study.id)["closed_at"] is not None
         c.wait_tab_markdown("Studies", "2 started, 0 finished", timeout=10)
 
+        # Another study chosen: the first one's report goes (it read as the chosen study's)
+        from app.studies import create_study
+
+        other = create_study(store, name="Second", turing_scenarios=["corridor_c"], likert_scenarios=["corridor_b"],
+                             validity_scenario="corridor_a", nodes=1000)
+        c.tab_click("Studies", "Open the report")  # the Pilot's, made again
+        c.wait_tab_markdown("Studies", f"# Study {code}: Pilot", timeout=20)
+        app = rserver.apps["researcher"]
+        app._refresh_other(app.sessions()[0], "studies")  # as creating it on another researcher's page does
+        c.wait_for(lambda: any(o.startswith(other.code) for o in c.in_tab("Studies", "Study").props["options"]),
+                   what="the second study listed")
+        c.tab_set("Studies", "Study", f"{other.code}: Second")
+        c.wait_tab_markdown("Studies", f"### Join code: {other.code}", timeout=10)
+        c.wait_for(lambda: f"# Study {code}: Pilot" not in c.tab_markdown("Studies"), what="the Pilot's report gone")
+
 
 def test_a_study_that_cannot_be_created_says_why(rserver):
     with open_researcher(rserver) as c:
