@@ -3,11 +3,13 @@
 On a screen narrower than Mantine's ``xs`` breakpoint (36 em) viser shows its
 controls in a bottom sheet, and a row of answer buttons (``add_button_group``,
 the participant's 1-5 ratings) is Mantine's ``compact-xs`` size: 18 px high,
-under half the usual 44 px touch target. viser does not expose the size, so
-this sheet overrides it, matched on what viser 1.1.1 renders (Mantine's data
-attributes); the phone browser test measures the buttons, so a viser update
-that changes them fails there, not silently on phones. Nothing changes on a
-wider screen.
+under half the usual 44 px touch target, and five share what the label to
+their left leaves (about 22 px each). viser exposes neither, so this sheet
+makes them 44 px high and puts such a row's label above its buttons (about
+41 px wide each), matched on what viser 1.1.1 renders (Mantine's classes and
+data attributes); the phone browser test measures the buttons, so a viser
+update that changes them fails there, not silently on phones. Nothing changes
+on a wider screen.
 
 Not done, on purpose: widening viser's sheet (a fixed 20 em against the right
 edge, 124 px of a 390 px phone unused). Overriding its width moved Mantine's
@@ -26,12 +28,18 @@ PHONE_MAX_WIDTH = "36em"
 TOUCH_HEIGHT = "44px"
 """The usual smallest touch target."""
 
+ROW_BUTTON = ".mantine-Button-root[data-size='compact-xs'][data-variant='outline']"
+ROW = f".mantine-Flex-root:has(> div > .mantine-Flex-root > {ROW_BUTTON})"
+"""A labelled row of answer buttons: viser's label box, then the buttons."""
+
 PHONE_CSS = f"""<style>
 @media (max-width: {PHONE_MAX_WIDTH}) {{
-  .mantine-Button-root[data-size='compact-xs'][data-variant='outline'] {{
+  {ROW_BUTTON} {{
     --button-height: {TOUCH_HEIGHT} !important;
     --button-fz: var(--mantine-font-size-md) !important;
   }}
+  {ROW} {{ flex-direction: column; align-items: stretch !important; }}
+  {ROW} > div:first-child {{ width: auto !important; }}
 }}
 </style>"""
 

@@ -237,8 +237,8 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
         for button in row.get_by_role("button").all():
             box = button.bounding_box()
             assert box is not None and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
-            # a finger's height (viser's row: 18 px high); five share the width beside the label, about 22 px each
-            assert box["height"] >= 43 and box["width"] >= 20, box
+            # a finger's size (viser's row: 18 px high, and 22 px wide beside its label; the label goes above)
+            assert box["height"] >= 43 and box["width"] >= 40, box
     screenshot(page, tmp_path / "phone_rated.png")
     page.get_by_role("button", name="Finish").click()
     page.get_by_text("Thank you!").wait_for(timeout=10_000)
