@@ -117,6 +117,10 @@ def heat_for(store, scn, model_id: int):
     return rec, heat_map(grid.values, ~scn.map.occupied)
 
 
+KEEP_KEY = "compare"
+"""Under this name the session keeps the tab's choices for a reload (ResumeTokens.keep)."""
+
+
 class CompareTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
@@ -154,6 +158,29 @@ class CompareTab:
         app.bind(self.animate_btn, self.animate)
         self.refresh("scenarios")
         self.refresh("models")
+        self._restore()
+
+    # ------------------------------------------------------------ kept over a reload
+
+    def _keep(self) -> None:
+        """The session keeps what was chosen (not the plans: planning again takes seconds)."""
+        self.app.tokens.keep(self.s.token, KEEP_KEY, {
+            "scenario": self.scenario.value, "seed": int(self.seed.value), "nodes": int(self.nodes.value),
+            "shown": {k: bool(b.value) for k, b in self.toggles.items()}, "heat": self.heat.value})
+
+    def _restore(self) -> None:
+        kept = self.app.tokens.kept(self.s.token, KEEP_KEY)
+        if kept is None or kept["scenario"] not in self.scenario.options:
+            return
+        self.scenario.value = kept["scenario"]
+        self.seed.value, self.nodes.value = kept["seed"], kept["nodes"]
+        for k, shown in kept["shown"].items():
+            if k in self.toggles:
+                self.toggles[k].value = shown
+        if kept["heat"] in self.heat.options:
+            self.heat.value = kept["heat"]
+        self.status_md.content = (f"Your choices are back (scenario **{kept['scenario']}**, seed {kept['seed']}); "
+                                  "**Show and plan** plans it again.")
 
     def refresh(self, what: str) -> None:
         store = self.app.store
@@ -217,6 +244,7 @@ class CompareTab:
         scn = self.show()
         if scn is None:
             return
+        self._keep()
         req = self.request
         seed, nodes = int(self.seed.value), int(self.nodes.value)
         self.status_md.content = (f"**{scn.id}**: {len(self.demos)} demonstration(s). Planning with "
@@ -254,10 +282,12 @@ class CompareTab:
     def _toggle(self, key: str) -> None:
         if self.view is not None:
             self.view.show_layer(key, bool(self.toggles[key].value))
+        self._keep()
 
     # ------------------------------------------------------------ heat map
 
     def show_heat(self) -> None:
+        self._keep()
         if self.view is None:
             self.heat_md.content = "Show a scenario first."
             return

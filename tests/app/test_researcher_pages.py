@@ -271,6 +271,28 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         assert max(point_to_polyline(np.array(seen), path)) < 0.02
 
 
+def test_compares_choices_are_kept_over_a_reload(rserver):
+    """A reload lost the scenario, seed and toggles chosen (the tab's state is per connection)."""
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.tab_set("Compare", "Scenario", "corridor_b")
+        c.tab_set("Compare", "Seed", 7)
+        c.tab_set("Compare", "RRT (grey)", False)
+        c.tab_click("Compare", "Show and plan")
+        c.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
+        storage = dict(c.local_storage)
+    with ResearcherClient(rserver.url, local_storage=storage).connect() as c:  # the reload
+        c.wait_markdown("Signed in as **Ada**", timeout=15)
+        c.wait_tab_markdown("Compare", "Your choices are back (scenario **corridor_b**, seed 7); **Show and plan**")
+        assert c.in_tab("Compare", "Scenario").value == "corridor_b" and c.in_tab("Compare", "Seed").value == 7
+        assert c.in_tab("Compare", "RRT (grey)").value is False and c.in_tab("Compare", "A* (orange)").value is True
+        c.click("Sign out")
+        c.wait_markdown("Signed out.")
+    with open_researcher(rserver) as c:  # a new session: the tab as it opens
+        sign_in(c)
+        c.wait_tab_markdown("Compare", "Pick a scenario, then **Show and plan**.")
+
+
 # ---------------------------------------------------------------- Editor
 
 
