@@ -219,6 +219,7 @@ class CompareTab:
         if scn is None:
             self.status_md.content = "**Choose a scenario.**"
             return None
+        self._keep()
         self.app.take_scene(self.s, "compare", f"scenario **{scn.id}** with its demonstrations and plans")
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
@@ -244,7 +245,6 @@ class CompareTab:
         scn = self.show()
         if scn is None:
             return
-        self._keep()
         req = self.request
         seed, nodes = int(self.seed.value), int(self.nodes.value)
         self.status_md.content = (f"**{scn.id}**: {len(self.demos)} demonstration(s). Planning with "
