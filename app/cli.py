@@ -61,9 +61,8 @@ def open_store(args, *, write: bool = False):
     try:
         if getattr(args, "bare", False):
             # made --bare: stays without the bundle, even when a later command forgets it
-            if not store.decline_bundle() and store.bundle_loaded() and not store.bundle_declined():
-                print(f"--bare: {path} already holds the bundled data; --bare applies only to a database "
-                      "that holds nothing yet (give --db a new file)", file=sys.stderr)
+            if not store.make_bare():
+                print(f"--bare: {path} {Store.BARE_TOO_LATE}", file=sys.stderr)
         elif store.holds_no_data() and not store.bundle_loaded():
             rep = store.load_bundled()
             if not rep.up_to_date:

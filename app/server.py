@@ -127,9 +127,8 @@ class GanrrtServer:
 
     def _bare(self) -> str:
         # made --bare (if it holds nothing yet): stays without the bundle
-        if not self.store.decline_bundle() and self.store.bundle_loaded() and not self.store.bundle_declined():
-            return ("--bare: this database already holds the bundled data; --bare applies only to a database "
-                    "that holds nothing yet (give --db a new file)")
+        if not self.store.make_bare():
+            return f"--bare: this database {Store.BARE_TOO_LATE}"
         return "bundled data not loaded (--bare)"
 
     def _load_bundled(self, bundled) -> str:

@@ -863,6 +863,16 @@ class Store:
                          (self.BUNDLE_DECLINED_KEY, _now()))
         return True
 
+    BARE_TOO_LATE = ("already holds the bundled data; --bare applies only to a database that holds nothing yet "
+                     "(give --db a new file)")
+    """What ``--bare`` says of a database :meth:`make_bare` could not keep bare."""
+
+    def make_bare(self) -> bool:
+        """``--bare`` (the CLI's and the server's): :meth:`decline_bundle`; False when the
+        database already holds the bundle, which --bare cannot take out (say so, with
+        :data:`BARE_TOO_LATE`)."""
+        return self.decline_bundle() or not self.bundle_loaded() or self.bundle_declined()
+
     def bundle_declined(self) -> bool:
         return self._setting(self.BUNDLE_DECLINED_KEY) is not None
 
