@@ -383,6 +383,11 @@ class TeleopApp:
         s.path.clear()
         self._enter(s, Phase.READY)
 
+    def _drop_drive(self, s: Session) -> None:
+        """The drive so far and its draft dropped (queued behind earlier writes): back to the start."""
+        self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
+        self._start_fresh(s)
+
     def _continue_draft(self, s: Session) -> None:
         if s.phase is not Phase.OFFER_DRAFT or s.draft is None:
             return
@@ -402,8 +407,7 @@ class TeleopApp:
     def _discard_draft(self, s: Session) -> None:
         if s.phase is not Phase.OFFER_DRAFT:
             return
-        self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
-        self._start_fresh(s)
+        self._drop_drive(s)
 
     def _ask_skip(self, s: Session, ask: bool) -> None:
         if s.phase is Phase.READY:
@@ -458,8 +462,7 @@ class TeleopApp:
         """Drive it again: back to the start, the recording and draft dropped."""
         if s.phase not in UNSUBMITTED:
             return
-        self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
-        self._start_fresh(s)
+        self._drop_drive(s)
 
     def _replay(self, s: Session) -> None:
         if s.phase is Phase.ARRIVED and s.poses:
@@ -555,8 +558,7 @@ class TeleopApp:
     def _too_long(self, s: Session) -> None:
         """The drive took longer than any scenario needs: back to the start, and say why."""
         limit = drive_limit_s(s.scenario, s.robot.limits.max_speed)
-        self._writer.submit(self._write, self.store.delete_draft, s.volunteer)
-        self._start_fresh(s)
+        self._drop_drive(s)
         s.message = (f"**This drive was stopped after {_minutes(limit)}** without reaching the goal, and not "
                      "kept. Drive it again from the start (the goal is the green area), or skip this scenario.")
         self._update_status(s, force=True)

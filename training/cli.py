@@ -202,9 +202,8 @@ def cmd_runs(args) -> int:
         if r["status"] in ACTIVE_RUN_STATUSES and r.get("pid") and not pid_alive(r["pid"]):
             # killed (kill -9, a crash, a power cut): nothing set its status
             note = f"its process {r['pid']} is gone; continue it with `ganrrt train --resume {r['id']}`"
-        model = refs.get(r["model_id"], "-") if r["model_id"] else "-"
         print(f"{r['id']:>4} {r['method']:<10} {r['status']:<11} {r['epoch']:>4}/{r['epochs']:<4} "
-              f"{model:<14} {note}".rstrip())
+              f"{refs.get(r['model_id'], '-'):<14} {note}".rstrip())
     return 0
 
 
