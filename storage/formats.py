@@ -86,65 +86,121 @@ class DatasetInvalid(ValueError):
 
 
 class _Fields:
-    """Typed access to a JSON/YAML object that reports the file and field."""
+    """Typed access to a JSON/YAML object that names the file and field of each problem.
 
-    def __init__(self, file, obj, prefix: str = ""):
+    Problems are collected, not raised, so that one reading names all of a file's
+    problems (fix them in one round, not one import per mistake): a getter whose value
+    is missing or of the wrong kind records why and returns None; :meth:`raise_problems`
+    raises them together. The objects read from one file share one list. A value that
+    is not an object gives a view whose getters return None without a word (its
+    problem is said once, where it was read)."""
+
+    MAX_NAMED = 12
+    """Problems named one by one per file; the rest are counted (a demo of 5000 bad rows)."""
+
+    def __init__(self, file, obj, prefix: str = "", problems: list | None = None):
         self.file, self.obj, self.prefix = file, obj, prefix
+        self.problems: list[tuple[str | None, str]] = [] if problems is None else problems
+        self._silent = False
 
     def _name(self, key) -> str:
         if isinstance(key, int):
             return f"{self.prefix}[{key}]"
         return f"{self.prefix}.{key}" if self.prefix else str(key)
 
-    def error(self, key, message) -> FormatError:
-        return FormatError(self.file, self._name(key) if key is not None else (self.prefix or None), message)
+    def problem(self, key, message) -> None:
+        """Record a problem of field ``key`` (None: of this object)."""
+        self.problems.append((self._name(key) if key is not None else (self.prefix or None), message))
 
-    def only(self, allowed: set[str]):
+    def absorb(self, e: FormatError) -> None:
+        """Record a FormatError raised by a helper (a lookup, an image decoder) among this file's problems."""
+        if str(Path(e.file)) == str(Path(self.file)):
+            self.problems.extend([(e.field, e.message), *e.more])
+        else:
+            self.problems.append((None, str(e)))
+
+    def at(self, key, obj) -> _Fields:
+        """A view of ``obj`` (a value found at ``key``) sharing this file's problems."""
+        return _Fields(self.file, obj, self._name(key), self.problems)
+
+    def raise_problems(self) -> None:
+        if self.problems:
+            named = self.problems[:self.MAX_NAMED]
+            if len(self.problems) > len(named):
+                named.append((None, f"and {len(self.problems) - len(named)} more problems"))
+            raise FormatError.of_problems(self.file, named)
+
+    def only(self, allowed: set[str]) -> bool:
+        """Whether this is an object (recording it if not), recording every unknown field."""
+        if self._silent:
+            return False
         if not isinstance(self.obj, dict):
-            raise FormatError(self.file, self.prefix or None, f"expected an object, got {_kind(self.obj)}")
-        extra = sorted(set(self.obj) - allowed)
-        if extra:
-            raise self.error(extra[0], "unknown field (allowed: " + ", ".join(sorted(allowed)) + ")")
+            self.problem(None, f"expected an object, got {_kind(self.obj)}")
+            self._silent = True
+            return False
+        for key in sorted(set(self.obj) - allowed, key=str):
+            self.problem(key, "unknown field (allowed: " + ", ".join(sorted(allowed)) + ")")
+        return True
 
     def has(self, key) -> bool:
-        return key in self.obj and self.obj[key] is not None
+        return not self._silent and isinstance(self.obj, dict) and self.obj.get(key) is not None
 
-    def raw(self, key):
+    def _raw(self, key, default):
+        """(found, value): a missing field is recorded unless it has a default."""
+        if self._silent or not isinstance(self.obj, dict):
+            return False, None
         if key not in self.obj:
-            raise self.error(key, "missing")
-        return self.obj[key]
+            if default is None:
+                self.problem(key, "missing")
+                return False, None
+            return False, default
+        return True, self.obj[key]
 
-    def number(self, key, default=None) -> float:
-        if default is not None and key not in self.obj:
-            return float(default)
-        v = self.raw(key)
+    def number(self, key, default=None) -> float | None:
+        found, v = self._raw(key, default)
+        if not found:
+            return None if v is None else float(v)
         problem = _number_problem(v)
         if problem:
-            raise self.error(key, problem)
+            self.problem(key, problem)
+            return None
         return float(v)
 
-    def integer(self, key) -> int:
-        v = self.raw(key)
+    def integer(self, key) -> int | None:
+        found, v = self._raw(key, None)
+        if not found:
+            return None
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(key, f"expected an integer, got {_kind(v)}")
+            self.problem(key, f"expected an integer, got {_kind(v)}")
+            return None
         return int(v)
 
-    def string(self, key) -> str:
-        v = self.raw(key)
+    def string(self, key) -> str | None:
+        found, v = self._raw(key, None)
+        if not found:
+            return None
         if not isinstance(v, str):
-            raise self.error(key, f"expected a string, got {_kind(v)}")
+            self.problem(key, f"expected a string, got {_kind(v)}")
+            return None
         return v
 
     def sub(self, key) -> _Fields:
-        v = self.raw(key)
-        if not isinstance(v, dict):
-            raise self.error(key, f"expected an object, got {_kind(v)}")
-        return _Fields(self.file, v, self._name(key))
+        """The object at ``key``; a silent view when it is missing or not an object."""
+        found, v = self._raw(key, None)
+        if found and not isinstance(v, dict):
+            self.problem(key, f"expected an object, got {_kind(v)}")
+        view = self.at(key, v)
+        view._silent = not (found and isinstance(v, dict))
+        return view
 
-    def items(self, key) -> list[_Fields | object]:
-        v = self.raw(key)
+    def items(self, key) -> list:
+        """The list at ``key``; empty (recorded) when it is missing or not a list."""
+        found, v = self._raw(key, None)
+        if not found:
+            return []
         if not isinstance(v, list):
-            raise self.error(key, f"expected a list, got {_kind(v)}")
+            self.problem(key, f"expected a list, got {_kind(v)}")
+            return []
         return v
 
 
@@ -228,7 +284,8 @@ def decode_map_image(data: bytes, file, field_name: str = "image") -> np.ndarray
 
 
 def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None = None) -> tuple[GridMap, str]:
-    """Parse map YAML text. ``image_loader(ref) -> (bytes, format)`` reads the image."""
+    """Parse map YAML text. ``image_loader(ref) -> (bytes, format)`` reads the image.
+    Every problem of the file, its image's among them, is named in the one error raised."""
     try:
         obj = yaml.safe_load(text)
     except (yaml.YAMLError, ValueError) as e:  # ValueError: e.g. an integer of more than 4300 digits
@@ -237,27 +294,41 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
     f.only(MAP_FIELDS)
     image_ref = f.string("image")
     res = f.number("resolution")
-    if res <= 0:
-        raise f.error("resolution", f"must be positive, got {res}")
+    if res is not None and res <= 0:
+        f.problem("resolution", f"must be positive, got {res}")
     origin = f.items("origin")
-    if len(origin) != 3:
-        raise f.error("origin", f"expected [x, y, yaw], got {len(origin)} values")
-    o = _Fields(file, {i: v for i, v in enumerate(origin)}, "origin")
-    origin_t = (o.number(0), o.number(1), o.number(2))
-    if abs(origin_t[2]) > 1e-9:
-        raise f.error("origin", f"yaw {origin_t[2]} is not supported; rotated maps must have yaw 0")
+    origin_t = None
+    if f.has("origin") and isinstance(f.obj["origin"], list) and len(origin) != 3:
+        f.problem("origin", f"expected [x, y, yaw], got {len(origin)} values")
+    elif len(origin) == 3:
+        o = f.at("origin", dict(enumerate(origin)))
+        origin_t = (o.number(0), o.number(1), o.number(2))
+        if origin_t[2] is not None and abs(origin_t[2]) > 1e-9:
+            f.problem("origin", f"yaw {origin_t[2]} is not supported; rotated maps must have yaw 0")
     negate = f.integer("negate") if f.has("negate") else 0
-    if negate not in (0, 1):
-        raise f.error("negate", f"must be 0 or 1, got {negate}")
+    if negate is not None and negate not in (0, 1):
+        f.problem("negate", f"must be 0 or 1, got {negate}")
     occ = f.number("occupied_thresh", 0.65)
     free = f.number("free_thresh", 0.196)
     for k, v in (("occupied_thresh", occ), ("free_thresh", free)):
-        if not 0.0 <= v <= 1.0:
-            raise f.error(k, f"must lie in [0, 1], got {v}")
+        if v is not None and not 0.0 <= v <= 1.0:
+            f.problem(k, f"must lie in [0, 1], got {v}")
+    if occ is not None and free is not None and 0.0 <= free <= 1.0 and 0.0 <= occ <= 1.0 and free > occ:
+        # map_server reads p > occupied_thresh as occupied and p < free_thresh as free: the
+        # two swapped would turn light grey into walls, a mistake rather than a map.
+        f.problem("free_thresh", f"{free:g} is above occupied_thresh {occ:g} (swapped?): free_thresh "
+                                 "is the darkness below which a pixel is free, occupied_thresh the one above "
+                                 "which it is a wall")
     if f.has("mode") and f.obj["mode"] != "trinary":
-        raise f.error("mode", f"only 'trinary' maps are supported, got {f.obj['mode']!r}")
-    data, fmt = image_loader(image_ref)
-    img = decode_map_image(data, file)
+        f.problem("mode", f"only 'trinary' maps are supported, got {f.obj['mode']!r}")
+    img, fmt = None, None
+    if image_ref is not None:
+        try:
+            data, fmt = image_loader(image_ref)
+            img = decode_map_image(data, file)
+        except FormatError as e:
+            f.absorb(e)
+    f.raise_problems()
     gm = GridMap(name=name, image=img, resolution=res, origin=origin_t, negate=negate,
                  occupied_thresh=occ, free_thresh=free, image_format=fmt)
     return gm, image_ref
@@ -317,39 +388,51 @@ def write_map(gm: GridMap, maps_dir: Path) -> Path:
 SCENARIO_FIELDS = {"id", "map", "start", "goal", "pedestrians", "split", "goal_tolerance"}
 
 
+def _pose(f: _Fields, key: str) -> Pose | None:
+    s = f.sub(key)
+    s.only({"x", "y", "yaw"})
+    x, y, yaw = s.number("x"), s.number("y"), s.number("yaw", 0.0)
+    return None if None in (x, y, yaw) else Pose(x, y, yaw)
+
+
 def parse_scenario(obj, file, map_lookup) -> Scenario:
     """Build a scenario from a parsed JSON object.
 
     ``map_lookup(ref) -> GridMap`` resolves the "map" field (and raises a
-    FormatError naming it when it cannot).
+    FormatError naming it when it cannot). The fields' problems are named together;
+    the checks of the whole scenario (:func:`check_scenario`) run once they parse.
     """
     f = _Fields(file, obj)
     f.only(SCENARIO_FIELDS)
     sid = f.string("id")
-    if not ID_RE.match(sid):
-        raise f.error("id", f"{sid!r} must match [A-Za-z0-9_-]{{1,64}}")
+    if sid is not None and not ID_RE.match(sid):
+        f.problem("id", f"{sid!r} must match [A-Za-z0-9_-]{{1,64}}")
     map_ref = f.string("map")
-    s = f.sub("start")
-    s.only({"x", "y", "yaw"})
-    start = Pose(s.number("x"), s.number("y"), s.number("yaw", 0.0))
-    g = f.sub("goal")
-    g.only({"x", "y", "yaw"})
-    goal = Pose(g.number("x"), g.number("y"), g.number("yaw", 0.0))
+    start, goal = _pose(f, "start"), _pose(f, "goal")
     peds = []
     for i, p in enumerate(f.items("pedestrians") if f.has("pedestrians") else []):
-        pf = _Fields(file, p, f"pedestrians[{i}]")
-        pf.only({"x", "y", "yaw", "group"})
+        pf = f.at(f"pedestrians[{i}]", p)
+        if not pf.only({"x", "y", "yaw", "group"}):
+            continue
+        values = pf.number("x"), pf.number("y"), pf.number("yaw")
         group = pf.integer("group") if pf.has("group") else None
-        peds.append(Pedestrian(pf.number("x"), pf.number("y"), pf.number("yaw"), group))
+        if None not in values:
+            peds.append(Pedestrian(*values, group))
     split = None
     if f.has("split"):
         split = f.string("split")
-        if split not in ("train", "test"):
-            raise f.error("split", f"must be 'train' or 'test', got {split!r}")
+        if split is not None and split not in ("train", "test"):
+            f.problem("split", f"must be 'train' or 'test', got {split!r}")
     tol = f.number("goal_tolerance", GOAL_TOLERANCE)
-    if tol <= 0:
-        raise f.error("goal_tolerance", f"must be positive, got {tol}")
-    gm = map_lookup(map_ref)
+    if tol is not None and tol <= 0:
+        f.problem("goal_tolerance", f"must be positive, got {tol}")
+    gm = None
+    if map_ref is not None:
+        try:
+            gm = map_lookup(map_ref)
+        except FormatError as e:
+            f.absorb(e)
+    f.raise_problems()
     scn = Scenario(id=sid, map=gm, start=start, goal=goal, pedestrians=tuple(peds), split=split,
                    goal_tolerance=tol, map_ref=map_ref)
     problems = check_scenario(scn)
@@ -387,29 +470,40 @@ DEMO_FIELDS = {"scenario", "volunteer", "source", "poses"}
 
 
 def parse_demo(obj, file, scenario_lookup) -> Demonstration:
-    """``scenario_lookup(id) -> Scenario | None``."""
+    """``scenario_lookup(id) -> Scenario | None``. The fields' problems are named together;
+    the checks against the scenario (:func:`check_demo`) run once they parse."""
     f = _Fields(file, obj)
     f.only(DEMO_FIELDS)
     sid = f.string("scenario")
     volunteer = f.string("volunteer")
-    if not volunteer.strip() or len(volunteer) > 128:
-        raise f.error("volunteer", "must be a non-empty id of at most 128 characters")
+    if volunteer is not None and (not volunteer.strip() or len(volunteer) > 128):
+        f.problem("volunteer", "must be a non-empty id of at most 128 characters")
     source = f.string("source")
-    if source not in DEMO_SOURCES:
-        raise f.error("source", f"must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
+    if source is not None and source not in DEMO_SOURCES:
+        f.problem("source", f"must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
     rows = f.items("poses")
     poses = np.empty((len(rows), 4), dtype=np.float64)
     for i, row in enumerate(rows):
         if not isinstance(row, list) or len(row) != 4:
-            raise FormatError(file, f"poses[{i}]", f"expected [t, x, y, yaw], got {_kind(row) if not isinstance(row, list) else f'{len(row)} values'}")
+            f.problem(f"poses[{i}]", "expected [t, x, y, yaw], got "
+                                     + (_kind(row) if not isinstance(row, list) else f"{len(row)} values"))
+            continue
         for j, v in enumerate(row):
             problem = _number_problem(v)
             if problem:
-                raise FormatError(file, f"poses[{i}][{j}]", problem)
-            poses[i, j] = v
-    scn = scenario_lookup(sid)
-    if scn is None:
-        raise f.error("scenario", f"unknown scenario {sid!r}")
+                f.problem(f"poses[{i}][{j}]", problem)
+            else:
+                poses[i, j] = v
+    scn = None
+    if sid is not None:
+        try:
+            scn = scenario_lookup(sid)
+        except FormatError as e:
+            f.absorb(e)
+        else:
+            if scn is None:
+                f.problem("scenario", f"unknown scenario {sid!r}")
+    f.raise_problems()
     demo = Demonstration(scenario=sid, volunteer=volunteer, source=source, poses=poses)
     problems = check_demo(demo, scn)
     if problems:

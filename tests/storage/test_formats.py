@@ -125,6 +125,7 @@ CASES = [
     ("integer past Python's digit limit", lambda r: _scn(r).write_text(_scn(r).read_text().replace('"x": 0.6', '"x": 1' + "0" * 5000, 1)), "hall_a.json", None, "not valid JSON: Exceeds the limit (4300 digits)"),
     ("yaml integer past the digit limit", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 5000)), "hall.yaml", None, "not valid YAML"),
     ("not JSON", lambda r: _scn(r).write_text("{ nope"), "hall_a.json", None, "not valid JSON"),
+    ("swapped yaml thresholds", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("occupied_thresh: 0.65", "occupied_thresh: 0.1")), "hall.yaml", "free_thresh", "0.196 is above occupied_thresh 0.1 (swapped?)"),
     ("bad yaml resolution", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "-1")), "hall.yaml", "resolution", "must be positive"),
 ]
 
@@ -177,6 +178,54 @@ def test_every_problem_the_checks_find_in_a_file_is_named(tmp_path, fresh_store)
     assert line.count("hall_a.json") == 1 and "field 'goal'" in line
     assert "field 'pedestrians[1]'" in line and "0.3 m between them" in line
     assert fresh_store.counts()["scenarios"] == 0
+
+
+def test_every_field_problem_of_a_file_is_named_at_once(tmp_path, fresh_store):
+    """A file's field problems (missing, mistyped, unknown) stopped at the first: each fix met the next."""
+    bad = write_small_dataset(tmp_path / "bad")
+
+    def many(o):
+        o["start"].pop("x")
+        _set(o, "goal.y", "2.0")
+        _set(o, "split", "val")
+        _set(o, "pedestrians.1", 7)
+        _set(o, "pedestrain", [])
+    _edit_json(_scn(bad), many)
+
+    def bad_demo(o):
+        o.pop("volunteer")
+        _set(o, "poses.2", [0.2, 1.0])
+        _set(o, "poses.4.1", math.inf)
+    _edit_json(_demo(bad), bad_demo)
+    (bad / "maps" / "hall.yaml").write_text(
+        "image: nope.png\nresolution: -1\norigin: [0.0, 0.0]\nfree_thresh: 0.9\n")
+    (bad / "maps" / "other.yaml").write_text("image: hall.png\nresolution: 0.05\norigin: [0, 0, 0]\n")
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    by_file = {e.file.rsplit("/", 1)[-1]: e for e in exc.value.errors}
+    assert set(by_file) == {"hall.yaml", "hall_a.json", "hall_a__v1.json"}, by_file
+
+    def fields(e):
+        return [e.field, *(f for f, _m in e.more)]
+    assert fields(by_file["hall_a.json"]) == ["pedestrain", "start.x", "goal.y", "pedestrians[1]", "split", "map"]
+    line = str(by_file["hall_a.json"])
+    assert "field 'start.x': missing" in line and "field 'goal.y': expected a number, got string '2.0'" in line
+    assert "field 'pedestrians[1]': expected an object, got number 7" in line
+    assert "map '../maps/hall.yaml' is invalid" in line  # its map's problems come with the scenario's own
+    assert fields(by_file["hall_a__v1.json"]) == ["volunteer", "poses[2]", "poses[4][1]", "scenario"]
+    assert fields(by_file["hall.yaml"]) == ["resolution", "origin", "free_thresh", "image"]
+    assert "image file 'nope.png' not found" in str(by_file["hall.yaml"])
+    assert fresh_store.counts()["scenarios"] == 0
+
+
+def test_a_file_of_many_problems_names_the_first_and_counts_the_rest(tmp_path, fresh_store):
+    bad = write_small_dataset(tmp_path / "bad")
+    _edit_json(_demo(bad), lambda o: _set(o, "poses", [[0.1 * k, "x", 2.0, 0.0] for k in range(40)]))
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    (err,) = exc.value.errors
+    line = str(err)
+    assert line.count("expected a number, got string 'x'") == 12 and line.endswith("; and 28 more problems")
 
 
 def test_partial_import_keeps_the_valid_files_and_lists_the_rest(tmp_path, fresh_store):
