@@ -52,6 +52,10 @@ GROUP_COLORS = [(250, 190, 0), (60, 170, 250), (170, 120, 250), (80, 200, 120), 
 Z_GROUP, Z_MARK, Z_RING, Z_PATH, Z_PERSON = 0.004, 0.006, 0.008, 0.02, 0.03
 
 
+KEEP_OUT_PX = 1.5
+"""Width of a person's keep-out ring on the screen, in pixels."""
+
+
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0))
 
@@ -138,8 +142,12 @@ def draw_person(scene: viser.SceneApi, name: str, x: float, y: float, yaw: float
     scene.add_mesh_simple(f"{name}/head", np.vstack([head_v, nose_v]),
                           np.vstack([head_f, nose_f + len(head_v)]), color=COLORS["person_head"],
                           side="double", cast_shadow=False, receive_shadow=False)
+    # A 1.5-pixel ring, not a 0.015 m one (under a pixel on a fitted map, drawn 1 px wide
+    # anyway): viser draws world-wide lines twice with a costly shader, and with 60 people
+    # their 2880 segments took a software-rendered browser 0.3-0.4 s a frame (0.08 s so),
+    # long enough that the Editor lost clicks.
     scene.add_line_segments(f"{name}/keep_out", circle_segments((0.0, 0.0), PEDESTRIAN_CLEARANCE, Z_RING),
-                            colors=COLORS["keep_out"], thickness=0.015)
+                            colors=COLORS["keep_out"], thickness=KEEP_OUT_PX, thickness_units="screen")
 
 
 def draw_groups(scene: viser.SceneApi, scn: Scenario, root: str) -> None:

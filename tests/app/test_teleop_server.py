@@ -108,6 +108,10 @@ def test_whole_session_from_first_screen_to_stored_demos(server):
         scn = server.store.scenario(sid)
         for i in range(len(scn.pedestrians)):
             assert c.node(f"/teleop/people/{i}/head") is not None
+            # keep-out rings a fixed 1.5 px wide: 0.015 m world-wide rings made a software-rendered
+            # browser's frames slow enough to lose clicks (bench/browser_frames.py)
+            ring = c.node(f"/teleop/people/{i}/keep_out").props
+            assert (ring["thickness"], ring["thickness_units"]) == (1.5, "screen"), ring
         assert c.node("/teleop/goal") is not None and c.node("/teleop/start") is not None
         assert np.allclose(robot_xy(c), CORRIDOR_START)
         assert tuple(c.camera["UpDirection"]["position"]) == (0.0, 1.0, 0.0)
