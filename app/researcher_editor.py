@@ -58,6 +58,9 @@ SAME_SPOT = 0.1
 """A click to add a person this close to someone (m) adds nobody: a double click, or a click on
 them (two people must stand 0.3 m apart anyway)."""
 Z_OVERLAY = 0.035
+LABEL_PX = (6.0, 18.0)
+"""A map label's size on the screen, about: pixels per character and its line's height (viser
+draws labels as text at a fixed screen size, so their size in metres follows the zoom)."""
 BASE = f"{ROOT}/editor"
 
 
@@ -664,17 +667,35 @@ class EditorTab:
             if self._where(fld) is not None:
                 marked.setdefault(fld, []).append(_short(in_editor_words(msg, self._where(fld))))
         xmin, _, xmax, _ = d.map.bounds
+        m_per_px = self._metres_per_px()
+        placed: list[tuple[float, float, float]] = []  # the labels drawn: x from, x to, y
         for k, (fld, msgs) in enumerate(marked.items()):
             where = self._where(fld)
             r = (PEDESTRIAN_CLEARANCE + 0.15 if fld.startswith("pedestrians[") else
                  ROBOT_RADIUS + 0.15 if fld == "start" else max(d.goal_tolerance, ROBOT_RADIUS) + 0.1)
             scene.add_line_segments(f"{root}/problems/{k}", ring_segments(where[0], where[1], r, Z_OVERLAY),
                                     colors=PROBLEM_COLOUR, thickness=0.05)
-            # Beside the ring, on the side facing the middle of the map, so it stays on screen.
+            # Beside the ring, on the side facing the middle of the map, so it stays on screen;
+            # not over another label (people in a wall side by side wrote over each other's):
+            # the ring alone then, the panel names them all.
+            text = f"{self._named(fld)}: {'; '.join(msgs)}"
             left = where[0] > (xmin + xmax) / 2
-            scene.add_label(f"{root}/problems/{k}_label", f"{self._named(fld)}: {'; '.join(msgs)}",
-                            position=(where[0] - r if left else where[0] + r, where[1], 0.1),
+            x = where[0] - r if left else where[0] + r
+            width, height = LABEL_PX[0] * len(text) * m_per_px, LABEL_PX[1] * m_per_px
+            x0, x1 = (x - width, x) if left else (x, x + width)
+            if any(abs(where[1] - y) < height and x0 < b and a < x1 for a, b, y in placed):
+                continue
+            placed.append((x0, x1, where[1]))
+            scene.add_label(f"{root}/problems/{k}_label", text, position=(x, where[1], 0.1),
                             anchor="center-right" if left else "center-left")
+
+    def _metres_per_px(self) -> float:
+        """How many metres a pixel of this browser's canvas shows (the camera looks straight
+        down); 0.02 until the browser has said how big its canvas is."""
+        cam = self.s.client.camera
+        if cam.image_height <= 0 or cam.position[2] <= 0:
+            return 0.02
+        return 2.0 * cam.position[2] * math.tan(cam.fov / 2.0) / cam.image_height
 
     def _draw_people(self) -> None:
         """Bring the people on the map up to the draft: draw whom a change moved, turned,

@@ -400,6 +400,31 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
     assert origin == ("editor",)
 
 
+def test_problem_labels_side_by_side_do_not_write_over_each_other(rserver):
+    """Two people in a wall side by side got a label each at the same height: the two texts overlapped."""
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.tab_set("Editor", "Map", "corridor")
+        c.tab_click("Editor", "New scenario on this map")
+        c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
+        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
+        click_mode(c, "adds a person")
+        c.click_map(2.7, 0.05)  # both right of the middle: their labels go to the left of their rings
+        c.wait_tab_markdown("Editor", "`person 1`: stands inside an obstacle")
+        c.click_map(3.3, 0.05)
+        md = c.wait_tab_markdown("Editor", "`person 2`: stands inside an obstacle")
+        assert "`person 1`: stands inside an obstacle" in md  # the panel names both
+        c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/1"), what="the second red ring")
+        assert c.node("/researcher/editor/overlay/problems/0") is not None
+        labels = [c.node(f"/researcher/editor/overlay/problems/{k}_label") for k in (0, 1)]
+        assert [lb is not None for lb in labels] == [True, False], "one label, beside the first ring"
+        click_mode(c, "moves the selected person")
+        c.click_map(3.3, 1.6)  # person 2 into the corridor: its ring goes; person 1 keeps ring and label
+        c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/1") is None, what="person 2's ring gone")
+        assert c.node("/researcher/editor/overlay/problems/0_label").props["text"] == \
+            "person 1: stands inside an obstacle"
+
+
 def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
     """A reload lost the draft (the tab's state is per connection): minutes of placing people gone."""
     with open_researcher(rserver) as c:
