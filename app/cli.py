@@ -268,14 +268,17 @@ def main(argv=None) -> int:
     except sqlite3.Error as e:
         # the database refused a write (read-only, a full disk) or a read; every
         # write is one transaction (storage/store.py), so the failed one left nothing
-        print(f"ganrrt {args.command}: --db {args.db}: {e}{_sqlite_hint(e)}", file=sys.stderr)
+        print(f"ganrrt {args.command}: --db {args.db}: {e}{_sqlite_hint(e, args.db)}", file=sys.stderr)
         return 1
 
 
-def _sqlite_hint(e: Exception) -> str:
+def _sqlite_hint(e: Exception, db) -> str:
     text = str(e).lower()
     if "readonly" in text or "read-only" in text:
-        return " (the file or its folder is read-only; the write was not made)"
+        from storage.store import read_only_reason
+
+        reason = read_only_reason(db) if db else None
+        return f" ({reason or 'the file or its folder is read-only'}; the write was not made)"
     if "disk is full" in text or "disk i/o" in text:
         return " (the write that failed was rolled back; nothing of it was stored)"
     return ""

@@ -164,7 +164,8 @@ class TrainingMonitor:
             if run is None:
                 raise TrainingRefused(f"There is no training run {run_id}.")
             if run["status"] == "finished":
-                raise TrainingRefused(f"Run {run_id} has finished already (model id {run['model_id']}).")
+                raise TrainingRefused(f"Run {run_id} has finished already "
+                                      f"(model {self.store.model_ref(run['model_id'])}).")
             if run["status"] in ACTIVE and self._is_active(run):
                 raise TrainingRefused(f"Run {run_id} is training already.")
             self._refuse_if_busy()

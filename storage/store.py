@@ -321,6 +321,9 @@ class Store:
         self.path = Path(path)
         if str(path) == ":memory:":
             raise ValueError("Store needs a file path (connections are per thread); use a temporary file")
+        if self.path.is_dir():  # SQLite says only "unable to open database file"
+            raise StoreError(f"{self.path} is a folder, not a database file; give a file's path (it is created "
+                             "if missing)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._wlock = threading.RLock()
         self._local = threading.local()
@@ -943,6 +946,12 @@ class Store:
                 "training_demos": json.loads(r["training_demos"]), "log": json.loads(r["log"]),
                 "metrics": json.loads(r["metrics"]), "run_id": r["run_id"], "created_at": r["created_at"]}
 
+    def model_ref(self, model_id) -> str | None:
+        """'rtirl:2' for a model's row id, as `ganrrt models` names it (the id means nothing
+        to a user); None for no model."""
+        m = self.model(int(model_id)) if model_id is not None else None
+        return m["ref"] if m else None
+
     def model(self, ref) -> dict | None:
         """A model by row id (int or digits) or by 'kind:version'."""
         if isinstance(ref, int) or (isinstance(ref, str) and ref.isdigit()):
@@ -1006,7 +1015,7 @@ class Store:
             if row is None:
                 raise StoreError(f"no training run with id {run_id}")
             if row["status"] == "finished":
-                raise StoreError(f"run {run_id} has finished already (model {row['model_id']})")
+                raise StoreError(f"run {run_id} has finished already (model {self.model_ref(row['model_id'])})")
             owner = row["pid"]
             if (row["status"] in ACTIVE_RUN_STATUSES and owner and int(owner) != int(pid)
                     and pid_alive(owner)):
@@ -1497,12 +1506,31 @@ def _schema_tables() -> frozenset[str]:
     return frozenset(tables)
 
 
+def read_only_reason(path: Path | str) -> str | None:
+    """Which file keeps SQLite from writing the database at ``path``, in words (None: none of
+    them is read-only). SQLite's "attempt to write a readonly database" says none of it, and
+    its -wal and -shm files beside the database count too: a reader of a read-only database
+    leaves them read-only (SQLite gives them the database's permissions), and they go on
+    refusing writes after the database itself has been made writable again."""
+    path = Path(path)
+    folder = path.resolve().parent
+    if not os.access(folder, os.W_OK):
+        return f"its folder {folder} is not writable, and SQLite keeps files beside the database"
+    if path.exists() and not os.access(path, os.W_OK):
+        return "the file is read-only"
+    stuck = [p.name for p in (path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm"))
+             if p.exists() and not os.access(p, os.W_OK)]
+    if stuck:
+        return (f"{' and '.join(stuck)} beside it {'is' if len(stuck) == 1 else 'are'} read-only: SQLite's own "
+                "files, left so by a reader while the database was read-only; make them writable as the "
+                "database is (do not delete the -wal file: it may hold stored data)")
+    return None
+
+
 def _folder_hint(path: Path) -> str:
-    """SQLite writes its -wal and -shm files beside the database: a folder that
-    cannot be written stops even reading, which its message does not say."""
-    folder = Path(path).resolve().parent
-    return f"; its folder {folder} is not writable, and SQLite keeps files beside it" if not os.access(
-        folder, os.W_OK) else ""
+    """The read-only file named, after SQLite's own words."""
+    reason = read_only_reason(path)
+    return f"; {reason}" if reason else ""
 
 
 def _like_prefix(s: str) -> str:

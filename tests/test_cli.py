@@ -119,6 +119,8 @@ def test_bad_files_and_folders_get_a_message_naming_them_not_a_traceback(tmp_pat
     assert main(["--db", str(not_db), "scenarios"]) == 2
     assert f"--db: {not_db}: cannot be opened as a ganrrt database" in capsys.readouterr().err
     assert not_db.read_text() == "hello"
+    assert main(["--db", str(tmp_path), "scenarios"]) == 2  # a folder: SQLite said "unable to open database file"
+    assert f"--db: {tmp_path} is a folder, not a database file" in capsys.readouterr().err
 
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
@@ -160,6 +162,13 @@ def test_model_and_id_references_that_name_nothing(tmp_path, small_dataset, caps
     assert f"--resume: no training run {huge}" in capsys.readouterr().err
     assert run(db, "study-report", huge) == 2
     assert f"no study '{huge}'" in capsys.readouterr().err
+    with Store(db) as s:  # a finished run names its model as `ganrrt models` does, not by its row id
+        s.save_model("nn-rtirl", {}, b"w", [], [], {})
+        mid, _ = s.save_model("rtirl", {}, b"w", [], [], {})
+        rid = s.create_run("rtirl", {}, 3)
+        s.update_run(rid, status="finished", epoch=3, model_id=mid)
+    assert run(db, "train", "--resume", str(rid)) == 2
+    assert f"--resume: run {rid} has finished already (model rtirl:1)" in capsys.readouterr().err
 
 
 def test_export_scenario_list_trims_spaces_and_repeats(tmp_path, small_dataset, capsys):
@@ -333,3 +342,29 @@ def test_a_read_only_database_is_read_and_refused_for_writes_before_any_planning
     assert ev.returncode == 2
     assert f"--db: {db}: cannot be written (attempt to write a readonly database" in ev.stderr
     assert "planning" not in ev.stderr and "Traceback" not in ev.stderr
+
+
+def test_a_database_made_writable_again_names_the_read_only_files_sqlite_left_beside_it(tmp_path, small_dataset):
+    """A reader of a read-only database leaves its -shm (and -wal) read-only; made writable again,
+    the database went on refusing writes with "the file or its folder is read-only", neither true."""
+    db = tmp_path / "ro.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    with Store(db) as s:
+        s.save_model("rtirl", {}, b"w", [], [], {})
+    db.chmod(0o444)
+    ganrrt = [sys.executable, "-m", "app.cli", "--db", str(db), "--bare"]
+    cwd = Path(__file__).resolve().parents[1]
+    listed = subprocess.run(as_unprivileged([*ganrrt, "scenarios"]), capture_output=True, text=True, cwd=cwd)
+    assert listed.returncode == 0, listed.stderr
+    left = sorted(p.name for p in tmp_path.glob("ro.db-*"))
+    assert "ro.db-shm" in left, left
+    db.chmod(0o644)
+    act = subprocess.run(as_unprivileged([*ganrrt, "models", "activate", "rtirl:1"]), capture_output=True,
+                         text=True, cwd=cwd)
+    assert act.returncode == 1
+    assert "ro.db-shm" in act.stderr and "read-only: SQLite's own files" in act.stderr, act.stderr
+    assert "the file or its folder is read-only" not in act.stderr
+    for p in tmp_path.glob("ro.db-*"):
+        p.chmod(0o644)
+    assert subprocess.run(as_unprivileged([*ganrrt, "models", "activate", "rtirl:1"]), capture_output=True,
+                          text=True, cwd=cwd).returncode == 0

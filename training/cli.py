@@ -84,7 +84,8 @@ def cmd_train(args) -> int:
             if run is None:
                 raise CliError(f"--resume: no training run {args.resume} (see `ganrrt runs`)")
             if run["status"] == "finished":
-                raise CliError(f"--resume: run {args.resume} has finished already (model {run['model_id']})")
+                raise CliError(f"--resume: run {args.resume} has finished already "
+                               f"(model {store.model_ref(run['model_id'])})")
             run_id = args.resume
             if run["epoch"] == 0:  # queued, say by the researcher page, which starts every run this way
                 print(f"training run {run_id} ({run['method']}): {run['epochs']} epochs", file=sys.stderr)

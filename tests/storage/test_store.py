@@ -136,8 +136,8 @@ def test_a_non_ganrrt_file_given_as_the_database_is_refused_and_left_alone(tmp_p
     with pytest.raises(StoreError, match=r"notes\.txt: cannot be opened as a ganrrt database"):
         Store(text)
     assert text.read_text() == "not a database"
-    with pytest.raises(StoreError, match="cannot be opened as a ganrrt database"):
-        Store(tmp_path)  # a folder
+    with pytest.raises(StoreError, match="is a folder, not a database file"):
+        Store(tmp_path)  # SQLite says "unable to open database file"
     other = tmp_path / "other_app.sqlite"
     with sqlite3.connect(other) as conn:
         conn.execute("CREATE TABLE notes (body TEXT)")
