@@ -397,6 +397,23 @@ class Store:
         """Several writes as one transaction: ``with store.atomic(): ...``."""
         return self._write()
 
+    @contextmanager
+    def snapshot(self):
+        """Several reads that see one state of the database: ``with store.snapshot(): ...``.
+        A read transaction: another process's commit meanwhile (an import beside an export)
+        is not seen by any of them, and with WAL it does not wait. Inside a transaction of
+        this thread, that one is the snapshot."""
+        conn = self._conn()
+        if conn.in_transaction:
+            yield
+            return
+        conn.execute("BEGIN")
+        try:
+            yield
+        finally:
+            if conn.in_transaction:
+                conn.execute("COMMIT")  # it only read
+
     def check_writable(self) -> None:
         """Raise StoreError now, naming the file, if the database cannot be written
         (a read-only file or folder): before long work whose result would be lost."""
@@ -914,10 +931,11 @@ class Store:
         (an import of the folder stores them excluded again)."""
         from storage.formats import Exclusion, write_dataset
 
-        ids = scenario_ids or self.scenario_ids()
-        scenarios = [self.scenario(s) for s in ids]
-        demos = [d for s in ids for d in self.demos(scenario=s, include_excluded=include_excluded)]
-        info = {r["id"]: r for r in self.demo_info()} if include_excluded else {}
+        with self.snapshot():  # the folder is one state of the database, whatever commits meanwhile
+            ids = scenario_ids or self.scenario_ids()
+            scenarios = [self.scenario(s) for s in ids]
+            demos = [d for s in ids for d in self.demos(scenario=s, include_excluded=include_excluded)]
+            info = {r["id"]: r for r in self.demo_info()} if include_excluded else {}
         excluded = [Exclusion(r["excluded_by"] or "", r["excluded_at"], r["exclude_reason"] or "")
                     if (r := info.get(d.db_id)) is not None and r["excluded_at"] is not None else None
                     for d in demos]

@@ -162,6 +162,25 @@ def test_import_is_idempotent(fresh_store, small_dataset):
     assert rep2.scenarios_unchanged == ["hall_a"] and rep2.demos_added == 0 and rep2.demos_unchanged == 1
 
 
+def test_an_export_is_one_state_of_the_database_whatever_another_process_commits_meanwhile(
+        tmp_path, fresh_store, small_dataset, monkeypatch):
+    """An export read scenarios and demonstrations query by query: an import committed between
+    them gave a folder that never matched the database (100 scenarios with 509 of 206 or 824 demos)."""
+    fresh_store.import_folder(small_dataset)
+    other = Store(fresh_store.path)  # another connection, as another process would have
+    read_demos = fresh_store.demos
+
+    def demos_after_a_commit(*a, **k):
+        if not other.demos(volunteer="v2"):
+            other.save_demo(_demo("v2"))  # lands between the export's reads
+        return read_demos(*a, **k)
+    monkeypatch.setattr(fresh_store, "demos", demos_after_a_commit)
+    fresh_store.export_folder(tmp_path / "out")
+    assert [d.volunteer for d in read_dataset(tmp_path / "out").demos] == ["v1"]  # before the commit
+    assert sorted(d.volunteer for d in fresh_store.demos()) == ["v1", "v2"]  # and the commit is stored
+    other.close()
+
+
 def test_import_export_import_round_trips_exactly(tmp_path, fresh_store, small_dataset):
     fresh_store.import_folder(small_dataset)
     fresh_store.save_demo(_demo("v2"), started_at=1.0, finished_at=9.0)
