@@ -81,10 +81,13 @@ def check_demo(demo: Demonstration, scn: Scenario) -> list[Problem]:
     if poses.ndim != 2 or poses.shape[1] != 4 or len(poses) < 2:
         return [("poses", f"needs at least 2 poses of [t, x, y, yaw], got shape {poses.shape}")]
     t = poses[:, 0]
-    bad = np.nonzero(np.diff(t) <= 0)[0]
+    bad = np.nonzero(np.diff(t) <= 0)[0] + 1
     if len(bad):
-        k = int(bad[0]) + 1
-        problems.append((f"poses[{k}]", f"timestamps not ascending: t={t[k]:g} after t={t[k - 1]:g}"))
+        # every such pose at once, times in full: rosbag stamps (1.7e9 s) all read 1.7e+09 in short
+        k = int(bad[0])
+        more = ("" if len(bad) == 1 else f"; {len(bad)} poses in all are not after the one before: "
+                + ", ".join(f"poses[{int(i)}]" for i in bad[:8]) + (", ..." if len(bad) > 8 else ""))
+        problems.append((f"poses[{k}]", f"timestamps not ascending: t={_time(t[k])} s after t={_time(t[k - 1])} s{more}"))
     xy = poses[:, 1:3]
     d0 = float(np.hypot(*(xy[0] - np.array(scn.start.xy))))
     if d0 > START_TOLERANCE:
@@ -98,3 +101,8 @@ def check_demo(demo: Demonstration, scn: Scenario) -> list[Problem]:
     if k is not None:
         problems.append((f"poses[{k}]", f"the path from pose {k} to {k + 1} passes through an obstacle"))
     return problems
+
+
+def _time(t: float) -> str:
+    """A pose's time to the microsecond, without trailing zeros (1700000000.123, 0.3)."""
+    return f"{t:.6f}".rstrip("0").rstrip(".")

@@ -170,6 +170,8 @@ class _Fields:
         found, v = self._raw(key, None)
         if not found:
             return None
+        if isinstance(v, float) and v.is_integer():  # 1.0, as numpy and pandas write an integer
+            return int(v)
         if isinstance(v, bool) or not isinstance(v, int):
             self.problem(key, f"expected an integer, got {_kind(v)}")
             return None
@@ -230,7 +232,8 @@ def _kind(v) -> str:
 
 def _load_json(path: Path, text: str | None = None):
     try:
-        text = path.read_text(encoding="utf-8") if text is None else text
+        # utf-8-sig: a byte-order mark (Windows Notepad and PowerShell 5 write one) is no problem
+        text = path.read_text(encoding="utf-8-sig") if text is None else text
     except (OSError, UnicodeDecodeError) as e:
         raise FormatError(path, None, f"cannot read: {e}") from None
     try:
@@ -248,7 +251,11 @@ def resolve_inside(root: Path, base: Path, ref: str, file, field_name: str) -> P
     if not ref:
         raise FormatError(file, field_name, "empty path")
     if Path(ref).is_absolute() or re.match(r"^[A-Za-z]:[\\/]", ref) or ref.startswith("\\"):
-        raise FormatError(file, field_name, f"absolute path {ref!r} is not allowed; use a path relative to the file")
+        # ROS 1's map_saver -f /abs/path writes the image's absolute path into the YAML
+        name = re.split(r"[\\/]", ref)[-1]
+        beside = f" ({name} is beside it: write just that)" if name and (base / name).is_file() else ""
+        raise FormatError(file, field_name, f"absolute path {ref!r} is not allowed; use a path relative to the "
+                                            f"file{beside}")
     target = (base / ref).resolve()
     root_r = root.resolve()
     if target != root_r and root_r not in target.parents:
@@ -271,16 +278,29 @@ class MapFile:
     image_name: str
 
 
-def decode_map_image(data: bytes, file, field_name: str = "image") -> np.ndarray:
+def decode_map_image(data: bytes, file, field_name: str = "image", image_name: str | None = None) -> np.ndarray:
     buf = np.frombuffer(data, dtype=np.uint8)
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if len(buf) else None
+    img = _quiet_imdecode(buf) if len(buf) else None
     if img is None:
-        raise FormatError(file, field_name, "cannot decode the image (PNG or PGM expected)")
+        raise FormatError(file, field_name, f"cannot decode {image_name or 'the image'}: truncated, damaged or "
+                                            "not a PNG or PGM image")
     if img.dtype != np.uint8:
         raise FormatError(file, field_name, f"image is not 8-bit grayscale (pixel type {img.dtype})")
     if img.ndim != 2:
         raise FormatError(file, field_name, f"image is not 8-bit grayscale ({img.shape[2]} channels)")
     return img
+
+
+def _quiet_imdecode(buf: np.ndarray):
+    """cv2.imdecode without OpenCV's own log line on a bad image ("[ERROR:0@0.159] ... imdecode_
+    ... Unexpected end of input stream" on stderr, before the message that names the file)."""
+    logging = cv2.utils.logging
+    level = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    try:
+        return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    finally:
+        logging.setLogLevel(level)
 
 
 def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None = None) -> tuple[GridMap, str]:
@@ -290,6 +310,8 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
         obj = yaml.safe_load(text)
     except (yaml.YAMLError, ValueError) as e:  # ValueError: e.g. an integer of more than 4300 digits
         raise FormatError(file, None, f"not valid YAML: {e}") from None
+    if obj is None:
+        raise FormatError(file, None, "the file is empty (a map_server YAML names its image, resolution and origin)")
     f = _Fields(file, obj)
     f.only(MAP_FIELDS)
     image_ref = f.string("image")
@@ -325,7 +347,7 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
     if image_ref is not None:
         try:
             data, fmt = image_loader(image_ref)
-            img = decode_map_image(data, file)
+            img = decode_map_image(data, file, image_name=Path(image_ref).name)
         except FormatError as e:
             f.absorb(e)
     f.raise_problems()
@@ -590,6 +612,34 @@ class Dataset:
     """The file each scenario was read from, by id (to name it in errors found later)."""
     excluded: dict[str, Exclusion] = field(default_factory=dict)
     """Demos (by file stem, ``Demonstration.id``) the dataset's ``excluded.csv`` lists."""
+    not_read: list[str] = field(default_factory=list)
+    """What in the folder was passed over, each with why ("demo/ (...)"): a misnamed folder or
+    file is otherwise read as nothing at all."""
+
+
+MAX_NOT_READ = 10
+
+
+def _not_read(root: Path, maps: dict[str, MapFile]) -> list[str]:
+    """The folders and files a dataset folder holds that reading it passed over: folders other
+    than maps/, scenarios/ and demos/ that hold no map read (maps may live anywhere inside),
+    and in scenarios/ and demos/ what is not a ``*.json`` file (``a.JSON``, ``a.json.bak``).
+    Hidden files (``.DS_Store``) are left out."""
+    used = {p for mf in maps.values()
+            for p in (mf.yaml_path.resolve(), (mf.yaml_path.parent / mf.image_name).resolve())}
+    out = []
+    for p in sorted(root.iterdir()):
+        if p.is_dir() and not p.name.startswith(".") and p.name not in ("maps", "scenarios", "demos"):
+            if not any(p.resolve() in u.parents for u in used):
+                out.append(f"{p.name}/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)")
+    for sub in ("scenarios", "demos"):
+        if (root / sub).is_dir():
+            out += [f"{sub}/{p.name}{'/' if p.is_dir() else ''} (only *.json files are read here)"
+                    for p in sorted((root / sub).iterdir())
+                    if not p.name.startswith(".") and (p.is_dir() or p.suffix != ".json")]
+    if len(out) > MAX_NOT_READ:
+        out[MAX_NOT_READ:] = [f"and {len(out) - MAX_NOT_READ} more"]
+    return out
 
 
 def _rel(root: Path, path: Path) -> str:
@@ -729,6 +779,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     if errors and not partial:
         raise DatasetInvalid(errors)
     ds.rejected = errors
+    ds.not_read = _not_read(root, ds.maps)
     return ds
 
 

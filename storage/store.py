@@ -251,6 +251,8 @@ class ImportReport:
     models_added: list[str] = field(default_factory=list)
     up_to_date: bool = False
     """The bundle was loaded before and has not changed: nothing was read."""
+    not_read: list[str] = field(default_factory=list)
+    """What the folder holds that the import passed over, with why (``Dataset.not_read``)."""
 
     def summary(self) -> str:
         if self.up_to_date:
@@ -269,6 +271,8 @@ class ImportReport:
             parts.append(f"model(s) {', '.join(self.models_added)} added")
         if self.rejected:
             parts.append(f"{len(self.rejected)} file(s) rejected")
+        if self.not_read:
+            parts.append("not read: " + ", ".join(self.not_read))
         return "; ".join(parts)
 
 
@@ -782,7 +786,7 @@ class Store:
         rejected map and the demos of a rejected scenario) and the rest is
         written. Identical items are skipped.
         """
-        rep = ImportReport(rejected=list(ds.rejected))
+        rep = ImportReport(rejected=list(ds.rejected), not_read=list(ds.not_read))
         bad_maps: set[str] = set()
         bad_scenarios: set[str] = set()
 

@@ -306,6 +306,19 @@ def test_runs_says_when_a_runs_process_is_gone(tmp_path, capsys):
     assert rows[done].split()[3:] == ["3/3", "rtirl:2"]  # the model as `ganrrt models` names it, not its id
 
 
+def test_training_on_scenarios_without_a_split_says_why_nothing_is_learnt(tmp_path, small_dataset, capsys):
+    """A scenario file without "split" (optional) is never trained on: the error said only that no
+    training scenario had a demonstration, of a folder whose one scenario had one."""
+    scn = small_dataset / "scenarios" / "hall_a.json"
+    obj = json.loads(scn.read_text())
+    obj.pop("split")
+    scn.write_text(json.dumps(obj))
+    assert run(tmp_path / "g.db", "train", "--method", "rtirl", "--epochs", "1", "--data", str(small_dataset)) == 2
+    err = capsys.readouterr().err
+    assert "no training scenario has a demonstration to learn from; 1 scenario(s) with demonstrations have " \
+           'no split (hall_a): only scenarios with "split": "train" are trained on' in err, err
+
+
 def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_path, small_dataset, capsys):
     db = tmp_path / "g.db"
     rc = run(db, "train", "--method", "nn-rtirl", "--epochs", "2", "--runs", "1", "--nodes", "2",

@@ -30,7 +30,8 @@ class TrainingData:
 
     def __post_init__(self):
         if not self.train:
-            raise NoTrainingData("no training scenario has a demonstration to learn from")
+            raise NoTrainingData("no training scenario has a demonstration to learn from"
+                                 + _unsplit_hint(self.demos, self.test))
 
     @property
     def scenarios(self) -> list[Scenario]:
@@ -55,7 +56,7 @@ class TrainingData:
         refs = sorted(d.db_id for d in demos_all if d.scenario in {s.id for s in train})
         what = f"{source} demos" + (f" of volunteer {volunteer}" if volunteer else "")
         if not train:
-            raise NoTrainingData(f"no training scenario has {what} to learn from")
+            raise NoTrainingData(f"no training scenario has {what} to learn from" + _unsplit_hint(demos, test))
         return cls(train, test, demos, refs, source=f"store ({what})")
 
     @classmethod
@@ -70,6 +71,17 @@ class TrainingData:
         test = [s for _, s in sorted(ds.scenarios.items()) if s.split == "test" and demos.get(s.id)]
         refs = sorted(d.id for d in ds.demos if d.scenario in {s.id for s in train})
         return cls(train, test, demos, refs, source=str(root))
+
+
+def _unsplit_hint(demos: dict[str, list], test: list[Scenario]) -> str:
+    """Why demonstrations were not learnt from when their scenarios have no split (it is
+    optional in a scenario file, and such a scenario is neither trained nor tested on)."""
+    unsplit = sorted(sid for sid, ds in demos.items() if ds and sid not in {s.id for s in test})
+    if not unsplit:
+        return ""
+    named = ", ".join(unsplit[:3]) + (f" and {len(unsplit) - 3} more" if len(unsplit) > 3 else "")
+    return (f"; {len(unsplit)} scenario(s) with demonstrations have no split ({named}): only scenarios with "
+            '"split": "train" are trained on (set it in the scenario file, or in the Editor)')
 
 
 def path_nodes(path, scn: Scenario, step: float = RESAMPLE_STEP) -> np.ndarray:

@@ -100,6 +100,7 @@ CASES = [
     ("unknown map file", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "../maps/nope.yaml")), "hall_a.json", "map", "not found"),
     ("map path escapes", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "../../x.yaml")), "hall_a.json", "map", "leaves the dataset folder"),
     ("absolute map path", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "/etc/passwd")), "hall_a.json", "map", "absolute path"),
+    ("absolute image path (ROS 1 map_saver)", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("image: hall.png", f"image: {r}/maps/hall.png")), "hall.yaml", "image", "use a path relative to the file (hall.png is beside it: write just that)"),
     ("image path escapes", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("image: hall.png", "image: ../../hall.png")), "hall.yaml", "image", "leaves the dataset folder"),
     ("image RGB", _rgb_image, "hall.yaml", "image", "not 8-bit grayscale (3 channels)"),
     ("image 16-bit", _16bit_image, "hall.yaml", "image", "not 8-bit grayscale"),
@@ -216,6 +217,62 @@ def test_every_field_problem_of_a_file_is_named_at_once(tmp_path, fresh_store):
     assert fields(by_file["hall.yaml"]) == ["resolution", "origin", "free_thresh", "image"]
     assert "image file 'nope.png' not found" in str(by_file["hall.yaml"])
     assert fresh_store.counts()["scenarios"] == 0
+
+
+def test_timestamps_out_of_order_are_named_all_and_in_full(tmp_path, fresh_store):
+    """Rosbag stamps (1.7e9 s) read "t=1.7e+09 after t=1.7e+09", and only the first bad pose was named."""
+    bad = write_small_dataset(tmp_path / "bad")
+
+    def stamped(o):
+        for row in o["poses"]:
+            row[0] = round(1700000000.123 + row[0], 3)
+        for k in (10, 20, 30):
+            o["poses"][k][0] = o["poses"][k - 1][0]
+    _edit_json(_demo(bad), stamped)
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    (err,) = exc.value.errors
+    assert err.field == "poses[10]"
+    assert "t=1700000001.023 s after t=1700000001.023 s" in err.message
+    assert "3 poses in all are not after the one before: poses[10], poses[20], poses[30]" in err.message
+
+
+def test_what_a_dataset_folder_holds_but_import_does_not_read_is_said(tmp_path, fresh_store):
+    """A folder named demo/ or files named *.JSON were passed over without a word: "0 demo(s) added"."""
+    root = write_small_dataset(tmp_path / "ds")
+    (root / "demos").rename(root / "demo")
+    (root / "scenarios" / "hall_b.JSON").write_text(_scn(root).read_text())
+    (root / ".DS_Store").write_text("")
+    (root / "images").mkdir()  # a folder holding a map the dataset reads is read, not passed over
+    (root / "images" / "hall.png").write_bytes((root / "maps" / "hall.png").read_bytes())
+    yaml_text = (root / "maps" / "hall.yaml").read_text().replace("image: hall.png", "image: ../images/hall.png")
+    (root / "maps" / "hall.yaml").write_text(yaml_text)
+    rep = fresh_store.import_folder(root)
+    assert rep.not_read == ["demo/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)",
+                            "scenarios/hall_b.JSON (only *.json files are read here)"]
+    assert "; not read: demo/ (a folder" in rep.summary()
+    assert rep.demos_added == 0 and rep.scenarios_added == ["hall_a"]
+
+
+def test_hand_made_files_in_common_shapes_are_read(tmp_path, fresh_store, capfd):
+    """A byte-order mark (Notepad, PowerShell 5) and "group": 1.0 (numpy, pandas) were refused."""
+    root = write_small_dataset(tmp_path / "ds")
+    _edit_json(_scn(root), lambda o: _set(o, "pedestrians.0.group", 1.0))
+    _scn(root).write_text(_scn(root).read_text(), encoding="utf-8-sig")
+    rep = fresh_store.import_folder(root)
+    assert rep.scenarios_added == ["hall_a"] and fresh_store.scenario("hall_a").pedestrians[0].group == 1
+
+    bad = write_small_dataset(tmp_path / "bad")
+    png = bad / "maps" / "hall.png"
+    png.write_bytes(png.read_bytes()[: len(png.read_bytes()) // 2])  # cut short
+    (bad / "maps" / "other.yaml").write_text("")
+    capfd.readouterr()
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    msg = str(exc.value)
+    assert "field 'image': cannot decode hall.png: truncated, damaged or not a PNG or PGM image" in msg
+    assert "other.yaml: the file is empty" in msg
+    assert "imdecode" not in capfd.readouterr().err  # OpenCV's own log line kept off the terminal
 
 
 def test_a_file_of_many_problems_names_the_first_and_counts_the_rest(tmp_path, fresh_store):
