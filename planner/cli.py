@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from app.cli import int_at_least
@@ -58,6 +59,8 @@ def cmd_plan(args) -> int:
         paths = [(label, result.path, (170, 40, 120))] if result.ok else []
         tree = (result.tree_xy, result.tree_parent) if args.tree and len(result.tree_xy) else None
         save_png(render_scenario(scn, demos=demos, paths=paths, tree=tree), out)
+    if result.warning:
+        print(f"{scn.id}: {name}: {result.warning}", file=sys.stderr)
     if result.ok:
         print(f"{scn.id}: {name} found a path of {result.length:.2f} m, cost {result.cost:.3f}, "
               f"{result.nodes} nodes, {1000 * result.time_s:.1f} ms -> {out}")

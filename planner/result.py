@@ -35,6 +35,8 @@ class PlanResult:
     """``(M,)`` parent index of each node, -1 at the root."""
     planner: str = ""
     error: str | None = None
+    warning: str | None = None
+    """Said of a plan that may be worse than its budget promises (RRT* stopped short of its nodes)."""
 
     @property
     def ok(self) -> bool:

@@ -167,6 +167,12 @@ def _plan(scenario, grid, nodes, seed, params, star, name) -> PlanResult:
     tree_xy = np.stack([xs[:n], ys[:n]], axis=1)
     common = dict(iterations=int(iterations), nodes=int(n), time_s=elapsed, tree_xy=tree_xy,
                   tree_parent=parent[:n].copy(), planner=name)
+    if star and n < nodes:
+        # Samples are drawn over the whole map: on a big map that the robot can reach little
+        # of (a SLAM map mostly unknown around one building) most of them add no node.
+        common["warning"] = (f"the sample limit ({iterations} samples) stopped the tree at {n} of {nodes} nodes: "
+                             f"most samples fell where the robot cannot reach; a map cropped to where it can "
+                             f"go plans better")
     if path is None:
         return PlanResult(path=np.zeros((0, 2)), cost=math.inf, status=STATUS_NO_PATH,
                           error=f"no tree node reached within {scenario.goal_tolerance:g} m of the goal "

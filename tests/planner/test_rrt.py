@@ -105,6 +105,24 @@ def test_no_path_is_a_status(open_room):
     assert r.path.shape == (0, 2) and math.isinf(r.cost) and "goal" in r.error
 
 
+def test_a_tree_stopped_short_of_its_budget_says_so(open_room):
+    """On a map the robot can reach little of, the sample limit stopped RRT* at a fraction of its
+    nodes without a word (a 200 x 200 m SLAM map around one room: 967 of 5000 nodes, longer paths)."""
+    grid = cost_grid(PathLength(), compute_features(open_room))
+    assert rrt_star(open_room, grid, nodes=800, seed=0).warning is None  # the whole room reachable
+    occ = open_room.map.occupied.copy()
+    occ[:, 40:43] = True  # the start walled into the left third, the goal out of reach ...
+    occ[30:33, :40] = True  # ... and into a strip of it
+    occ[47:50, :40] = True
+    small = scenario(grid_map(occ), (1.0, 2.0), (1.6, 2.0), sid="small")
+    r = rrt_star(small, cost_grid(PathLength(), compute_features(small)), nodes=800, seed=0,
+                 params=RRTParams(iteration_factor=2))
+    assert r.nodes < 800 and r.ok
+    assert r.warning == (f"the sample limit ({r.iterations} samples) stopped the tree at {r.nodes} of 800 nodes: "
+                         "most samples fell where the robot cannot reach; a map cropped to where it can go plans "
+                         "better")
+
+
 def test_a_goal_node_whose_join_is_blocked_ends_within_the_tolerance(open_room):
     # A person stands beside the goal, closer to it than the tolerance allows
     # a free straight join from most directions: every returned path must
