@@ -38,7 +38,7 @@ from app.scene_view import (
     circle_segments,
     draw_groups,
     draw_map,
-    draw_person,
+    draw_people,
     ellipse_rim,
     fan_mesh,
 )
@@ -698,18 +698,12 @@ class EditorTab:
         return 2.0 * cam.position[2] * math.tan(cam.fov / 2.0) / cam.image_height
 
     def _draw_people(self) -> None:
-        """Bring the people on the map up to the draft: draw whom a change moved, turned,
-        added or removed, and leave the rest."""
-        scene, people = self.s.client.scene, self.draft.pedestrians
-        for i, p in enumerate(people):
-            if i < len(self.drawn_people) and self.drawn_people[i] == p:
-                continue
-            if i < len(self.drawn_people):
-                scene.remove_by_name(f"{BASE}/people/{i}")
-            draw_person(scene, f"{BASE}/people/{i}", p.x, p.y, p.yaw)
-        for i in range(len(people), len(self.drawn_people)):
-            scene.remove_by_name(f"{BASE}/people/{i}")
-        self.drawn_people = list(people)
+        """Bring the people on the map up to the draft (all of them in three scene nodes,
+        :func:`draw_people`), when a change touched them."""
+        people = list(self.draft.pedestrians)
+        if people != self.drawn_people:
+            draw_people(self.s.client.scene, people, f"{BASE}/people")
+            self.drawn_people = people
 
     def _where(self, fld: str) -> tuple[float, float] | None:
         """Where on the map the problem of field ``fld`` is (None: not a place, as the id)."""

@@ -113,8 +113,7 @@ def draw_scenario(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
     """Map, people, groups, start and goal under ``root``."""
     draw_map(scene, scn.map, f"{root}/map")
     draw_groups(scene, scn, f"{root}/groups")
-    for i, p in enumerate(scn.pedestrians):
-        draw_person(scene, f"{root}/people/{i}", p.x, p.y, p.yaw)
+    draw_people(scene, scn.pedestrians, f"{root}/people")
     draw_start_goal(scene, scn, root)
 
 
@@ -128,26 +127,50 @@ def draw_map(scene: viser.SceneApi, gm: GridMap, name: str) -> None:
                     cast_shadow=False, receive_shadow=False)
 
 
-def draw_person(scene: viser.SceneApi, name: str, x: float, y: float, yaw: float) -> None:
-    """A person seen from above: shoulders (an ellipse across the facing
-    direction), a head, and a nose wedge pointing where they look; a thin
-    ring marks how close the robot may come."""
-    body_v, body_f = fan_mesh(ellipse_rim(0.6 * PEDESTRIAN_RADIUS, PEDESTRIAN_RADIUS), Z_PERSON)
+def _person_meshes() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """A person seen from above, facing +x: shoulders (an ellipse across the facing
+    direction); a head with a nose wedge pointing where they look."""
+    body = fan_mesh(ellipse_rim(0.6 * PEDESTRIAN_RADIUS, PEDESTRIAN_RADIUS), Z_PERSON)
     head_v, head_f = fan_mesh(ellipse_rim(0.09, 0.09), Z_PERSON + 0.01)
     nose_v, nose_f = fan_mesh(np.array([[0.27, 0.0], [0.05, 0.08], [0.05, -0.08]]), Z_PERSON + 0.012)
-    frame = dict(position=(x, y, 0.0), wxyz=yaw_wxyz(yaw))
-    scene.add_frame(name, show_axes=False, **frame)
-    scene.add_mesh_simple(f"{name}/body", body_v, body_f, color=COLORS["person"], side="double",
-                          cast_shadow=False, receive_shadow=False)
-    scene.add_mesh_simple(f"{name}/head", np.vstack([head_v, nose_v]),
-                          np.vstack([head_f, nose_f + len(head_v)]), color=COLORS["person_head"],
-                          side="double", cast_shadow=False, receive_shadow=False)
-    # A 1.5-pixel ring, not a 0.015 m one (under a pixel on a fitted map, drawn 1 px wide
-    # anyway): viser draws world-wide lines twice with a costly shader, and with 60 people
-    # their 2880 segments took a software-rendered browser 0.3-0.4 s a frame (0.08 s so),
-    # long enough that the Editor lost clicks.
-    scene.add_line_segments(f"{name}/keep_out", circle_segments((0.0, 0.0), PEDESTRIAN_CLEARANCE, Z_RING),
-                            colors=COLORS["keep_out"], thickness=KEEP_OUT_PX, thickness_units="screen")
+    return body, (np.vstack([head_v, nose_v]), np.vstack([head_f, nose_f + len(head_v)]))
+
+
+def _linear_rgb(rgb: tuple[int, int, int]) -> tuple[int, int, int]:
+    """An sRGB colour as viser's instanced meshes want it: their client takes the colour's
+    components as linear (three.js ``Color.setRGB``) where every other node takes sRGB, so
+    COLORS as they are came out washed out (the people's orange a pale yellow)."""
+    def channel(c: int) -> int:
+        s = c / 255.0
+        lin = s / 12.92 if s <= 0.04045 else ((s + 0.055) / 1.055) ** 2.4
+        return int(round(255.0 * lin))
+    return channel(rgb[0]), channel(rgb[1]), channel(rgb[2])
+
+
+def draw_people(scene: viser.SceneApi, people, name: str) -> None:
+    """Everyone standing in a scene, under ``name``: bodies and heads as two instanced meshes
+    (one pose per person) and every keep-out ring (how close the robot may come) in one set
+    of line segments, drawn again whole on a change.
+
+    Three nodes however many people, and rings 1.5 px wide on the screen rather than
+    0.015 m in the world: viser draws world-wide lines twice with a costlier shader. With
+    60 people a software-rendered browser took 0.3-0.5 s a frame with four nodes per person
+    and world-wide rings, long enough that the Editor lost most clicks 0.35 s apart (viser's
+    client throttles scene clicks, the latest wins); ``bench/browser_frames.py``."""
+    people = list(people)
+    if not people:
+        scene.remove_by_name(name)
+        return
+    positions = np.array([(p.x, p.y, 0.0) for p in people], dtype=np.float32)
+    wxyzs = np.array([yaw_wxyz(p.yaw) for p in people], dtype=np.float32)
+    scene.add_frame(name, show_axes=False)
+    for part, (v, f), color in zip(("bodies", "heads"), _person_meshes(), ("person", "person_head")):
+        scene.add_batched_meshes_simple(f"{name}/{part}", v, f, batched_wxyzs=wxyzs, batched_positions=positions,
+                                        batched_colors=_linear_rgb(COLORS[color]), lod="off", side="double",
+                                        cast_shadow=False, receive_shadow=False)
+    rings = np.concatenate([circle_segments(p.xy, PEDESTRIAN_CLEARANCE, Z_RING) for p in people])
+    scene.add_line_segments(f"{name}/keep_out", rings, colors=COLORS["keep_out"], thickness=KEEP_OUT_PX,
+                            thickness_units="screen")
 
 
 def draw_groups(scene: viser.SceneApi, scn: Scenario, root: str) -> None:

@@ -15,8 +15,10 @@ opens it in Debian's chromium (headless, software WebGL, as the browser tests), 
 * the browser's long tasks (main-thread work over 50 ms) meanwhile, median in ms: each click
   makes viser draw (it draws on demand), so they are mostly the scene's frames.
 
-The baseline, measured in the same run: the same scene with the keep-out rings drawn 0.015 m wide
-in world units, as before 2026-12-20 (viser draws world-wide lines twice, with a costlier shader).
+The baseline, measured in the same run: the same scene with the people drawn as before
+2026-12-20, four scene nodes each (a frame, body, head and keep-out ring) and the rings 0.015 m
+wide in world units (viser draws world-wide lines twice, with a costlier shader); the app draws
+all people in three nodes (``app.scene_view.draw_people``) with rings 1.5 px wide.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "app")]
 import viser  # noqa: E402
 from browser_support import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 
+from app import scene_view  # noqa: E402
 from app.researcher_scene import fit_view  # noqa: E402
 from app.scene_view import COLORS, Z_RING, circle_segments, draw_scenario  # noqa: E402
 from planner.scenario import PEDESTRIAN_CLEARANCE, Pedestrian  # noqa: E402
@@ -51,6 +54,20 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def draw_people_before(scene, people, name: str) -> None:
+    """The people as drawn before 2026-12-20: four nodes each, world-wide rings."""
+    (body_v, body_f), (head_v, head_f) = scene_view._person_meshes()  # the same shapes
+    for i, p in enumerate(people):
+        node = f"{name}/{i}"
+        scene.add_frame(node, show_axes=False, position=(p.x, p.y, 0.0), wxyz=scene_view.yaw_wxyz(p.yaw))
+        scene.add_mesh_simple(f"{node}/body", body_v, body_f, color=COLORS["person"], side="double",
+                              cast_shadow=False, receive_shadow=False)
+        scene.add_mesh_simple(f"{node}/head", head_v, head_f, color=COLORS["person_head"], side="double",
+                              cast_shadow=False, receive_shadow=False)
+        scene.add_line_segments(f"{node}/keep_out", circle_segments((0.0, 0.0), PEDESTRIAN_CLEARANCE, Z_RING),
+                                colors=COLORS["keep_out"], thickness=WORLD_RING_M)
 
 
 def crowd(scn, n: int):
@@ -69,18 +86,16 @@ class Scene:
     def __init__(self):
         self.server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
         self.scn = None
-        self.world_rings = False
+        self.before = False
         self.clicks = 0
         self.lock = threading.Lock()
         self.server.on_client_connect(self._draw)
 
     def _draw(self, client: viser.ClientHandle) -> None:
         draw_scenario(client.scene, self.scn, "/bench")
-        if self.world_rings:  # the baseline: the same names, drawn as before
-            for i in range(len(self.scn.pedestrians)):
-                client.scene.add_line_segments(
-                    f"/bench/people/{i}/keep_out", circle_segments((0.0, 0.0), PEDESTRIAN_CLEARANCE, Z_RING),
-                    colors=COLORS["keep_out"], thickness=WORLD_RING_M)
+        if self.before:  # the baseline: the people drawn again as before, in place of the app's
+            client.scene.remove_by_name("/bench/people")
+            draw_people_before(client.scene, self.scn.pedestrians, "/bench/people_before")
         fit_view(client, self.scn.map.bounds)
         client.scene.on_click()(self._clicked)
 
@@ -146,8 +161,8 @@ def main(argv=None) -> int:
                 scene.scn = crowd(base, n)
                 got: dict[str, list[tuple[float, int]]] = {"baseline": [], "app": []}
                 for rep in range(args.repeats):  # alternating, so that a busy spell hits both
-                    for label, world in (("baseline", True), ("app", False)):
-                        scene.world_rings = world
+                    for label, before in (("baseline", True), ("app", False)):
+                        scene.before = before
                         got[label].append(measure(browser, scene, args.settle))
                         print(f"{n} people, {label} ({rep + 1} of {args.repeats}): long tasks median "
                               f"{got[label][-1][0]:.0f} ms, {got[label][-1][1]} of {CLICKS} clicks",

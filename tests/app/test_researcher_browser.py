@@ -102,14 +102,21 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     # built: the map had stayed framed for another shape, part of it under the panel)
     poll(lambda: s.fitted is not None and abs(s.client.camera.aspect - s.fitted[1]) < 0.01 * s.fitted[1], 10,
          "the map framed for this canvas")
+    xmin, ymin, xmax, ymax = data.view.scenario.map.bounds
+
+    def corners_outside():
+        """The map's corners the camera the server knows puts outside the canvas, with where."""
+        proj = Projector(page, s.client.camera)
+        return [(corner, proj(*corner)) for corner in ((xmin, ymin), (xmin, ymax), (xmax, ymin), (xmax, ymax))
+                if not (proj.x0 - 1 <= proj(*corner)[0] <= proj.x0 + proj.w + 1
+                        and proj.y0 - 1 <= proj(*corner)[1] <= proj.y0 + proj.h + 1)]
+    # polled: once, in a run of the browser tests together, the camera the server knew put a
+    # corner 156 px outside the canvas just after the refit (cause not found; it passed alone)
+    poll(lambda: not corners_outside(), 10, "all four map corners inside the canvas")
     time.sleep(1.0)  # the camera and the drawing reach the browser
     img = screenshot(page, tmp_path / "data-first.png")
+    assert not corners_outside(), f"map corners outside the canvas: {corners_outside()}"
     proj = Projector(page, s.client.camera)
-    xmin, ymin, xmax, ymax = data.view.scenario.map.bounds
-    for corner in ((xmin, ymin), (xmin, ymax), (xmax, ymin), (xmax, ymax)):
-        u, v = proj(*corner)
-        assert proj.x0 - 1 <= u <= proj.x0 + proj.w + 1 and proj.y0 - 1 <= v <= proj.y0 + proj.h + 1, \
-            f"map corner {corner} drawn at {(u, v)}, outside the canvas"
     on_demo = [patch(img, proj(*xy), 1) for xy in demo.xy[len(demo.xy) // 4:: max(1, len(demo.xy) // 6)]]
     demo_rgb = np.array(PLANNER_COLOURS["demo"])
     assert sum(np.abs(c - demo_rgb).max() < 40 for c in on_demo) >= len(on_demo) - 1, \

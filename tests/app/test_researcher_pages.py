@@ -303,6 +303,12 @@ def click_mode(c, mode: str) -> None:
     c.wait_tab_markdown("Editor", f"Clicking the map **{mode}**")
 
 
+def drawn_people(c) -> list[tuple[float, float]]:
+    """Where the Editor's map shows people (one pose each in the instanced heads mesh)."""
+    node = c.node("/researcher/editor/people/heads")
+    return [] if node is None else [tuple(xy) for xy in node.props["batched_positions"].reshape(-1, 3)[:, :2]]
+
+
 def place_start_and_goal(c, start, goal) -> None:
     """Click the start (the draft's first mode), then the goal; the draft is valid after."""
     c.click_map(*start)
@@ -369,8 +375,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
                "between them (chest to back)" in md and "pedestrians[" not in md
         label = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0_label"), what="the label")
         assert label.props["text"] == "person 3: stands 0.20 m from person 2"  # short beside the ring
+        c.wait_for(lambda: len(drawn_people(c)) == 3, what="three people on the map")
         c.tab_click("Editor", "Remove this person")
         c.wait_tab_markdown("Editor", "2 people; none selected.")
+        c.wait_for(lambda: np.allclose(drawn_people(c), [(2.5, 1.6), (3.2, 1.6)]), what="person 3 gone from the map")
         c.tab_set("Editor", "Person", "person 2")
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
         click_mode(c, "turns the selected person toward it")
@@ -420,9 +428,11 @@ def test_problem_labels_side_by_side_do_not_write_over_each_other(rserver):
         assert [lb is not None for lb in labels] == [True, False], "one label, beside the first ring"
         click_mode(c, "moves the selected person")
         c.click_map(3.3, 1.6)  # person 2 into the corridor: its ring goes; person 1 keeps ring and label
+        c.wait_for(lambda: "`person 2`" not in c.tab_markdown("Editor"), what="person 2's problem gone")
+        # the overlay is drawn again node by node (removed, then each ring and label): wait for each
         c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/1") is None, what="person 2's ring gone")
-        assert c.node("/researcher/editor/overlay/problems/0_label").props["text"] == \
-            "person 1: stands inside an obstacle"
+        label = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0_label"), what="person 1's label")
+        assert label.props["text"] == "person 1: stands inside an obstacle"
 
 
 def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
@@ -450,15 +460,16 @@ def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
         c.wait_markdown("**Map** (Data tab)")  # the page opens on the Data tab; the draft waits for Show
         c.tab_click("Editor", "Show the draft on the map")
         c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
-        c.wait_for(lambda: c.node("/researcher/editor/people/0"), what="the kept person drawn")
-        sent: list[str] = []  # which people the next click draws: only the new one (all were redrawn)
+        c.wait_for(lambda: len(drawn_people(c)) == 1, what="the kept person drawn")
+        sent: list[str] = []  # what the next click draws: the people as one layer, not a node per person
         c.listeners.append(lambda rec: sent.append(rec.message.get("name", "")))
         c.click_map(3.5, 0.6)  # and it goes on being edited: a second person
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
-        c.wait_for(lambda: c.node("/researcher/editor/people/1/body"), what="person 2 drawn")
-        drawn = {n.split("/")[4] for n in sent if n.startswith("/researcher/editor/people/")}
-        assert drawn == {"1"}, drawn
-        assert c.node("/researcher/editor/people/0/body") is not None
+        c.wait_for(lambda: len(drawn_people(c)) == 2, what="person 2 drawn")
+        assert np.allclose(drawn_people(c), [(2.5, 1.6), (3.5, 0.6)])
+        people_nodes = sorted({n for n in sent if n.startswith("/researcher/editor/people")})
+        assert people_nodes == ["/researcher/editor/people", "/researcher/editor/people/bodies",
+                                "/researcher/editor/people/heads", "/researcher/editor/people/keep_out"]
         assert "Your unsaved draft is back" not in c.tab_markdown("Editor")
         c.tab_click("Editor", "Save as a new scenario")
         c.wait_tab_markdown("Editor", "**Saved as kept_draft**")

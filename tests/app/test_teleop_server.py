@@ -106,12 +106,15 @@ def test_whole_session_from_first_screen_to_stored_demos(server):
         # and a top-down camera with +y up.
         assert c.node("/teleop/map").type == "ImageMessage"
         scn = server.store.scenario(sid)
-        for i in range(len(scn.pedestrians)):
-            assert c.node(f"/teleop/people/{i}/head") is not None
-            # keep-out rings a fixed 1.5 px wide: 0.015 m world-wide rings made a software-rendered
-            # browser's frames slow enough to lose clicks (bench/browser_frames.py)
-            ring = c.node(f"/teleop/people/{i}/keep_out").props
-            assert (ring["thickness"], ring["thickness_units"]) == (1.5, "screen"), ring
+        for part in ("bodies", "heads"):  # one pose per person in each of two instanced meshes
+            drawn = c.node(f"/teleop/people/{part}").props["batched_positions"].reshape(-1, 3)[:, :2]
+            assert np.allclose(drawn, [p.xy for p in scn.pedestrians]), part
+        # every keep-out ring in one node, a fixed 1.5 px wide: a node per person and 0.015 m
+        # world-wide rings made a software-rendered browser's frames slow enough to lose clicks
+        # (bench/browser_frames.py)
+        ring = c.node("/teleop/people/keep_out").props
+        assert (ring["thickness"], ring["thickness_units"]) == (1.5, "screen"), ring
+        assert np.asarray(ring["points"]).size == len(scn.pedestrians) * 48 * 2 * 3
         assert c.node("/teleop/goal") is not None and c.node("/teleop/start") is not None
         assert np.allclose(robot_xy(c), CORRIDOR_START)
         assert tuple(c.camera["UpDirection"]["position"]) == (0.0, 1.0, 0.0)
