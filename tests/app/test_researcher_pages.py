@@ -309,6 +309,16 @@ def drawn_people(c) -> list[tuple[float, float]]:
     return [] if node is None else [tuple(xy) for xy in node.props["batched_positions"].reshape(-1, 3)[:, :2]]
 
 
+def new_corridor_draft(c) -> None:
+    """Signed in, a new draft on the corridor map with its start and goal, clicks adding people."""
+    sign_in(c)
+    c.tab_set("Editor", "Map", "corridor")
+    c.tab_click("Editor", "New scenario on this map")
+    c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
+    place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
+    click_mode(c, "adds a person")
+
+
 def place_start_and_goal(c, start, goal) -> None:
     """Click the start (the draft's first mode), then the goal; the draft is valid after."""
     c.click_map(*start)
@@ -411,12 +421,7 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
 def test_problem_labels_side_by_side_do_not_write_over_each_other(rserver):
     """Two people in a wall side by side got a label each at the same height: the two texts overlapped."""
     with open_researcher(rserver) as c:
-        sign_in(c)
-        c.tab_set("Editor", "Map", "corridor")
-        c.tab_click("Editor", "New scenario on this map")
-        c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
-        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
-        click_mode(c, "adds a person")
+        new_corridor_draft(c)
         c.click_map(2.7, 0.05)  # both right of the middle: their labels go to the left of their rings
         c.wait_tab_markdown("Editor", "`person 1`: stands inside an obstacle")
         c.click_map(3.3, 0.05)
@@ -438,12 +443,7 @@ def test_problem_labels_side_by_side_do_not_write_over_each_other(rserver):
 def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
     """A reload lost the draft (the tab's state is per connection): minutes of placing people gone."""
     with open_researcher(rserver) as c:
-        sign_in(c)
-        c.tab_set("Editor", "Map", "corridor")
-        c.tab_click("Editor", "New scenario on this map")
-        c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
-        place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
-        click_mode(c, "adds a person")
+        new_corridor_draft(c)
         c.click_map(2.5, 1.6)
         c.wait_tab_markdown("Editor", "1 person; person 1 selected.")
         c.tab_set("Editor", "New scenario id", "kept_draft")
