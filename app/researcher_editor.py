@@ -622,6 +622,7 @@ class EditorTab:
         else:
             self.problems_md.content = "Valid: passes the same checks as an import."
         self.save_btn.disabled = bool(self.problems) or unchanged
+        self.remove_btn.disabled = self.selected is None  # it did nothing, enabled
 
     def _unchanged_since_saved(self) -> bool:
         return self.saved_content is not None and self.draft is not None and \

@@ -148,6 +148,8 @@ def planned_path_obj(result: PlanResult, scenario: Scenario, planner: str, model
     }
     if not result.ok:
         obj["error"] = result.error or "no path found"
+    if result.warning:
+        obj["warning"] = result.warning  # the tree stopped short of "nodes": say so in the file too
     return obj
 
 

@@ -620,11 +620,20 @@ class Dataset:
 MAX_NOT_READ = 10
 
 
+def _listed(folder: Path, suffix: str) -> list[Path]:
+    """The files of ``folder`` a dataset reads: ``*suffix``, not hidden (macOS puts a ``._name.json``
+    beside each file it copies to a stick or an archive: read, it failed the whole import)."""
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.glob(f"*{suffix}") if p.is_file() and not p.name.startswith("."))
+
+
 def _not_read(root: Path, maps: dict[str, MapFile]) -> list[str]:
     """The folders and files a dataset folder holds that reading it passed over: folders other
-    than maps/, scenarios/ and demos/ that hold no map read (maps may live anywhere inside),
-    and in scenarios/ and demos/ what is not a ``*.json`` file (``a.JSON``, ``a.json.bak``).
-    Hidden files (``.DS_Store``) are left out."""
+    than maps/, scenarios/ and demos/ that hold no map read (maps may live anywhere inside), an
+    ``Excluded.CSV`` in another case, map YAMLs in maps/ not named ``*.yaml`` that no scenario
+    named, and in scenarios/ and demos/ what is not a ``*.json`` file (``a.JSON``,
+    ``a.json.bak``). Hidden files (``.DS_Store``, macOS's ``._a.json``) are left out."""
     used = {p for mf in maps.values()
             for p in (mf.yaml_path.resolve(), (mf.yaml_path.parent / mf.image_name).resolve())}
     out = []
@@ -632,6 +641,14 @@ def _not_read(root: Path, maps: dict[str, MapFile]) -> list[str]:
         if p.is_dir() and not p.name.startswith(".") and p.name not in ("maps", "scenarios", "demos"):
             if not any(p.resolve() in u.parents for u in used):
                 out.append(f"{p.name}/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)")
+        elif p.is_file() and p.name.lower() == EXCLUDED_FILE and p.name != EXCLUDED_FILE:
+            # its demonstrations would be trained on, not left out
+            out.append(f"{p.name} (the list of excluded demonstrations is read as {EXCLUDED_FILE} only)")
+    if (root / "maps").is_dir():  # map files no scenario named and the import did not read
+        out += [f"maps/{p.name} (maps/ is read for *.yaml files; this one no scenario names)"
+                for p in sorted((root / "maps").iterdir())
+                if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in (".yaml", ".yml")
+                and p.suffix != ".yaml" and p.resolve() not in used]
     for sub in ("scenarios", "demos"):
         if (root / sub).is_dir():
             out += [f"{sub}/{p.name}{'/' if p.is_dir() else ''} (only *.json files are read here)"
@@ -698,7 +715,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
                                                 f"{mf.map.name!r}, the name {_rel(root, other.yaml_path)} "
                                                 "already has; rename one of the two files")
 
-    for yp in sorted((root / "maps").glob("*.yaml")) if (root / "maps").is_dir() else []:
+    for yp in _listed(root / "maps", ".yaml"):
         try:
             add_map(load_map(yp), yp, None)
         except FormatError as e:
@@ -706,7 +723,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
 
     invalid_scenarios: dict[str, Path] = {}
     """Ids of the scenario files rejected: their demos are not of an 'unknown' scenario."""
-    for sp in sorted((root / "scenarios").glob("*.json")):
+    for sp in _listed(root / "scenarios", ".json"):
         obj = None
         try:
             obj = _load_json(sp)
@@ -737,7 +754,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
                 invalid_scenarios.setdefault(sid, sp)
 
     seen: dict[str, Path] = {}
-    for dp in sorted((root / "demos").glob("*.json")) if (root / "demos").is_dir() else []:
+    for dp in _listed(root / "demos", ".json"):
         try:
             obj = _load_json(dp)
 

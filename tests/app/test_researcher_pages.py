@@ -386,8 +386,10 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         label = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0_label"), what="the label")
         assert label.props["text"] == "person 3: stands 0.20 m from person 2"  # short beside the ring
         c.wait_for(lambda: len(drawn_people(c)) == 3, what="three people on the map")
+        assert not c.in_tab("Editor", "Remove this person").props["disabled"]
         c.tab_click("Editor", "Remove this person")
         c.wait_tab_markdown("Editor", "2 people; none selected.")
+        c.wait_for(lambda: c.in_tab("Editor", "Remove this person").props["disabled"], what="Remove disabled")
         c.wait_for(lambda: np.allclose(drawn_people(c), [(2.5, 1.6), (3.2, 1.6)]), what="person 3 gone from the map")
         c.tab_set("Editor", "Person", "person 2")
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")

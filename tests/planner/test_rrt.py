@@ -10,6 +10,7 @@ from planner_maps import first_collision, grid_map, scenario, tree_edges_collisi
 
 from planner.costs import LinearFeatureCost, PathLength, cost_grid, path_cost
 from planner.features import compute_features
+from planner.planners import planned_path_obj
 from planner.rrt import COARSE_FACTOR, RRTParams, _bucket_grid, _bucket_insert, _near, _nearest, rrt, rrt_star
 
 LEARNED_LIKE = LinearFeatureCost([0.2, 0.3, 0.2, 0.15, 0.15])
@@ -118,6 +119,7 @@ def test_a_tree_stopped_short_of_its_budget_says_so(open_room):
     r = rrt_star(small, cost_grid(PathLength(), compute_features(small)), nodes=800, seed=0,
                  params=RRTParams(iteration_factor=2))
     assert r.nodes < 800 and r.ok
+    assert planned_path_obj(r, small, "rrt*", None, 0, 800)["warning"] == r.warning  # the file says so too
     assert r.warning == (f"the sample limit ({r.iterations} samples) stopped the tree at {r.nodes} of 800 nodes: "
                          "most samples fell where the robot cannot reach; a map cropped to where it can go plans "
                          "better")

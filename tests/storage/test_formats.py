@@ -243,14 +243,19 @@ def test_what_a_dataset_folder_holds_but_import_does_not_read_is_said(tmp_path, 
     (root / "demos").rename(root / "demo")
     (root / "scenarios" / "hall_b.JSON").write_text(_scn(root).read_text())
     (root / ".DS_Store").write_text("")
+    (root / "scenarios" / "._hall_a.json").write_bytes(b"\x00\x05\x16\x07")  # macOS's: was read, and failed
+    (root / "Excluded.CSV").write_text("demo,excluded_by,excluded_at,reason\n")
+    (root / "maps" / "old.yml").write_text((root / "maps" / "hall.yaml").read_text())
     (root / "images").mkdir()  # a folder holding a map the dataset reads is read, not passed over
     (root / "images" / "hall.png").write_bytes((root / "maps" / "hall.png").read_bytes())
     yaml_text = (root / "maps" / "hall.yaml").read_text().replace("image: hall.png", "image: ../images/hall.png")
     (root / "maps" / "hall.yaml").write_text(yaml_text)
     rep = fresh_store.import_folder(root)
-    assert rep.not_read == ["demo/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)",
+    assert rep.not_read == ["Excluded.CSV (the list of excluded demonstrations is read as excluded.csv only)",
+                            "demo/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)",
+                            "maps/old.yml (maps/ is read for *.yaml files; this one no scenario names)",
                             "scenarios/hall_b.JSON (only *.json files are read here)"]
-    assert "; not read: demo/ (a folder" in rep.summary()
+    assert "; not read: Excluded.CSV (the list" in rep.summary()
     assert rep.demos_added == 0 and rep.scenarios_added == ["hall_a"]
 
 
