@@ -134,7 +134,10 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     traj = s.trajectories[1]
     start = traj.poses[0, :2]
     along = lambda t: np.array(traj.pose_at(t)[:2])  # noqa: E731
-    assert camera_fitted(s)
+    # polled briefly: once, in a full run beside other browsers, the camera the server knew was not
+    # the fitted one here, after it had been (cause not found; it passed alone three times)
+    poll(lambda: camera_fitted(s), 3, "the camera still fitted: "
+         f"aspect {s.client.camera.aspect} for {s.fitted_aspect}, at {s.client.camera.position}")
     proj = project(box, s.client.camera)
     t0 = robot_now(s, app)[2]
     img = screenshot(page, tmp_path / "driving.png")
