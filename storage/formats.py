@@ -119,6 +119,18 @@ class _Fields:
         else:
             self.problems.append((None, str(e)))
 
+    def looked_up(self, lookup, ref, key: str, unknown: str | None = None):
+        """``lookup(ref)``, a FormatError it raises recorded among this file's problems (None
+        then), and ``unknown`` recorded at ``key`` when it finds nothing."""
+        try:
+            got = lookup(ref)
+        except FormatError as e:
+            self.absorb(e)
+            return None
+        if got is None and unknown:
+            self.problem(key, unknown)
+        return got
+
     def at(self, key, obj) -> _Fields:
         """A view of ``obj`` (a value found at ``key``) sharing this file's problems."""
         return _Fields(self.file, obj, self._name(key), self.problems)
@@ -448,12 +460,7 @@ def parse_scenario(obj, file, map_lookup) -> Scenario:
     tol = f.number("goal_tolerance", GOAL_TOLERANCE)
     if tol is not None and tol <= 0:
         f.problem("goal_tolerance", f"must be positive, got {tol}")
-    gm = None
-    if map_ref is not None:
-        try:
-            gm = map_lookup(map_ref)
-        except FormatError as e:
-            f.absorb(e)
+    gm = f.looked_up(map_lookup, map_ref, "map") if map_ref is not None else None
     f.raise_problems()
     scn = Scenario(id=sid, map=gm, start=start, goal=goal, pedestrians=tuple(peds), split=split,
                    goal_tolerance=tol, map_ref=map_ref)
@@ -516,15 +523,8 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
                 f.problem(f"poses[{i}][{j}]", problem)
             else:
                 poses[i, j] = v
-    scn = None
-    if sid is not None:
-        try:
-            scn = scenario_lookup(sid)
-        except FormatError as e:
-            f.absorb(e)
-        else:
-            if scn is None:
-                f.problem("scenario", f"unknown scenario {sid!r}")
+    scn = (f.looked_up(scenario_lookup, sid, "scenario", f"unknown scenario {sid!r}")
+           if sid is not None else None)
     f.raise_problems()
     demo = Demonstration(scenario=sid, volunteer=volunteer, source=source, poses=poses)
     problems = check_demo(demo, scn)

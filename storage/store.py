@@ -340,7 +340,7 @@ class Store:
             self._migrate()
         except sqlite3.DatabaseError as e:  # not SQLite, a folder, unreadable, ...
             self.close()
-            raise StoreError(f"{self.path}: cannot be opened as a ganrrt database ({e}{_folder_hint(self.path)})") from None
+            raise StoreError(f"{self.path}: cannot be opened as a ganrrt database ({e}{_read_only_hint(self.path)})") from None
         except StoreError:
             self.close()
             raise
@@ -427,7 +427,7 @@ class Store:
                 # alone begins and commits fine; the first write statement fails
                 conn.execute("DELETE FROM settings WHERE 0")
         except sqlite3.OperationalError as e:
-            raise StoreError(f"{self.path}: cannot be written ({e}{_folder_hint(self.path)})") from None
+            raise StoreError(f"{self.path}: cannot be written ({e}{_read_only_hint(self.path)})") from None
 
     def _read(self, sql: str, params=()) -> list[sqlite3.Row]:
         return self._conn().execute(sql, params).fetchall()
@@ -1549,7 +1549,7 @@ def read_only_reason(path: Path | str) -> str | None:
     return None
 
 
-def _folder_hint(path: Path) -> str:
+def _read_only_hint(path: Path) -> str:
     """The read-only file named, after SQLite's own words."""
     reason = read_only_reason(path)
     return f"; {reason}" if reason else ""
