@@ -142,12 +142,17 @@ def test_the_robots_nose_points_where_it_drives(page, server, tmp_path):
     on screen (the first nose, near-equilateral, read 120 degrees off)."""
     s, proj = open_as_volunteer(page, server)
     page.mouse.click(*proj(2.0, 0.4))  # focus the page, off the robot
-    end = time.monotonic() + 0.6
-    while time.monotonic() < end:
-        page.keyboard.press("j")  # turn left on the spot
-        time.sleep(0.03)
+    # One press turns left on the spot by about 41 degrees (the first press lasts
+    # KEY_FIRST_TIMEOUT): oblique whatever the machine's load. Presses held for a
+    # fixed wall time turned a loaded run to 96 degrees, on an axis.
+    page.keyboard.press("j")
     poll(lambda: s.robot is not None and 0.3 < s.robot.pose[2] < 1.3, 5, "the robot to turn to an oblique heading")
-    time.sleep(1.0)  # the turn coasts to a stop, then a few frames
+    def settled():  # the same pose over more than a few of the server's steps
+        before = s.robot.pose
+        time.sleep(0.3)
+        return s.robot.pose == before
+    poll(settled, 5, "the turn to coast to a stop")
+    time.sleep(0.3)  # a few frames
     x, y, yaw = s.robot.pose
     assert all(abs(yaw - k * math.pi / 2) > 0.2 for k in range(4)), yaw
     img = screenshot(page, tmp_path / "turned.png")
