@@ -29,6 +29,18 @@ def page():
         browser.close()
 
 
+def page_at_failure(pg, path) -> str:
+    """What the page shows, for the report of a browser test that failed (one that times out
+    waiting for a button otherwise says nothing of what was there instead): its visible text,
+    and a screenshot saved to ``path``. Read while the test's server still runs."""
+    try:
+        text = pg.locator("body").inner_text(timeout=5_000)
+        pg.screenshot(path=str(path), timeout=10_000)
+    except Exception as e:  # the page itself may be what broke
+        return f"the page could not be read: {e}"
+    text = " | ".join(line.strip() for line in text.splitlines() if line.strip())
+    return f"{pg.url}; screenshot {path}\n{text[:3000]}"
+
 
 class Projector:
     """World (x, y, 0) -> page pixel, for the top-down camera the server set."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import time
+import types
 
 import numpy as np
 import pytest
@@ -122,6 +123,11 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     poll(lambda: s.step is not None and s.step.trial == "q4", 10, "stage 2")
     app.speed = 1.0  # from the next path on
     poll(lambda: camera_fitted(s), 10, "the camera to be fitted")
+    # The view as fitted, to project with: the camera viser's server keeps for a client is
+    # the last one the browser reported, and once, in a full run on a loaded machine, a late
+    # report of viser's default camera (3, 3, 3) replaced it while the page showed the fitted
+    # view (its screenshot). The screenshot below checks the page against this projection.
+    fitted = types.SimpleNamespace(position=np.array(s.client.camera.position), fov=s.client.camera.fov)
 
     def in_window():
         trial, k, t = robot_now(s, app)
@@ -134,11 +140,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     traj = s.trajectories[1]
     start = traj.poses[0, :2]
     along = lambda t: np.array(traj.pose_at(t)[:2])  # noqa: E731
-    # polled briefly: once, in a full run beside other browsers, the camera the server knew was not
-    # the fitted one here, after it had been (cause not found; it passed alone three times)
-    poll(lambda: camera_fitted(s), 3, "the camera still fitted: "
-         f"aspect {s.client.camera.aspect} for {s.fitted_aspect}, at {s.client.camera.position}")
-    proj = project(box, s.client.camera)
+    proj = project(box, fitted)
     t0 = robot_now(s, app)[2]
     img = screenshot(page, tmp_path / "driving.png")
     assert robot_now(s, app)[:2] == ("q4", 1), "the path ended during the screenshot"
