@@ -107,6 +107,14 @@ class GanrrtServer:
 
         client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
         self.store = Store(db)
+        try:
+            # Every page writes (drives, drafts, answers): on a database that takes no
+            # writes a volunteer would drive for minutes and lose the drive at Submit.
+            self.store.check_writable()
+        except StoreError as e:
+            self.store.close()
+            raise StoreError(f"{e}; the app records drives and answers in it, so it does not start "
+                             "on a database it cannot write") from None
         self.load_message = self._load_bundled(bundled) if load_bundled else self._bare()
         self.viser = viser.ViserServer(host=host, port=port, label="ganrrt", verbose=verbose)
         self.host = host

@@ -381,3 +381,23 @@ def test_a_database_made_writable_again_names_the_read_only_files_sqlite_left_be
         p.chmod(0o644)
     assert subprocess.run(as_unprivileged([*ganrrt, "models", "activate", "rtirl:1"]), capture_output=True,
                           text=True, cwd=cwd).returncode == 0
+
+
+def test_serve_refuses_a_database_it_cannot_write_and_names_the_file(tmp_path, small_dataset):
+    """The app writes on every page (drives, drafts, answers); started on a database that takes
+    no writes, a volunteer drove for minutes and lost the drive at Submit."""
+    db = tmp_path / "ro.db"
+    assert run(db, "import", str(small_dataset)) == 0
+    db.chmod(0o444)
+    serve = [sys.executable, "-m", "app.cli", "--db", str(db), "--bare", "serve", "--port", "0"]
+    cwd = Path(__file__).resolve().parents[1]
+    refused = subprocess.run(as_unprivileged(serve), capture_output=True, text=True, cwd=cwd, timeout=120)
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert f"ganrrt serve: --db: {db}: cannot be written" in refused.stderr
+    assert "the file is read-only" in refused.stderr and "does not start" in refused.stderr
+    assert "ganrrt: open" not in refused.stdout and "Traceback" not in refused.stderr
+    # writable again, but the -shm a reader left behind still refuses writes: named too
+    db.chmod(0o644)
+    assert any(p.name == "ro.db-shm" for p in tmp_path.iterdir()), sorted(p.name for p in tmp_path.iterdir())
+    stuck = subprocess.run(as_unprivileged(serve), capture_output=True, text=True, cwd=cwd, timeout=120)
+    assert stuck.returncode == 2 and "ro.db-shm beside it is read-only" in stuck.stderr, stuck.stderr

@@ -76,7 +76,8 @@ class TrainingData:
 def _unsplit_hint(demos: dict[str, list], test: list[Scenario]) -> str:
     """Why demonstrations were not learnt from when their scenarios have no split (it is
     optional in a scenario file, and such a scenario is neither trained nor tested on)."""
-    unsplit = sorted(sid for sid, ds in demos.items() if ds and sid not in {s.id for s in test})
+    tested = {s.id for s in test}
+    unsplit = sorted(sid for sid, ds in demos.items() if ds and sid not in tested)
     if not unsplit:
         return ""
     named = ", ".join(unsplit[:3]) + (f" and {len(unsplit) - 3} more" if len(unsplit) > 3 else "")
