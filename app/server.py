@@ -30,6 +30,7 @@ from typing import Protocol
 
 import viser
 
+from app.browser_ids import ClientGone, client_gone
 from app.phone_layout import add_phone_layout
 from storage.formats import DatasetInvalid
 from storage.store import Store, StoreError
@@ -195,6 +196,8 @@ class GanrrtServer:
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)
             except (TimeoutError, RuntimeError):
+                if self._gone(client):
+                    return
                 role = None
             if role in self.apps:
                 self._enter_role(client, role)
@@ -225,6 +228,9 @@ class GanrrtServer:
             btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
         with self._lock:
             self._welcome[client.client_id] = handles
+        if self._gone(client):  # it left while the screen was built: see _gone
+            with self._lock:
+                self._welcome.pop(client.client_id, None)
 
     def _choose(self, client: viser.ClientHandle | None, role: str) -> None:
         if client is None or role not in self.apps:
@@ -241,9 +247,29 @@ class GanrrtServer:
         self._enter_role(client, role)
 
     def _enter_role(self, client: viser.ClientHandle, role: str) -> None:
+        if self._gone(client):
+            return
         with self._lock:
             self._role_of[client.client_id] = role
-        self.apps[role].attach(client, self._back_to_welcome)
+        try:
+            self.apps[role].attach(client, self._back_to_welcome)
+        except ClientGone:
+            pass  # it left before the role registered anything of it
+        if self._gone(client):  # it left while the page was built: see _gone
+            with self._lock:
+                self._role_of.pop(client.client_id, None)
+            self.apps[role].detach(client)
+
+    def _gone(self, client: viser.ClientHandle) -> bool:
+        """Whether ``client`` has disconnected. viser runs the connect and disconnect
+        callbacks side by side on its thread pool: a visitor who left while their page was
+        being built (a reload, a phone losing signal, a quick bounce) was cleaned up before
+        the build registered them, and what it then registered stayed for good (the welcome
+        screen's handles; a volunteer's session in the 20 Hz tick). viser drops a client from
+        its clients before the disconnect callbacks run, so a build that checks this after
+        registering, and cleans up itself, leaves nothing whichever side ran last (the
+        roles' ``detach`` may run twice: it is idempotent)."""
+        return client_gone(client)
 
     def _back_to_welcome(self, client: viser.ClientHandle) -> None:
         with self._lock:

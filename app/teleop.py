@@ -244,7 +244,10 @@ class TeleopApp:
             self._load_assignment(s)
 
     def detach(self, client: viser.ClientHandle) -> None:
-        """The client disconnected: keep its unfinished drive as a draft."""
+        """The client disconnected: keep its unfinished drive as a draft. Idempotent (a
+        client that left while its page was built is detached twice: app/server.py _gone)."""
+        with self._lock:
+            self._camera_hooked.discard(client.client_id)
         s = self.session(client.client_id)
         if s is None:
             return
@@ -256,8 +259,6 @@ class TeleopApp:
             # the drop must find this drive, not the one from a second ago.
             saved.result(timeout=30.0)
         self._sessions.pop(client.client_id)
-        with self._lock:
-            self._camera_hooked.discard(client.client_id)
 
     def close(self) -> None:
         """Stop the tick, save every unfinished drive, finish pending writes."""

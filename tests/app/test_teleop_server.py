@@ -638,3 +638,42 @@ def test_no_stored_scenarios_says_so(tmp_path):
             c.wait_markdown("No scenarios are stored yet")
     finally:
         srv.close()
+
+
+@pytest.mark.parametrize("role, key", [(None, "ganrrt.role"), ("volunteer", "ganrrt.volunteer"),
+                                       ("participant", "ganrrt.participant"), ("researcher", "ganrrt.researcher")])
+def test_a_visitor_gone_while_their_page_is_built_leaves_nothing_behind(server, role, key):
+    """viser runs the connect and disconnect callbacks side by side: a tab that went away
+    while the server read its localStorage (a reload, a phone losing signal) was cleaned up
+    before its page was registered, and the registration then stayed for good (the welcome
+    screen's handles; a volunteer's session ticked at 20 Hz forever)."""
+    assert role is None or role in server.apps
+    people = server.store.counts()["people"]
+    seen_gone = set()  # each page's build ends by asking whether its client left (app/server.py _gone)
+    asked = server._gone
+
+    def gone(client):
+        if asked(client):
+            seen_gone.add(client.client_id)
+            return True
+        return False
+    server._gone = gone
+    for k in range(5):
+        c = ViserTestClient(server.url, local_storage={"ganrrt.role": role, "ganrrt.volunteer": f"v-gone{k}"}
+                            if role else None, drop_on_read=key)
+        c.connect()
+        poll(lambda: c.closed, 10, "the client to cut its connection")  # noqa: B023
+        c.drop()
+
+    def held():
+        return {"welcome screens": len(server._welcome), "roles": len(server._role_of),
+                **{f"{r} sessions": len(app.sessions()) for r, app in server.apps.items()},
+                **{f"{r} camera hooks": len(app._camera_hooked) for r, app in server.apps.items()}}
+
+    poll(lambda: len(seen_gone) == 5, 20, "the five pages' builds to see their client gone")
+    time.sleep(0.3)  # the clean-up that follows
+    assert not any(held().values()), held()
+    assert server.store.counts()["people"] == people, "a person stored for a visit that never was"
+    # and the page still works for the next visitor
+    with ViserTestClient(server.url) as c:
+        c.wait_element("Volunteer: drive the robot", timeout=20)

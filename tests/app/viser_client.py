@@ -71,8 +71,12 @@ class ViserTestClient:
     """One fake browser tab. Thread-safe; state is read under ``self.cond``."""
 
     def __init__(self, url: str, *, local_storage: dict[str, str] | None = None,
-                 size: tuple[int, int] = (1280, 800), headers: dict[str, str] | None = None):
-        """``headers``: extra HTTP headers of the websocket handshake (what a reverse proxy adds)."""
+                 size: tuple[int, int] = (1280, 800), headers: dict[str, str] | None = None,
+                 drop_on_read: str | None = None):
+        """``headers``: extra HTTP headers of the websocket handshake (what a reverse proxy adds).
+        ``drop_on_read``: a localStorage key; when the server asks for it, the connection is cut
+        instead of answered (a tab gone while the server builds its page)."""
+        self.drop_on_read = drop_on_read
         self.url = url.replace("http://", "ws://")
         self.headers = dict(headers or {})
         self.local_storage: dict[str, str] = dict(local_storage or {})
@@ -109,6 +113,11 @@ class ViserTestClient:
 
     def drop(self) -> None:
         """Cut the connection without a websocket close handshake (a network drop)."""
+        self._cut()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _cut(self) -> None:
         if self._ws is not None and not self.closed:
             self.closed = True
             try:
@@ -116,8 +125,6 @@ class ViserTestClient:
             except OSError:
                 pass
             self._ws.socket.close()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
 
     def close(self) -> None:
         """Close the socket cleanly (like closing the tab)."""
@@ -219,11 +226,16 @@ class ViserTestClient:
                 self.local_storage.pop(m["key"], None)
             elif t == "LocalStorageClearMessage":
                 self.local_storage.clear()
+            elif t == "LocalStorageGetItemRequestMessage" and m["key"] == self.drop_on_read:
+                reply = "cut"
             elif t == "LocalStorageGetItemRequestMessage":
                 reply = {"type": "LocalStorageGetItemResponseMessage", "value": self.local_storage.get(m["key"]),
                          "error": None, "request_uuid": m["request_uuid"]}
             listeners = list(self.listeners)
             self.cond.notify_all()
+        if reply == "cut":
+            self._cut()
+            return
         if reply is not None:
             self.send(reply)
         for fn in listeners:
