@@ -72,6 +72,11 @@ from app.study_timing import PAUSE, Trajectory, path_trajectory
 from planner.scenario import Scenario
 from storage.store import Store, StoreError, StudyClosedError
 
+KEPT_STEPS = 10_000
+"""How many unanswered steps' progress (paths watched, answers chosen) the server keeps for
+participants who left in the middle of a step; the least recently touched goes first. Each is
+well under 1 KB: bounded, a study running for weeks does not grow the server without end."""
+
 PARTICIPANT_KEY = "ganrrt.participant"
 """localStorage key of the browser's anonymous participant id."""
 STUDY_KEY = "ganrrt.study"
@@ -450,8 +455,12 @@ class StudyApp:
         return s.study.id, s.participant, s.step.index
 
     def _remember(self, s: Session) -> None:
+        key = self._kept_key(s)
         with self._lock:
-            self._kept[self._kept_key(s)] = (frozenset(s.watched), dict(s.chosen), s.on_map)
+            self._kept.pop(key, None)  # to the end: the entries are kept in the order last touched
+            self._kept[key] = (frozenset(s.watched), dict(s.chosen), s.on_map)
+            while len(self._kept) > KEPT_STEPS:  # participants who left mid-step and never came back
+                del self._kept[next(iter(self._kept))]
 
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step

@@ -678,3 +678,27 @@ def test_behind_a_trusted_proxy_each_browser_has_its_own_join_limit(study_templa
         guesser.close()
         other.close()
         srv.close()
+
+
+def test_the_progress_kept_for_participants_who_left_mid_step_is_bounded(study_server, monkeypatch):
+    """Kept in memory for each participant who left in the middle of a step, until they answer
+    it: one who never came back stayed there until a restart, so a study running for weeks
+    grew the server without end. Past the bound the least recently touched goes first."""
+    import types
+
+    import app.study_app as study_app
+
+    srv, _code = study_server
+    app = srv.apps["participant"]
+    monkeypatch.setattr(study_app, "KEPT_STEPS", 3)
+
+    def left_mid_step(pid, watched=frozenset({0})):
+        app._remember(types.SimpleNamespace(study=types.SimpleNamespace(id=1), participant=pid,
+                                            step=types.SimpleNamespace(index=5), watched=watched,
+                                            chosen={}, on_map=None))
+    for pid in ("p-a", "p-b", "p-c"):
+        left_mid_step(pid)
+    left_mid_step("p-a", frozenset({0, 1}))  # p-a came back and watched another path
+    left_mid_step("p-d")
+    assert list(app._kept) == [(1, "p-c", 5), (1, "p-a", 5), (1, "p-d", 5)]  # p-b, untouched longest, went
+    assert app._kept[(1, "p-a", 5)][0] == {0, 1}
