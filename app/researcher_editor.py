@@ -177,7 +177,7 @@ def parse_upload(yaml_file, image_file, store) -> tuple[GridMap, str]:
             raise FormatError(image_file.name, "image", f"the image must be PNG or PGM, got {image_file.name!r}")
         if PurePath(ref).name != PurePath(image_file.name).name:
             note.append(f"the YAML names the image {ref!r}; using the uploaded {image_file.name!r}")
-        return image_file.content, fmt
+        return image_file.content, fmt, PurePath(image_file.name).name
 
     gm, _ = parse_map_yaml(text, yaml_file.name, "upload", loader)
     if max(gm.width, gm.height) > MAX_MAP_PX:

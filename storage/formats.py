@@ -316,7 +316,8 @@ def _quiet_imdecode(buf: np.ndarray):
 
 
 def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None = None) -> tuple[GridMap, str]:
-    """Parse map YAML text. ``image_loader(ref) -> (bytes, format)`` reads the image.
+    """Parse map YAML text. ``image_loader(ref) -> (bytes, format, name)`` reads the image
+    (``name``: the image file's name as its user knows it, for the messages about it).
     Every problem of the file, its image's among them, is named in the one error raised."""
     try:
         obj = yaml.safe_load(text)
@@ -358,8 +359,8 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
     img, fmt = None, None
     if image_ref is not None:
         try:
-            data, fmt = image_loader(image_ref)
-            img = decode_map_image(data, file, image_name=Path(image_ref).name)
+            data, fmt, image_name = image_loader(image_ref)
+            img = decode_map_image(data, file, image_name=image_name)
         except FormatError as e:
             f.absorb(e)
     f.raise_problems()
@@ -379,7 +380,7 @@ def read_map(yaml_path: Path, root: Path | None = None, name: str | None = None)
         fmt = p.suffix.lower().lstrip(".")
         if fmt not in ("png", "pgm"):
             raise FormatError(yaml_path, "image", f"image must be PNG or PGM, got {p.suffix!r}")
-        return p.read_bytes(), fmt
+        return p.read_bytes(), fmt, p.name
 
     try:
         text = yaml_path.read_text(encoding="utf-8")

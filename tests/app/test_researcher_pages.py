@@ -642,3 +642,20 @@ def test_a_study_that_cannot_be_created_says_why(rserver):
         c.tab_click("Studies", "Create the study")
         c.wait_tab_markdown("Studies", "**Not created:** turing_scenarios: scenario 'corridor_c' is listed twice")
     assert rserver.store.studies() == []
+
+
+def test_an_uploaded_image_that_cannot_be_decoded_is_named_as_uploaded():
+    """The Editor uses the uploaded image whatever the YAML names; a truncated upload was
+    called by the YAML's name, a file the researcher may never have had."""
+    import types
+
+    from app.researcher_editor import parse_upload
+    from storage.formats import FormatError
+
+    ok, png = cv2.imencode(".png", np.full((40, 60), 254, np.uint8))
+    yaml_file = types.SimpleNamespace(name="hall.yaml", content=b"image: hall.png\nresolution: 0.05\n"
+                                      b"origin: [0.0, 0.0, 0.0]\nnegate: 0\n")
+    image = types.SimpleNamespace(name="hall-2024-05-01.png", content=png.tobytes()[:60])
+    with pytest.raises(FormatError) as e:
+        parse_upload(yaml_file, image, store=None)
+    assert "cannot decode hall-2024-05-01.png: truncated" in str(e.value), str(e.value)
