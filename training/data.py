@@ -94,8 +94,12 @@ def path_nodes(path, scn: Scenario, step: float = RESAMPLE_STEP) -> np.ndarray:
 def node_weights(path_nodes_list, per_path_weight: float) -> np.ndarray:
     """Trapezoid weights of each path's samples, times a weight per path.
 
-    With 0.1 m samples every interior node stands for 0.1 m of path and the
-    ends for half of it, so sum(weights * f) is the path's feature count.
+    Every interior node stands for 0.1 m of path and the ends for half of it.
+    ``resample`` spaces a path of length L by L / ceil(L / 0.1), a little under
+    0.1 m, so sum(weights * f) is the path's feature count up to that ratio
+    (at most 0.1 m / L too much: 4.8% on a 1.05 m path, 0.6% at 17 m; the
+    feature counts of the metrics and of RTIRL, ``planner.metrics``, are exact).
+    Kept so: the bundled models and every measured result were trained with it.
     """
     out = []
     for n in path_nodes_list:
