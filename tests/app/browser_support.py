@@ -14,6 +14,11 @@ import numpy as np
 import pytest
 from support import poll  # noqa: F401  (the browser tests import it from here)
 
+APPEAR_MS = 60_000
+"""How long a browser test waits for a page, a screen or a button to appear: generous, since only
+a failing test waits it out, and a loaded machine (the suite runs on every core, beside whatever
+else runs) has taken more than 20 s to build the volunteer's page that takes 3 s alone."""
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]

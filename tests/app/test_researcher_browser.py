@@ -13,7 +13,7 @@ import time
 import cv2
 import numpy as np
 import pytest
-from browser_support import Projector, patch, screenshot
+from browser_support import APPEAR_MS, Projector, patch, screenshot
 from researcher_fixtures import PASSPHRASE, poll
 
 from app.researcher_scene import PLANNER_COLOURS
@@ -77,17 +77,17 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     t_start = time.monotonic()
     app = rserver.apps["researcher"]
     page.goto(rserver.url)
-    page.get_by_role("button", name="Researcher").click(timeout=20_000)
+    page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
     text_input(page, "Your name").fill("Ada")
     pw = text_input(page, "Passphrase")
     pw.fill(PASSPHRASE)
     poll(lambda: pw.get_attribute("type") == "password", 5, "the passphrase field to be masked")
     page.get_by_role("button", name="Sign in").click()
-    page.get_by_text("Signed in as").wait_for(timeout=15_000)
+    page.get_by_text("Signed in as").wait_for(timeout=APPEAR_MS)
 
     # A reload keeps the researcher signed in: the page again, no passphrase asked.
     page.reload()
-    page.get_by_role("tab", name="Retraining").wait_for(timeout=20_000)
+    page.get_by_role("tab", name="Retraining").wait_for(timeout=APPEAR_MS)
     assert "Signed in as Ada" in page.get_by_text("Signed in as").inner_text()
     assert text_input(page, "Passphrase").count() == 0
     poll(lambda: len(app.sessions()) == 1, 10, "the session of the page before the reload to end")
@@ -133,12 +133,12 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     tab = s.tab("training")
     poll(lambda: (tab.epochs.value, tab.runs.value, tab.nodes.value) == (3, 1, 1000), 5, "the inputs to arrive")
     page.get_by_role("button", name="Start training").click()
-    page.get_by_text("Run 1 started").wait_for(timeout=20_000)
+    page.get_by_text("Run 1 started").wait_for(timeout=APPEAR_MS)
 
     # The curves: an image in the panel, replaced as epochs finish.
     page.get_by_text("running: epoch", exact=False).wait_for(timeout=60_000)
     chart = page.locator("img").filter(visible=True).first
-    chart.wait_for(timeout=20_000)
+    chart.wait_for(timeout=APPEAR_MS)
     first_src = chart.get_attribute("src")
     first_png = chart.screenshot(path=str(tmp_path / "curves-first.png"))
     page.get_by_text("finished: epoch 3 of 3").wait_for(timeout=90_000)
@@ -156,9 +156,9 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     page.get_by_role("tab", name="Compare").click()
     choose(page, "Scenario", "corridor_b")
     page.get_by_role("button", name="Show and plan").click()
-    page.get_by_text("planned path(s)", exact=False).wait_for(timeout=30_000)
+    page.get_by_text("planned path(s)", exact=False).wait_for(timeout=APPEAR_MS)
     choose(page, "Heat map", "GAN-RTIRL gan-rtirl:1 (the app's)")
-    page.get_by_text("Cost of gan-rtirl:1", exact=False).wait_for(timeout=20_000)
+    page.get_by_text("Cost of gan-rtirl:1", exact=False).wait_for(timeout=APPEAR_MS)
     compare = s.tab("compare")
     heat = poll(lambda: compare.shown_heat, 10, "the heat map")
     poll(lambda: abs(s.client.camera.position[0] - 2.5) < 1e-3 and abs(s.client.camera.look_at[1] - 1.0) < 1e-3,

@@ -15,7 +15,7 @@ import types
 
 import numpy as np
 import pytest
-from browser_support import Projector, patch, poll, screenshot
+from browser_support import APPEAR_MS, Projector, patch, poll, screenshot
 from study_app_fixtures import copy_db, make_server
 
 from app.scene_view import CAMERA_FOV
@@ -87,21 +87,21 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     app = srv.apps["participant"]
     t_start = time.monotonic()
     page.goto(srv.url)
-    page.get_by_role("button", name="Participant: take part in a study").click(timeout=20_000)
+    page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
     label = page.get_by_text("Study code", exact=True)
-    label.wait_for(timeout=20_000)
+    label.wait_for(timeout=APPEAR_MS)
     label.locator("xpath=ancestor::*[.//input][1]//input").fill(code.lower())
     page.get_by_role("button", name="Join").click()
-    page.get_by_role("button", name="I agree to take part").click(timeout=10_000)
+    page.get_by_role("button", name="I agree to take part").click(timeout=APPEAR_MS)
 
     s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the participant's session")
     study = load_study(srv.store, code)
     plan = s.plan
     n = len(plan)
     for step, answer in zip(plan[1:4], ("25-34", "Like a person: the way a person would walk there", "None")):
-        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=10_000)
+        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
         choose(page, "Your answer", answer)
-        page.get_by_text(f"Your answer: {answer}").wait_for(timeout=10_000)
+        page.get_by_text(f"Your answer: {answer}").wait_for(timeout=APPEAR_MS)
         if step.index == 1:
             # While the page is idle: close the "software WebGL" notice (it
             # would cover the map) and measure the map's canvas.
@@ -118,10 +118,11 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     # Stage 2: while the robot drives the second path, the screenshot shows
     # it on the path, the path drawn behind it and nothing drawn ahead of it.
     # The first path is shown fast: software WebGL compiles its shaders then,
-    # which stalls the page for seconds. The second in real time: a
-    # screenshot of a changing scene takes the best part of a second.
+    # which stalls the page for seconds. The second slower than real time: a
+    # screenshot of a changing scene takes the best part of a second (more
+    # on a loaded machine, where one outlasted the rest of the path).
     poll(lambda: s.step is not None and s.step.trial == "q4", 10, "stage 2")
-    app.speed = 1.0  # from the next path on
+    app.speed = 0.5  # from the next path on: half real time, so a screenshot slowed by a loaded machine ends on it
     poll(lambda: camera_fitted(s), 10, "the camera to be fitted")
     # The view as fitted, to project with: the camera viser's server keeps for a client is
     # the last one the browser reported, and once, in a full run on a loaded machine, a late
@@ -171,25 +172,25 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     # The rest of the session: pick, pick (with a replay), rate, finish.
     ratings = {"rrt*": "2", "nn-rrt*": "3", "gan-rrt*": "5"}
     for step in plan[4:]:
-        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=10_000)
+        page.get_by_text(f"Question {step.index} of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
         seen = page.get_by_text("both ways of moving" if step.stage == "stage2" else "all three ways of moving")
-        seen.wait_for(timeout=30_000)
+        seen.wait_for(timeout=APPEAR_MS)
         if step.stage == "stage3":
             page.get_by_role("button", name="Watch the second again").click()
-            page.get_by_text("Showing the second again.").wait_for(timeout=10_000)
-            seen.wait_for(timeout=30_000)
+            page.get_by_text("Showing the second again.").wait_for(timeout=APPEAR_MS)
+            seen.wait_for(timeout=APPEAR_MS)
         if step.kind == "pick":
             role = DEMO if step.stage == "stage2" else "gan-rrt*"
             picked = f"The {step.labels[step.shown.index(role)]}"
             page.get_by_role("button", name=picked, exact=True).click()
-            page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
+            page.get_by_text(f"Your answer: {picked}").wait_for(timeout=APPEAR_MS)
         else:
             for label, role in zip(step.labels, step.shown):
                 tap(page, f"The {label}", ratings[role])
             for label, role in zip(step.labels, step.shown):  # each row shows its own choice
-                page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=10_000)
+                page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=APPEAR_MS)
         page.get_by_role("button", name="Finish" if step is plan[-1] else "Next").click()
-    page.get_by_text("Thank you!").wait_for(timeout=10_000)
+    page.get_by_text("Thank you!").wait_for(timeout=APPEAR_MS)
     shown_code = re.search(r"\b[A-Z2-9]{8}\b", page.get_by_role("heading", level=2).inner_text()).group(0)
 
     rows = srv.store.answers(study.id, s.participant)
@@ -219,7 +220,7 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     page.add_init_script(f"localStorage.setItem('viser-user:ganrrt.participant', '{pid}');"
                          f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
     page.goto(srv.url)
-    page.get_by_role("button", name="Participant: take part in a study").click(timeout=20_000)
+    page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
     turing = plan[-2]
     page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
@@ -228,16 +229,16 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen
     assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
     button.click()
-    page.get_by_text(f"Your answer: {picked}").wait_for(timeout=10_000)
+    page.get_by_text(f"Your answer: {picked}").wait_for(timeout=APPEAR_MS)
     screenshot(page, tmp_path / "phone_picked.png")
     page.get_by_role("button", name="Next").click()
     step = plan[-1]
-    page.get_by_text("Part 4 of 4").wait_for(timeout=10_000)
+    page.get_by_text("Part 4 of 4").wait_for(timeout=APPEAR_MS)
     page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
     ratings = {"rrt*": "1", "nn-rrt*": "4", "gan-rrt*": "5"}
     for label, role in zip(step.labels, step.shown):
         tap(page, f"The {label}", ratings[role])
-        page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=10_000)
+        page.get_by_text(f"The {label}: {ratings[role]}:").wait_for(timeout=APPEAR_MS)
         row = page.get_by_text(f"The {label}", exact=True).locator("xpath=ancestor::*[.//button][1]")
         for button in row.get_by_role("button").all():
             box = button.bounding_box()
@@ -246,7 +247,7 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
             assert box["height"] >= 43 and box["width"] >= 40, box
     screenshot(page, tmp_path / "phone_rated.png")
     page.get_by_role("button", name="Finish").click()
-    page.get_by_text("Thank you!").wait_for(timeout=10_000)
+    page.get_by_text("Thank you!").wait_for(timeout=APPEAR_MS)
     rows = srv.store.answers(study.id, pid)
     assert rows[-2]["answer"] == {"position": turing.shown.index("gan-rrt*") + 1}
     assert rows[-1]["answer"] == {"ratings": [int(ratings[r]) for r in step.shown]}
@@ -274,16 +275,16 @@ def test_on_a_touch_phone_a_question_is_answered_from_its_list(study_db_template
                 page.add_init_script(f"localStorage.setItem('viser-user:ganrrt.participant', '{pid}');"
                                      f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
                 page.goto(srv.url)
-                page.get_by_role("button", name="Participant: take part in a study").tap(timeout=20_000)
-                page.get_by_text("Question 1 of").wait_for(timeout=30_000)
+                page.get_by_role("button", name="Participant: take part in a study").tap(timeout=APPEAR_MS)
+                page.get_by_text("Question 1 of").wait_for(timeout=APPEAR_MS)
                 box = page.get_by_label("Your answer", exact=True).bounding_box()
                 page.touchscreen.tap(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
                 option = page.get_by_role("option", name="18-24", exact=True)
-                option.wait_for(timeout=10_000)
+                option.wait_for(timeout=APPEAR_MS)
                 o = option.bounding_box()
                 assert 0 <= o["x"] and o["x"] + o["width"] <= 390 and 0 <= o["y"] and o["y"] + o["height"] <= 844, o
                 option.tap()
-                page.get_by_text("Your answer: 18-24").wait_for(timeout=10_000)
+                page.get_by_text("Your answer: 18-24").wait_for(timeout=APPEAR_MS)
                 assert page.evaluate("window.innerWidth") == 390  # the page did not widen under the list
             finally:
                 browser.close()

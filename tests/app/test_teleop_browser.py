@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from browser_support import Projector, patch, poll, screenshot
+from browser_support import APPEAR_MS, Projector, patch, poll, screenshot
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START
 
 from app.teleop import Phase
@@ -35,8 +35,8 @@ def open_as_volunteer(page, server, viewport=None):
     if viewport:
         page.set_viewport_size(viewport)
     page.goto(server.url)
-    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
-    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
+    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=APPEAR_MS)
+    page.get_by_role("button", name="Forward").wait_for(timeout=APPEAR_MS)
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()
     app = server.apps["volunteer"]
@@ -50,8 +50,8 @@ def open_as_volunteer(page, server, viewport=None):
 def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     t_start = time.monotonic()
     page.goto(server.url)
-    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=20_000)
-    page.get_by_role("button", name="Forward").wait_for(timeout=20_000)
+    page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=APPEAR_MS)
+    page.get_by_role("button", name="Forward").wait_for(timeout=APPEAR_MS)
     for close in page.locator(".mantine-Notification-closeButton").all():
         close.click()  # the "software WebGL" notice would cover the map
 
@@ -95,7 +95,7 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
         poll(lambda: s.phase is Phase.ARRIVED, 15, "the robot to reach the goal")
     finally:
         page.mouse.up()
-    page.get_by_text("You reached the goal").wait_for(timeout=10_000)
+    page.get_by_text("You reached the goal").wait_for(timeout=APPEAR_MS)
     time.sleep(1.0)
 
     img = screenshot(page, tmp_path / "goal.png")
@@ -106,7 +106,7 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     assert path[0] > path[1] + 40 and path[2] > path[1] + 40, f"path pixel {path}"
 
     page.get_by_role("button", name="Submit").click()
-    page.get_by_text("Saved. Thank you!").wait_for(timeout=10_000)
+    page.get_by_text("Saved. Thank you!").wait_for(timeout=APPEAR_MS)
 
     # The demo is in the SQLite file, as another process would read it.
     with Store(server.store.path) as other:
