@@ -46,6 +46,7 @@ import viser
 
 from app.attempt_limits import client_key
 from app.browser_ids import LOCAL_STORAGE_TIMEOUT
+from app.markdown_guard import text as markdown_text
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
 from app.scene_view import canvas_reshaped
@@ -480,7 +481,7 @@ class ResearcherApp:
 
         gui = s.client.gui
         minutes = self.idle_timeout / 60
-        header = gui.add_markdown(f"Signed in as **{s.researcher}**. The session ends after {minutes:g} "
+        header = gui.add_markdown(f"Signed in as **{markdown_text(s.researcher)}**. The session ends after {minutes:g} "
                                   f"minute{'s' if minutes != 1 else ''} without activity.")
         sign_out = gui.add_button("Sign out", icon=viser.Icon.LOGOUT)
         map_md = gui.add_markdown("The map is empty.")

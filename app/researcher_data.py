@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
 from app.wording import count_of
 
@@ -28,13 +29,17 @@ def when(t: float | None) -> str:
     return time.strftime("%Y-%m-%d %H:%M", time.localtime(float(t))) if t else "-"
 
 
-def cell(text) -> str:
-    """Text for a markdown table cell or line: no '|' column breaks, no line breaks, no emphasis."""
-    return str(text).replace("\\", "/").replace("|", "/").replace("\n", " ").replace("*", "").replace("`", "'")
+def cell(value) -> str:
+    """Outside text (a volunteer field, a reason, a file name) for a markdown table cell or
+    line, shown as typed: one line, its markdown escaped (app/markdown_guard.py)."""
+    return markdown_text(value)
 
 
-def demo_label(d: dict) -> str:
-    return f"#{d['id']} {d['volunteer']} ({d['source']})" + (", excluded" if d["excluded_at"] else "")
+def demo_label(d: dict, markdown: bool = False) -> str:
+    """``#3 v07 (teleop)``: as plain text (a dropdown's option), or for markdown (the
+    volunteer field escaped, the rest is the app's own)."""
+    who = cell(d["volunteer"]) if markdown else d["volunteer"]
+    return f"#{d['id']} {who} ({d['source']})" + (", excluded" if d["excluded_at"] else "")
 
 
 def overview(info: list[dict], scenarios: list[dict]) -> tuple[str, str]:
@@ -213,7 +218,7 @@ class DataTab:
         if scn is None:
             return
         self.app.take_scene(self.s, "data", f"scenario **{scn.id}**" + (
-            f", demonstration **{cell(demo_label(d))}** highlighted" if demo is not None else ", no demonstration"))
+            f", demonstration **{demo_label(d, markdown=True)}** highlighted" if demo is not None else ", no demonstration"))
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()

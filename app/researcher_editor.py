@@ -31,6 +31,7 @@ from pathlib import PurePath
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.researcher_scene import HIGHLIGHT, ROOT, ring_segments
 from app.scene_view import (
     COLORS,
@@ -361,20 +362,21 @@ class EditorTab:
         y, im = self.yaml_up.value, self.image_up.value
         self.uploaded_map = None
         self.upload_btn.disabled = True
-        have = [f"YAML **{y.name}**" if y.name else "no YAML yet", f"image **{im.name}**" if im.name else "no image yet"]
+        have = [f"YAML **{markdown_text(y.name)}**" if y.name else "no YAML yet",
+                f"image **{markdown_text(im.name)}**" if im.name else "no image yet"]
         if not (y.name and im.name):
             self.upload_md.content = "Uploaded: " + ", ".join(have) + "."
             return
         try:
             gm, note = parse_upload(y, im, self.app.store)
         except FormatError as e:
-            self.upload_md.content = f"**Not a usable map:** {e}"
+            self.upload_md.content = f"**Not a usable map:** {markdown_text(e)}"
             return
         self.uploaded_map = gm
         self.upload_btn.disabled = False
         w, h = gm.size_m
         self.upload_md.content = (f"Map **{gm.name}**: {gm.width} x {gm.height} px at {gm.resolution:g} m "
-                                  f"({w:.1f} x {h:.1f} m)." + (f" Note: {note}." if note else ""))
+                                  f"({w:.1f} x {h:.1f} m)." + (f" Note: {markdown_text(note)}." if note else ""))
 
     def new_on_upload(self) -> None:
         gm = self.uploaded_map

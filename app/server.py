@@ -30,6 +30,7 @@ from typing import Protocol
 
 import viser
 
+from app import markdown_guard
 from app.browser_ids import ClientGone, client_gone
 from app.phone_layout import add_phone_layout
 from storage.formats import DatasetInvalid
@@ -107,10 +108,11 @@ class GanrrtServer:
         from app.attempt_limits import ClientKeys
 
         client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
+        markdown_guard.install()  # no HTML, image or link in any page's markdown, whoever wrote its text
         self.store = Store(db)
         try:
-            # Every page writes (drives, drafts, answers): on a database that takes no
-            # writes a volunteer would drive for minutes and lose the drive at Submit.
+            # Every page writes (a drive's draft and its Submit, a participant's answers):
+            # on a database that takes no writes each of them would fail, after the work.
             self.store.check_writable()
         except StoreError as e:
             self.store.close()

@@ -659,3 +659,32 @@ def test_an_uploaded_image_that_cannot_be_decoded_is_named_as_uploaded():
     with pytest.raises(FormatError) as e:
         parse_upload(yaml_file, image, store=None)
     assert "cannot decode hall-2024-05-01.png: truncated" in str(e.value), str(e.value)
+
+
+def test_outside_text_shows_as_typed_and_carries_no_html_images_or_links(rserver):
+    """viser renders a markdown element's raw HTML, script included, and fetches its images.
+    A volunteer field in an imported dataset ran a script in the signed-in researcher's page
+    (an iframe read the sign-in token) and made it fetch from another machine (QA pass,
+    reproduced in Chromium; the browser check is the QA script, this is what reaches it)."""
+    from dataclasses import replace
+
+    from app.markdown_guard import neutralise, text
+
+    hostile = {"iframe": '<iframe srcdoc="<script>top.t=localStorage.getItem(1)</script>"></iframe>',
+               "img": '<img src="http://10.0.0.9/leak">', "mdimg": "![x](http://10.0.0.9/leak-md)",
+               "jslink": "[me](javascript:alert(1))", "www": "www.evil.example", "bold": "__SIGNED_IN__"}
+    demo = rserver.store.demos()[0]
+    for k, v in enumerate(hostile.values()):
+        later = demo.poses + np.array([1e-3 * (k + 1), 0.0, 0.0, 0.0])  # the same drive, another time
+        rserver.store.save_demo(replace(demo, volunteer=v, poses=later))
+    c = open_researcher(rserver)
+    sign_in(c)
+    md = c.wait_for(lambda: "evil" in c.markdown() and c.markdown(), what="the volunteers' table")
+    for bad in ("<iframe", "<script", "<img", "](http", "](javascript", "www.evil", "http://"):
+        assert bad not in md, bad
+    assert "&lt;iframe" in md and r"\_\_SIGNED\_IN\_\_" in md  # shown as typed, not as markup
+    c.close()
+    # the guard on its own: what the pages' own markdown uses passes unchanged
+    own = "**Bold** and _it_: 3 < 4, a table | x |, `code`"
+    assert neutralise(own) == own
+    assert text("a_b | c") == r"a\_b \| c"
