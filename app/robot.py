@@ -207,9 +207,14 @@ class Robot:
 
         ``held``: the pointer still pulls (a drag in progress): a bump does not
         drop the target, so the robot keeps pushing against what blocks it, as
-        a held key does; a released one is dropped at a bump.
+        a held key does; a released one is dropped at a bump. A point that is not
+        finite (only a forged message sends one) is ignored: it made the pose NaN
+        for good and every step of the server's tick raise.
         """
-        self._target = (float(xy[0]), float(xy[1]))
+        x, y = float(xy[0]), float(xy[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return
+        self._target = (x, y)
         self._target_held = bool(held)
         self._want_until = -math.inf
 

@@ -89,6 +89,17 @@ def test_goto_reaches_the_point_under_the_same_limits(corridor):
     assert poses[np.argmax(step > 0.01), 0] < 1.05
 
 
+@pytest.mark.parametrize("bad", [(math.nan, 1.0), (4.0, math.inf), (-math.inf, math.nan)])
+def test_a_point_that_is_not_finite_is_ignored(corridor, bad):
+    """Only a forged drag sends one: the pose became NaN for good and the server's tick raised."""
+    robot = Robot(FreeSpace(corridor), (1.0, 1.0, 0.0))
+    robot.goto((4.0, 1.0), 0.0)
+    robot.goto(bad, 0.0)
+    poses = run(robot, 6.0)
+    assert np.isfinite(poses).all()
+    assert math.dist(robot.pose[:2], (4.0, 1.0)) < Robot.GOTO_REACHED + 0.02  # the good target stood
+
+
 def test_wall_blocks_the_robot_at_the_last_free_pose(corridor):
     free = FreeSpace(corridor)
     robot = Robot(free, (1.0, 1.0, -math.pi / 2))  # facing the lower wall (its edge at y = 0.1)

@@ -79,20 +79,21 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     assert not is_blue(patch(img, proj(CORRIDOR_GOAL[0] - 0.5, 1.0), 3))
 
     # Keys: click the map (not the robot) so the page has focus, then hold
-    # "i" as auto-repeat would (one key-down every 50 ms).
+    # "i" as auto-repeat would (a key-down every 30-50 ms) until the robot has
+    # gone 0.3 m: a second of it was not always enough on a loaded machine.
     page.mouse.click(*proj(2.0, 0.4))
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
+    end = time.monotonic() + 10.0
+    while not (s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3):
+        assert time.monotonic() < end, "the keys did not drive the robot 0.3 m in 10 s"
         page.keyboard.press("i")
         time.sleep(0.03)
-    poll(lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3, 5, "the keys to drive the robot")
     assert s.phase is Phase.RECORDING
 
     # Then the on-screen hold button, pressed until the goal is reached.
     page.get_by_role("button", name="Forward").hover()
     page.mouse.down()
     try:
-        poll(lambda: s.phase is Phase.ARRIVED, 15, "the robot to reach the goal")
+        poll(lambda: s.phase is Phase.ARRIVED, 30, "the robot to reach the goal")
     finally:
         page.mouse.up()
     page.get_by_text("You reached the goal").wait_for(timeout=APPEAR_MS)
