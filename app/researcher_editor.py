@@ -46,7 +46,7 @@ from app.scene_view import (
 from app.wording import count_of
 from planner.scenario import GOAL_TOLERANCE, PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, GridMap, Pedestrian, Pose, Scenario
 from storage.checks import check_scenario
-from storage.formats import ID_RE, FormatError, parse_map_yaml
+from storage.formats import ID_RE, FormatError, image_size, parse_map_yaml
 
 CLICK_MODES = ("adds a person", "sets the start", "sets the goal", "selects a person", "moves the selected person",
                "turns the selected person toward it")
@@ -178,12 +178,17 @@ def parse_upload(yaml_file, image_file, store) -> tuple[GridMap, str]:
             raise FormatError(image_file.name, "image", f"the image must be PNG or PGM, got {image_file.name!r}")
         if PurePath(ref).name != PurePath(image_file.name).name:
             note.append(f"the YAML names the image {ref!r}; using the uploaded {image_file.name!r}")
+        size = image_size(image_file.content)  # before decoding: a small PNG can declare a huge image
+        if size is not None and max(size) > MAX_MAP_PX:
+            raise too_large(*size)
         return image_file.content, fmt, PurePath(image_file.name).name
 
+    def too_large(w: int, h: int) -> FormatError:
+        return FormatError(image_file.name, "image", f"{w} x {h} px is larger than {MAX_MAP_PX} px on a side")
+
     gm, _ = parse_map_yaml(text, yaml_file.name, "upload", loader)
-    if max(gm.width, gm.height) > MAX_MAP_PX:
-        raise FormatError(image_file.name, "image", f"{gm.width} x {gm.height} px is larger than "
-                                                    f"{MAX_MAP_PX} px on a side")
+    if max(gm.width, gm.height) > MAX_MAP_PX:  # a header image_size could not read
+        raise too_large(gm.width, gm.height)
     name = map_name_for(PurePath(yaml_file.name).stem, gm, store)
     return replace(gm, name=name), "; ".join(note)
 

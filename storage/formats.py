@@ -230,13 +230,26 @@ def _number_problem(v) -> str | None:
     return None if finite else f"must be finite, got {v}"
 
 
+SHOWN_CHARS = 60
+
+
+def _shown(v) -> str:
+    """``repr(v)`` for a message, cut to :data:`SHOWN_CHARS`: a value is quoted to be recognised,
+    and a YAML alias nests a few hundred bytes into gigabytes once written out (a map's
+    ``mode`` of nine nested aliases, quoted in full, would have been a 5 GB message)."""
+    if isinstance(v, (list, dict)):
+        return "an object" if isinstance(v, dict) else "a list"  # not written out: its size is not the file's
+    r = repr(v)
+    return r if len(r) <= SHOWN_CHARS else r[:SHOWN_CHARS - 5] + "...'" + f" ({len(r)} characters)"
+
+
 def _kind(v) -> str:
     if v is None:
         return "null"
     if isinstance(v, bool):
         return f"boolean {v}"
     if isinstance(v, str):
-        return f"string {v!r}"
+        return f"string {_shown(v)}"
     if isinstance(v, (int, float)):
         return f"number {v}"
     return type(v).__name__.replace("dict", "object").replace("list", "list")
@@ -290,7 +303,29 @@ class MapFile:
     image_name: str
 
 
-def decode_map_image(data: bytes, file, field_name: str = "image", image_name: str | None = None) -> np.ndarray:
+MAX_MAP_PIXELS = 64_000_000
+"""The most pixels a map image may have (8000 x 8000: 400 m square at 5 cm). Checked from the
+file's header before decoding: a PNG of a few KB can declare 30000 x 30000 pixels, and decoding
+it took 1.8 GB before any size check ran."""
+
+
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) a PNG or binary/ASCII PGM declares in its header; None if unreadable."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] in (b"P5", b"P2"):
+        head = re.sub(rb"#[^\n]*", b" ", data[2:512]).split()
+        if len(head) >= 2 and head[0].isdigit() and head[1].isdigit():
+            return int(head[0]), int(head[1])
+    return None
+
+
+def decode_map_image(data: bytes, file, field_name: str = "image", image_name: str | None = None,
+                     max_pixels: int = MAX_MAP_PIXELS) -> np.ndarray:
+    size = image_size(data)
+    if size is not None and size[0] * size[1] > max_pixels:
+        raise FormatError(file, field_name, f"{image_name or 'the image'} is {size[0]} x {size[1]} px, more than "
+                                            f"the {max_pixels / 1e6:g} million pixels a map may have")
     buf = np.frombuffer(data, dtype=np.uint8)
     img = _quiet_imdecode(buf) if len(buf) else None
     if img is None:
@@ -355,7 +390,7 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
                                  "is the darkness below which a pixel is free, occupied_thresh the one above "
                                  "which it is a wall")
     if f.has("mode") and f.obj["mode"] != "trinary":
-        f.problem("mode", f"only 'trinary' maps are supported, got {f.obj['mode']!r}")
+        f.problem("mode", f"only 'trinary' maps are supported, got {_shown(f.obj['mode'])}")
     img, fmt = None, None
     if image_ref is not None:
         try:
@@ -441,7 +476,7 @@ def parse_scenario(obj, file, map_lookup) -> Scenario:
     f.only(SCENARIO_FIELDS)
     sid = f.string("id")
     if sid is not None and not ID_RE.match(sid):
-        f.problem("id", f"{sid!r} must match [A-Za-z0-9_-]{{1,64}}")
+        f.problem("id", f"{_shown(sid)} must match [A-Za-z0-9_-]{{1,64}}")
     map_ref = f.string("map")
     start, goal = _pose(f, "start"), _pose(f, "goal")
     peds = []
@@ -457,7 +492,7 @@ def parse_scenario(obj, file, map_lookup) -> Scenario:
     if f.has("split"):
         split = f.string("split")
         if split is not None and split not in ("train", "test"):
-            f.problem("split", f"must be 'train' or 'test', got {split!r}")
+            f.problem("split", f"must be 'train' or 'test', got {_shown(split)}")
     tol = f.number("goal_tolerance", GOAL_TOLERANCE)
     if tol is not None and tol <= 0:
         f.problem("goal_tolerance", f"must be positive, got {tol}")
@@ -510,7 +545,7 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
         f.problem("volunteer", "must be a non-empty id of at most 128 characters")
     source = f.string("source")
     if source is not None and source not in DEMO_SOURCES:
-        f.problem("source", f"must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
+        f.problem("source", f"must be one of {', '.join(DEMO_SOURCES)}, got {_shown(source)}")
     rows = f.items("poses")
     poses = np.empty((len(rows), 4), dtype=np.float64)
     for i, row in enumerate(rows):
@@ -524,7 +559,7 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
                 f.problem(f"poses[{i}][{j}]", problem)
             else:
                 poses[i, j] = v
-    scn = (f.looked_up(scenario_lookup, sid, "scenario", f"unknown scenario {sid!r}")
+    scn = (f.looked_up(scenario_lookup, sid, "scenario", f"unknown scenario {_shown(sid)}")
            if sid is not None else None)
     f.raise_problems()
     demo = Demonstration(scenario=sid, volunteer=volunteer, source=source, poses=poses)

@@ -349,3 +349,50 @@ def test_canonical_json_keeps_numbers_exact():
     obj = {"poses": [[0.1, 1.0000000000000002, -3.5e-7, 2]], "a": {"x": 0.30000000000000004}}
     assert json.loads(dumps(obj)) == obj
     assert dumps(obj) == dumps(json.loads(dumps(obj)))
+
+
+def _png_declaring(width: int, height: int) -> bytes:
+    """A PNG signature and IHDR chunk declaring ``width`` x ``height`` (what a decoder reads
+    first; a real 30000 x 30000 white PNG is under 1 MB and decodes into 900 MB)."""
+    import struct
+    import zlib
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    return b"\x89PNG\r\n\x1a\n" + chunk
+
+
+def test_a_map_image_too_large_is_refused_from_its_header_before_decoding(tmp_path, fresh_store, monkeypatch):
+    import storage.formats as formats
+
+    def never(buf):
+        raise AssertionError("decoded")
+    monkeypatch.setattr(formats, "_quiet_imdecode", never)
+    root = write_small_dataset(tmp_path / "ds")
+    (root / "maps" / "hall.png").write_bytes(_png_declaring(30000, 30000))
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(root)
+    assert "hall.png is 30000 x 30000 px, more than the 64 million pixels a map may have" in str(exc.value)
+    (root / "maps" / "hall.png").write_bytes(b"P5\n# made by a scanner\n40000 20000\n255\n")
+    with pytest.raises(DatasetInvalid, match="hall.png is 40000 x 20000 px"):
+        fresh_store.import_folder(root)
+
+
+def test_a_value_quoted_in_a_message_is_cut_short_and_yaml_aliases_are_not_written_out(tmp_path):
+    """Nine nested YAML aliases are about 570 bytes and, written out in a message, 5 GB
+    (six here: 5 MB)."""
+    from storage.formats import parse_map_yaml
+
+    levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    levels += [f"a{k}: &a{k} [{', '.join([f'*a{k - 1}'] * 10)}]" for k in range(1, 6)]
+    text = "\n".join(levels) + "\nimage: hall.png\nresolution: 0.05\norigin: [0, 0, 0]\nmode: *a5\n"
+    with pytest.raises(FormatError) as exc:
+        parse_map_yaml(text, "m.yaml", "m", lambda ref: (b"", "png", ref))
+    msg = str(exc.value)
+    assert "only 'trinary' maps are supported, got a list" in msg and len(msg) < 1000, len(msg)
+    root = write_small_dataset(tmp_path / "ds")
+    _edit_json(_scn(root), lambda o: _set(o, "split", "t" * 5000))
+    with pytest.raises(FormatError) as exc:
+        read_scenario_file(_scn(root))
+    msg = str(exc.value)
+    assert "got 'ttttt" in msg and "(5002 characters)" in msg and len(msg) < 1000, msg[:300]
