@@ -67,6 +67,13 @@ def cmd_set_passphrase(args) -> int:
     return 0
 
 
+def terminal_text(text: str) -> str:
+    """``text`` with what a terminal would act on written out (``\\x1b``): a name is typed at
+    sign-in by anyone, and escape sequences in it cleared the operator's screen, wrote
+    text of their own and retitled the window."""
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in str(text))
+
+
 def cmd_attempts(args) -> int:
     from app.cli import open_store
 
@@ -78,5 +85,5 @@ def cmd_attempts(args) -> int:
     print(f"{'when (UTC)':<20} {'outcome':<8} {'client':<22} name")
     for r in rows:
         when = _dt.datetime.fromtimestamp(r["at"], tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
-        print(f"{when:<20} {r['outcome']:<8} {r['client']:<22} {r['name']}")
+        print(f"{when:<20} {r['outcome']:<8} {terminal_text(r['client']):<22} {terminal_text(r['name'])}")
     return 0

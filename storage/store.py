@@ -46,6 +46,8 @@ from storage.formats import (
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
 ASSIGNMENT_TTL_S = 30 * 60
+KEPT_REFUSED_ATTEMPTS = 1000
+"""How many researcher sign-in attempts refused unchecked (locked, no passphrase set) are kept."""
 ACTIVE_RUN_STATUSES = ("queued", "running", "cancelling")
 """A training run in these states has, or is waiting for, a process that trains it."""
 """An assignment nobody drove for this long no longer reserves its scenario."""
@@ -1436,6 +1438,13 @@ class Store:
         with self._write() as conn:
             conn.execute("INSERT INTO researcher_attempts (at, client, name, outcome) VALUES (?, ?, ?, ?)",
                          (_now() if at is None else float(at), str(client)[:200], str(name)[:200], outcome))
+            if outcome in ("locked", "unset"):
+                # Refused before any passphrase was checked: anyone can send them as fast as they
+                # click (300 rows in 5 s from one script), so only the newest are kept. Wrong
+                # passphrases are bounded by the lock, and they and sign-ins are kept in full.
+                conn.execute("DELETE FROM researcher_attempts WHERE outcome IN ('locked', 'unset') AND id <="
+                             " (SELECT id FROM researcher_attempts WHERE outcome IN ('locked', 'unset')"
+                             " ORDER BY id DESC LIMIT 1 OFFSET ?)", (KEPT_REFUSED_ATTEMPTS,))
 
     def researcher_failures(self, since: float, client: str | None = None) -> list[float]:
         """Times (oldest first) of wrong passphrases at or after ``since``: from

@@ -103,6 +103,27 @@ def test_cli_sets_the_passphrase_from_stdin(tmp_path, monkeypatch, capsys):
     assert "resumed  ip:10.0.0.8" in out and "Mallory" in out
 
 
+def test_the_attempt_log_keeps_its_refusals_bounded_and_prints_names_as_text(tmp_path, monkeypatch, capsys):
+    """Security QA pass: clicks refused by the lock were logged as fast as a script sent them (300
+    rows in 5 s), and a name's terminal escapes cleared the operator's screen and retitled it."""
+    import storage.store as store_module
+    from app.cli import main
+
+    monkeypatch.setattr(store_module, "KEPT_REFUSED_ATTEMPTS", 5)
+    db = str(tmp_path / "log.db")
+    with Store(db) as store:
+        store.record_researcher_attempt("ip:10.0.0.7", "wrong", "Mallory\x1b[2J\x1b]0;owned\x07")
+        for k in range(12):
+            store.record_researcher_attempt("ip:10.0.0.7", "locked", f"try {k}")
+        store.record_researcher_attempt("ip:10.0.0.8", "ok", "Ada")
+        rows = store.researcher_attempts(limit=100, failed_only=False)
+    assert [r["name"] for r in rows if r["outcome"] == "locked"] == [f"try {k}" for k in range(11, 6, -1)]
+    assert sum(r["outcome"] == "wrong" for r in rows) == 1 and sum(r["outcome"] == "ok" for r in rows) == 1
+    assert main(["--db", db, "researcher", "attempts"]) == 0
+    out = capsys.readouterr().out
+    assert "Mallory\\x1b[2J\\x1b]0;owned\\x07" in out and "\x1b" not in out and "\x07" not in out
+
+
 # ---------------------------------------------------------------- signing in
 
 
