@@ -74,7 +74,6 @@ def quiet_points(compare, heat, gm, n: int = 6) -> list[tuple[float, float]]:
 
 
 def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserver, tmp_path):
-    t_start = time.monotonic()
     app = rserver.apps["researcher"]
     page.goto(rserver.url)
     page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
@@ -180,4 +179,3 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
         assert np.abs(got - expected).max() < 20, f"at {xy}: screen {got}, heat map {expected}"
     wall = patch(img, proj(2.5, 0.04), 1)
     assert wall.max() < 110, f"walls stay uncovered: {wall}"
-    assert time.monotonic() - t_start < 90

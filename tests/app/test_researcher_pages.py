@@ -64,10 +64,12 @@ def test_data_overview_replay_and_dataset_download(rserver):
                         f"{demo.volunteer} ({demo.source})** highlighted")
         # Picking it shows it on the map at once, the robot waiting at its start until Replay.
         # (the robot is drawn after the demo: wait for both)
+        # (the robot's node and its position are two messages: wait for the position too)
         c.wait_for(lambda: (n := c.node("/researcher/data/layers/demo")) is not None
                    and np.allclose(node_points(c, n.name)[0, :2], demo.xy[0], atol=1e-4)
-                   and c.node("/researcher/data/robot") is not None, what="the picked demo and the robot drawn")
-        assert np.allclose(c.node("/researcher/data/robot").position[:2], demo.xy[0], atol=1e-4)
+                   and (r := c.node("/researcher/data/robot")) is not None
+                   and np.allclose(r.position[:2], demo.xy[0], atol=1e-4),
+                   what="the picked demo drawn, the robot at its start")
         assert len(node_points(c, "/researcher/data/layers/others")) > 0  # the scenario's other demo, in grey
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")

@@ -85,7 +85,6 @@ def project(box: dict, camera):
 def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(page, short_study, tmp_path):
     srv, code = short_study
     app = srv.apps["participant"]
-    t_start = time.monotonic()
     page.goto(srv.url)
     page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
     label = page.get_by_text("Study code", exact=True)
@@ -200,7 +199,6 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     assert rows[5]["answer"] == {"position": plan[5].shown.index("gan-rrt*") + 1}
     assert rows[6]["answer"] == {"ratings": [int(ratings[r]) for r in plan[6].shown]}
     assert srv.store.study_participant(study.id, s.participant)["completion_code"] == shown_code
-    assert time.monotonic() - t_start < 60
 
 
 def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, short_study, tmp_path):

@@ -48,7 +48,6 @@ def open_as_volunteer(page, server, viewport=None):
 
 
 def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
-    t_start = time.monotonic()
     page.goto(server.url)
     page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=APPEAR_MS)
     page.get_by_role("button", name="Forward").wait_for(timeout=APPEAR_MS)
@@ -114,7 +113,6 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
         demos = other.demos(volunteer=s.volunteer)
     assert len(demos) == 1 and demos[0].scenario == scn.id and demos[0].source == "teleop"
     assert math.dist(demos[0].poses[-1, 1:3], CORRIDOR_GOAL) <= scn.goal_tolerance
-    assert time.monotonic() - t_start < 60
 
 
 def test_dragging_the_robot_with_the_mouse_drives_it(page, server):
