@@ -49,7 +49,7 @@ _MARKUP = re.compile(r"([\\`*_{}\[\]()#+!|~])")
 def text(value) -> str:
     """Outside text for inside markdown (a table cell, a bold name): one line, every
     character that means something to markdown escaped, so it shows as typed."""
-    return _MARKUP.sub(r"\\\1", " ".join(str(value).split()))
+    return _MARKUP.sub(r"\\\1", " ".join(str(value).split()).replace("&", "&amp;"))
 
 
 _installed = False

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.researcher_data import study_csv, when
 
 REFRESH_EVERY = 3.0
@@ -200,7 +201,7 @@ class StudiesTab:
         status = (f"**Closed** to new participants since {when(st['closed_at'])} (those who started may finish)"
                   if closed else "**Open**: participants join with the code")
         self.info_md.content = (
-            f"### Join code: {st['code']}\n\n**{st['name']}**, created {when(st['created_at'])}.\n\n"
+            f"### Join code: {st['code']}\n\n**{markdown_text(st['name'])}**, created {when(st['created_at'])}.\n\n"
             f"{status}. Participants: **{st['participants_started']} started, "
             f"{st['participants_finished']} finished.**\n\n"
             f"Turing: {', '.join(cfg.get('turing_scenarios', [])) or '-'}; Likert: "

@@ -216,6 +216,9 @@ class GanrrtServer:
             self._welcome.pop(client.client_id, None)
         if role in self.apps:
             self.apps[role].detach(client)
+        for other, app in self.apps.items():
+            if other != role:  # a role left earlier for the start screen keeps its camera hook till now
+                app.detach(client)
 
     def _show_welcome(self, client: viser.ClientHandle) -> None:
         gui = client.gui

@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from app.markdown_guard import text as markdown_text
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 
@@ -92,7 +93,7 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
               closed_at: float | None = None) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     out = []
-    title = f"Study {study.code}: {study.name}"
+    title = f"Study {study.code}: {markdown_text(study.name) if markdown else study.name}"
     out.append(f"# {title}" if markdown else f"{title}\n{'#' * len(title)}")
     cfg = study.config
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"

@@ -38,6 +38,7 @@ import numpy as np
 import viser
 
 from app.browser_ids import stored_id
+from app.markdown_guard import text as markdown_text
 from app.robot import (
     HOLD_TIMEOUT,
     KEY_FIRST_TIMEOUT,
@@ -326,7 +327,7 @@ class TeleopApp:
 
     @staticmethod
     def _id_text(s: Session) -> str:
-        return (f"You are volunteer **{s.volunteer}**. Your drives are stored under this id only; "
+        return (f"You are volunteer **{markdown_text(s.volunteer)}**. Your drives are stored under this id only; "
                 "nothing else about you is recorded. If a researcher gave you an id, type it here.")
 
     # ================================================================ assignment

@@ -240,7 +240,11 @@ def _shown(v) -> str:
     if isinstance(v, (list, dict)):
         return "an object" if isinstance(v, dict) else "a list"  # not written out: its size is not the file's
     r = repr(v)
-    return r if len(r) <= SHOWN_CHARS else r[:SHOWN_CHARS - 5] + "...'" + f" ({len(r)} characters)"
+    if len(r) <= SHOWN_CHARS:
+        return r
+    closing = r[-1] if isinstance(v, str) else ""
+    length = f" ({len(v)} characters)" if isinstance(v, str) else ""
+    return f"{r[:SHOWN_CHARS - 5]}...{closing}{length}"
 
 
 def _kind(v) -> str:
@@ -314,10 +318,30 @@ def image_size(data: bytes) -> tuple[int, int] | None:
     if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and len(data) >= 24:
         return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     if data[:2] in (b"P5", b"P2"):
-        head = re.sub(rb"#[^\n]*", b" ", data[2:512]).split()
-        if len(head) >= 2 and head[0].isdigit() and head[1].isdigit():
-            return int(head[0]), int(head[1])
+        return _pgm_size(data)
     return None
+
+
+def _pgm_size(data: bytes) -> tuple[int, int] | None:
+    """Width and height from a PGM header, past comments of any length (a comment long enough
+    to push them beyond a fixed window let a too-large image through to the decoder)."""
+    numbers, i, n = [], 2, len(data)
+    while len(numbers) < 2 and i < n:
+        c = data[i:i + 1]
+        if c.isspace():
+            i += 1
+        elif c == b"#":
+            end = data.find(b"\n", i)
+            i = n if end < 0 else end + 1
+        elif c.isdigit():
+            j = i
+            while j < n and data[j:j + 1].isdigit():
+                j += 1
+            numbers.append(int(data[i:j]))
+            i = j
+        else:
+            return None
+    return (numbers[0], numbers[1]) if len(numbers) == 2 else None
 
 
 def decode_map_image(data: bytes, file, field_name: str = "image", image_name: str | None = None,
@@ -331,6 +355,9 @@ def decode_map_image(data: bytes, file, field_name: str = "image", image_name: s
     if img is None:
         raise FormatError(file, field_name, f"cannot decode {image_name or 'the image'}: truncated, damaged or "
                                             "not a PNG or PGM image")
+    if img.shape[0] * img.shape[1] > max_pixels:  # a header image_size could not read
+        raise FormatError(file, field_name, f"{image_name or 'the image'} is {img.shape[1]} x {img.shape[0]} px, "
+                                            f"more than the {max_pixels / 1e6:g} million pixels a map may have")
     if img.dtype != np.uint8:
         raise FormatError(file, field_name, f"image is not 8-bit grayscale (pixel type {img.dtype})")
     if img.ndim != 2:

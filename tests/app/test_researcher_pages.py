@@ -674,7 +674,8 @@ def test_outside_text_shows_as_typed_and_carries_no_html_images_or_links(rserver
 
     hostile = {"iframe": '<iframe srcdoc="<script>top.t=localStorage.getItem(1)</script>"></iframe>',
                "img": '<img src="http://10.0.0.9/leak">', "mdimg": "![x](http://10.0.0.9/leak-md)",
-               "jslink": "[me](javascript:alert(1))", "www": "www.evil.example", "bold": "__SIGNED_IN__"}
+               "jslink": "[me](javascript:alert(1))", "www": "www.evil.example", "bold": "__SIGNED_IN__",
+               "entity": "&copy; &amp;"}
     demo = rserver.store.demos()[0]
     for k, v in enumerate(hostile.values()):
         later = demo.poses + np.array([1e-3 * (k + 1), 0.0, 0.0, 0.0])  # the same drive, another time
@@ -685,11 +686,12 @@ def test_outside_text_shows_as_typed_and_carries_no_html_images_or_links(rserver
     for bad in ("<iframe", "<script", "<img", "](http", "](javascript", "www.evil", "http://"):
         assert bad not in md, bad
     assert "&lt;iframe" in md and r"\_\_SIGNED\_IN\_\_" in md  # shown as typed, not as markup
+    assert "&amp;copy; &amp;amp;" in md
     c.close()
     # the guard on its own: what the pages' own markdown uses passes unchanged
     own = "**Bold** and _it_: 3 < 4, a table | x |, `code`"
     assert neutralise(own) == own
-    assert text("a_b | c") == r"a\_b \| c"
+    assert text("a_b | c & d") == r"a\_b \| c &amp; d"
 
 
 def test_an_uploaded_image_declaring_more_than_the_editor_takes_is_refused_before_decoding(monkeypatch):

@@ -554,6 +554,9 @@ def test_a_volunteer_may_use_an_id_a_researcher_gave_them(server):
         c.set_value("Volunteer id", "bad id!")
         c.click("Use this id")
         c.wait_markdown("An id may use letters")
+        c.set_value("Volunteer id", "__lab__")  # an id may hold underscores: they read as typed, not as bold
+        c.click("Use this id")
+        c.wait_markdown(r"volunteer **\_\_lab\_\_**")
         c.set_value("Volunteer id", "lab-07")
         c.click("Use this id")
         c.wait_markdown("volunteer **lab-07**")
@@ -577,6 +580,12 @@ def test_back_to_the_start_screen_forgets_the_role(server):
         assert not c.commands
         enter_as_volunteer(c)  # and back in, same id
         assert c.node(ROBOT) is not None
+        c.click("Back to the start screen")
+        c.click("Participant: take part in a study")  # another role, then the tab closes
+        c.wait_element("Join")
+    # every role this tab was in lets go of it (the volunteer's camera hook stayed)
+    poll(lambda: not any(app._camera_hooked or app.sessions() for app in server.apps.values()), 10,
+         "every role to forget the closed tab")
 
 
 def test_share_url_requests_are_refused(server):

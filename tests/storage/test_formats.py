@@ -376,6 +376,10 @@ def test_a_map_image_too_large_is_refused_from_its_header_before_decoding(tmp_pa
     (root / "maps" / "hall.png").write_bytes(b"P5\n# made by a scanner\n40000 20000\n255\n")
     with pytest.raises(DatasetInvalid, match="hall.png is 40000 x 20000 px"):
         fresh_store.import_folder(root)
+    # a comment long enough to push the size past a fixed window of the header
+    (root / "maps" / "hall.png").write_bytes(b"P5\n#" + b"c" * 600 + b"\n8100 8100\n255\n")
+    with pytest.raises(DatasetInvalid, match="hall.png is 8100 x 8100 px"):
+        fresh_store.import_folder(root)
 
 
 def test_a_value_quoted_in_a_message_is_cut_short_and_yaml_aliases_are_not_written_out(tmp_path):
@@ -395,4 +399,4 @@ def test_a_value_quoted_in_a_message_is_cut_short_and_yaml_aliases_are_not_writt
     with pytest.raises(FormatError) as exc:
         read_scenario_file(_scn(root))
     msg = str(exc.value)
-    assert "got 'ttttt" in msg and "(5002 characters)" in msg and len(msg) < 1000, msg[:300]
+    assert "got 'ttttt" in msg and "...' (5000 characters)" in msg and len(msg) < 1000, msg[:300]

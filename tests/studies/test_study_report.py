@@ -153,3 +153,18 @@ def test_report_of_a_study_without_answers(study_store, tmp_path):
     assert "No Turing trials" in rep.text and "No Likert answers" in rep.text
     assert sorted(f.name for f in rep.files) == ["answers.csv", "report.md"]
     assert rep.csv_text().strip() == ",".join(CSV_COLUMNS)
+
+
+def test_a_study_name_reads_as_typed_in_the_report(study_store):
+    """The page shows the report's markdown: a name with markdown in it made bold lines there."""
+    from dataclasses import replace
+
+    from app.study_report import _sections
+    from app.study_stats import study_stats
+
+    store, study = study_store
+    named = replace(study, name="__pilot__ *2* & <b>")
+    md = _sections(named, study_stats([]), 0, 0, markdown=True)
+    assert md.splitlines()[0] == rf"# Study {study.code}: \_\_pilot\_\_ \*2\* &amp; <b>"
+    assert _sections(named, study_stats([]), 0, 0, markdown=False).startswith(
+        f"Study {study.code}: __pilot__ *2* & <b>\n")
