@@ -201,7 +201,8 @@ class StudiesTab:
         status = (f"**Closed** to new participants since {when(st['closed_at'])} (those who started may finish)"
                   if closed else "**Open**: participants join with the code")
         self.info_md.content = (
-            f"### Join code: {st['code']}\n\n**{markdown_text(st['name'])}**, created {when(st['created_at'])}.\n\n"
+            f"### Join code: {st['code']}\n\n**{markdown_text(st['name'])}**, "
+            f"created {when(st['created_at'])}.\n\n"
             f"{status}. Participants: **{st['participants_started']} started, "
             f"{st['participants_finished']} finished.**\n\n"
             f"Turing: {', '.join(cfg.get('turing_scenarios', [])) or '-'}; Likert: "

@@ -327,8 +327,8 @@ class TeleopApp:
 
     @staticmethod
     def _id_text(s: Session) -> str:
-        return (f"You are volunteer **{markdown_text(s.volunteer)}**. Your drives are stored under this id only; "
-                "nothing else about you is recorded. If a researcher gave you an id, type it here.")
+        return (f"You are volunteer **{markdown_text(s.volunteer)}**. Your drives are stored under this id "
+                "only; nothing else about you is recorded. If a researcher gave you an id, type it here.")
 
     # ================================================================ assignment
 

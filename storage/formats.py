@@ -337,6 +337,8 @@ def _pgm_size(data: bytes) -> tuple[int, int] | None:
             j = i
             while j < n and data[j:j + 1].isdigit():
                 j += 1
+            if j - i > 9:  # no decodable image; int() of 4300 digits would raise
+                return None
             numbers.append(int(data[i:j]))
             i = j
         else:
@@ -345,19 +347,24 @@ def _pgm_size(data: bytes) -> tuple[int, int] | None:
 
 
 def decode_map_image(data: bytes, file, field_name: str = "image", image_name: str | None = None,
-                     max_pixels: int = MAX_MAP_PIXELS) -> np.ndarray:
+                     max_pixels: float | None = None) -> np.ndarray:
+    """An 8-bit grayscale map image from PNG or PGM bytes, at most ``max_pixels`` (default
+    :data:`MAX_MAP_PIXELS`, read when called); FormatError naming ``file`` and ``field_name``."""
+    max_pixels = MAX_MAP_PIXELS if max_pixels is None else max_pixels
+    def too_large(w: int, h: int) -> FormatError:
+        return FormatError(file, field_name, f"{image_name or 'the image'} is {w} x {h} px, more than "
+                                             f"the {max_pixels / 1e6:g} million pixels a map may have")
+
     size = image_size(data)
     if size is not None and size[0] * size[1] > max_pixels:
-        raise FormatError(file, field_name, f"{image_name or 'the image'} is {size[0]} x {size[1]} px, more than "
-                                            f"the {max_pixels / 1e6:g} million pixels a map may have")
+        raise too_large(*size)
     buf = np.frombuffer(data, dtype=np.uint8)
     img = _quiet_imdecode(buf) if len(buf) else None
     if img is None:
         raise FormatError(file, field_name, f"cannot decode {image_name or 'the image'}: truncated, damaged or "
                                             "not a PNG or PGM image")
     if img.shape[0] * img.shape[1] > max_pixels:  # a header image_size could not read
-        raise FormatError(file, field_name, f"{image_name or 'the image'} is {img.shape[1]} x {img.shape[0]} px, "
-                                            f"more than the {max_pixels / 1e6:g} million pixels a map may have")
+        raise too_large(img.shape[1], img.shape[0])
     if img.dtype != np.uint8:
         raise FormatError(file, field_name, f"image is not 8-bit grayscale (pixel type {img.dtype})")
     if img.ndim != 2:

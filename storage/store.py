@@ -541,7 +541,8 @@ class Store:
         if not rows:
             return None
         r = rows[0]
-        img = decode_map_image(r["image_png"], f"map {name} in {self.path}")
+        # stored already: the size limit is the import's, not a reason to stop reading what was taken in
+        img = decode_map_image(r["image_png"], f"map {name} in {self.path}", max_pixels=float("inf"))
         gm = GridMap(name=name, image=img, resolution=r["resolution"],
                      origin=(r["origin_x"], r["origin_y"], r["origin_yaw"]), negate=r["negate"],
                      occupied_thresh=r["occupied_thresh"], free_thresh=r["free_thresh"])

@@ -400,3 +400,18 @@ def test_a_value_quoted_in_a_message_is_cut_short_and_yaml_aliases_are_not_writt
         read_scenario_file(_scn(root))
     msg = str(exc.value)
     assert "got 'ttttt" in msg and "...' (5000 characters)" in msg and len(msg) < 1000, msg[:300]
+
+
+def test_the_size_limit_is_the_imports_a_map_stored_already_still_loads(tmp_path, fresh_store, monkeypatch):
+    import storage.formats as formats
+
+    root = write_small_dataset(tmp_path / "ds")
+    fresh_store.import_folder(root)
+    name = fresh_store.scenario("hall_a").map.name
+    monkeypatch.setattr(formats, "MAX_MAP_PIXELS", 10)  # a limit lower than the stored map
+    from storage.store import Store
+
+    with Store(fresh_store.path) as again:  # read from the file, not from this store's cache
+        assert again.map(name).image.size > 10
+    with pytest.raises(DatasetInvalid, match="more than the 1e-05 million pixels a map may have"):
+        read_dataset(root)
