@@ -336,6 +336,9 @@ class Store:
         self._conns: list[sqlite3.Connection] = []
         self._conns_lock = threading.Lock()
         self._closed = False
+        self._use = threading.Condition()
+        self._in_flight = 0
+        """Reads and writes under way, in any thread: :meth:`close` waits for them."""
         self._maps: dict[str, GridMap] = {}
         self._scenarios: dict[str, tuple[str, Scenario]] = {}
         try:
@@ -348,6 +351,23 @@ class Store:
             raise
 
     # ----------------------------------------------------------- connections
+
+    @contextmanager
+    def _in_use(self):
+        """Around every use of a connection. A connection closed by one thread while another is
+        inside a query on it is undefined behaviour in SQLite's C API: a server stopping while a
+        page's callback was reading crashed its process with a segmentation fault (a CI run)."""
+        with self._use:
+            if self._closed:
+                raise StoreClosedError(f"store {self.path} is closed")
+            self._in_flight += 1
+        try:
+            yield
+        finally:
+            with self._use:
+                self._in_flight -= 1
+                if not self._in_flight:
+                    self._use.notify_all()
 
     def _conn(self) -> sqlite3.Connection:
         if self._closed:
@@ -373,7 +393,7 @@ class Store:
         that transaction; an error inside dooms the whole, even if a caller
         catches it, so that nothing half-done is committed.
         """
-        with self._wlock:
+        with self._in_use(), self._wlock:
             conn = self._conn()
             if getattr(self._local, "depth", 0):
                 self._local.depth += 1
@@ -409,16 +429,17 @@ class Store:
         A read transaction: another process's commit meanwhile (an import beside an export)
         is not seen by any of them, and with WAL it does not wait. Inside a transaction of
         this thread, that one is the snapshot."""
-        conn = self._conn()
-        if conn.in_transaction:
-            yield
-            return
-        conn.execute("BEGIN")
-        try:
-            yield
-        finally:
+        with self._in_use():
+            conn = self._conn()
             if conn.in_transaction:
-                conn.execute("COMMIT")  # it only read
+                yield
+                return
+            conn.execute("BEGIN")
+            try:
+                yield
+            finally:
+                if conn.in_transaction:
+                    conn.execute("COMMIT")  # it only read
 
     def check_writable(self) -> None:
         """Raise StoreError now, naming the file, if the database cannot be written
@@ -432,12 +453,22 @@ class Store:
             raise StoreError(f"{self.path}: cannot be written ({e}{_read_only_hint(self.path)})") from None
 
     def _read(self, sql: str, params=()) -> list[sqlite3.Row]:
-        return self._conn().execute(sql, params).fetchall()
+        with self._in_use():
+            return self._conn().execute(sql, params).fetchall()
+
+    CLOSE_WAIT_S = 30.0
+    """How long :meth:`close` waits for reads and writes under way in other threads."""
 
     def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
+        """Refuse new reads and writes, let those under way in other threads finish, close
+        the connections. When those outlast :data:`CLOSE_WAIT_S` it leaves the connections
+        open (the process is stopping: a connection closed under a query can crash it)."""
+        with self._use:
+            if self._closed:
+                return
+            self._closed = True
+            if not self._use.wait_for(lambda: not self._in_flight, timeout=self.CLOSE_WAIT_S):
+                return
         with self._conns_lock:
             for c in self._conns:
                 try:

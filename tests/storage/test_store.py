@@ -524,3 +524,31 @@ def test_a_database_with_a_table_missing_is_refused_by_name(tmp_path):
     conn.close()
     with pytest.raises(StoreError, match=r"d\.db: a damaged or incomplete ganrrt database: table\(s\) demos missing"):
         Store(db)
+
+
+def test_close_lets_a_write_under_way_in_another_thread_finish(fresh_store):
+    """A server stopping while a page's callback used the store closed the connection under it:
+    the write was cut in the middle, and once a query's C call crashed the process (a
+    segmentation fault in a CI run). Now close waits for what is under way, and refuses the rest."""
+    from storage.store import Store, StoreClosedError
+
+    started, done = threading.Event(), {}
+
+    def write():
+        with fresh_store.atomic() as conn:
+            conn.execute("INSERT INTO settings (key, value, updated_at) VALUES ('qa.a', '1', 0)")
+            started.set()
+            time.sleep(0.5)
+            conn.execute("INSERT INTO settings (key, value, updated_at) VALUES ('qa.b', '1', 0)")
+        done["ok"] = True
+
+    t = threading.Thread(target=write)
+    t.start()
+    started.wait(10)
+    fresh_store.close()
+    t.join(10)
+    assert done.get("ok"), "the write was cut"
+    with Store(fresh_store.path) as again:
+        assert again._read("SELECT count(*) FROM settings WHERE key LIKE 'qa.%'")[0][0] == 2
+    with pytest.raises(StoreClosedError):
+        fresh_store.counts()
