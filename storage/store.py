@@ -897,6 +897,8 @@ class Store:
         with self._write() as conn:  # all of it or nothing: an interrupted load is redone whole
             rep = self.import_folder(root, origin="bundled")
             rep.models_added = self.import_model_files(sorted((root / "models").glob("*.json")))
+            # the folder import passes over models/; the bundle's loader reads it, just above
+            rep.not_read = [entry for entry in rep.not_read if not entry.startswith("models/ ")]
             conn.execute("INSERT INTO settings (key, value, updated_at) VALUES (?, ?, ?)"
                          " ON CONFLICT(key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at",
                          (key, digest, _now()))

@@ -64,8 +64,10 @@ def test_import_all_or_nothing_names_each_bad_file(tmp_path, small_dataset, caps
 def test_new_database_gets_the_bundled_scenarios(tmp_path, capsys):
     db = tmp_path / "fresh.db"
     assert main(["--db", str(db), "scenarios"]) == 0
-    out = capsys.readouterr().out
+    out, err = capsys.readouterr()
     assert "100 scenario(s)" in out
+    assert "bundled data: 35 map(s), 100 scenario(s), 206 demo(s) added; model(s)" in out + err
+    assert "not read" not in out + err  # the bundle's models/ is read, by the bundle's own loader
 
 
 def test_output_piped_into_a_reader_that_has_gone_ends_quietly(tmp_path, small_dataset):
