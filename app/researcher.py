@@ -481,8 +481,8 @@ class ResearcherApp:
 
         gui = s.client.gui
         minutes = self.idle_timeout / 60
-        header = gui.add_markdown(f"Signed in as **{markdown_text(s.researcher)}**. The session ends after {minutes:g} "
-                                  f"minute{'s' if minutes != 1 else ''} without activity.")
+        header = gui.add_markdown(f"Signed in as **{markdown_text(s.researcher)}**. The session ends after "
+                                  f"{minutes:g} minute{'s' if minutes != 1 else ''} without activity.")
         sign_out = gui.add_button("Sign out", icon=viser.Icon.LOGOUT)
         map_md = gui.add_markdown("The map is empty.")
         tabs = gui.add_tab_group()

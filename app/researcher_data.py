@@ -218,7 +218,8 @@ class DataTab:
         if scn is None:
             return
         self.app.take_scene(self.s, "data", f"scenario **{scn.id}**" + (
-            f", demonstration **{demo_label(d, markdown=True)}** highlighted" if demo is not None else ", no demonstration"))
+            f", demonstration **{demo_label(d, markdown=True)}** highlighted" if demo is not None
+            else ", no demonstration"))
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()

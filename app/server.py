@@ -123,7 +123,6 @@ class GanrrtServer:
         self.host = host
         self._harden()
         self._lock = threading.Lock()
-        self._role_of: dict[int, str] = {}
         self._welcome: dict[int, list] = {}
         self.apps: dict[str, RoleApp] = {}
         for make in roles if roles is not None else default_roles(client_keys):
@@ -212,13 +211,9 @@ class GanrrtServer:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            role = self._role_of.pop(client.client_id, None)
             self._welcome.pop(client.client_id, None)
-        if role in self.apps:
-            self.apps[role].detach(client)
-        for other, app in self.apps.items():
-            if other != role:  # a role left earlier for the start screen keeps its camera hook till now
-                app.detach(client)
+        for app in self.apps.values():  # each idempotent; a role left earlier for the start screen
+            app.detach(client)          # keeps its camera hook until now
 
     def _show_welcome(self, client: viser.ClientHandle) -> None:
         gui = client.gui
@@ -234,8 +229,7 @@ class GanrrtServer:
         with self._lock:
             self._welcome[client.client_id] = handles
         if self._gone(client):  # it left while the screen was built: see _gone
-            with self._lock:
-                self._welcome.pop(client.client_id, None)
+            self._on_disconnect(client)
 
     def _choose(self, client: viser.ClientHandle | None, role: str) -> None:
         if client is None or role not in self.apps:
@@ -254,16 +248,12 @@ class GanrrtServer:
     def _enter_role(self, client: viser.ClientHandle, role: str) -> None:
         if self._gone(client):
             return
-        with self._lock:
-            self._role_of[client.client_id] = role
         try:
             self.apps[role].attach(client, self._back_to_welcome)
         except ClientGone:
             pass  # it left before the role registered anything of it
         if self._gone(client):  # it left while the page was built: see _gone
-            with self._lock:
-                self._role_of.pop(client.client_id, None)
-            self.apps[role].detach(client)
+            self._on_disconnect(client)
 
     def _gone(self, client: viser.ClientHandle) -> bool:
         """Whether ``client`` has disconnected. viser runs the connect and disconnect
@@ -272,13 +262,11 @@ class GanrrtServer:
         the build registered them, and what it then registered stayed for good (the welcome
         screen's handles; a volunteer's session in the 20 Hz tick). viser drops a client from
         its clients before the disconnect callbacks run, so a build that checks this after
-        registering, and cleans up itself, leaves nothing whichever side ran last (the
-        roles' ``detach`` may run twice: it is idempotent)."""
+        registering, and cleans up itself (:meth:`_on_disconnect` again, idempotent), leaves
+        nothing whichever side ran last."""
         return client_gone(client)
 
     def _back_to_welcome(self, client: viser.ClientHandle) -> None:
-        with self._lock:
-            self._role_of.pop(client.client_id, None)
         client.local_storage.remove_item(ROLE_KEY)
         self._show_welcome(client)
 

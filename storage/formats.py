@@ -351,6 +351,7 @@ def decode_map_image(data: bytes, file, field_name: str = "image", image_name: s
     """An 8-bit grayscale map image from PNG or PGM bytes, at most ``max_pixels`` (default
     :data:`MAX_MAP_PIXELS`, read when called); FormatError naming ``file`` and ``field_name``."""
     max_pixels = MAX_MAP_PIXELS if max_pixels is None else max_pixels
+
     def too_large(w: int, h: int) -> FormatError:
         return FormatError(file, field_name, f"{image_name or 'the image'} is {w} x {h} px, more than "
                                              f"the {max_pixels / 1e6:g} million pixels a map may have")
@@ -698,17 +699,18 @@ def _listed(folder: Path, suffix: str) -> list[Path]:
     return sorted(p for p in folder.glob(f"*{suffix}") if p.is_file() and not p.name.startswith("."))
 
 
-def _not_read(root: Path, maps: dict[str, MapFile]) -> list[str]:
+def _not_read(root: Path, maps: dict[str, MapFile], also_read: tuple[str, ...] = ()) -> list[str]:
     """The folders and files a dataset folder holds that reading it passed over: folders other
     than maps/, scenarios/ and demos/ that hold no map read (maps may live anywhere inside), an
     ``Excluded.CSV`` in another case, map YAMLs in maps/ not named ``*.yaml`` that no scenario
     named, and in scenarios/ and demos/ what is not a ``*.json`` file (``a.JSON``,
-    ``a.json.bak``). Hidden files (``.DS_Store``, macOS's ``._a.json``) are left out."""
+    ``a.json.bak``). Hidden files (``.DS_Store``, macOS's ``._a.json``) are left out, and so are
+    the folders ``also_read`` names (the caller reads them itself: the bundle's models/)."""
     used = {p for mf in maps.values()
             for p in (mf.yaml_path.resolve(), (mf.yaml_path.parent / mf.image_name).resolve())}
     out = []
     for p in sorted(root.iterdir()):
-        if p.is_dir() and not p.name.startswith(".") and p.name not in ("maps", "scenarios", "demos"):
+        if p.is_dir() and not p.name.startswith(".") and p.name not in ("maps", "scenarios", "demos", *also_read):
             if not any(p.resolve() in u.parents for u in used):
                 out.append(f"{p.name}/ (a folder the import does not read; it reads maps/, scenarios/ and demos/)")
         elif p.is_file() and p.name.lower() == EXCLUDED_FILE and p.name != EXCLUDED_FILE:
@@ -743,7 +745,8 @@ def map_name_for(root: Path, yaml_path: Path) -> str:
     return "__".join(parts)
 
 
-def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=None) -> Dataset:
+def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=None,
+                 also_read: tuple[str, ...] = ()) -> Dataset:
     """Read and validate a whole dataset folder.
 
     Raises :class:`DatasetInvalid` listing every bad file unless ``partial``,
@@ -866,7 +869,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     if errors and not partial:
         raise DatasetInvalid(errors)
     ds.rejected = errors
-    ds.not_read = _not_read(root, ds.maps)
+    ds.not_read = _not_read(root, ds.maps, also_read)
     return ds
 
 

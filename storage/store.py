@@ -46,11 +46,11 @@ from storage.formats import (
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
 ASSIGNMENT_TTL_S = 30 * 60
-KEPT_REFUSED_ATTEMPTS = 1000
-"""How many researcher sign-in attempts refused unchecked (locked, no passphrase set) are kept."""
+"""An assignment nobody drove for this long no longer reserves its scenario."""
 ACTIVE_RUN_STATUSES = ("queued", "running", "cancelling")
 """A training run in these states has, or is waiting for, a process that trains it."""
-"""An assignment nobody drove for this long no longer reserves its scenario."""
+KEPT_REFUSED_ATTEMPTS = 1000
+"""How many researcher sign-in attempts refused unchecked (locked, no passphrase set) are kept."""
 
 
 class StoreError(RuntimeError):
@@ -872,9 +872,11 @@ class Store:
                     rep.demos_excluded += 1
         return rep
 
-    def import_folder(self, root, *, partial: bool = False, origin: str = "import") -> ImportReport:
+    def import_folder(self, root, *, partial: bool = False, origin: str = "import",
+                      also_read: tuple[str, ...] = ()) -> ImportReport:
+        """``also_read``: folders of ``root`` the caller reads itself (not listed as not read)."""
         try:
-            ds = read_dataset(root, partial=partial, known_scenarios=self.scenario)
+            ds = read_dataset(root, partial=partial, known_scenarios=self.scenario, also_read=also_read)
         except DatasetInvalid as e:
             raise DatasetInvalid(e.errors, "nothing was imported") from None
         return self.import_dataset(ds, origin=origin, partial=partial)
@@ -895,10 +897,8 @@ class Store:
             rep.up_to_date = True
             return rep
         with self._write() as conn:  # all of it or nothing: an interrupted load is redone whole
-            rep = self.import_folder(root, origin="bundled")
+            rep = self.import_folder(root, origin="bundled", also_read=("models",))
             rep.models_added = self.import_model_files(sorted((root / "models").glob("*.json")))
-            # the folder import passes over models/; the bundle's loader reads it, just above
-            rep.not_read = [entry for entry in rep.not_read if not entry.startswith("models/ ")]
             conn.execute("INSERT INTO settings (key, value, updated_at) VALUES (?, ?, ?)"
                          " ON CONFLICT(key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at",
                          (key, digest, _now()))

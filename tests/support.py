@@ -101,3 +101,14 @@ def register_models(store, kinds=("rtirl", "nn-rtirl", "gan-rtirl")) -> dict[str
         store.set_active_model(mid)
         ids[kind] = mid
     return ids
+
+
+def png_declaring(width: int, height: int) -> bytes:
+    """A PNG signature and IHDR chunk declaring ``width`` x ``height`` (what a decoder reads
+    first; a real 30000 x 30000 white PNG is under 1 MB and decodes into 900 MB)."""
+    import struct
+    import zlib
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    return b"\x89PNG\r\n\x1a\n" + chunk

@@ -697,6 +697,8 @@ def test_outside_text_shows_as_typed_and_carries_no_html_images_or_links(rserver
 def test_an_uploaded_image_declaring_more_than_the_editor_takes_is_refused_before_decoding(monkeypatch):
     import types
 
+    from support import png_declaring
+
     import storage.formats as formats
     from app.researcher_editor import parse_upload
     from storage.formats import FormatError
@@ -704,10 +706,7 @@ def test_an_uploaded_image_declaring_more_than_the_editor_takes_is_refused_befor
     def never(buf):
         raise AssertionError("decoded")
     monkeypatch.setattr(formats, "_quiet_imdecode", never)
-    ok, png = cv2.imencode(".png", np.full((8, 8), 254, np.uint8))
-    header = bytearray(png.tobytes())
-    header[16:24] = (5000).to_bytes(4, "big") + (300).to_bytes(4, "big")  # IHDR: 5000 x 300
     yaml_file = types.SimpleNamespace(name="big.yaml", content=b"image: big.png\nresolution: 0.05\n"
                                       b"origin: [0.0, 0.0, 0.0]\n")
     with pytest.raises(FormatError, match="5000 x 300 px is larger than 4096 px on a side"):
-        parse_upload(yaml_file, types.SimpleNamespace(name="big.png", content=bytes(header)), store=None)
+        parse_upload(yaml_file, types.SimpleNamespace(name="big.png", content=png_declaring(5000, 300)), store=None)

@@ -675,7 +675,7 @@ def test_a_visitor_gone_while_their_page_is_built_leaves_nothing_behind(server, 
         c.drop()
 
     def held():
-        return {"welcome screens": len(server._welcome), "roles": len(server._role_of),
+        return {"welcome screens": len(server._welcome),
                 **{f"{r} sessions": len(app.sessions()) for r, app in server.apps.items()},
                 **{f"{r} camera hooks": len(app._camera_hooked) for r, app in server.apps.items()}}
 

@@ -9,7 +9,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from support import demo_obj, write_demo, write_small_dataset
+from support import demo_obj, png_declaring, write_demo, write_small_dataset
 
 from storage.formats import DatasetInvalid, FormatError, dumps, read_dataset, read_scenario_file
 
@@ -351,17 +351,6 @@ def test_canonical_json_keeps_numbers_exact():
     assert dumps(obj) == dumps(json.loads(dumps(obj)))
 
 
-def _png_declaring(width: int, height: int) -> bytes:
-    """A PNG signature and IHDR chunk declaring ``width`` x ``height`` (what a decoder reads
-    first; a real 30000 x 30000 white PNG is under 1 MB and decodes into 900 MB)."""
-    import struct
-    import zlib
-
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
-    return b"\x89PNG\r\n\x1a\n" + chunk
-
-
 def test_a_map_image_too_large_is_refused_from_its_header_before_decoding(tmp_path, fresh_store, monkeypatch):
     import storage.formats as formats
 
@@ -369,7 +358,7 @@ def test_a_map_image_too_large_is_refused_from_its_header_before_decoding(tmp_pa
         raise AssertionError("decoded")
     monkeypatch.setattr(formats, "_quiet_imdecode", never)
     root = write_small_dataset(tmp_path / "ds")
-    (root / "maps" / "hall.png").write_bytes(_png_declaring(30000, 30000))
+    (root / "maps" / "hall.png").write_bytes(png_declaring(30000, 30000))
     with pytest.raises(DatasetInvalid) as exc:
         fresh_store.import_folder(root)
     assert "hall.png is 30000 x 30000 px, more than the 64 million pixels a map may have" in str(exc.value)
