@@ -561,8 +561,9 @@ def test_a_volunteer_may_use_an_id_a_researcher_gave_them(server):
         c.click("Use this id")
         c.wait_markdown("volunteer **lab-07**")
         assert c.local_storage["ganrrt.volunteer"] == "lab-07"
+        # the page of lab-07's own scenario ("Ready." may still be the one of __lab__'s, a step before)
+        poll(lambda: server.store.current_assignment("lab-07") == scenario_of(c), 10, "lab-07's scenario shown")
         c.wait_markdown("Ready.")
-        assert server.store.current_assignment("lab-07") == scenario_of(c)
         drive_forward_to_goal(c)
         c.click("Submit")
         c.wait_markdown("Saved. Thank you!")
