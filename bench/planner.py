@@ -317,8 +317,14 @@ def print_table(records, objectives, budgets, variants):
 
 
 def print_targets(records) -> int:
-    """The issue's targets at 5000 nodes; the exit status says whether all hold."""
+    """The issue's targets at 5000 nodes; the exit status says whether all hold.
+
+    A run without that budget (a quick look at other budgets) checks nothing and says so.
+    """
     b = TARGET_BUDGET
+    if not any(budget == b for _, budget, _ in records):
+        print(f"targets at {b} nodes: not checked ({b} is not among --budgets)")
+        return 0
 
     def speedup(name):
         recs = records.get((name, b, "ompl-radius"))

@@ -22,6 +22,12 @@ Reported:
   It includes one 20 Hz server tick (0-50 ms of waiting), viser's 1/60 s
   message batching, and this process's own decoding, so it is an upper
   bound on what a browser would see.
+
+The baseline, measured first on the same server in the same run: one
+volunteer driving alone for as long. The ratios against it say what the
+load costs: the N-client median delay over the one-client median, and the
+server CPU per driving volunteer (above the connected-idle level) over the
+lone volunteer's.
 """
 
 from __future__ import annotations
@@ -139,10 +145,58 @@ class Volunteer(threading.Thread):
                 pass
 
 
+def drive_phase(url: str, server: psutil.Process, n: int, seconds: float, first_k: int) -> dict:
+    """Connect n volunteers, let them settle, drive for ``seconds``, disconnect; the server's numbers."""
+    rss_before = server.memory_info().rss
+    ready = threading.Barrier(n + 1)
+    go, stop = threading.Event(), threading.Event()
+    vols = [Volunteer(url, first_k + k, ready, go, stop) for k in range(n)]
+    t_connect = time.perf_counter()
+    try:
+        for v in vols:
+            v.start()
+        ready.wait(timeout=120)
+        t_attached = time.perf_counter() - t_connect
+        time.sleep(3.0)  # let connection set-up settle
+        rss_attached = server.memory_info().rss
+        server.cpu_percent(None)
+        time.sleep(3.0)
+        cpu_idle = server.cpu_percent(None)
+
+        go.set()
+        server.cpu_percent(None)
+        cpu_samples = []
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            time.sleep(1.0)
+            cpu_samples.append(server.cpu_percent(None))
+        rss_driving = server.memory_info().rss
+    finally:
+        stop.set()
+        for v in vols:
+            v.join(timeout=10)
+        for v in vols:
+            v.client.close()
+    lat = np.array([x for v in vols for x in v.latencies]) * 1000.0
+    return {
+        "errors": [f"{v.name}: {v.error!r}" for v in vols if v.error],
+        "attach_s": t_attached,
+        "cpu_driving": float(np.mean(cpu_samples)),
+        "cpu_driving_max": float(np.max(cpu_samples)),
+        "cpu_idle": cpu_idle,
+        "rss_before": rss_before,
+        "rss_attached": rss_attached,
+        "rss_driving": rss_driving,
+        "latencies": lat,
+        "pose_rate": sum(v.poses for v in vols) / seconds / max(1, n),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--clients", type=int, default=20)
-    ap.add_argument("--seconds", type=float, default=30.0, help="how long everyone drives")
+    ap.add_argument("--seconds", type=float, default=30.0,
+                    help="how long everyone drives (the one-volunteer baseline drives as long)")
     ap.add_argument("--dataset", type=Path,
                     help="dataset folder to serve (default: the small test corridor; "
                          "static_scenarios for the bundled 324 x 257 px maps)")
@@ -154,34 +208,10 @@ def main(argv=None) -> int:
         server = psutil.Process(proc.pid)
         try:
             time.sleep(2.0)
-            rss_empty = server.memory_info().rss
-            ready = threading.Barrier(args.clients + 1)
-            go, stop = threading.Event(), threading.Event()
-            vols = [Volunteer(url, k, ready, go, stop) for k in range(args.clients)]
-            t_connect = time.perf_counter()
-            for v in vols:
-                v.start()
-            ready.wait(timeout=120)
-            t_attached = time.perf_counter() - t_connect
-            time.sleep(3.0)  # let connection set-up settle
-            rss_attached = server.memory_info().rss
-            server.cpu_percent(None)
-            time.sleep(3.0)
-            cpu_idle = server.cpu_percent(None)
-
-            go.set()
-            server.cpu_percent(None)
-            cpu_samples = []
-            t0 = time.perf_counter()
-            while time.perf_counter() - t0 < args.seconds:
-                time.sleep(1.0)
-                cpu_samples.append(server.cpu_percent(None))
-            stop.set()
-            rss_driving = server.memory_info().rss
-            for v in vols:
-                v.join(timeout=10)
-            for v in vols:
-                v.client.close()
+            # The baseline, on the same server in the same run: one volunteer alone.
+            one = drive_phase(url, server, 1, args.seconds, first_k=0)
+            time.sleep(2.0)  # let the baseline's disconnect finish
+            many = drive_phase(url, server, args.clients, args.seconds, first_k=1)
         finally:
             proc.terminate()  # SIGTERM: the server saves drafts and exits
             try:
@@ -189,27 +219,36 @@ def main(argv=None) -> int:
             except subprocess.TimeoutExpired:
                 proc.kill()
 
-    errors = [f"{v.name}: {v.error!r}" for v in vols if v.error]
-    lat = np.array([x for v in vols for x in v.latencies]) * 1000.0
-    pose_rate = sum(v.poses for v in vols) / args.seconds / max(1, len(vols))
+    def median(lat):
+        return float(np.median(lat)) if len(lat) else float("nan")
+
+    lat, lat1 = many["latencies"], one["latencies"]
+    # CPU above the connected-but-idle level, per volunteer driving
+    per_driver = (many["cpu_driving"] - many["cpu_idle"]) / args.clients
+    per_driver1 = one["cpu_driving"] - one["cpu_idle"]
+    errors = one["errors"] + many["errors"]
     out = {
         "dataset": str(args.dataset or "test corridor (100 x 40 px)"),
         "clients": args.clients,
         "cpu_count": os.cpu_count(),
         "drive_seconds": args.seconds,
-        "attach_all_s": round(t_attached, 2),
-        "server_cpu_driving_pct_of_one_core": round(float(np.mean(cpu_samples)), 1),
-        "server_cpu_driving_max_pct": round(float(np.max(cpu_samples)), 1),
-        "server_cpu_idle_connected_pct": round(cpu_idle, 1),
-        "server_rss_empty_mb": round(rss_empty / 2**20, 1),
-        "server_rss_attached_mb": round(rss_attached / 2**20, 1),
-        "server_rss_after_driving_mb": round(rss_driving / 2**20, 1),
-        "rss_per_client_mb": round((rss_attached - rss_empty) / 2**20 / args.clients, 2),
+        "attach_all_s": round(many["attach_s"], 2),
+        "server_cpu_driving_pct_of_one_core": round(many["cpu_driving"], 1),
+        "server_cpu_driving_max_pct": round(many["cpu_driving_max"], 1),
+        "server_cpu_idle_connected_pct": round(many["cpu_idle"], 1),
+        "server_rss_empty_mb": round(one["rss_before"] / 2**20, 1),
+        "server_rss_attached_mb": round(many["rss_attached"] / 2**20, 1),
+        "server_rss_after_driving_mb": round(many["rss_driving"] / 2**20, 1),
+        "rss_per_client_mb": round((many["rss_attached"] - many["rss_before"]) / 2**20 / args.clients, 2),
         "latency_samples": int(len(lat)),
-        "latency_median_ms": round(float(np.median(lat)), 1) if len(lat) else None,
+        "latency_median_ms": round(median(lat), 1) if len(lat) else None,
         "latency_p95_ms": round(float(np.percentile(lat, 95)), 1) if len(lat) else None,
         "latency_max_ms": round(float(lat.max()), 1) if len(lat) else None,
-        "pose_messages_per_client_per_s": round(pose_rate, 1),
+        "pose_messages_per_client_per_s": round(many["pose_rate"], 1),
+        "baseline_1_client_latency_median_ms": round(median(lat1), 1) if len(lat1) else None,
+        "baseline_1_client_cpu_driving_pct": round(one["cpu_driving"], 1),
+        "ratio_latency_median_vs_1_client": round(median(lat) / median(lat1), 2) if len(lat) and len(lat1) else None,
+        "ratio_cpu_per_driver_vs_1_client": round(per_driver / per_driver1, 2) if per_driver1 > 0 else None,
         "errors": errors,
     }
     width = max(len(k) for k in out)
@@ -217,7 +256,7 @@ def main(argv=None) -> int:
         print(f"{k:<{width}}  {v}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
-    return 1 if errors or not len(lat) else 0
+    return 1 if errors or not len(lat) or not len(lat1) else 0
 
 
 if __name__ == "__main__":

@@ -1,15 +1,16 @@
 """Benchmark: a full GAN-RTIRL training on the bundled training scenarios.
 
-    python bench/training.py [--epochs 30] [--runs 3] [--nodes 5000] [--baseline]
+    python bench/training.py [--epochs 30] [--runs 3] [--nodes 5000] [--no-baseline]
 
 Trains GAN-RTIRL for a fixed number of epochs (no early stop) on the 75
 training scenarios with the shipped synthetic demonstrations, planning
 every scenario R times per epoch on all cores, and prints where the time
 went: planning, feature (node) collection, network updates, and the rest
 (metrics, checkpoints). It prints ratios against the 10-minute target and
-against RTIRL as published (a fixed 2 s per planning query). With
---baseline it also trains NN-RTIRL, the same loop without the
-discriminator, in the same run, and prints the GAN/NN time ratio.
+against RTIRL as published (a fixed 2 s per planning query). As its
+baseline it also trains NN-RTIRL, the same loop without the
+discriminator, in the same run, and prints the GAN/NN time ratio
+(--no-baseline: GAN-RTIRL alone, half the time).
 """
 
 from __future__ import annotations
@@ -87,7 +88,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--nodes", type=int, default=TRAIN_NODES)
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--baseline", action="store_true", help="also train NN-RTIRL (same loop, no D)")
+    ap.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=True,
+                    help="also train NN-RTIRL, the same loop without D, for the GAN/NN time ratio (default on)")
     args = ap.parse_args()
 
     from storage.store import Store
