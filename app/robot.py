@@ -77,8 +77,9 @@ class FreeSpace:
     """Where the robot centre may be in one scenario.
 
     The centre must lie on a map cell whose clearance (distance to the
-    nearest obstacle pixel) is at least the robot radius, i.e. the disc
-    does not touch an obstacle pixel, and at least ``pedestrian_clearance``
+    nearest obstacle pixel) is at least the robot radius (more on maps
+    coarser than the bundled ones: ``GridMap.required_clearance``), i.e. the
+    disc does not touch an obstacle pixel, and at least ``pedestrian_clearance``
     from every pedestrian centre. This is the planner's free space
     (``Scenario.planning_free``), evaluated at points instead of cells.
     """
@@ -109,7 +110,7 @@ class FreeSpace:
         out[~inside] = self.OUTSIDE
         clear = np.zeros(len(xy))
         clear[inside] = m.clearance[iy[inside], ix[inside]]
-        out[inside & (clear < self.robot_radius)] = self.WALL
+        out[inside & (clear < m.required_clearance(self.robot_radius))] = self.WALL
         if len(self._peds):
             d2 = ((xy[:, None, :] - self._peds[None, :, :]) ** 2).sum(-1).min(axis=1)
             out[(out == "") & (d2 < self.pedestrian_clearance**2)] = self.PERSON

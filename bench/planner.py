@@ -250,8 +250,40 @@ def run(args) -> int:
     print_table(records, objectives, budgets, variants)
     print(f"\nper scenario, not in the plan times: features {1000 * statistics.median(prep_times):.1f} ms "
           f"(median, incl. both cost grids)")
+    print_feature_memory()
     print(f"benchmark wall time {time.perf_counter() - t_start:.0f} s")
     return print_targets(records)
+
+
+def print_feature_memory(size: int = 600, people: int = 60) -> None:
+    """Peak memory of the feature grids for a crowd, against the same map without people.
+
+    The features are a max over people; taking it one person at a time keeps the peak near the
+    five output grids whatever the crowd (all people at once took about 47 bytes per cell per
+    person: 1.1 GB here).
+    """
+    import tracemalloc
+
+    from planner.scenario import GridMap, Pedestrian, Pose, Scenario
+
+    occ = np.zeros((size, size), dtype=np.uint8)
+    gm = GridMap(name="crowd", image=np.where(np.flipud(occ), 0, 255).astype(np.uint8), resolution=0.05)
+    side = size * 0.05
+    rng = np.random.default_rng(0)
+    crowd = tuple(Pedestrian(float(x), float(y), float(a))
+                  for x, y, a in zip(rng.uniform(1, side - 1, people), rng.uniform(1, side - 1, people),
+                                     rng.uniform(-math.pi, math.pi, people)))
+    peaks = {}
+    for n in (0, people):
+        scn = Scenario(id="crowd", map=gm, start=Pose(0.5, 0.5), goal=Pose(side - 0.5, side - 0.5),
+                       pedestrians=crowd[:n])
+        gm.clearance  # noqa: B018  (the map's own grids are cached once, not the features')
+        tracemalloc.start()
+        compute_features(scn)
+        peaks[n] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    print(f"feature grids of a {size} x {size} cell map: peak {peaks[people] / 2**20:.0f} MB with {people} people, "
+          f"{peaks[0] / 2**20:.0f} MB without: {peaks[people] / peaks[0]:.2f}x")
 
 
 def radius_sweep(args) -> int:

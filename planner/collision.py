@@ -4,7 +4,8 @@ A robot position p is free iff
 
 * the cell containing p (its nearest cell centre) is in ``GridMap.robot_free``
   (the map's free space eroded by the robot radius with a true distance
-  transform), and
+  transform; on maps coarser than the bundled 0.05 m by more, as a point
+  anywhere in a larger cell must keep the robot off the walls), and
 * p is at least ``PEDESTRIAN_CLEARANCE`` from every pedestrian centre,
   measured analytically, not on the grid.
 
@@ -33,7 +34,9 @@ class Workspace:
     free: np.ndarray
     """uint8 ``[iy, ix]``: 1 where the robot disc fits (``GridMap.robot_free``)."""
     clearance: np.ndarray
-    """float64 ``[iy, ix]``: ``GridMap.clearance`` (m), for the open-space shortcut."""
+    """float64 ``[iy, ix]``: ``GridMap.clearance`` (m) less what a coarse map's cells need beyond the
+    robot radius (``GridMap.required_clearance``), so that the open-space shortcut's test against
+    ``ROBOT_RADIUS`` agrees with ``free``."""
     pedestrians: np.ndarray
     """``(P, 2)`` pedestrian centres."""
     origin: tuple[float, float]
@@ -52,7 +55,8 @@ class Workspace:
             peds = scenario.pedestrian_array[:, :2] if scenario.pedestrians else np.zeros((0, 2))
             ws = cls(
                 free=np.ascontiguousarray(m.robot_free, dtype=np.uint8),
-                clearance=np.ascontiguousarray(m.clearance, dtype=np.float64),
+                clearance=np.ascontiguousarray(m.clearance, dtype=np.float64)
+                - (m.required_clearance() - ROBOT_RADIUS),
                 pedestrians=np.ascontiguousarray(peds, dtype=np.float64),
                 origin=(float(m.origin[0]), float(m.origin[1])),
                 resolution=float(m.resolution),

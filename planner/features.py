@@ -185,27 +185,28 @@ def compute_features(scenario: Scenario, params: FeatureParams = DEFAULT_FEATURE
     data[1] = np.minimum(s / (d + s), 1.0)
 
     peds = scenario.pedestrian_array
-    if len(peds):
-        # Person frame: x' along the facing direction, y' to the person's left.
-        # Arrays are (P, H, W); the feature is the max over people.
-        c = np.cos(peds[:, 2])[:, None, None]
-        sn = np.sin(peds[:, 2])[:, None, None]
-        dx = px[None] - peds[:, 0, None, None]
-        dy = py[None] - peds[:, 1, None, None]
+    # Person frame: x' along the facing direction, y' to the person's left. Each feature is the
+    # max over people, kept as a running max one person at a time: (P, H, W) arrays at once
+    # took about 47 bytes per cell per person (2.3 GB for 10 people on a 100 m map at 0.05 m).
+    cos, sin = np.cos(peds[:, 2]), np.sin(peds[:, 2])
+    for k, (x0, y0, _) in enumerate(peds):
+        c, sn = cos[k], sin[k]
+        dx = px - x0
+        dy = py - y0
         xf = dx * c + dy * sn
         yf = -dx * sn + dy * c
         # front: the person's own frame, x' >= 0.
         front = np.exp(-(xf**2 / (2 * params.front_sx**2) + yf**2 / (2 * params.front_sy**2)))
-        data[2] = np.where(xf >= 0, front, 0.0).max(axis=0)
+        np.maximum(data[2], np.where(xf >= 0, front, 0.0), out=data[2])
         # back: the frame turned by pi, so x'' = -x', y'' = -y'; only x'' > 0.
         back = np.exp(-(xf**2 / (2 * params.back_sx**2) + yf**2 / (2 * params.back_sy**2)))
-        data[3] = np.where(-xf > 0, back, 0.0).max(axis=0)
+        np.maximum(data[3], np.where(-xf > 0, back, 0.0), out=data[3])
         # right: the frame turned by -pi/2, so x'' = -y' (towards the right)
         # and y'' = x'; only x'' > 0.
         right = np.exp(-(yf**2 / (2 * params.right_sx**2) + xf**2 / (2 * params.right_sy**2)))
-        data[4] = np.where(-yf > 0, right, 0.0).max(axis=0)
-        if params.group_space:
-            data[2] = np.maximum(data[2], group_space(scenario, px, py, params.group_s))
+        np.maximum(data[4], np.where(-yf > 0, right, 0.0), out=data[4])
+    if len(peds) and params.group_space:
+        data[2] = np.maximum(data[2], group_space(scenario, px, py, params.group_s))
 
     out = data.astype(np.float32)
     out.setflags(write=False)

@@ -21,6 +21,7 @@ Definitions (design.md, "Metrics"):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -138,8 +139,18 @@ def _obstacle_representatives(grid_map: GridMap) -> np.ndarray:
 _REP_CACHE: dict[int, tuple[GridMap, np.ndarray]] = {}
 
 
+ON_LOOP = 1e-6
+"""A point nearer than this (m) to a loop lies on it: it has no winding number, 0 is given."""
+
+
 def winding_numbers(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Winding number of the closed polygon ``loop`` around each point."""
+    """Winding number of the closed polygon ``loop`` around each point.
+
+    A point on the loop (a path through a pedestrian's centre, which an imported demonstration
+    may be) has none: the sum of angles there is rounding, and it depended on which path the
+    loop ran forward. Such a point gets 0, so it tells no class from another and
+    ``same_homotopy`` does not depend on the order of its paths.
+    """
     loop = np.asarray(loop, dtype=np.float64)
     if not np.allclose(loop[0], loop[-1]):
         loop = np.vstack([loop, loop[:1]])
@@ -150,7 +161,9 @@ def winding_numbers(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     ang = np.arctan2(d[..., 1], d[..., 0])
     dang = np.diff(ang, axis=1)
     dang = wrap_angle(dang)
-    return np.rint(dang.sum(axis=1) / (2 * np.pi)).astype(np.int64)
+    out = np.rint(dang.sum(axis=1) / (2 * np.pi)).astype(np.int64)
+    out[point_to_polyline(points, loop) < ON_LOOP] = 0
+    return out
 
 
 def homotopy_anchors(scn: Scenario) -> np.ndarray:
@@ -207,8 +220,9 @@ def dissimilarity(z1, z2, step: float = RESAMPLE_STEP) -> Dissimilarity:
     """z1 the planned path, z2 the demonstration; both resampled every ``step``."""
     p = resample(z1, step)
     q = resample(z2, step)
-    if len(p) < 2:
-        return Dissimilarity(0.0, 0.0)
+    if len(p) < 2 or len(q) == 0:
+        # no segment to average over: undefined, not "identical" (0)
+        return Dissimilarity(math.nan, math.nan)
     d = point_to_polyline(p, q)
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
     area = float(((d[:-1] + d[1:]) * seg / 2.0).sum())
@@ -264,10 +278,12 @@ def social_metrics(path, scn: Scenario, step: float = RESAMPLE_STEP) -> SocialMe
     a centimetre further out."""
     p = densify(path, step)
     length = path_length(p)
-    if not scn.pedestrians or len(p) < 2:
+    if not scn.pedestrians or len(p) == 0:
         return SocialMetrics(length, float("inf"), 0.0, 0.0)
     peds = scn.pedestrian_array[:, :2]
     dmin_pts = np.linalg.norm(p[:, None, :] - peds[None, :, :], axis=-1).min(axis=1)
+    if len(p) < 2:  # a robot that stays where it is: still this far from the people
+        return SocialMetrics(length, float(dmin_pts.min()), 0.0, 0.0)
     mid = (p[:-1] + p[1:]) / 2.0
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
     dmid = np.linalg.norm(mid[:, None, :] - peds[None, :, :], axis=-1).min(axis=1)

@@ -25,6 +25,15 @@ import numpy as np
 
 ROBOT_RADIUS = 0.2
 """Robot disc radius (m). Free space for planning is the free mask eroded by it."""
+GRID_SLACK_CELLS = math.sqrt(2.0) - 0.5
+"""How much nearer an obstacle a point can be than its cell's ``GridMap.clearance`` says, in cells:
+up to sqrt(2) / 2 from the point to its cell's centre, and up to (sqrt(2) - 1) / 2 that the
+clearance overstates a diagonal obstacle's corner."""
+REFERENCE_RESOLUTION = 0.05
+"""The bundled maps' resolution (m per cell). The robot test is made on the grid, so on them a
+robot centre keeps at least ROBOT_RADIUS - GRID_SLACK_CELLS * 0.05 = 0.154 m from an obstacle
+(0.196 m the least measured over 500 bundled plans); coarser maps are eroded further so that no
+map keeps less (``GridMap.required_clearance``)."""
 PEDESTRIAN_RADIUS = 0.25
 """Body radius of a standing person (m), for drawing."""
 PEDESTRIAN_CLEARANCE = 0.45
@@ -107,10 +116,20 @@ class GridMap:
         out.setflags(write=False)
         return out
 
+    def required_clearance(self, radius: float = ROBOT_RADIUS) -> float:
+        """The clearance (m) a cell needs for a disc of ``radius`` centred anywhere in it to fit.
+
+        ``radius`` itself on maps as fine as the bundled ones; on a coarser map a point can lie
+        up to ``GRID_SLACK_CELLS`` of its larger cells nearer an obstacle than its cell's
+        clearance, so the cells are eroded by the excess over the bundled maps' slack (at 0.5 m
+        a cell: 0.61 m; without it a robot in a cell next to a wall could touch the wall).
+        """
+        return radius + GRID_SLACK_CELLS * max(0.0, self.resolution - REFERENCE_RESOLUTION)
+
     @cached_property
     def robot_free(self) -> np.ndarray:
-        """Cells where the robot disc (radius ``ROBOT_RADIUS``) fits."""
-        free = self.clearance >= ROBOT_RADIUS
+        """Cells where the robot disc (radius ``ROBOT_RADIUS``) fits (``required_clearance``)."""
+        free = self.clearance >= self.required_clearance()
         free.setflags(write=False)
         return free
 
@@ -252,15 +271,26 @@ class Scenario:
         return free
 
     def connected(self) -> bool:
-        """Whether start and goal lie in one component of :attr:`planning_free`."""
+        """Whether start and goal lie in one component of :attr:`planning_free`.
+
+        Components are 4-connected: the planners cross from a cell to a diagonal neighbour only
+        through a free side cell (``planner.collision``), so two cells that touch at a corner
+        alone are not a way through. The start's and goal's own cells count as free when the
+        points themselves keep clear of every pedestrian: a cell is tested at its centre, which
+        can lie nearer a person than a start placed just outside the clearance.
+        """
         s = self.map.nearest_cell(self.start.xy)
         g = self.map.nearest_cell(self.goal.xy)
         if s is None or g is None:
             return False
-        free = self.planning_free
-        if not (free[s[1], s[0]] and free[g[1], g[0]]):
-            return False
-        _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+        free = self.planning_free.copy()
+        for (i, j), pose in ((s, self.start), (g, self.goal)):
+            if not self.map.robot_free[j, i]:
+                return False
+            if any(math.hypot(p.x - pose.x, p.y - pose.y) < PEDESTRIAN_CLEARANCE for p in self.pedestrians):
+                return False
+            free[j, i] = True
+        _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
         return labels[s[1], s[0]] == labels[g[1], g[0]]
 
 

@@ -39,6 +39,19 @@ def test_left_and_right_of_one_person_differ():
     assert not same_homotopy(ABOVE_PILLAR, ABOVE_PERSON, scn)
 
 
+def test_a_path_through_a_persons_centre_is_judged_the_same_whichever_path_comes_first():
+    """An imported demonstration may run straight through a person; its side is undefined, and
+    same_homotopy gave True one way round and False the other (the winding number on the loop)."""
+    gm = GridMap("open", np.full((100, 200), 255, dtype=np.uint8), 0.05)  # 10 m x 5 m, no walls
+    scn = Scenario("o", gm, Pose(1.0, 2.5), Pose(9.0, 2.5), (Pedestrian(3.0, 2.5, 0.0),))
+    through = [(1.0, 2.5), (9.0, 2.5)]
+    above = [(1.0, 2.5), (2.0, 3.5), (8.0, 3.5), (9.0, 2.5)]
+    below = [(1.0, 2.5), (2.0, 1.5), (8.0, 1.5), (9.0, 2.5)]
+    for other in (above, below):
+        assert same_homotopy(through, other, scn) == same_homotopy(other, through, scn), other
+    assert not same_homotopy(above, below, scn)
+
+
 def test_two_paths_on_the_same_side_agree():
     scn = hall()
     other = [(0.6, 2.0), (1.5, 2.4), (3.0, 2.5), (4.5, 2.5), (5.4, 2.0)]
@@ -110,6 +123,15 @@ def test_paths_ending_anywhere_in_the_goal_tolerance():
 def test_identical_paths_have_zero_dissimilarity():
     d = dissimilarity(ABOVE_PILLAR, ABOVE_PILLAR)
     assert d.dissimilarity == pytest.approx(0.0, abs=1e-12) and d.mean_separation == pytest.approx(0.0, abs=1e-12)
+
+
+def test_a_path_of_one_point_has_no_dissimilarity_and_keeps_its_distance_to_people():
+    scn = hall(peds=((3.0, 3.2, 0.0),))
+    d = dissimilarity([(0.6, 2.0)], ABOVE_PILLAR)
+    assert math.isnan(d.dissimilarity) and math.isnan(d.mean_separation)  # not 0, "identical"
+    assert math.isnan(dissimilarity([(1.0, 1.0), (1.0, 1.0)], ABOVE_PILLAR).dissimilarity)
+    s = social_metrics([(3.0, 1.2)], scn)
+    assert s.length == 0.0 and s.min_pedestrian_distance == pytest.approx(2.0)
 
 
 def test_parallel_line_at_known_offset():

@@ -70,3 +70,87 @@ def test_endpoint_checks_name_the_field(office):
         ws.check_endpoint("goal", (5.8, 6.0))  # 0.3 m from a person
     with pytest.raises(ValueError, match="outside"):
         ws.check_endpoint("goal", (-1.0, 6.0))
+
+
+def _distance_to_walls(points: np.ndarray, occ: np.ndarray, res: float) -> float:
+    """Least distance (m) from any of ``points`` to any occupied cell's square: the truth, not the grid's test."""
+    iy, ix = np.nonzero(occ)
+    cx, cy = (ix + 0.5) * res, (iy + 0.5) * res
+    dx = np.maximum(np.abs(points[:, None, 0] - cx) - res / 2, 0.0)
+    dy = np.maximum(np.abs(points[:, None, 1] - cy) - res / 2, 0.0)
+    return float(np.hypot(dx, dy).min())
+
+
+@pytest.mark.parametrize("res", [0.05, 0.15, 0.4, 0.5])
+def test_planned_paths_keep_the_robot_off_the_walls_on_coarse_maps_too(res):
+    from planner.planners import plan
+    from planner.scenario import GRID_SLACK_CELLS, REFERENCE_RESOLUTION, ROBOT_RADIUS
+
+    # A 10 m x 6 m room with a 0.4 m wall from the floor to y = 4 m at x = 5 m: every path rounds its top.
+    w, h = int(round(10 / res)), int(round(6 / res))
+    xs, ys = (np.arange(w) + 0.5) * res, (np.arange(h) + 0.5) * res
+    occ = np.zeros((h, w), dtype=bool)
+    occ[np.ix_(ys < 4.0, (xs > 4.8) & (xs < 5.2))] = True
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    scn = scenario(grid_map(occ, res=res), (2.25, 1.25), (8.25, 1.25))
+    floor = ROBOT_RADIUS - GRID_SLACK_CELLS * REFERENCE_RESOLUTION  # what the bundled 0.05 m maps guarantee
+    for planner_name, seeds in (("rrt*", range(3)), ("rrt", range(3)), ("astar", [0])):
+        for seed in seeds:
+            r = plan(scn, planner_name, seed=seed, nodes=2000)
+            assert r.ok, (planner_name, seed, r.error)
+            path = np.asarray(r.path)
+            dense = np.vstack([a + (b - a) * t[:, None] for a, b in zip(path[:-1], path[1:])
+                               for t in [np.linspace(0.0, 1.0, 200)]])
+            # before the coarse-map erosion: 0.005 m at 0.4 m a cell, 0.0013 m at 0.5 m
+            assert _distance_to_walls(dense, occ, res) >= floor - 1e-9, (planner_name, seed, res)
+
+
+def test_coarse_maps_need_more_clearance_per_cell_and_the_bundled_resolution_none():
+    from planner.scenario import ROBOT_RADIUS
+
+    occ = np.zeros((20, 20), dtype=bool)
+    assert grid_map(occ, res=0.05).required_clearance() == ROBOT_RADIUS
+    assert grid_map(occ, res=0.02).required_clearance() == ROBOT_RADIUS
+    assert grid_map(occ, res=0.5).required_clearance() == pytest.approx(0.2 + (np.sqrt(2) - 0.5) * 0.45)
+
+
+def test_a_start_next_to_a_wall_on_a_coarse_map_is_refused_with_what_a_cell_needs():
+    from storage.checks import check_scenario
+
+    occ = np.zeros((12, 20), dtype=bool)
+    occ[:, 10] = True  # a wall between x = 5.0 and 5.5 m
+    scn = scenario(grid_map(occ, res=0.5), (5.75, 3.0), (8.0, 3.0))  # 0.25 m from the wall, in the next cell
+    problems = dict(check_scenario(scn))
+    assert "start" in problems
+    assert "0.5 m cells a cell needs 0.61 m" in problems["start"], problems
+
+
+def test_a_start_just_outside_a_persons_clearance_is_connected():
+    """The start's cell centre lies within 0.45 m of the person, the start itself does not."""
+    from storage.checks import check_scenario
+
+    occ = np.zeros((100, 200), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for x_person in (1.451, 1.455, 1.46, 1.47):
+        scn = scenario(grid_map(occ), (1.0, 2.5), (8.0, 2.5), pedestrians=[(x_person, 2.5, 0.0)])
+        assert scn.connected(), x_person
+        assert check_scenario(scn) == [], x_person
+
+
+def test_rooms_that_touch_only_at_a_cell_corner_are_not_connected():
+    """The planners cross to a diagonal cell only through a free side cell, so validation must agree."""
+    from planner.planners import plan
+    from storage.checks import check_scenario
+
+    # Two L-shaped wall blocks meeting corner to corner across a 0.42 m diagonal gap, wider than the
+    # 0.4 m robot: the cells where it fits there touch each other only at their corners.
+    occ = np.zeros((80, 80), dtype=bool)
+    occ[20:40, :40] = True
+    occ[:40, 20:40] = True
+    occ[46:, 46:66] = True
+    occ[46:66, 46:] = True
+    scn = scenario(grid_map(occ), (0.275, 3.775), (3.775, 0.275))
+    assert not plan(scn, "astar").ok
+    assert not plan(scn, "rrt*", seed=0, nodes=3000).ok
+    assert not scn.connected()
+    assert any(f == "goal" and "not reachable" in m for f, m in check_scenario(scn))
