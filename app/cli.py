@@ -20,8 +20,9 @@ class CliError(Exception):
     """An error for the user: printed without a traceback, exit code 2."""
 
 
-def int_at_least(lowest: int):
-    """An argparse type: an integer >= ``lowest`` (argparse names the option in its error)."""
+def int_at_least(lowest: int, highest: int | None = None):
+    """An argparse type: an integer >= ``lowest`` (and <= ``highest``; argparse names the option
+    in its error)."""
 
     def parse(text: str) -> int:
         try:
@@ -30,6 +31,8 @@ def int_at_least(lowest: int):
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if value < lowest:
             raise argparse.ArgumentTypeError(f"must be at least {lowest}, got {value}")
+        if highest is not None and value > highest:
+            raise argparse.ArgumentTypeError(f"must be at most {highest}, got {value}")
         return value
 
     parse.__name__ = f"integer >= {lowest}"

@@ -687,6 +687,12 @@ class Dataset:
     """What in the folder was passed over, each with why ("demo/ (...)"): a misnamed folder or
     file is otherwise read as nothing at all."""
 
+    @property
+    def included_demos(self) -> list[Demonstration]:
+        """The demonstrations ``excluded.csv`` does not exclude: what training and evaluation use,
+        as for the same data imported into a store."""
+        return [d for d in self.demos if d.id not in self.excluded]
+
 
 MAX_NOT_READ = 10
 

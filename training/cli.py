@@ -13,6 +13,13 @@ from app.cli import int_at_least
 from app.wording import count_of
 from training.budget import TRAIN_NODES
 
+MAX_SEED = 2**63 - 1  # training.runner.MAX_SEED, without importing torch to build the parser
+RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "no_early_stop")
+"""What makes a run: fixed when it is created, so `--resume` refuses them."""
+RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "source": "all"}
+"""What a new run takes for those left out (the parser's defaults are None, so that a resume can
+tell an option given from one left out)."""
+
 
 def register(sub) -> None:
     s = sub.add_parser("synthesize", help="write synthetic-volunteer demonstrations for a dataset folder")
@@ -41,24 +48,29 @@ def register(sub) -> None:
 
 def register_training(sub) -> None:
     s = sub.add_parser("train", help="learn a cost from demonstrations (RTIRL, NN-RTIRL, GAN-RTIRL)")
+    # The options that make a run (None here: given or not, a --resume refuses them) ...
     s.add_argument("--method", choices=["rtirl", "nn-rtirl", "gan-rtirl"])
-    s.add_argument("--epochs", type=int_at_least(1), default=30, help="at most this many epochs (default 30)")
-    s.add_argument("--seed", type=int_at_least(0), default=0)
-    s.add_argument("--runs", type=int_at_least(1), default=3,
-                   help="plans per training scenario per epoch (R, default 3)")
-    s.add_argument("--nodes", type=int_at_least(2), default=TRAIN_NODES,
-                   help=f"RRT* node budget while training (default {TRAIN_NODES})")
-    s.add_argument("--data", default=None, help="learn from a dataset folder instead of the stored demos")
-    s.add_argument("--source", default="all", choices=["all", "teleop", "synthetic", "import"],
-                   help="which stored demonstrations (default: all that are not excluded)")
+    d = RUN_DEFAULTS
+    s.add_argument("--epochs", type=int_at_least(1), default=None, help=f"at most this many epochs (default {d['epochs']})")
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=None, help=f"(default {d['seed']})")
+    s.add_argument("--runs", type=int_at_least(1), default=None,
+                   help=f"plans per training scenario per epoch (R, default {d['runs']})")
+    s.add_argument("--nodes", type=int_at_least(2), default=None,
+                   help=f"RRT* node budget while training (default {d['nodes']})")
+    s.add_argument("--data", default=None,
+                   help="learn from a dataset folder instead of the stored demos (its excluded.csv is honoured)")
+    s.add_argument("--source", default=None, choices=["all", "teleop", "synthetic", "import"],
+                   help="which demonstrations (default: all that are not excluded)")
     s.add_argument("--volunteer", default=None, help="only this volunteer's demonstrations")
     s.add_argument("--margin", type=float, default=None,
                    help="loss-augmented planning of the training scenarios: cells away from the demonstrations "
                         "cost up to this share less while training (training/margin.py; default 0, the plain cost)")
     s.add_argument("--no-early-stop", action="store_true", help="train every epoch even when paths stop changing")
+    # ... and those a resume may give anew (training.runner.RESUME_CHOICES)
     s.add_argument("--activate", action="store_true", help="make the new model the one the app uses")
     s.add_argument("--workers", type=int_at_least(1), default=None, help="planning processes (default: all cores)")
-    s.add_argument("--resume", type=int_at_least(1), default=None, metavar="RUN", help="continue an interrupted run")
+    s.add_argument("--resume", type=int_at_least(1), default=None, metavar="RUN",
+                   help="continue an interrupted run as it was started (only --activate and --workers may be given)")
     s.set_defaults(func=cmd_train)
 
     s = sub.add_parser("models", help="list stored model versions, or make one the app's model")
@@ -74,12 +86,17 @@ def cmd_train(args) -> int:
     from tqdm import tqdm
 
     from app.cli import CliError, open_store
+    from storage.formats import DatasetInvalid
     from training import runner
     from training.data import NoTrainingData
     from training.trainer import NoPlannedNodes
 
     with open_store(args, write=True) as store:
         if args.resume is not None:
+            given = [f"--{o.replace('_', '-')}" for o in RUN_OPTIONS if getattr(args, o) not in (None, False)]
+            if given:
+                raise CliError(f"--resume {args.resume} continues the run as it was started, so {', '.join(given)} "
+                               "cannot be given with it (only --activate and --workers); start a new run instead")
             run = store.run(args.resume)
             if run is None:
                 raise CliError(f"--resume: no training run {args.resume} (see `ganrrt runs`)")
@@ -87,37 +104,47 @@ def cmd_train(args) -> int:
                 raise CliError(f"--resume: run {args.resume} has finished already "
                                f"(model {store.model_ref(run['model_id'])})")
             run_id = args.resume
-            if run["epoch"] == 0:  # queued, say by the researcher page, which starts every run this way
-                print(f"training run {run_id} ({run['method']}): {run['epochs']} epochs", file=sys.stderr)
-            else:
-                print(f"resuming run {run_id} ({run['method']}) after epoch {run['epoch']} of {run['epochs']}",
-                      file=sys.stderr)
         else:
             if not args.method:
                 raise CliError("--method is required (rtirl, nn-rtirl or gan-rtirl), or --resume RUN")
             try:
-                run_id = runner.create_run(store, args.method, epochs=args.epochs, seed=args.seed, runs=args.runs,
-                                           nodes=args.nodes, source=args.source, volunteer=args.volunteer,
-                                           data_dir=args.data, patience=None if args.no_early_stop else 3,
-                                           activate=args.activate, workers=args.workers, pid=os.getpid(),
-                                           **({} if args.margin is None else {"margin": args.margin}))
-            except (runner.RunError, NoTrainingData, ValueError) as e:
+                made = {k: v if (v := getattr(args, k)) is not None else default for k, default in RUN_DEFAULTS.items()}
+                run_id = runner.create_run(
+                    store, args.method, **made, volunteer=args.volunteer, data_dir=args.data,
+                    patience=None if args.no_early_stop else 3, activate=args.activate, workers=args.workers,
+                    pid=os.getpid(), **({} if args.margin is None else {"margin": args.margin}))
+            except (runner.RunError, NoTrainingData, DatasetInvalid, ValueError) as e:
                 raise CliError(str(e)) from None
             print(f"training run {run_id}: {args.method}; if it is interrupted, continue it with "
                   f"`ganrrt train --resume {run_id}`", file=sys.stderr)
-        run = store.run(run_id)
-        bar = tqdm(total=run["epochs"], initial=run["epoch"], desc=run["method"], unit="epoch", file=sys.stderr)
+
+        bars = []
+
+        def started(run, data):  # the run is this process's now, its data read (a second resume is refused first)
+            if args.resume is None:
+                pass
+            elif run["epoch"] == 0:  # queued, say by the researcher page, which starts every run this way
+                print(f"training run {run_id} ({run['method']}): {run['epochs']} epochs", file=sys.stderr)
+            else:
+                print(f"resuming run {run_id} ({run['method']}) after epoch {run['epoch']} of {run['epochs']}",
+                      file=sys.stderr)
+            print(f"learning from {data.source}: {data.summary()}", file=sys.stderr)
+            bars.append(tqdm(total=run["epochs"], initial=run["epoch"], desc=run["method"], unit="epoch",
+                             file=sys.stderr))
 
         def progress(rec, tr):
             post = {"train_h": f"{rec['train_homotopy']:.2f}", "test_h": f"{rec.get('test_homotopy', float('nan')):.2f}",
                     "fd": f"{rec['train_fd']:.3f}", "changed": f"{rec['class_change']:.2f}"}
             if "disc/acc" in rec:
                 post["D_acc"] = f"{rec['disc/acc']:.2f}"
-            bar.set_postfix(post)
-            bar.update(1)
+            bars[0].set_postfix(post)
+            bars[0].update(1)
 
         try:
-            model_id = runner.execute_run(store, run_id, progress=progress)
+            model_id = runner.execute_run(store, run_id, progress=progress, started=started,
+                                          **({"activate": True} if args.activate else {}), workers=args.workers)
+        except (NoTrainingData, DatasetInvalid) as e:  # its data is gone or emptied: the run stays resumable
+            raise CliError(f"run {run_id} cannot start: {e}") from None
         except runner.RunCancelled:
             raise CliError(f"run {run_id} was cancelled; `ganrrt train --resume {run_id}` continues it") from None
         except runner.RunError as e:  # e.g. another process trains this run already
@@ -129,9 +156,14 @@ def cmd_train(args) -> int:
                   file=sys.stderr)
             return 130
         finally:
-            bar.close()
+            for bar in bars:
+                bar.close()
         m = next(x for x in store.models(store.model(model_id)["kind"]) if x["id"] == model_id)
     _print_model(m, header=True)
+    if m["metrics"].get("best_epoch") == 1 and m["metrics"].get("epochs", 1) > 1:
+        print("warning: the model registered is the one training started from (epoch 1 plans with the weights "
+              "before any update, and no later epoch planned more of the demonstrations' classes on the training "
+              "scenarios; ties go to the earlier epoch)", file=sys.stderr)
     if m["kind"] == "gan-rtirl" and not m["metrics"].get("discriminator_learned", True):
         print("warning: the discriminator stayed at chance (accuracy ~50%, loss ~ln 2) in every epoch: "
               "the GAN did not learn", file=sys.stderr)
@@ -248,7 +280,7 @@ def _load_eval_data(args, store):
             raise CliError(str(e)) from None
         scenarios = [s for _, s in sorted(ds.scenarios.items())]
         demos = {}
-        for d in ds.demos:
+        for d in ds.included_demos:  # as the store's: excluded ones are not measured against
             demos.setdefault(d.scenario, []).append(d)
     else:
         scenarios = store.scenarios()

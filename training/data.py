@@ -4,6 +4,7 @@ demonstrations, and the demonstrations' nodes (0.1 m samples with features).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,9 @@ class TrainingData:
     """Which demonstrations were used (store ids, or file names for a folder)."""
     source: str = "store"
 
+    unsplit: list[str] = field(default_factory=list)
+    """Scenarios with demonstrations and no split: neither trained nor tested on (said at the start)."""
+
     def __post_init__(self):
         if not self.train:
             raise NoTrainingData("no training scenario has a demonstration to learn from"
@@ -40,37 +44,77 @@ class TrainingData:
     def summary(self) -> str:
         n_train = sum(len(self.demos.get(s.id, [])) for s in self.train)
         n_test = sum(len(self.demos.get(s.id, [])) for s in self.test)
-        return (f"{len(self.train)} training scenarios ({n_train} demos), "
-                f"{len(self.test)} test scenarios ({n_test} demos)")
+        out = (f"{len(self.train)} training scenarios ({n_train} demos), "
+               f"{len(self.test)} test scenarios ({n_test} demos)")
+        if self.unsplit:
+            out += _unsplit_hint({sid: self.demos[sid] for sid in self.unsplit}, [])
+        return out
+
+    def fingerprint(self) -> str:
+        """A digest of exactly what is learnt from and tested on: the scenarios (map pixels and
+        geometry, people, start, goal, split) and every demonstration's poses. A run keeps the
+        one it started with, so that its resume can tell when the data changed in between."""
+        h = hashlib.sha256()
+        for scn in self.train + self.test:
+            m = scn.map
+            h.update(repr((scn.id, scn.split, scn.start, scn.goal, scn.pedestrians, scn.goal_tolerance,
+                           m.resolution, tuple(m.origin), m.image.shape)).encode())
+            h.update(np.ascontiguousarray(m.image).tobytes())
+            for d in self.demos.get(scn.id, []):
+                h.update(repr((d.id, d.db_id, d.volunteer, d.source)).encode())
+                h.update(np.ascontiguousarray(d.poses, dtype=np.float64).tobytes())
+        return h.hexdigest()
 
     @classmethod
     def from_store(cls, store, source: str = "all", volunteer: str | None = None) -> TrainingData:
         if source not in DEMO_SOURCES:
             raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
-        demos_all = store.demos(source=None if source == "all" else source, volunteer=volunteer)
+        which = {"source": None if source == "all" else source, "volunteer": volunteer}
+        demos_all = store.demos(**which)
+        return cls._split(store.scenarios(), demos_all, [d.db_id for d in demos_all], source, volunteer,
+                          lambda: len(store.demos(**which, include_excluded=True)) - len(demos_all), "store")
+
+    @classmethod
+    def from_folder(cls, root, source: str = "all", volunteer: str | None = None) -> TrainingData:
+        """The folder's demonstrations less those its ``excluded.csv`` lists, as an import of it
+        into a store would train on; ``source`` and ``volunteer`` filter as ``from_store``."""
+        from storage.formats import read_dataset
+
+        if source not in DEMO_SOURCES:
+            raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
+        ds = read_dataset(root)
+        chosen = [d for d in ds.demos
+                  if (source == "all" or d.source == source) and (volunteer is None or d.volunteer == volunteer)]
+        kept = [d for d in chosen if d.id not in ds.excluded]
+        return cls._split([s for _, s in sorted(ds.scenarios.items())], kept, [d.id for d in kept], source,
+                          volunteer, lambda: len(chosen) - len(kept), str(root))
+
+    @classmethod
+    def _split(cls, scenarios, demos_all, refs_all, source, volunteer, count_excluded, where) -> TrainingData:
+        """Training and test scenarios with their demonstrations; ``count_excluded()``: how many
+        demonstrations the same choice excludes (asked only to say why nothing is left)."""
         demos: dict[str, list[Demonstration]] = {}
         for d in demos_all:
             demos.setdefault(d.scenario, []).append(d)
-        train = [s for s in store.scenarios("train") if demos.get(s.id)]
-        test = [s for s in store.scenarios("test") if demos.get(s.id)]
-        refs = sorted(d.db_id for d in demos_all if d.scenario in {s.id for s in train})
-        what = f"{source} demos" + (f" of volunteer {volunteer}" if volunteer else "")
+        train = [s for s in scenarios if s.split == "train" and demos.get(s.id)]
+        test = [s for s in scenarios if s.split == "test" and demos.get(s.id)]
+        unsplit = [s.id for s in scenarios if s.split not in ("train", "test") and demos.get(s.id)]
+        train_ids = {s.id for s in train}
+        refs = sorted(r for r, d in zip(refs_all, demos_all) if d.scenario in train_ids)
+        of = f" of volunteer {volunteer}" if volunteer else ""
+        what = ("a demonstration" if source == "all" else f"a {source} demonstration") + of
         if not train:
-            raise NoTrainingData(f"no training scenario has {what} to learn from" + _unsplit_hint(demos, test))
-        return cls(train, test, demos, refs, source=f"store ({what})")
-
-    @classmethod
-    def from_folder(cls, root) -> TrainingData:
-        from storage.formats import read_dataset
-
-        ds = read_dataset(root)
-        demos: dict[str, list[Demonstration]] = {}
-        for d in ds.demos:
-            demos.setdefault(d.scenario, []).append(d)
-        train = [s for _, s in sorted(ds.scenarios.items()) if s.split == "train" and demos.get(s.id)]
-        test = [s for _, s in sorted(ds.scenarios.items()) if s.split == "test" and demos.get(s.id)]
-        refs = sorted(d.id for d in ds.demos if d.scenario in {s.id for s in train})
-        return cls(train, test, demos, refs, source=str(root))
+            why = []
+            n_excluded = count_excluded()
+            if n_excluded:
+                why.append(f"{n_excluded} such demonstration(s) are excluded from training")
+            if test:
+                why.append(f"{len(test)} test scenario(s) have some, and the test split is never trained on")
+            raise NoTrainingData(f"no training scenario has {what} to learn from"
+                                 + "".join(f"; {w}" for w in why) + _unsplit_hint(demos, test))
+        out = cls(train, test, demos, refs, source=f"store ({source} demos{of})" if where == "store" else where)
+        out.unsplit = unsplit
+        return out
 
 
 def _unsplit_hint(demos: dict[str, list], test: list[Scenario]) -> str:

@@ -163,8 +163,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
                 "failures": float(len(rr) - len(ok)),
             }
             per_run.append(vals)
-        table[p] = {m: (float(np.mean([v[m] for v in per_run])),
-                        float(np.std([v[m] for v in per_run])) if len(per_run) > 1 else 0.0) for m in METRICS}
+        table[p] = {m: _over_runs([v[m] for v in per_run]) for m in METRICS}
     params = {"planners": list(planners), "runs": runs, "nodes": nodes, "seed": seed,
               "scenarios": [s.id for s in scenarios], "wall_s": wall,
               "demos": sum(len(demos[s.id]) for s in scenarios)}
@@ -199,6 +198,16 @@ def search_misses(path, demo_paths, same, feasible, grid) -> float:
 
 def _mean(rows, key) -> float:
     return float(np.mean([x[key] for x in rows])) if rows else math.nan
+
+
+def _over_runs(values) -> tuple[float, float]:
+    """Mean and spread over planning runs. A run whose every plan failed has no distances (NaN):
+    it counts as misses in the homotopy rate and is left out here, as failed plans are within
+    a run; with one scenario, a single failure made the whole column NaN."""
+    v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
+    if len(v) == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std()) if len(v) > 1 else 0.0
 
 
 # --------------------------------------------------------------------------- output

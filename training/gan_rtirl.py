@@ -36,7 +36,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
-                 disc_weighting: str = "scenario", disc_history: int = 5, **kw):
+                 disc_weighting: str = "scenario", disc_history: int = 5, hold_at_chance: bool = False, **kw):
         if kw.get("plan_history"):
             raise ValueError("plan_history is NN-RTIRL's; GAN-RTIRL's memory of past plans is D's (disc_history)")
         super().__init__(data, config, executor, **kw)
@@ -48,6 +48,9 @@ class GanRtirlTrainer(NnRtirlTrainer):
         self._plan_nodes = None
         self.match_step = bool(match_step)
         """Rescale G's signal to the NN signal's total magnitude (D sets only the direction)."""
+        self.hold_at_chance = bool(hold_at_chance)
+        """Leave G as it is in an epoch whose D is at chance (``disc/at_chance``): there the
+        rescaled signal is D's noise at full size (a measured option, off: docs/results.md)."""
         if disc_weighting not in ("node", "scenario"):
             raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
         self.disc_weighting = disc_weighting
@@ -133,7 +136,10 @@ class GanRtirlTrainer(NnRtirlTrainer):
         the NN signal into D's smoothed judgement: a node where D cannot tell
         the sets apart pushes nothing, a node D recognises as typically planned
         pushes its cost up, one it takes for a demonstration node pulls it
-        down (docs/gan-rtirl.md).
+        down (docs/gan-rtirl.md). With ``match_step`` the whole signal is
+        rescaled to the NN signal's size, so "nothing" holds node against node
+        only: in an epoch where D is at chance everywhere, what is left of
+        2 D - 1 is its noise, rescaled to a full step (``hold_at_chance``).
         """
         with torch.no_grad():
             wd = 2.0 * self.disc(demo_f, self._costs(demo_f)) - 1.0
@@ -164,6 +170,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
             self._history = (self._history + [(plan_nodes, plan_w)])[-self.disc_history:]
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
+        if self.hold_at_chance and d_stats["disc/at_chance"]:
+            return {**d_stats, "gen/held": True}
         g_stats = self.train_gen(self._demo_f, torch.as_tensor(plan_nodes),
                                  torch.as_tensor(plan_weights, dtype=torch.float32))
         return {**d_stats, **g_stats}
@@ -188,7 +196,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
     def model_params(self) -> dict:
         return {**super().model_params(), "disc_hidden": self.disc_hidden, "disc_lr": self.disc_lr,
                 "disc_steps": self.disc_steps, "match_step": self.match_step,
-                "disc_weighting": self.disc_weighting, "disc_history": self.disc_history}
+                "disc_weighting": self.disc_weighting, "disc_history": self.disc_history,
+                **({"hold_at_chance": True} if self.hold_at_chance else {})}
 
 
 def discriminator_learned(log: list[dict]) -> bool:

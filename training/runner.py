@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import os
 import pickle
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from storage.formats import DatasetInvalid
 from storage.store import StoreError
 from training.budget import TRAIN_NODES
-from training.data import TrainingData
+from training.data import NoTrainingData, TrainingData
 from training.evaluate import evaluate
 from training.gan_rtirl import GanRtirlTrainer, discriminator_learned
 from training.nn_rtirl import NnRtirlTrainer
@@ -29,6 +31,8 @@ from training.trainer import TrainConfig
 
 TRAINERS = {"rtirl": RtirlTrainer, "nn-rtirl": NnRtirlTrainer, "gan-rtirl": GanRtirlTrainer}
 FINAL_EVAL_RUNS = 3
+MAX_SEED = 2**63 - 1
+"""torch.manual_seed takes a signed 64-bit integer: a larger seed failed the run at its first epoch."""
 
 
 class RunError(RuntimeError):
@@ -37,6 +41,10 @@ class RunError(RuntimeError):
 
 class RunCancelled(RuntimeError):
     pass
+
+
+class DataChanged(RunError):
+    """A resume found other data than the run started on; the run stays as it was."""
 
 
 def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = TRAIN_NODES,
@@ -51,22 +59,28 @@ def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int
     for name, value, lowest in (("epochs", epochs, 1), ("runs", runs, 1), ("nodes", nodes, 2), ("seed", seed, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
             raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")
+    if seed > MAX_SEED:
+        raise RunError(f"--seed: must be at most {MAX_SEED} (torch's seeds are 64-bit), got {seed}")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
     if not 0.0 <= margin < 1.0:
         raise RunError(f"--margin: must be at least 0 and below 1, got {margin:g}")
+    if data_dir is not None:
+        # as an absolute path: a resume from another working directory reads the same folder
+        data_dir = str(Path(data_dir).expanduser().resolve())
     params = {"method": method, "epochs": epochs, "seed": seed, "runs": runs, "nodes": nodes, "source": source,
               "volunteer": volunteer, "data_dir": data_dir, "patience": patience, "activate": activate,
               "workers": workers, "margin": margin}
     # fail before a run exists if there is nothing to learn from
-    _load_data(store, params)
+    params["data_fingerprint"] = _load_data(store, params).fingerprint()
     return store.create_run(method, params, epochs, pid=pid)
 
 
 def _load_data(store, params) -> TrainingData:
+    source, volunteer = params.get("source", "all"), params.get("volunteer")
     if params.get("data_dir"):
-        return TrainingData.from_folder(params["data_dir"])
-    return TrainingData.from_store(store, source=params.get("source", "all"), volunteer=params.get("volunteer"))
+        return TrainingData.from_folder(params["data_dir"], source=source, volunteer=volunteer)
+    return TrainingData.from_store(store, source=source, volunteer=volunteer)
 
 
 def _config(params) -> TrainConfig:
@@ -81,15 +95,24 @@ def build_trainer(store, params, executor=None):
     return TRAINERS[params["method"]](data, _config(params), executor), data
 
 
-def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
+RESUME_CHOICES = ("activate", "workers")
+"""What a resume may choose anew: neither changes what is learnt (runs are identical on any
+number of workers). Everything else is the run's own, fixed when it was created."""
+
+
+def execute_run(store, run_id: int, *, progress=None, executor=None, started=None, **resume_choices) -> int:
     """Train (or resume) run ``run_id`` to the end and register its model.
 
-    ``progress(record, trainer)`` is called after every epoch. Returns the
-    new model's id. A run whose status becomes 'cancelling' stops after the
-    epoch in progress (status 'cancelled', resumable). The run is claimed for
-    this process before anything else (``Store.claim_run``): a second process
-    resuming the same run is refused and never trains beside the first.
+    ``progress(record, trainer)`` is called after every epoch, ``started(run, data)`` once the
+    run is this process's and its data read. Returns the new model's id. A run whose status becomes 'cancelling' stops
+    after the epoch in progress (status 'cancelled', resumable). The run is claimed for this
+    process before anything else (``Store.claim_run``): a second process resuming the same run
+    is refused and never trains beside the first. ``resume_choices``: ``RESUME_CHOICES`` given
+    anew (None: as the run was created).
     """
+    bad = set(resume_choices) - set(RESUME_CHOICES)
+    if bad:
+        raise TypeError(f"execute_run: a resume cannot change {sorted(bad)}")
     try:
         previous = store.claim_run(run_id, os.getpid())  # also refuses a run that does not exist
     except StoreError as e:
@@ -98,13 +121,21 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
     if previous == "cancelling":  # cancelled while still queued: never starts
         store.update_run(run_id, status="cancelled", pid=None)
         raise RunCancelled()
-    params = run["params"]
+    params = {**run["params"], **{k: v for k, v in resume_choices.items() if v is not None}}
     torch.set_num_threads(1)  # planning workers use the other cores; keeps updates deterministic
     trainer = None
     try:
         trainer, data = build_trainer(store, params, executor)
         if run["checkpoint"] is not None:
+            started_on = params.get("data_fingerprint")  # runs created before it was kept: not checked
+            if started_on is not None and data.fingerprint() != started_on:
+                raise DataChanged(
+                    f"run {run_id} cannot resume: the data it trains on changed since it started (demonstrations "
+                    f"or scenarios of {data.source} added, removed, excluded or edited), and its epochs so far "
+                    f"learnt from the old; start a new run (`ganrrt train --method {params['method']} ...`)")
             trainer.load_state_dict(pickle.loads(run["checkpoint"]))
+        if started:
+            started(run, data)
 
         def on_epoch(rec, tr):
             store.update_run(run_id, epoch=tr.epoch, log=tr.log, checkpoint=pickle.dumps(tr.state_dict()))
@@ -124,16 +155,38 @@ def execute_run(store, run_id: int, *, progress=None, executor=None) -> int:
             # had no model, and its resume registered one without training)
             trainer.reselect()
         return register(store, run_id, trainer, data, params)
+    except (DataChanged, DatasetInvalid, NoTrainingData) as e:
+        # the data cannot be read as the run started on it (changed, moved, emptied): nothing was
+        # trained, so the run stays resumable, and resumes once its data is back
+        keep = previous if previous in ("interrupted", "cancelled", "failed") else "interrupted"
+        store.update_run(run_id, status=keep, pid=None, error=str(e))
+        raise
     except (RunCancelled, KeyboardInterrupt):
         if store.run(run_id)["status"] == "running":
             store.update_run(run_id, status="interrupted", pid=None)
         raise
     except Exception as e:
+        if _interrupted(e):  # Ctrl-C inside a compiled planner, serial: it comes out as a SystemError
+            store.update_run(run_id, status="interrupted", pid=None)
+            raise KeyboardInterrupt from e
         store.update_run(run_id, status="failed", error=f"{type(e).__name__}: {e}", pid=None)
         raise
     finally:
         if trainer is not None:
             trainer.close()
+
+
+def _interrupted(e: BaseException) -> bool:
+    """Whether ``e`` stands for a Ctrl-C: numba's compiled functions turn a KeyboardInterrupt
+    raised on their return into ``SystemError: ... returned a result with an exception set``,
+    with the interrupt as its cause."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> int:

@@ -238,18 +238,24 @@ class IrlTrainer:
             weights.append(node_weights(per, 1.0 / len(plans)))
             index.append(np.full(sum(len(n) for n in per), k))
         if not nodes:
-            raise NoPlannedNodes(f"every plan of epoch {self.epoch + 1} failed to reach its goal with "
-                                 f"{self.config.nodes} RRT* nodes, so there is nothing to learn from; "
-                                 "give more --nodes")
+            raise self.no_planned_nodes()
         return np.concatenate(nodes).astype(np.float32), np.concatenate(weights), np.concatenate(index)
 
+    def no_planned_nodes(self) -> NoPlannedNodes:
+        return NoPlannedNodes(f"every plan of epoch {self.epoch + 1} failed to reach its goal with "
+                              f"{self.config.nodes} RRT* nodes, so there is nothing to learn from; "
+                              "give more --nodes (in a new run: a run keeps its budget)")
+
     def mean_counts(self, batch: PlanBatch) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Per training scenario: (mean demo feature counts, mean planned feature counts)."""
+        """Per training scenario with a plan that reached its goal: (mean demo feature counts,
+        mean planned feature counts). Raises ``NoPlannedNodes`` when no plan did."""
         out = {}
         for s in self.data.train:
             ok = [p["counts"] for p in batch.train[s.id] if p["ok"]]
             if ok:
                 out[s.id] = (np.mean(self.demo_counts[s.id], axis=0), np.mean(ok, axis=0))
+        if not out:  # RTIRL's step would be the mean of nothing: NaN weights, registered as a model
+            raise self.no_planned_nodes()
         return out
 
     # ----------------------------------------------------------------- metrics

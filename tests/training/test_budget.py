@@ -12,12 +12,14 @@ from storage.formats import read_dataset, write_dataset
 from storage.store import BUNDLED_DIR, Store
 from training import runner
 from training.budget import TRAIN_NODES
+from training.cli import RUN_DEFAULTS
 from training.trainer import TrainConfig
 
 
 def test_every_way_to_start_a_training_defaults_to_the_same_budget(tmp_path):
     assert TrainConfig().nodes == TRAIN_NODES
-    assert build_parser().parse_args(["train", "--method", "rtirl"]).nodes == TRAIN_NODES
+    assert build_parser().parse_args(["train", "--method", "rtirl"]).nodes is None  # left out: a new run's default
+    assert RUN_DEFAULTS["nodes"] == TRAIN_NODES
     assert inspect.signature(TrainingMonitor.start).parameters["nodes"].default == TRAIN_NODES
 
     bundled = read_dataset(BUNDLED_DIR)

@@ -4,18 +4,20 @@ and the stored run."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import time
 
 import cv2
 import numpy as np
+import pytest
 from support import demo_obj, write_demo, write_small_dataset
 
 from app.cli import main
 from storage.formats import read_dataset
 from storage.store import Store
-from training.evaluate import PlanJob, evaluate, format_table, run_plan_job
+from training.evaluate import PlanJob, _over_runs, evaluate, format_table, run_plan_job
 from training.executor import make_executor
 
 
@@ -184,3 +186,11 @@ def test_misses_are_split_into_search_misses_and_cost_misses(tmp_path):
         hom, miss = res.table[p]["homotopy_rate"][0], res.table[p]["search_miss"][0]
         assert 0.0 <= miss <= 1.0 - hom + 1e-9
         assert all("search_miss" in r for r in res.per_scenario)
+
+
+def test_a_run_whose_plans_all_failed_leaves_the_distances_of_the_others():
+    """One scenario, five runs, two of them failed: the distance columns read nan +- nan before."""
+    assert _over_runs([0.2, math.nan, 0.4, math.nan, 0.3]) == (pytest.approx(0.3), pytest.approx(np.std([0.2, 0.4, 0.3])))
+    assert _over_runs([0.5]) == (0.5, 0.0)
+    m, sd = _over_runs([math.nan, math.nan])
+    assert math.isnan(m) and math.isnan(sd)

@@ -223,6 +223,24 @@ def test_gan_signal_options(small_data):
         assert torch.equal(torch.sign(md), torch.sign(wd)), "the rescaling keeps D's direction"
 
 
+def test_hold_at_chance_leaves_the_generator_as_it_is_when_the_discriminator_cannot_tell(small_data, monkeypatch):
+    """With the step-size match, D's noise at chance is a full step (an option, off by default)."""
+    with SerialExecutor(small_data.scenarios) as ex:
+        real = GanRtirlTrainer.train_disc
+
+        def at_chance(self, *a, **kw):
+            return {**real(self, *a, **kw), "disc/at_chance": True}
+
+        monkeypatch.setattr(GanRtirlTrainer, "train_disc", at_chance)
+        for hold in (True, False):
+            tr = GanRtirlTrainer(small_data, small_config(epochs=1), ex, hold_at_chance=hold)
+            before = tr.weights_bytes()
+            rec = tr.train_epoch()
+            assert (tr.weights_bytes() == before) == hold
+            assert rec.get("gen/held", False) == hold
+        assert tr.model_params().get("hold_at_chance") is None  # off: the stored params as before
+
+
 def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
     """D's half of the game uses G's node weights: a scenario counts once, by
     path length, however many nodes its plans produced. Sampling one
