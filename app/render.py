@@ -80,7 +80,7 @@ def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: in
 
     if not legend:
         return img
-    entries = [("ped", "pedestrian", PED_COLOUR)]
+    entries = [("ped", "pedestrian", PED_COLOUR)] if scenario.pedestrians else []
     if groups:
         entries.append(("group", f"conversation group ({len(groups)})", GROUP_EDGE_COLOUR))
     entries += [("start", "start", START_COLOUR), ("goal", "goal", GOAL_COLOUR)]
@@ -90,7 +90,10 @@ def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: in
     if tree is not None:
         entries.append(("line", "tree", TREE_COLOUR))
     title = scenario.id + (f" ({scenario.split})" if scenario.split else "")
-    return np.vstack([img, _legend(title, entries, img.shape[1])])
+    width = max(img.shape[1], _legend_min_width(title, entries))
+    if width > img.shape[1]:  # a narrow map: widen the picture so that no label is cut
+        img = np.hstack([img, np.full((img.shape[0], width - img.shape[1], 3), LEGEND_BG_COLOUR, np.uint8)])
+    return np.vstack([img, _legend(title, entries, width)])
 
 
 def save_png(img: np.ndarray, path) -> Path:
@@ -210,9 +213,21 @@ def _draw_goal(img, px: _Transform, x, y, tolerance: float, thick: int) -> None:
     cv2.circle(img, c, px.length(0.1), GOAL_COLOUR, -1, cv2.LINE_AA, _SHIFT)
 
 
+_LEGEND_FONT_SCALE, _LEGEND_PAD, _LEGEND_SWATCH = 0.45, 8, 26
+
+
+def _legend_min_width(title: str, entries) -> int:
+    """The narrowest strip in which the title and every entry fit on a line of their own."""
+    def text_w(t):
+        return cv2.getTextSize(t, _FONT, _LEGEND_FONT_SCALE, 1)[0][0]
+
+    widest = max([text_w(title)] + [_LEGEND_SWATCH + 6 + text_w(e[1]) for e in entries])
+    return widest + 3 * _LEGEND_PAD
+
+
 def _legend(title: str, entries, width: int) -> np.ndarray:
     """A strip with the title and one swatch and label per entry, wrapped to ``width``."""
-    font_scale, pad, row_h, sw = 0.45, 8, 20, 26
+    font_scale, pad, row_h, sw = _LEGEND_FONT_SCALE, _LEGEND_PAD, 20, _LEGEND_SWATCH
     rows: list[list[tuple[int, tuple]]] = [[]]
     x = pad + cv2.getTextSize(title, _FONT, font_scale, 1)[0][0] + 2 * pad
     for e in entries:

@@ -139,3 +139,24 @@ def test_a_bundled_scenario_renders_people_where_they_stand():
     for p in scn.pedestrians:
         assert colour(img, pixel(scn, p.x, p.y, s)) == render.PED_COLOUR
     assert colour(img, pixel(scn, scn.goal.x, scn.goal.y, s)) == render.GOAL_COLOUR
+
+
+def test_a_narrow_map_is_widened_so_that_its_legend_is_not_cut(monkeypatch):
+    """A 20-cell-wide map at scale 3 is 60 px: the legend read "coarse5C", "sta", "goa"."""
+    img = np.full((40, 20), 254, np.uint8)
+    scn = Scenario(id="coarse50", map=GridMap(name="narrow", image=img, resolution=0.5),
+                   start=Pose(2.0, 2.0), goal=Pose(8.0, 16.0))
+    seen = {}
+    real = render._legend
+
+    def legend(title, entries, width):
+        seen.update(title=title, labels=[e[1] for e in entries], width=width)
+        return real(title, entries, width)
+
+    monkeypatch.setattr(render, "_legend", legend)
+    out = render_scenario(scn, scale=3)
+    assert seen["labels"] == ["start", "goal"]  # no "pedestrian" on a map without people
+    assert seen["width"] == out.shape[1] == render._legend_min_width("coarse50", [("start", "start", None),
+                                                                                  ("goal", "goal", None)]) > 60
+    assert np.array_equal(out[:120, :60], render_scenario(scn, scale=3, legend=False))  # the map as it was
+    assert (out[:120, 60:] == render.LEGEND_BG_COLOUR).all()

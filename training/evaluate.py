@@ -119,6 +119,8 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
         scn = by_id[job.scenario]
         row = {"planner": job.planner, "scenario": job.scenario, "run": job.run, "ok": res["ok"],
                "time_s": res["time_s"]}
+        if not res["ok"]:
+            row["error"] = res.get("error") or "no path"
         if res["ok"]:
             path = res["path"]
             paths[(job.planner, job.scenario, job.run)] = path
@@ -251,7 +253,7 @@ def write_csv(res: EvalResult, path: Path) -> None:
 
 def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
     keys = ["planner", "scenario", "run", "ok", "homotopy", "search_miss", "dissimilarity", "mean_separation", "feature_abs_diff",
-            "length", "min_ped_distance", "intimate_share", "personal_share", "time_s"]
+            "length", "min_ped_distance", "intimate_share", "personal_share", "time_s", "error"]
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -284,7 +286,14 @@ def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
-        ax.bar(ticks, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
+        # a planner with no path has no value: drawn as an empty place with its tick, and said
+        # (NaN bars took their ticks with them: with every plan failed only the first showed)
+        bars = ax.bar(ticks, np.nan_to_num(means), yerr=np.nan_to_num(stds), capsize=3,
+                      color=[_rgb(p) for p in planners])
+        for b, v in zip(bars, means):
+            if not math.isfinite(v):
+                ax.text(b.get_x() + b.get_width() / 2, 0, "no path", ha="center", va="bottom", fontsize=8,
+                        rotation=90)
         ax.set_title(METRIC_LABELS[m])
         ax.tick_params(axis="x", rotation=30)
         ax.grid(axis="y", alpha=0.3)

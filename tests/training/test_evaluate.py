@@ -194,3 +194,31 @@ def test_a_run_whose_plans_all_failed_leaves_the_distances_of_the_others():
     assert _over_runs([0.5]) == (0.5, 0.0)
     m, sd = _over_runs([math.nan, math.nan])
     assert math.isnan(m) and math.isnan(sd)
+
+
+def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from training.evaluate import plot_bars, write_per_scenario_csv
+
+    root = write_small_dataset(tmp_path / "ds")
+    ds = read_dataset(root)
+    demos = {"hall_a": ds.demos}
+    res = evaluate(list(ds.scenarios.values()), demos, ["rrt", "rrt*"], runs=1, nodes=2, seed=0, workers=1)
+    assert not any(r["ok"] for r in res.per_scenario)  # 2 nodes reach no goal
+    write_per_scenario_csv(res, tmp_path / "rows.csv")
+    rows = (tmp_path / "rows.csv").read_text().splitlines()
+    assert rows[0].endswith(",error") and all(r.split(",")[-1] for r in rows[1:])  # the reason, per row
+
+    ticks = []
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, *a, **kw):
+        fig.canvas.draw()
+        ticks.append([[t.get_text() for t in ax.get_xticklabels()  # the ones in view
+                       if ax.get_xlim()[0] <= t.get_position()[0] <= ax.get_xlim()[1]] for ax in fig.axes])
+        return real(fig, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    plot_bars(res, tmp_path)
+    assert ticks[0] == [["rrt", "rrt*"], ["rrt", "rrt*"]]  # with every value nan only "rrt" was in view
