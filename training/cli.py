@@ -182,7 +182,8 @@ def _print_model(m, header=False) -> None:
 
     print(f"{m['ref']:<14} {'yes' if m.get('active') else '':<6} {f('epochs', 'd'):>6} {f('best_epoch', 'd'):>4} "
           f"{f('train_homotopy', '.1%'):>9} {f('test_homotopy_rate', '.1%'):>8} {f('test_feature_difference', '.3f'):>9} "
-          f"{f('test_dissimilarity', '.4f'):>11}  {len(m['training_demos'])}")
+          f"{f('test_dissimilarity', '.4f'):>11}  {len(m['training_demos'])}"
+          + ("  (D at chance throughout: the GAN did not learn)" if mt.get("discriminator_learned") is False else ""))
 
 
 def cmd_models(args) -> int:

@@ -220,3 +220,13 @@ def test_an_evaluation_of_a_folder_leaves_its_excluded_demonstrations_out(tmp_pa
     assert run(tmp_path / "g.db", "eval", "--data", str(two_volunteers), "--split", "train", "--planners", "rrt",
                "--runs", "1", "--nodes", "500", "--workers", "1", "--overlays", "0", "--out", str(tmp_path / "e")) == 0
     assert ", 1 demonstrations, " in capsys.readouterr().out  # 2, before
+
+
+def test_the_model_list_says_which_gan_never_learnt(tmp_path, capsys):
+    db = tmp_path / "g.db"
+    with Store(db) as s:
+        s.save_model("gan-rtirl", {}, b"w", [], [], {"discriminator_learned": False, "epochs": 3})
+        s.save_model("gan-rtirl", {}, b"w", [], [], {"discriminator_learned": True, "epochs": 3})
+    assert run(db, "models") == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("gan-rtirl:")]
+    assert [r.endswith("(D at chance throughout: the GAN did not learn)") for r in rows] == [True, False]
