@@ -216,27 +216,41 @@ def _draw_goal(img, px: _Transform, x, y, tolerance: float, thick: int) -> None:
 _LEGEND_FONT_SCALE, _LEGEND_PAD, _LEGEND_SWATCH = 0.45, 8, 26
 
 
-def _legend_min_width(title: str, entries) -> int:
-    """The narrowest strip in which the title and every entry fit on a line of their own."""
-    def text_w(t):
-        return cv2.getTextSize(t, _FONT, _LEGEND_FONT_SCALE, 1)[0][0]
+def _text_width(text: str) -> int:
+    return cv2.getTextSize(text, _FONT, _LEGEND_FONT_SCALE, 1)[0][0]
 
-    widest = max([text_w(title)] + [_LEGEND_SWATCH + 6 + text_w(e[1]) for e in entries])
-    return widest + 3 * _LEGEND_PAD
+
+def _entry_width(entry) -> int:
+    """An entry's swatch and label with the gap after it."""
+    return _LEGEND_SWATCH + 6 + _text_width(entry[1]) + 2 * _LEGEND_PAD
+
+
+def _legend_min_width(title: str, entries) -> int:
+    """The narrowest strip in which the title and every entry fit, each on a line of its own."""
+    pad = _LEGEND_PAD
+    return max([pad + _text_width(title) + pad] + [pad + _entry_width(e) + pad for e in entries])
+
+
+def _legend_rows(title: str, entries, width: int) -> list[list[tuple[int, tuple]]]:
+    """The entries' places, row by row: after the title on its row while they fit, then on rows of
+    their own, wrapped to ``width`` (an entry that does not fit after the title starts the next row)."""
+    pad = _LEGEND_PAD
+    rows: list[list[tuple[int, tuple]]] = [[]]
+    x = pad + _text_width(title) + 2 * pad
+    for e in entries:
+        w = _entry_width(e)
+        if x + w > width - pad and x > pad:
+            rows.append([])
+            x = pad
+        rows[-1].append((x, e))
+        x += w
+    return rows
 
 
 def _legend(title: str, entries, width: int) -> np.ndarray:
     """A strip with the title and one swatch and label per entry, wrapped to ``width``."""
     font_scale, pad, row_h, sw = _LEGEND_FONT_SCALE, _LEGEND_PAD, 20, _LEGEND_SWATCH
-    rows: list[list[tuple[int, tuple]]] = [[]]
-    x = pad + cv2.getTextSize(title, _FONT, font_scale, 1)[0][0] + 2 * pad
-    for e in entries:
-        w = sw + 6 + cv2.getTextSize(e[1], _FONT, font_scale, 1)[0][0] + 2 * pad
-        if x + w > width - pad and (rows[-1] or len(rows) > 1):
-            rows.append([])
-            x = pad
-        rows[-1].append((x, e))
-        x += w
+    rows = _legend_rows(title, entries, width)
     strip = np.empty((pad + row_h * len(rows) + pad // 2, width, 3), np.uint8)
     strip[:] = LEGEND_BG_COLOUR
     cv2.line(strip, (0, 0), (width - 1, 0), OBSTACLE_COLOUR, 1)

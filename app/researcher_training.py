@@ -35,7 +35,7 @@ import viser
 
 from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
-from training.budget import TRAIN_NODES
+from training.budget import RUN_DEFAULTS, TRAIN_NODES
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 ACTIVE = ACTIVE_RUN_STATUSES
@@ -140,8 +140,9 @@ class TrainingMonitor:
                 f"(epoch {act['epoch']} of {act['epochs']}, {act['status']}). Only one training runs at a time, "
                 f"since each uses every core: wait for it to finish, or cancel it first.")
 
-    def start(self, *, method: str, epochs: int, seed: int, source: str = "all", volunteer: str | None = None,
-              runs: int = 3, nodes: int = TRAIN_NODES, early_stop: bool = True) -> int:
+    def start(self, *, method: str, epochs: int, seed: int, source: str = RUN_DEFAULTS["source"],
+              volunteer: str | None = None, runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
+              early_stop: bool = True) -> int:
         """Create a run and start its process; returns the run id.
 
         Raises :class:`TrainingRefused` while another training is running,

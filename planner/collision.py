@@ -45,6 +45,8 @@ class Workspace:
     free_area: float
     """Area (m^2) of the planning-free cells connected to the start; sets RRT*'s rewire radius."""
     pedestrian_clearance: float = PEDESTRIAN_CLEARANCE
+    robot_clearance: float = ROBOT_RADIUS
+    """What a cell's clearance must be for the robot to stand in it (``GridMap.required_clearance``)."""
 
     @classmethod
     def of(cls, scenario: Scenario) -> Workspace:
@@ -62,6 +64,7 @@ class Workspace:
                 resolution=float(m.resolution),
                 bounds=tuple(float(b) for b in m.bounds),
                 free_area=_reachable_area(scenario),
+                robot_clearance=m.required_clearance(),
             )
             _WORKSPACES[scenario] = ws
         return ws
@@ -89,7 +92,7 @@ class Workspace:
                                  f"the robot must keep {self.pedestrian_clearance} m")
         if not self.point_free((x, y)):
             raise ValueError(f"{name}: ({x:g}, {y:g}) is in collision: the {ROBOT_RADIUS} m robot "
-                             f"does not fit there (clearance below {ROBOT_RADIUS} m)")
+                             f"does not fit there (its cell's clearance is below {self.robot_clearance:.2f} m)")
 
 
 def _reachable_area(scenario: Scenario) -> float:
@@ -102,8 +105,13 @@ def _reachable_area(scenario: Scenario) -> float:
     m = scenario.map
     free = scenario.planning_free.astype(np.uint8)
     cell = m.nearest_cell(scenario.start.xy)
-    if cell is None or not free[cell[1], cell[0]]:
+    if cell is None or not m.robot_free[cell[1], cell[0]]:
         return float(free.sum()) * m.resolution**2
+    # The start's cell counts as free, as in Scenario.connected: its centre may lie within a
+    # person's clearance while the start itself does not. 8-connected, as when every bundled
+    # result was measured (4-connected, as the planners move, 2 of the 100 bundled scenes would
+    # lose 1-2 of some 25,000 cells: nothing a rewire radius can tell, but a change of every number).
+    free[cell[1], cell[0]] = 1
     _, labels = cv2.connectedComponents(free, connectivity=8)
     return float(np.count_nonzero(labels == labels[cell[1], cell[0]])) * m.resolution**2
 

@@ -139,18 +139,9 @@ def _obstacle_representatives(grid_map: GridMap) -> np.ndarray:
 _REP_CACHE: dict[int, tuple[GridMap, np.ndarray]] = {}
 
 
-ON_LOOP = 1e-6
-"""A point nearer than this (m) to a loop lies on it: it has no winding number, 0 is given."""
-
-
 def winding_numbers(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Winding number of the closed polygon ``loop`` around each point.
-
-    A point on the loop (a path through a pedestrian's centre, which an imported demonstration
-    may be) has none: the sum of angles there is rounding, and it depended on which path the
-    loop ran forward. Such a point gets 0, so it tells no class from another and
-    ``same_homotopy`` does not depend on the order of its paths.
-    """
+    """Winding number of the closed polygon ``loop`` around each point (undefined, and whatever
+    the rounding gives, for a point on the loop)."""
     loop = np.asarray(loop, dtype=np.float64)
     if not np.allclose(loop[0], loop[-1]):
         loop = np.vstack([loop, loop[:1]])
@@ -161,9 +152,11 @@ def winding_numbers(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
     ang = np.arctan2(d[..., 1], d[..., 0])
     dang = np.diff(ang, axis=1)
     dang = wrap_angle(dang)
-    out = np.rint(dang.sum(axis=1) / (2 * np.pi)).astype(np.int64)
-    out[point_to_polyline(points, loop) < ON_LOOP] = 0
-    return out
+    return np.rint(dang.sum(axis=1) / (2 * np.pi)).astype(np.int64)
+
+
+ON_PATH = 1e-6
+"""An anchor nearer than this (m) to a path lies on it: that path has no side of it."""
 
 
 def homotopy_anchors(scn: Scenario) -> np.ndarray:
@@ -186,8 +179,21 @@ def homotopy_signature(path, scn: Scenario, reference=None) -> np.ndarray:
 
 
 def same_homotopy(path_a, path_b, scn: Scenario) -> bool:
-    """Whether two paths from the scenario's start to its goal are in one class."""
-    return bool(np.all(homotopy_signature(path_a, scn, reference=path_b) == 0))
+    """Whether two paths from the scenario's start to its goal are in one class.
+
+    An anchor that lies on either path (an imported demonstration may run through a pedestrian's
+    centre) tells nothing: the loop's winding number round it is rounding, and it depended on
+    which path came first. Such anchors are left out, so the answer does not.
+    """
+    sig = homotopy_signature(path_a, scn, reference=path_b)
+    anchors = homotopy_anchors(scn)
+    if len(anchors):
+        start, goal = np.array(scn.start.xy), np.array(scn.goal.xy)
+        on = np.zeros(len(anchors), dtype=bool)
+        for p in (path_a, path_b):
+            on |= point_to_polyline(anchors, join_endpoints(p, start, goal)) < ON_PATH
+        sig = sig[~on]
+    return bool(np.all(sig == 0))
 
 
 # ----------------------------------------------------------------- distances

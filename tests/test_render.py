@@ -156,7 +156,15 @@ def test_a_narrow_map_is_widened_so_that_its_legend_is_not_cut(monkeypatch):
     monkeypatch.setattr(render, "_legend", legend)
     out = render_scenario(scn, scale=3)
     assert seen["labels"] == ["start", "goal"]  # no "pedestrian" on a map without people
-    assert seen["width"] == out.shape[1] == render._legend_min_width("coarse50", [("start", "start", None),
-                                                                                  ("goal", "goal", None)]) > 60
+    assert seen["width"] == out.shape[1] > 60
     assert np.array_equal(out[:120, :60], render_scenario(scn, scale=3, legend=False))  # the map as it was
     assert (out[:120, 60:] == render.LEGEND_BG_COLOUR).all()
+    # every label ends inside the picture, the first entry too (it was put after the title whatever the width)
+    people = (Pedestrian(5.0, 8.0, 0.0),)
+    for scene in (scn, Scenario(id="coarse50", map=scn.map, start=scn.start, goal=scn.goal, pedestrians=people)):
+        render_scenario(scene, scale=3)
+        rows = render._legend_rows(seen["title"], [(None, label, None) for label in seen["labels"]], seen["width"])
+        placed = [(x0, e[1]) for row in rows for x0, e in row]
+        assert [label for _, label in placed] == seen["labels"]
+        for x0, label in placed:
+            assert x0 + render._LEGEND_SWATCH + 6 + render._text_width(label) <= seen["width"], (label, seen)

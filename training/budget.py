@@ -1,8 +1,16 @@
-"""The RRT* node budget of the plans made while training (no heavy imports:
-the command line reads it for its defaults)."""
+"""A training run's settings as the command line, the researcher page and the runner all take
+them: the RRT* node budget of the plans made while training, the defaults, the largest seed (no
+heavy imports: the command line reads them for its options)."""
 
 # The evaluation budget of the comparison (every planner gets 5000 nodes).
 # Twice as many while training (so that fewer training plans are search misses
 # that tell the cost update the wrong thing) was tried by cross-validation and
 # not adopted: docs/results.md, "A larger training budget".
 TRAIN_NODES = 5000
+
+RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "source": "all"}
+"""What a new run takes for a setting left out (``ganrrt train``, ``runner.create_run``)."""
+
+MAX_SEED = 2**32 - 1
+"""The largest training seed: torch is seeded with seed * 1000 + epoch, which must fit its 64 bits
+(a seed of 2^64 failed the run at its first epoch)."""

@@ -11,14 +11,10 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of
-from training.budget import TRAIN_NODES
+from training.budget import MAX_SEED, RUN_DEFAULTS
 
-MAX_SEED = 2**63 - 1  # training.runner.MAX_SEED, without importing torch to build the parser
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "no_early_stop")
 """What makes a run: fixed when it is created, so `--resume` refuses them."""
-RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "source": "all"}
-"""What a new run takes for those left out (the parser's defaults are None, so that a resume can
-tell an option given from one left out)."""
 
 
 def register(sub) -> None:
@@ -93,7 +89,9 @@ def cmd_train(args) -> int:
 
     with open_store(args, write=True) as store:
         if args.resume is not None:
-            given = [f"--{o.replace('_', '-')}" for o in RUN_OPTIONS if getattr(args, o) not in (None, False)]
+            # None: left out (the parser's defaults are None, so that --seed 0 given counts as given)
+            given = [f"--{o.replace('_', '-')}" for o in RUN_OPTIONS
+                     if (v := getattr(args, o)) is not None and v is not False]
             if given:
                 raise CliError(f"--resume {args.resume} continues the run as it was started, so {', '.join(given)} "
                                "cannot be given with it (only --activate and --workers); start a new run instead")

@@ -51,14 +51,15 @@ class TrainingData:
         return out
 
     def fingerprint(self) -> str:
-        """A digest of exactly what is learnt from and tested on: the scenarios (map pixels and
-        geometry, people, start, goal, split) and every demonstration's poses. A run keeps the
+        """A digest of exactly what is learnt from and tested on: the scenarios (map pixels,
+        thresholds and geometry, people, start, goal, split) and every demonstration's poses. A run keeps the
         one it started with, so that its resume can tell when the data changed in between."""
         h = hashlib.sha256()
         for scn in self.train + self.test:
             m = scn.map
             h.update(repr((scn.id, scn.split, scn.start, scn.goal, scn.pedestrians, scn.goal_tolerance,
-                           m.resolution, tuple(m.origin), m.image.shape)).encode())
+                           m.resolution, tuple(m.origin), m.negate, m.occupied_thresh, m.free_thresh,
+                           m.image.shape)).encode())
             h.update(np.ascontiguousarray(m.image).tobytes())
             for d in self.demos.get(scn.id, []):
                 h.update(repr((d.id, d.db_id, d.volunteer, d.source)).encode())
@@ -71,8 +72,14 @@ class TrainingData:
             raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
         which = {"source": None if source == "all" else source, "volunteer": volunteer}
         demos_all = store.demos(**which)
+
+        def excluded_in(train_ids):
+            kept = {d.db_id for d in demos_all}
+            return sum(d.scenario in train_ids and d.db_id not in kept
+                       for d in store.demos(**which, include_excluded=True))
+
         return cls._split(store.scenarios(), demos_all, [d.db_id for d in demos_all], source, volunteer,
-                          lambda: len(store.demos(**which, include_excluded=True)) - len(demos_all), "store")
+                          excluded_in, "store")
 
     @classmethod
     def from_folder(cls, root, source: str = "all", volunteer: str | None = None) -> TrainingData:
@@ -83,16 +90,24 @@ class TrainingData:
         if source not in DEMO_SOURCES:
             raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
         ds = read_dataset(root)
-        chosen = [d for d in ds.demos
-                  if (source == "all" or d.source == source) and (volunteer is None or d.volunteer == volunteer)]
-        kept = [d for d in chosen if d.id not in ds.excluded]
+
+        def chosen(demos):
+            return [d for d in demos
+                    if (source == "all" or d.source == source) and (volunteer is None or d.volunteer == volunteer)]
+
+        kept = chosen(ds.included_demos)
+
+        def excluded_in(train_ids):
+            return sum(d.scenario in train_ids and d.id in ds.excluded for d in chosen(ds.demos))
+
         return cls._split([s for _, s in sorted(ds.scenarios.items())], kept, [d.id for d in kept], source,
-                          volunteer, lambda: len(chosen) - len(kept), str(root))
+                          volunteer, excluded_in, str(root))
 
     @classmethod
     def _split(cls, scenarios, demos_all, refs_all, source, volunteer, count_excluded, where) -> TrainingData:
-        """Training and test scenarios with their demonstrations; ``count_excluded()``: how many
-        demonstrations the same choice excludes (asked only to say why nothing is left)."""
+        """Training and test scenarios with their demonstrations; ``count_excluded(ids)``: how many
+        demonstrations of those training scenarios the same choice excludes (asked only to say why
+        nothing is left)."""
         demos: dict[str, list[Demonstration]] = {}
         for d in demos_all:
             demos.setdefault(d.scenario, []).append(d)
@@ -105,9 +120,9 @@ class TrainingData:
         what = ("a demonstration" if source == "all" else f"a {source} demonstration") + of
         if not train:
             why = []
-            n_excluded = count_excluded()
+            n_excluded = count_excluded({s.id for s in scenarios if s.split == "train"})
             if n_excluded:
-                why.append(f"{n_excluded} such demonstration(s) are excluded from training")
+                why.append(f"{n_excluded} such demonstration(s) of training scenarios are excluded")
             if test:
                 why.append(f"{len(test)} test scenario(s) have some, and the test split is never trained on")
             raise NoTrainingData(f"no training scenario has {what} to learn from"

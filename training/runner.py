@@ -20,7 +20,7 @@ import torch
 
 from storage.formats import DatasetInvalid
 from storage.store import StoreError
-from training.budget import TRAIN_NODES
+from training.budget import MAX_SEED, RUN_DEFAULTS
 from training.data import NoTrainingData, TrainingData
 from training.evaluate import evaluate
 from training.gan_rtirl import GanRtirlTrainer, discriminator_learned
@@ -31,8 +31,6 @@ from training.trainer import TrainConfig
 
 TRAINERS = {"rtirl": RtirlTrainer, "nn-rtirl": NnRtirlTrainer, "gan-rtirl": GanRtirlTrainer}
 FINAL_EVAL_RUNS = 3
-MAX_SEED = 2**63 - 1
-"""torch.manual_seed takes a signed 64-bit integer: a larger seed failed the run at its first epoch."""
 
 
 class RunError(RuntimeError):
@@ -47,8 +45,9 @@ class DataChanged(RunError):
     """A resume found other data than the run started on; the run stays as it was."""
 
 
-def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int = 3, nodes: int = TRAIN_NODES,
-               source: str = "all", volunteer: str | None = None, data_dir: str | None = None,
+def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed: int = RUN_DEFAULTS["seed"],
+               runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
+               source: str = RUN_DEFAULTS["source"], volunteer: str | None = None, data_dir: str | None = None,
                patience: int | None = 3, activate: bool = False, workers: int | None = None,
                margin: float = TrainConfig.margin, pid: int | None = None) -> int:
     """A queued run (validated, its data checked); ``pid``: the process that
@@ -60,7 +59,7 @@ def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int
         if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
             raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")
     if seed > MAX_SEED:
-        raise RunError(f"--seed: must be at most {MAX_SEED} (torch's seeds are 64-bit), got {seed}")
+        raise RunError(f"--seed: must be at most {MAX_SEED}, got {seed}")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
     if not 0.0 <= margin < 1.0:
@@ -72,7 +71,7 @@ def create_run(store, method: str, *, epochs: int = 30, seed: int = 0, runs: int
               "volunteer": volunteer, "data_dir": data_dir, "patience": patience, "activate": activate,
               "workers": workers, "margin": margin}
     # fail before a run exists if there is nothing to learn from
-    params["data_fingerprint"] = _load_data(store, params).fingerprint()
+    _load_data(store, params)
     return store.create_run(method, params, epochs, pid=pid)
 
 
@@ -126,19 +125,23 @@ def execute_run(store, run_id: int, *, progress=None, executor=None, started=Non
     trainer = None
     try:
         trainer, data = build_trainer(store, params, executor)
+        digest = data.fingerprint()
         if run["checkpoint"] is not None:
-            started_on = params.get("data_fingerprint")  # runs created before it was kept: not checked
-            if started_on is not None and data.fingerprint() != started_on:
+            state = pickle.loads(run["checkpoint"])
+            # the data its epochs so far learnt from (checkpoints of before 2026-12-20: not checked)
+            trained_on = state.pop("data_fingerprint", None)
+            if trained_on is not None and digest != trained_on:
                 raise DataChanged(
-                    f"run {run_id} cannot resume: the data it trains on changed since it started (demonstrations "
-                    f"or scenarios of {data.source} added, removed, excluded or edited), and its epochs so far "
-                    f"learnt from the old; start a new run (`ganrrt train --method {params['method']} ...`)")
-            trainer.load_state_dict(pickle.loads(run["checkpoint"]))
+                    f"run {run_id} cannot resume: the data it trains on changed since its epochs so far learnt "
+                    f"from it (demonstrations or scenarios of {data.source} added, removed, excluded or edited); "
+                    f"put the data back, or start a new run (`ganrrt train --method {params['method']} ...`)")
+            trainer.load_state_dict(state)
         if started:
             started(run, data)
 
         def on_epoch(rec, tr):
-            store.update_run(run_id, epoch=tr.epoch, log=tr.log, checkpoint=pickle.dumps(tr.state_dict()))
+            store.update_run(run_id, epoch=tr.epoch, log=tr.log,
+                             checkpoint=pickle.dumps({**tr.state_dict(), "data_fingerprint": digest}))
             if progress:
                 progress(rec, tr)
             if store.run(run_id)["status"] == "cancelling":

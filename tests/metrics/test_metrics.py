@@ -50,6 +50,9 @@ def test_a_path_through_a_persons_centre_is_judged_the_same_whichever_path_comes
     for other in (above, below):
         assert same_homotopy(through, other, scn) == same_homotopy(other, through, scn), other
     assert not same_homotopy(above, below, scn)
+    # a person on the straight start-goal line is no path's: the two sides still sign differently
+    # (the trainer's class-change count reads signatures)
+    assert not np.array_equal(homotopy_signature(above, scn), homotopy_signature(below, scn))
 
 
 def test_two_paths_on_the_same_side_agree():

@@ -11,8 +11,7 @@ from app.researcher_training import TrainingMonitor
 from storage.formats import read_dataset, write_dataset
 from storage.store import BUNDLED_DIR, Store
 from training import runner
-from training.budget import TRAIN_NODES
-from training.cli import RUN_DEFAULTS
+from training.budget import RUN_DEFAULTS, TRAIN_NODES
 from training.trainer import TrainConfig
 
 

@@ -13,6 +13,7 @@ from support import demo_obj, write_demo
 from app.cli import main
 from storage.store import Store
 from training import runner
+from training.budget import MAX_SEED
 from training.data import TrainingData
 
 QUICK = ("--epochs", "3", "--runs", "1", "--nodes", "800", "--workers", "1", "--no-early-stop")
@@ -75,7 +76,8 @@ def test_nothing_left_to_learn_from_says_the_demonstrations_are_excluded(tmp_pat
     exclude(small_dataset, "hall_a__v1")
     assert run(tmp_path / "g.db", "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 2
     err = capsys.readouterr().err
-    assert "no training scenario has a demonstration to learn from; 1 such demonstration(s) are excluded" in err
+    assert "no training scenario has a demonstration to learn from; 1 such demonstration(s) of training scenarios " \
+           "are excluded" in err
 
 
 def test_what_is_learnt_from_is_said_at_the_start_with_the_scenarios_left_out(tmp_path, small_dataset, capsys):
@@ -97,7 +99,8 @@ def test_a_resume_after_the_data_changed_is_refused_and_the_run_waits_for_it(tmp
     kept = (two_volunteers / "demos" / "hall_a__v2.json").read_text()
     (two_volunteers / "demos" / "hall_a__v2.json").unlink()
     assert run(db, "train", "--resume", str(rid)) == 2
-    assert f"run {rid} cannot resume: the data it trains on changed since it started" in capsys.readouterr().err
+    assert f"run {rid} cannot resume: the data it trains on changed since its epochs so far learnt from it" \
+        in capsys.readouterr().err
     with Store(db) as s:
         assert s.run(rid)["status"] == "interrupted" and s.models() == []
     (two_volunteers / "demos" / "hall_a__v2.json").write_text(kept)  # the data back: it resumes
@@ -115,7 +118,7 @@ def test_a_resume_after_the_stored_demonstrations_changed_is_refused(tmp_path, t
         store.exclude_demo(store.demos(volunteer="v2")[0].db_id, by="qa")
     capsys.readouterr()
     assert run(db, "train", "--resume", str(rid)) == 2
-    assert "changed since it started" in capsys.readouterr().err
+    assert "changed since its epochs so far learnt from it" in capsys.readouterr().err
 
 
 def test_a_relative_data_folder_is_kept_absolute_so_a_resume_elsewhere_reads_it(tmp_path, two_volunteers,
@@ -130,7 +133,21 @@ def test_a_relative_data_folder_is_kept_absolute_so_a_resume_elsewhere_reads_it(
     assert only_model(db)["training_demos"] == ["hall_a__v1", "hall_a__v2"]
 
 
-@pytest.mark.parametrize("option", [("--epochs", "9"), ("--method", "gan-rtirl"), ("--seed", "5"),
+def test_data_changed_before_the_first_epoch_is_what_the_run_trains_on(tmp_path, two_volunteers, capsys):
+    """The digest is of the data the epochs learnt from: changed between creating a run and its first
+    epoch, the run trains on the new data and resumes on it."""
+    db = tmp_path / "g.db"
+    with Store(db) as store:
+        rid = runner.create_run(store, "rtirl", epochs=3, runs=1, nodes=800, data_dir=str(two_volunteers),
+                                patience=None, workers=1)
+    (two_volunteers / "demos" / "hall_a__v2.json").unlink()
+    with Store(db) as store, pytest.raises(KeyboardInterrupt):
+        runner.execute_run(store, rid, progress=lambda rec, tr: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert run(db, "train", "--resume", str(rid)) == 0, capsys.readouterr().err
+    assert only_model(db)["training_demos"] == ["hall_a__v1"]
+
+
+@pytest.mark.parametrize("option", [("--epochs", "9"), ("--method", "gan-rtirl"), ("--seed", "5"), ("--seed", "0"),
                                     ("--data", "elsewhere"), ("--volunteer", "v2"), ("--no-early-stop",)])
 def test_a_resume_refuses_what_would_make_another_run(tmp_path, two_volunteers, capsys, option):
     db = tmp_path / "g.db"
@@ -186,9 +203,12 @@ def test_a_seed_torch_cannot_take_is_refused_before_a_run_exists(tmp_path, small
     with pytest.raises(SystemExit) as e:
         run(db, "train", "--method", "nn-rtirl", "--seed", str(2**64), "--data", str(small_dataset))
     assert e.value.code == 2
-    assert f"must be at most {2**63 - 1}" in capsys.readouterr().err
+    assert f"must be at most {MAX_SEED}" in capsys.readouterr().err
     with Store(db) as s, pytest.raises(runner.RunError, match="--seed: must be at most"):
-        runner.create_run(s, "nn-rtirl", seed=2**63, data_dir=str(small_dataset))
+        runner.create_run(s, "nn-rtirl", seed=MAX_SEED + 1, data_dir=str(small_dataset))
+    # the largest seed trains: torch is seeded with seed * 1000 + epoch
+    assert run(db, "train", "--method", "gan-rtirl", "--seed", str(MAX_SEED), "--epochs", "1", "--runs", "1",
+               "--nodes", "800", "--workers", "1", "--data", str(small_dataset)) == 0
 
 
 def test_a_second_resume_of_a_running_run_is_refused_before_it_says_it_resumes(tmp_path, two_volunteers, capsys):
