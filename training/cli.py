@@ -119,11 +119,9 @@ def cmd_train(args) -> int:
         bars = []
 
         def started(run, data):  # the run is this process's now, its data read (a second resume is refused first)
-            if args.resume is None:
-                pass
-            elif run["epoch"] == 0:  # queued, say by the researcher page, which starts every run this way
+            if args.resume is not None and run["epoch"] == 0:  # queued, say by the researcher page
                 print(f"training run {run_id} ({run['method']}): {run['epochs']} epochs", file=sys.stderr)
-            else:
+            elif args.resume is not None:
                 print(f"resuming run {run_id} ({run['method']}) after epoch {run['epoch']} of {run['epochs']}",
                       file=sys.stderr)
             print(f"learning from {data.source}: {data.summary()}", file=sys.stderr)

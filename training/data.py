@@ -52,8 +52,9 @@ class TrainingData:
 
     def fingerprint(self) -> str:
         """A digest of exactly what is learnt from and tested on: the scenarios (map pixels,
-        thresholds and geometry, people, start, goal, split) and every demonstration's poses. A run keeps the
-        one it started with, so that its resume can tell when the data changed in between."""
+        thresholds and geometry, people, start, goal, split) and every demonstration's poses. A
+        run keeps, with each checkpoint, the digest its epochs learnt from, so that a resume can
+        tell when the data changed in between (``training.runner.execute_run``)."""
         h = hashlib.sha256()
         for scn in self.train + self.test:
             m = scn.map

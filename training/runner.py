@@ -42,7 +42,7 @@ class RunCancelled(RuntimeError):
 
 
 class DataChanged(RunError):
-    """A resume found other data than the run started on; the run stays as it was."""
+    """A resume found other data than the run's epochs so far learnt from; the run stays resumable."""
 
 
 def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed: int = RUN_DEFAULTS["seed"],
@@ -103,11 +103,12 @@ def execute_run(store, run_id: int, *, progress=None, executor=None, started=Non
     """Train (or resume) run ``run_id`` to the end and register its model.
 
     ``progress(record, trainer)`` is called after every epoch, ``started(run, data)`` once the
-    run is this process's and its data read. Returns the new model's id. A run whose status becomes 'cancelling' stops
-    after the epoch in progress (status 'cancelled', resumable). The run is claimed for this
-    process before anything else (``Store.claim_run``): a second process resuming the same run
-    is refused and never trains beside the first. ``resume_choices``: ``RESUME_CHOICES`` given
-    anew (None: as the run was created).
+    run is this process's and its data read. Returns the new model's id. A run whose status
+    becomes 'cancelling' stops after the epoch in progress (status 'cancelled', resumable). The
+    run is claimed for this process before anything else (``Store.claim_run``): a second process
+    resuming the same run is refused and never trains beside the first. ``resume_choices``:
+    ``RESUME_CHOICES`` given anew (None: as the run was created). A resume on data other than its
+    epochs so far learnt from is refused (``DataChanged``), the run left resumable.
     """
     bad = set(resume_choices) - set(RESUME_CHOICES)
     if bad:
