@@ -15,6 +15,7 @@ import zipfile
 import cv2
 import numpy as np
 import pytest
+from browser_support import APPEAR_MS
 from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
 from teleop_fixtures import corridor_map
 
@@ -82,12 +83,14 @@ def test_data_overview_replay_and_dataset_download(rserver):
             return np.linalg.norm(seen[-1] - demo.xy[0]) > 0.3
 
         try:
-            c.wait_for(moved, timeout=demo.duration + 2, what="the robot to drive off the start")
-        except TimeoutError as e:  # seen once in a full run on a loaded machine: say what the page had
+            # the replay runs in real time on the server's animation thread: on a machine whose cores a
+            # training holds it falls behind the demo's own duration (failed so in a CI run beside one)
+            c.wait_for(moved, timeout=demo.duration + APPEAR_MS / 1000, what="the robot to drive off the start")
+        except TimeoutError as e:  # say what the page had
             distinct = np.unique(np.round(np.array(seen), 3), axis=0)
             raise AssertionError(f"{e}: {len(seen)} robot positions read, {len(distinct)} distinct, last "
                                  f"{seen[-1].tolist()}, start {demo.xy[0].tolist()}; server animating: "
-                                 f"{[x.anim is not None for x in rserver.app.sessions()]}") from e
+                                 f"{[x.anim is not None for x in rserver.apps['researcher'].sessions()]}") from e
         assert max(point_to_polyline(np.array(seen), demo.xy)) < 0.05, "along the demo"
         assert c.node("/researcher/data/map").type == "ImageMessage"
 
@@ -338,7 +341,9 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.tab_click("Editor", "New scenario on this map")
         c.wait_tab_markdown("Editor", "Editing a new scenario on map **corridor**")
         c.wait_markdown("**Map** (Editor tab): the draft on map **corridor**")
-        assert c.node("/researcher/editor/map") is not None
+        # the map's image is a message of its own, after the line (late on a loaded machine)
+        c.wait_for(lambda: c.node("/researcher/editor/map") is not None, timeout=APPEAR_MS / 1000,
+                   what="the Editor's map")
         assert c.in_tab("Editor", "Clicking the map").value == "sets the start"
         place_start_and_goal(c, (1.0, 1.0), (4.0, 1.0))
 
