@@ -145,7 +145,8 @@ def test_the_robots_nose_points_where_it_drives(page, server, tmp_path):
     # KEY_FIRST_TIMEOUT): oblique whatever the machine's load. Presses held for a
     # fixed wall time turned a loaded run to 96 degrees, on an axis.
     page.keyboard.press("j")
-    poll(lambda: s.robot is not None and 0.3 < s.robot.pose[2] < 1.3, 5, "the robot to turn to an oblique heading")
+    poll(lambda: s.robot is not None and 0.3 < s.robot.pose[2] < 1.3, APPEAR_MS / 1000,
+         "the robot to turn to an oblique heading")
     def settled():  # the same pose over more than a few of the server's steps
         before = s.robot.pose
         time.sleep(0.3)
