@@ -50,7 +50,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
         """Rescale G's signal to the NN signal's total magnitude (D sets only the direction)."""
         self.hold_at_chance = bool(hold_at_chance)
         """Leave G as it is in an epoch whose D is at chance (``disc/at_chance``): there the
-        rescaled signal is D's noise at full size (a measured option, off: docs/results.md)."""
+        rescaled signal is D's noise at full size (off: by cross-validation +0.3 points, not adopted;
+        docs/results.md, "Holding G when D is at chance")."""
         if disc_weighting not in ("node", "scenario"):
             raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
         self.disc_weighting = disc_weighting
