@@ -54,17 +54,17 @@ class Workspace:
         ws = _WORKSPACES.get(scenario)
         if ws is None:
             m = scenario.map
+            need = m.required_clearance()
             peds = scenario.pedestrian_array[:, :2] if scenario.pedestrians else np.zeros((0, 2))
             ws = cls(
                 free=np.ascontiguousarray(m.robot_free, dtype=np.uint8),
-                clearance=np.ascontiguousarray(m.clearance, dtype=np.float64)
-                - (m.required_clearance() - ROBOT_RADIUS),
+                clearance=np.ascontiguousarray(m.clearance, dtype=np.float64) - (need - ROBOT_RADIUS),
                 pedestrians=np.ascontiguousarray(peds, dtype=np.float64),
                 origin=(float(m.origin[0]), float(m.origin[1])),
                 resolution=float(m.resolution),
                 bounds=tuple(float(b) for b in m.bounds),
                 free_area=_reachable_area(scenario),
-                robot_clearance=m.required_clearance(),
+                robot_clearance=need,
             )
             _WORKSPACES[scenario] = ws
         return ws

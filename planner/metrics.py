@@ -174,8 +174,12 @@ def homotopy_signature(path, scn: Scenario, reference=None) -> np.ndarray:
     start, goal = np.array(scn.start.xy), np.array(scn.goal.xy)
     a = join_endpoints(path, start, goal)
     b = join_endpoints(reference, start, goal) if reference is not None else np.vstack([start, goal])
-    loop = np.vstack([a, b[::-1][1:]])
-    return winding_numbers(loop, homotopy_anchors(scn))
+    return _signature(a, b, homotopy_anchors(scn))
+
+
+def _signature(a: np.ndarray, b: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+    """Winding numbers round ``anchors`` of the loop out along ``a`` and back along ``b``."""
+    return winding_numbers(np.vstack([a, b[::-1][1:]]), anchors)
 
 
 def same_homotopy(path_a, path_b, scn: Scenario) -> bool:
@@ -185,14 +189,12 @@ def same_homotopy(path_a, path_b, scn: Scenario) -> bool:
     centre) tells nothing: the loop's winding number round it is rounding, and it depended on
     which path came first. Such anchors are left out, so the answer does not.
     """
-    sig = homotopy_signature(path_a, scn, reference=path_b)
+    start, goal = np.array(scn.start.xy), np.array(scn.goal.xy)
+    a, b = join_endpoints(path_a, start, goal), join_endpoints(path_b, start, goal)
     anchors = homotopy_anchors(scn)
+    sig = _signature(a, b, anchors)
     if len(anchors):
-        start, goal = np.array(scn.start.xy), np.array(scn.goal.xy)
-        on = np.zeros(len(anchors), dtype=bool)
-        for p in (path_a, path_b):
-            on |= point_to_polyline(anchors, join_endpoints(p, start, goal)) < ON_PATH
-        sig = sig[~on]
+        sig = sig[(point_to_polyline(anchors, a) >= ON_PATH) & (point_to_polyline(anchors, b) >= ON_PATH)]
     return bool(np.all(sig == 0))
 
 

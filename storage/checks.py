@@ -39,9 +39,9 @@ def check_scenario(scn: Scenario) -> list[Problem]:
                                    f"{y0:g} to {y1:g})"))
         elif m.is_occupied(pose.xy):
             problems.append((name, f"({pose.x:g}, {pose.y:g}) lies in an obstacle"))
-        elif m.clearance_at(pose.xy) < m.required_clearance():
-            coarse = "" if m.required_clearance() == ROBOT_RADIUS else (
-                f" (on this map's {m.resolution:g} m cells a cell needs {m.required_clearance():.2f} m: the robot "
+        elif m.clearance_at(pose.xy) < (need := m.required_clearance()):
+            coarse = "" if need == ROBOT_RADIUS else (
+                f" (on this map's {m.resolution:g} m cells a cell needs {need:.2f} m: the robot "
                 "may stand anywhere in it)")
             problems.append(
                 (name, f"({pose.x:g}, {pose.y:g}) is {m.clearance_at(pose.xy):.2f} m from an obstacle; "
