@@ -91,9 +91,10 @@ def demo_times(demo) -> np.ndarray:
 def test_whole_session_from_first_screen_to_stored_demos(server):
     with open_page(server) as c:
         # The first screen: who are you?
-        c.wait_element(VOLUNTEER)
-        assert not c.element("Participant: take part in a study").props["disabled"]
-        assert not c.element("Researcher").props["disabled"]
+        # the three roles' buttons arrive one message each: wait for every one
+        # (reading the next right after the first raced a loaded machine's server)
+        for label in (VOLUNTEER, "Participant: take part in a study", "Researcher"):
+            assert not c.wait_element(label).props["disabled"], label
         theme = [r.message for r in c.log if r.message["type"] == "ThemeConfigurationMessage"]
         assert theme and not theme[-1]["show_logo"] and not theme[-1]["show_share_button"]
 
