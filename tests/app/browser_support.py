@@ -8,6 +8,7 @@ Imported by the browser tests; not a conftest (see teleop_fixtures.py).
 from __future__ import annotations
 
 import math
+from urllib.parse import urlsplit
 
 import cv2
 import numpy as np
@@ -24,14 +25,30 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-backg
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def off_the_machine(url: str) -> bool:
+    """Whether the browser asked for ``url`` from somewhere other than this machine
+    (data: and blob: URLs are made in the page itself)."""
+    scheme = urlsplit(url).scheme
+    return scheme not in ("data", "blob") and urlsplit(url).hostname not in LOCAL_HOSTS
+
+
 @pytest.fixture
 def page():
+    """A fresh chromium page; after the test, every request it made must have gone to this
+    machine: the app works offline (the brief), so no page may load a font, a script, an image
+    or an environment map from elsewhere (viser 1.1.1's own page loads none, viser-facts.md)."""
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         pg = browser.new_page(viewport={"width": 1280, "height": 800})
+        fetched_elsewhere: list[str] = []
+        pg.on("request", lambda r: off_the_machine(r.url) and fetched_elsewhere.append(r.url))
         yield pg
         browser.close()
+    assert not fetched_elsewhere, f"the page fetched from off the machine: {fetched_elsewhere[:5]}"
 
 
 def page_at_failure(pg, path) -> str:
