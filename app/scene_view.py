@@ -14,16 +14,20 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 
 import numpy as np
 import viser
 
+from app.browser_ids import client_gone
 from planner.scenario import PEDESTRIAN_CLEARANCE, PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, Scenario
 
 CAMERA_FOV = math.radians(20.0)
 """A narrow field of view from far away: viser has no orthographic camera,
 and 20 degrees keeps the map's edges nearly undistorted."""
 FIT_MARGIN = 1.06
+CANVAS_RECHECKS_S = (1.0, 3.0)
+"""After a fit, the browser is asked for its canvas's size again this many seconds later."""
 
 MAP_TEXTURE_PX = 1250
 """Upscale the map image (nearest neighbour) to about this many pixels on its
@@ -306,7 +310,8 @@ class PathDrawing:
 
 
 def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, float],
-               fov: float = CAMERA_FOV, margin: float = FIT_MARGIN) -> float:
+               fov: float = CAMERA_FOV, margin: float = FIT_MARGIN,
+               rechecks: tuple[float, ...] | None = None) -> float:
     """Look straight down on ``bounds`` so all of it fits the canvas; +y up.
 
     On a portrait canvas the map sits at the top of the canvas, not in its
@@ -315,7 +320,9 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
     a map fitted to a portrait canvas's width leaves room below it anyway.
 
     Returns the canvas aspect ratio the view was fitted for (the canvas
-    changes size when the panel docks; callers refit when it differs).
+    changes size when the panel docks; callers refit when it differs). The
+    browser is asked for its canvas's size again ``rechecks`` seconds later
+    (default :data:`CANVAS_RECHECKS_S`; see :func:`ask_for_canvas_later`).
     """
     xmin, ymin, xmax, ymax = bounds
     cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
@@ -334,7 +341,37 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
         cam.fov = fov
         cam.far = max(1000.0, 4.0 * dist)
         cam.max_orbit_distance = 3.0 * dist
+    ask_for_canvas_later(client, fov, CANVAS_RECHECKS_S if rechecks is None else rechecks)
     return aspect
+
+
+def ask_for_canvas_later(client: viser.ClientHandle, fov: float, delays=CANVAS_RECHECKS_S) -> None:
+    """Have the browser report its camera, with its canvas's size, ``delays`` seconds from now.
+
+    Why: once, in a fresh-clone CI run on a loaded machine, a researcher's page after a reload
+    kept a view framed for the whole window (1280 px) while its canvas was 896 px wide beside
+    the docked panel: the map cut off on the left and under the panel on the right. The
+    server's camera said the old shape, so the browser's last report had carried the canvas's
+    size from before, and nothing reported again until the camera moved. What in viser 1.1.1's
+    client let that happen is not known here (a resize alone reported its new size in every try
+    on this machine). The client answers a field-of-view message with a fresh camera report
+    (its ``SetCameraFovMessage`` handler), and a report of a reshaped canvas makes each role
+    refit (``canvas_reshaped``). The server sends a field of view only when it changes, so each
+    ask moves it by one part in 10,000 (0.002 degrees, nothing on screen) and the next ask, or
+    the next fit, moves it back."""
+    for delay in delays:
+        timer = threading.Timer(delay, _ask_for_canvas, (client, fov))
+        timer.daemon = True
+        timer.start()
+
+
+def _ask_for_canvas(client: viser.ClientHandle, fov: float) -> None:
+    if not client_gone(client):
+        cam = client.camera
+        cam.fov = fov * (1.0 + FOV_NUDGE) if math.isclose(cam.fov, fov, rel_tol=FOV_NUDGE / 2) else fov
+
+
+FOV_NUDGE = 1e-4
 
 
 def canvas_reshaped(client: viser.ClientHandle, fitted_aspect: float | None) -> bool:

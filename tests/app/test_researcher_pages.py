@@ -19,6 +19,7 @@ from browser_support import APPEAR_MS
 from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
 from teleop_fixtures import corridor_map
 
+from app.scene_view import CAMERA_FOV
 from planner.metrics import point_to_polyline
 from storage.store import StudyClosedError
 
@@ -177,6 +178,26 @@ def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
         xmin, ymin, xmax, ymax = bounds
         half_w = cam.position[2] * math.tan(cam.fov / 2) * 0.5  # the half height times the aspect
         assert cam.position[2] > wide[2] and half_w >= (xmax - xmin) / 2 * 0.999
+
+
+def visible_width(c: ResearcherClient, aspect: float) -> float:
+    """How wide a strip of the ground the camera the server set last shows on a canvas of ``aspect``."""
+    return 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * aspect
+
+
+def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(rserver):
+    """viser's browser can report a resized canvas with its size from before (seen after a
+    reload on a loaded machine: the map framed for the whole window, its left part cut off
+    and its right part under the panel, until the researcher moved the view). The page asks
+    the browser for its canvas again after framing, and frames the map for what it says."""
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver, report_on_fov=True) as c:
+        c.narrow_after_first_fit((896, 800))  # the panel docked; the browser's report said 1280 x 800
+        sign_in(c)
+        s = poll(lambda: app.sessions() and app.sessions()[0], 5, "the session")
+        poll(lambda: s.fitted is not None and abs(s.fitted[1] - 896 / 800) < 1e-3, 10, "the map framed again")
+        xmin, ymin, xmax, ymax = corridor_map().bounds
+        c.wait_for(lambda: visible_width(c, 896 / 800) >= (xmax - xmin) * 0.999, 5, "the whole width in view")
 
 
 def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone(rserver):

@@ -17,7 +17,7 @@ def fitted(aspect: float, bounds=(0.0, 0.0, 16.2, 12.9)):
     """(camera, visible height, visible width) after fit_camera on a canvas of ``aspect``."""
     cam = SimpleNamespace(aspect=aspect)
     client = SimpleNamespace(camera=cam, atomic=contextlib.nullcontext)
-    assert fit_camera(client, bounds) == aspect
+    assert fit_camera(client, bounds, rechecks=()) == aspect
     visible_h = 2.0 * cam.position[2] * math.tan(CAMERA_FOV / 2.0)
     return cam, visible_h, visible_h * aspect
 

@@ -19,6 +19,7 @@ from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL
 from viser_client import ViserTestClient
 
 from app.robot import DriveLimits
+from app.scene_view import CAMERA_FOV
 from app.server import GanrrtServer
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
 from storage.checks import check_demo
@@ -518,6 +519,18 @@ def test_actions_are_checked_against_server_state(server):
         assert scenario_of(c) == sid and np.allclose(robot_xy(c), CORRIDOR_START)
         poll(lambda: server.store.draft(vid) is None, 5.0, "the draft to be deleted")
         assert drawn_path(c).size == 0
+
+
+def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(server):
+    """The volunteer's view, as the researcher's (test_researcher_pages): the browser's
+    report of a narrowed canvas may carry its size from before, so the page asks again."""
+    with ViserTestClient(server.url, report_on_fov=True).connect() as c:
+        c.narrow_after_first_fit((896, 800))  # and said 1280 x 800
+        enter_as_volunteer(c)
+        s = server.apps["volunteer"].sessions()[0]
+        poll(lambda: abs(s.fitted_aspect - 896 / 800) < 1e-3, 10, "the view fitted again")
+        c.wait_for(lambda: 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * 896 / 800
+                   >= 5.0 * 0.999, 5, "the 5 m corridor's whole width in view")
 
 
 def test_skipping_a_scenario_assigns_another(server):

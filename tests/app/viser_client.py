@@ -72,11 +72,14 @@ class ViserTestClient:
 
     def __init__(self, url: str, *, local_storage: dict[str, str] | None = None,
                  size: tuple[int, int] = (1280, 800), headers: dict[str, str] | None = None,
-                 drop_on_read: str | None = None):
+                 drop_on_read: str | None = None, report_on_fov: bool = False):
         """``headers``: extra HTTP headers of the websocket handshake (what a reverse proxy adds).
         ``drop_on_read``: a localStorage key; when the server asks for it, the connection is cut
-        instead of answered (a tab gone while the server builds its page)."""
+        instead of answered (a tab gone while the server builds its page). ``report_on_fov``:
+        answer a field-of-view message with a camera report of ``size``, as viser's browser
+        client does."""
         self.drop_on_read = drop_on_read
+        self.report_on_fov = report_on_fov
         self.url = url.replace("http://", "ws://")
         self.headers = dict(headers or {})
         self.local_storage: dict[str, str] = dict(local_storage or {})
@@ -110,6 +113,25 @@ class ViserTestClient:
         self.send({"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(position),
                    "fov": fov, "near": 0.01, "far": 1000.0, "image_height": h, "image_width": w,
                    "look_at": tuple(look_at), "up_direction": (0.0, 0.0, 1.0)})
+
+    def _camera_report(self) -> dict:
+        """The camera the server last set, at the canvas size this client has now."""
+        w, h = self.size
+        return {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
+                "position": tuple(self.camera.get("Position", {}).get("position", (0.0, 0.0, 10.0))),
+                "fov": self.camera["Fov"]["fov"], "near": 0.01, "far": 1000.0, "image_height": h,
+                "image_width": w, "look_at": tuple(self.camera.get("LookAt", {}).get("look_at", (0.0, 0.0, 0.0))),
+                "up_direction": (0.0, 0.0, 1.0)}
+
+    def narrow_after_first_fit(self, size: tuple[int, int]) -> None:
+        """The canvas takes ``size`` right after this client answered the server's first
+        field-of-view message, and says nothing of it (the browser's report of the resize
+        carried the size from before)."""
+        def narrow(rec: Received) -> None:
+            if rec.message["type"] == "SetCameraFovMessage":
+                self.size = size
+                self.listeners.remove(narrow)
+        self.listeners.append(narrow)
 
     def drop(self) -> None:
         """Cut the connection without a websocket close handshake (a network drop)."""
@@ -220,6 +242,8 @@ class ViserTestClient:
             elif t.startswith("SetCamera"):
                 # Keyed by message: SetCameraUpDirectionMessage also calls its field "position".
                 self.camera[t[len("SetCamera"):-len("Message")]] = m
+                if t == "SetCameraFovMessage" and self.report_on_fov:
+                    reply = self._camera_report()
             elif t == "LocalStorageSetItemMessage":
                 self.local_storage[m["key"]] = m["value"]
             elif t == "LocalStorageRemoveItemMessage":
