@@ -242,9 +242,10 @@ def cmd_synthesize(args) -> int:
 
     from app.cli import CliError
     from storage.formats import DatasetInvalid, demo_json, read_dataset
+    from storage.store import BUNDLED_DIR
     from training.volunteer import demonstrations_for
 
-    root = Path(args.data) if args.data else Path(__file__).resolve().parent.parent / "static_scenarios"
+    root = Path(args.data) if args.data else BUNDLED_DIR
     try:
         ds = read_dataset(root)
     except DatasetInvalid as e:
