@@ -134,6 +134,8 @@ class ResearcherClient(ViserTestClient):
 
     def tab_set(self, tab: str, label: str, value) -> None:
         el = self.in_tab(tab, label)
+        with self.cond:
+            el.value = value  # the browser's own control shows what was set (viser echoes it to others only)
         self.send({"type": "GuiUpdateMessage", "uuid": el.uuid, "updates": {"value": value}})
 
     def tab_click(self, tab: str, label: str) -> None:

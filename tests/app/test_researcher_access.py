@@ -277,17 +277,18 @@ def test_signing_out_ends_the_session(rserver):
 
 
 def test_an_idle_session_ends_by_itself(server_with):
-    srv = server_with(idle_timeout=1.0, housekeeping_every=0.2)
+    # 3 s idle, actions 0.4 s apart: a loaded machine's server may take a while to see each one
+    srv = server_with(idle_timeout=3.0, housekeeping_every=0.2)
     with open_researcher(srv) as c:
         sign_in(c)
-        # Activity keeps it alive.
-        for k in range(4):
+        # Activity keeps it alive: 4.8 s of it, longer than the idle time.
+        for k in range(12):
             time.sleep(0.4)
             c.set_value("RRT (grey)", k % 2 == 0)  # any researcher action counts
         assert "Start training" in labels(c)
         t0 = time.monotonic()
-        c.wait_markdown("Your researcher session ended", timeout=5)
-        assert time.monotonic() - t0 < 2.5
+        c.wait_markdown("Your researcher session ended", timeout=10)
+        assert time.monotonic() - t0 < 3.0 + 2.5
         assert labels(c) & PAGE_LABELS == set() and not researcher_nodes(c)
         sign_in(c)  # and one can sign in again
 

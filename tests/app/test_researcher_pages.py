@@ -205,7 +205,7 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
     with open_researcher(rserver) as a, open_researcher(rserver) as b:
         sign_in(a, name="Ada")
         sign_in(b, name="Bob")
-        a.tab_set("Compare", "Scenario", "corridor_b")
+        pick_compare_scenario(a, "corridor_b")
         a.tab_click("Compare", "Show and plan")
         a.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
         a.wait_for(lambda: not any(n.startswith("/researcher/data") for n in a.scene_names()), what="Data's map gone")
@@ -223,6 +223,16 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
 # ---------------------------------------------------------------- Compare
 
 
+def pick_compare_scenario(c, sid: str) -> None:
+    """Pick ``sid`` in Compare and wait for the pick's own redraw: viser runs callbacks on a
+    thread pool, so a Show and plan sent right behind the pick can run first, and the pick's
+    redraw then drops the plans it started."""
+    if c.in_tab("Compare", "Scenario").value == sid:
+        return  # no change, no redraw
+    c.tab_set("Compare", "Scenario", sid)
+    c.wait_tab_markdown("Compare", f"**{sid}**: ")
+
+
 def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
     store = rserver.store
     with open_researcher(rserver) as c:
@@ -238,7 +248,7 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         assert not [n for n in c.scene_names() if n.startswith("/researcher/compare/layers/") and
                     not n.endswith("/demo")]  # no planned path yet
         # Without models the learned planners are skipped, with a note each.
-        c.tab_set("Compare", "Scenario", "corridor_b")
+        pick_compare_scenario(c, "corridor_b")
         c.tab_click("Compare", "Show and plan")
         md = c.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
         assert "3 planned path(s)" in md
@@ -247,7 +257,7 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
 
         register_models(store)
         sign_in(c)
-        c.tab_set("Compare", "Scenario", "corridor_b")
+        pick_compare_scenario(c, "corridor_b")
         c.tab_click("Compare", "Show and plan")
         md = c.wait_tab_markdown("Compare", "6 planned path(s)", timeout=30)
         scn = store.scenario("corridor_b")
@@ -257,8 +267,8 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
             if layer != "demo":
                 assert math.dist(pts[0, :2], scn.start.xy) < 1e-3
                 assert math.dist(pts[-1, :2], scn.goal.xy) <= scn.goal_tolerance + 1e-6
-        # The metrics table: each planner against the two demos.
-        table = c.tab_markdown("Compare")
+        # The metrics table: each planner against the two demos (sent after the status line).
+        table = c.wait_tab_markdown("Compare", "| demo #")
         for label in ("RRT", "A*", "RRT*", "RTIRL (rtirl:1)", "NN-RRT* (nn-rtirl:1)", "GAN-RRT* (gan-rtirl:1)"):
             row = next(r for r in table.splitlines() if r.startswith(f"| {label} |"))
             assert " of 2 |" in row, row
@@ -278,15 +288,18 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         assert heat.shape == (40, 100, 4)
         assert heat[0, 50, 3] == 0 and heat[20, 50, 3] > 100  # wall row on top, corridor in the middle
         tab = rserver.apps["researcher"].sessions()[0].tab("compare")
-        assert tab.shown_heat is not None and np.array_equal(
-            cv2.cvtColor(heat, cv2.COLOR_BGRA2RGBA), tab.shown_heat.rgba)
-        assert c.node("/researcher/compare/heat").position[2] > 0  # above the map
+        poll(lambda: tab.shown_heat is not None, 5, "the server to note the heat map shown")  # set after its line
+        assert np.array_equal(cv2.cvtColor(heat, cv2.COLOR_BGRA2RGBA), tab.shown_heat.rgba)
+        # above the map (the node and its position are two messages)
+        c.wait_for(lambda: c.node("/researcher/compare/heat").position[2] > 0, what="the heat map above the map")
 
         # The robot along the GAN-RRT* path.
         c.tab_set("Compare", "Follow", "GAN-RRT* path")
         c.tab_click("Compare", "Animate the robot")
-        c.wait_for(lambda: c.node("/researcher/compare/robot") is not None, what="the robot")
         path = node_points(c, "/researcher/compare/layers/gan-rrt_")[:, :2]
+        # (the robot's node and its position are two messages: a node just made reads the origin)
+        c.wait_for(lambda: (r := c.node("/researcher/compare/robot")) is not None
+                   and point_to_polyline(np.array([r.position[:2]]), path)[0] < 0.02, what="the robot on its path")
         seen = []
 
         def moved():
@@ -301,7 +314,7 @@ def test_compares_choices_are_kept_over_a_reload(rserver):
     """A reload lost the scenario, seed and toggles chosen (the tab's state is per connection)."""
     with open_researcher(rserver) as c:
         sign_in(c)
-        c.tab_set("Compare", "Scenario", "corridor_b")
+        pick_compare_scenario(c, "corridor_b")
         c.tab_set("Compare", "Seed", 7)
         c.tab_set("Compare", "RRT (grey)", False)
         c.tab_click("Compare", "Show and plan")
@@ -380,12 +393,13 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         # the panel's markdown blocks arrive one message each: wait for the problems list too (a
         # snapshot taken between them once read the list before its update, in a CI run)
         c.wait_tab_markdown("Editor", "`person 1`: stands inside an obstacle")
-        assert c.in_tab("Editor", "Save as a new scenario").props["disabled"]
+        c.wait_for(lambda: c.in_tab("Editor", "Save as a new scenario").props["disabled"],
+                   what="Save disabled (sent after the problems list)")
         ring = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0"), what="the red ring")
         assert tuple(np.asarray(ring.props["colors"]).reshape(-1, 3)[0]) == (230, 30, 30)
         assert np.allclose(node_points(c, "/researcher/editor/overlay/problems/0")[:, :2].mean(axis=0),
                            (2.5, 0.05), atol=0.05)
-        label = c.node("/researcher/editor/overlay/problems/0_label")
+        label = c.wait_for(lambda: c.node("/researcher/editor/overlay/problems/0_label"), what="the ring's label")
         assert label.props["text"] == "person 1: stands inside an obstacle"
         # The server checks again on save, whatever the browser's button state.
         c.click_uuid(c.in_tab("Editor", "Save as a new scenario").uuid)
@@ -423,8 +437,8 @@ def test_editor_rejects_a_person_in_a_wall_and_saves_a_new_scenario(rserver):
         c.wait_tab_markdown("Editor", "2 people; person 2 selected.")
         click_mode(c, "turns the selected person toward it")
         c.click_map(2.5, 1.6)
-        c.wait_tab_markdown("Editor", "Valid: passes")
-        assert c.node("/researcher/editor/overlay/groups/1") is not None
+        c.wait_tab_markdown("Editor", "Valid: passes")  # (already shown: the turn redraws the overlay)
+        c.wait_for(lambda: c.node("/researcher/editor/overlay/groups/1") is not None, what="the group drawn")
         assert c.in_tab("Editor", "New scenario id").value == "corridor_s1"
         save = c.in_tab("Editor", "Save as a new scenario").uuid
         c.click_uuid(save)

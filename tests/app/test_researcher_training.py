@@ -80,9 +80,9 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         history = status_history(c)
         running = [t for t in history if "running: epoch" in t]
         assert running and "running: epoch 3 of 3" not in running[0], history
-        with c.cond:
-            bars = [el for el in c.gui.values() if el.type == "GuiProgressBarMessage" and el.value == 100.0]
-        assert bars, "the progress bar at 100% once finished"
+        # (waited for: the bar is set after the status line)
+        c.wait_for(lambda: any(el.type == "GuiProgressBarMessage" and el.value == 100.0 for el in c.gui.values()),
+                   timeout=10, what="the progress bar at 100% once finished")
 
         # The new model version, with its test metrics, in the page and the store.
         c.wait_markdown("| model | **gan-rtirl:1** (id", timeout=10)
@@ -94,7 +94,7 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         assert [r["epoch"] for r in model["log"]] == [1, 2, 3]
         assert {"gen/loss", "disc/loss", "disc/acc", "train_homotopy", "test_homotopy", "train_fd"} <= set(model["log"][0])
         assert rserver.store.active_model("gan-rtirl")["id"] == model["id"]
-        assert "gan-rtirl:1 (id" in md  # listed among the models
+        c.wait_markdown("gan-rtirl:1 (id", timeout=10)  # listed among the models (refreshed after the result)
     poll(lambda: proc.poll() is not None, 30, "the training process to exit")
 
 

@@ -82,8 +82,9 @@ class Participant:
             else:
                 self.watched()
                 if replay is not None:
+                    mark = len(c.log)
                     c.click(f"Watch the {step.labels[replay]} again")
-                    c.wait_markdown(f"Showing **the {step.labels[replay]}** again.")
+                    c.wait_shown(f"Showing **the {step.labels[replay]}** again.", mark)  # a moment at test speed
                     self.watched()
                 if step.kind == "pick":
                     role = q4 if step.stage == "stage2" else turing
@@ -192,6 +193,9 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.wait_markdown("Your answer: **25-34**")
         p.answer(plan[1])
         p.answer(plan[2])          # q2: 2b, "like a person"
+        # stage 2 at a sixth of the test speed: the checks below run while the paths play
+        # (at 25x the first lasts about 0.25 s, which a loaded machine's test thread can outlast)
+        app.speed = FAST / 6
         p.answer(plan[3])
 
         # Stage 2: the robot drives both paths, one after the other, drawn as
@@ -226,10 +230,12 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         last_xy = paths[-1].xy[-1]
         assert np.linalg.norm(drawn[-1, :2] - last_xy) < 0.05  # the second path, drawn to its end
         assert f"The map shows **the {q4.labels[1]}**." in c.markdown()  # and said which it is
+        mark = len(c.log)
         c.click("Watch the first again")
-        c.wait_markdown(f"Showing **the {q4.labels[0]}** again.")
+        c.wait_shown(f"Showing **the {q4.labels[0]}** again.", mark)
         c.wait_markdown(f"The map shows **the {q4.labels[0]}**.")
         assert np.linalg.norm(path_points(c)[-1, :2] - paths[0].xy[-1]) < 0.05
+        app.speed = FAST
         p.answer(q4, q4=DEMO)
 
         # Stage 3: two rooms, three paths each; one replay.
@@ -344,8 +350,10 @@ def test_a_dropped_session_resumes_at_the_next_unanswered_step(study_server):
     p = Participant(srv, code)
     p.enter_and_join()
     plan = p.plan
-    for step in plan[:6]:
+    for step in plan[:5]:
         p.answer(step)
+    app.speed = FAST / 6  # the second room's show lasts long enough to be dropped in on a loaded machine
+    p.answer(plan[5])
     # Dropped while the second Turing room is being shown.
     p.c.wait_markdown("Now showing")
     storage = dict(p.c.local_storage)

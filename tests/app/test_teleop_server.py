@@ -188,8 +188,8 @@ def test_keyboard_drives_like_teleop_twist_keyboard(server):
         for _ in range(30):
             c.press("I")
             time.sleep(1 / 30)
-        moved = robot_xy(c)[0] - CORRIDOR_START[0]
-        assert moved > 0.2
+        # (waited for: on a loaded machine the server may still be working through the presses)
+        c.wait_for(lambda: robot_xy(c)[0] - CORRIDOR_START[0] > 0.2, 5.0, "the presses to drive the robot 0.2 m")
         # When the repeats stop the robot brakes and stops by itself.
         x_stop = wait_still(c)[0]
         lim = DriveLimits()
@@ -203,14 +203,19 @@ def test_keyboard_drives_like_teleop_twist_keyboard(server):
         wait_still(c)
         assert robot_yaw(c) > 0.3
         assert robot_xy(c)[0] == pytest.approx(x_stop, abs=1e-6)
-        # K stops a turn at once (braking at the limit).
+        # K stops a turn at once (braking at the limit): measured from the yaw the server
+        # had when it took the K, which on a loaded machine comes after the client sent it
+        s = server.apps["volunteer"].sessions()[0]
+        yaw_at_k = []
+        stop = s.robot.stop
+        s.robot.stop = lambda: (yaw_at_k.append(s.robot.yaw), stop())
         for _ in range(10):
             c.press("L")
             time.sleep(1 / 30)
         c.press("K")
-        yaw_at_k = robot_yaw(c)
+        poll(lambda: yaw_at_k, 5.0, "the server to take the K")
         wait_still(c)
-        assert abs(robot_yaw(c) - yaw_at_k) < 0.5
+        assert abs(robot_yaw(c) - yaw_at_k[0]) < 0.5
 
 
 def test_dragging_the_robot_follows_the_pointer_without_jumps(server):
@@ -280,7 +285,7 @@ def test_a_move_into_a_wall_is_blocked_visibly(server):
         # Keep pushing with the Forward button (the robot now faces the wall): still blocked.
         assert abs(robot_yaw(c) + math.pi / 2) < 0.3
         c.hold("Forward", 1.0)
-        assert "a wall is in the way" in c.markdown()
+        c.wait_markdown("a wall is in the way")  # shown for 0.6 s after each push the server takes
         assert robot_xy(c)[1] >= WALL + ROBOT_RADIUS
         # The flash ends once nothing pushes.
         c.wait_for(lambda: colours[-1] == BLUE, 3.0, "the robot to turn blue again")
@@ -453,7 +458,7 @@ def test_two_volunteers_at_once_get_different_scenarios_and_their_own_robots(ser
         assert [server.store.current_assignment(v) for v in vids] == sids
         # One drives; the other's robot (in its own scene) does not move.
         clients[0].hold("Forward", 1.0)
-        assert robot_xy(clients[0])[0] > CORRIDOR_START[0] + 0.3
+        clients[0].wait_for(lambda: robot_xy(clients[0])[0] > CORRIDOR_START[0] + 0.3, 5.0, "the robot to drive")
         assert np.allclose(robot_xy(clients[1]), CORRIDOR_START)
         assert "Ready." in clients[1].markdown()
     finally:
@@ -544,8 +549,9 @@ def test_skipping_a_scenario_assigns_another(server):
         c.wait_markdown("It will not be offered to you again.")
         assert c.element("Skip this scenario") is None and scenario_of(c) == sid
         c.click("No, keep it")
-        c.wait_element("Skip this scenario")
-        assert c.element("Yes, skip it") is None and scenario_of(c) == sid
+        c.wait_element("Skip this scenario")  # shown before the question is hidden (two messages)
+        c.wait_for(lambda: c.element("Yes, skip it") is None, 5.0, "the question to go")
+        assert scenario_of(c) == sid
         assert server.store.current_assignment(vid) == sid
         c.click("Skip this scenario")
         c.click("Yes, skip it")
@@ -695,7 +701,9 @@ def test_a_visitor_gone_while_their_page_is_built_leaves_nothing_behind(server, 
                 **{f"{r} camera hooks": len(app._camera_hooked) for r, app in server.apps.items()}}
 
     poll(lambda: len(seen_gone) == 5, 20, "the five pages' builds to see their client gone")
-    time.sleep(0.3)  # the clean-up that follows
+    end = time.monotonic() + 5.0  # the clean-up that follows, on a loaded machine not at once
+    while any(held().values()) and time.monotonic() < end:
+        time.sleep(0.05)
     assert not any(held().values()), held()
     assert server.store.counts()["people"] == people, "a person stored for a visit that never was"
     # and the page still works for the next visitor

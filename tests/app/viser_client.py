@@ -309,6 +309,19 @@ class ViserTestClient:
             return "\n".join(el.props.get("_markdown", "") for el in self.gui.values()
                              if el.type == "GuiMarkdownMessage" and self.shown(el))
 
+    def wait_shown(self, text: str, since: int, timeout: float = 10.0) -> None:
+        """Wait until a markdown containing ``text`` has arrived in ``self.log[since:]``, even if
+        it was replaced since: for short-lived lines (a path shown at test speed) that a wait on
+        what is shown now could miss, the receiving thread having applied the next message first."""
+        def arrived() -> bool:
+            for rec in self.log[since:]:
+                m = rec.message
+                md = m.get("props", {}).get("_markdown") if "props" in m else m.get("updates", {}).get("_markdown")
+                if isinstance(md, str) and text in md:
+                    return True
+            return False
+        self.wait_for(arrived, timeout, f"markdown {text!r} (since message {since})")
+
     def wait_markdown(self, text: str, timeout: float = 10.0) -> str:
         return self.wait_for(lambda: text in self.markdown() and self.markdown(), timeout, f"markdown {text!r}")
 
