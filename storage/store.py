@@ -18,6 +18,7 @@ import base64
 import functools
 import hashlib
 import json
+import math
 import os
 import random
 import re
@@ -994,15 +995,15 @@ class Store:
                 "INSERT INTO models (kind, version, params, weights, training_demos, log, metrics, run_id,"
                 " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (kind, version, json.dumps(params), sqlite3.Binary(weights), json.dumps(training_demos),
-                 json.dumps(log), json.dumps(metrics), run_id, _now()),
+                 finite_json(log), finite_json(metrics), run_id, _now()),
             )
             return int(cur.lastrowid), int(version)
 
     def _model_row(self, r) -> dict:
         return {"id": r["id"], "kind": r["kind"], "version": r["version"], "ref": f"{r['kind']}:{r['version']}",
                 "params": json.loads(r["params"]), "weights": bytes(r["weights"]),
-                "training_demos": json.loads(r["training_demos"]), "log": json.loads(r["log"]),
-                "metrics": json.loads(r["metrics"]), "run_id": r["run_id"], "created_at": r["created_at"]}
+                "training_demos": json.loads(r["training_demos"]), "log": _log_records(r["log"]),
+                "metrics": _numbers(json.loads(r["metrics"])), "run_id": r["run_id"], "created_at": r["created_at"]}
 
     def model_ref(self, model_id) -> str | None:
         """'rtirl:2' for a model's row id, as `ganrrt models` names it (the id means nothing
@@ -1090,7 +1091,7 @@ class Store:
         cols, vals = [], []
         for k, v in fields.items():
             cols.append(f"{k} = ?")
-            vals.append(json.dumps(v) if k == "log" else (sqlite3.Binary(v) if k == "checkpoint" and v is not None else v))
+            vals.append(finite_json(v) if k == "log" else (sqlite3.Binary(v) if k == "checkpoint" and v is not None else v))
         cols.append("updated_at = ?")
         vals.append(_now())
         with self._write() as conn:
@@ -1106,7 +1107,7 @@ class Store:
             return None
         r = dict(rows[0])
         r["params"] = json.loads(r["params"])
-        r["log"] = json.loads(r["log"])
+        r["log"] = _log_records(r["log"])
         if r["checkpoint"] is not None:
             r["checkpoint"] = bytes(r["checkpoint"])
         return r
@@ -1509,7 +1510,7 @@ class Store:
             return None
         r = dict(rows[0])
         r["params"] = json.loads(r["params"])
-        r["log"] = json.loads(r["log"])
+        r["log"] = _log_records(r["log"])
         return r
 
     # ---- end of researcher
@@ -1529,7 +1530,34 @@ def model_file_json(rec: dict) -> str:
     obj = {"kind": rec["kind"], "params": rec["params"], "training_demos": rec["training_demos"],
            "metrics": rec["metrics"], "log": rec["log"],
            "weights_b64": base64.b64encode(bytes(rec["weights"])).decode("ascii")}
-    return json.dumps(obj, indent=1, sort_keys=True) + "\n"
+    return finite_json(obj, indent=1, sort_keys=True) + "\n"
+
+
+def finite_json(obj, **kw) -> str:
+    """``obj`` as standard JSON: a float with no value (NaN, as epoch 1's class change, or a
+    metric over no plans) is written as null. Python's json writes NaN, which is not JSON:
+    SQLite's json functions, jq and browsers refuse the whole text."""
+    return json.dumps(_nulls_for_nonfinite(obj), allow_nan=False, **kw)
+
+
+def _nulls_for_nonfinite(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _nulls_for_nonfinite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_nulls_for_nonfinite(v) for v in obj]
+    return obj
+
+
+def _numbers(record: dict) -> dict:
+    """A training log's epoch record or a model's metrics, read back: their values are numbers
+    and flags, so a null is a number with no value, NaN again for the code that reads them."""
+    return {k: math.nan if v is None else v for k, v in record.items()}
+
+
+def _log_records(text: str) -> list[dict]:
+    return [_numbers(r) for r in json.loads(text)]
 
 
 def _split_sql(script: str) -> list[str]:

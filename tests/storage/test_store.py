@@ -3,6 +3,8 @@ models and training runs."""
 
 from __future__ import annotations
 
+import json
+import math
 import sqlite3
 import subprocess
 import sys
@@ -304,6 +306,41 @@ def test_models_are_versioned_never_overwritten(fresh_store):
     assert [m["active"] for m in fresh_store.models("gan-rtirl")] == [False, True]
     with pytest.raises(StoreError):
         fresh_store.set_active_model(999)
+
+
+def strict_json(text: str):
+    """Parse as standard JSON (Python's json alone also takes NaN and Infinity)."""
+    def refuse(word):
+        raise ValueError(f"not JSON: {word}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_numbers_with_no_value_are_stored_as_standard_json(fresh_store):
+    """Epoch 1's class change and a metric over no plans are NaN; stored as Python writes them
+    (NaN), SQLite's json functions, jq and browsers refused the whole log or model file."""
+    log = [{"epoch": 1, "class_change": math.nan, "train_fd": 0.5}, {"epoch": 2, "class_change": 0.25}]
+    mid, _ = fresh_store.save_model("rtirl", {"seed": 0}, b"w", [1], log, {"test_fd": math.nan, "best_epoch": 2})
+    rid = fresh_store.create_run("rtirl", {"seed": 0}, epochs=2)
+    fresh_store.update_run(rid, log=log)
+    with sqlite3.connect(fresh_store.path) as conn:
+        got = conn.execute("SELECT json_extract(log, '$[0].class_change'), json_extract(log, '$[1].class_change'),"
+                           " json_extract(metrics, '$.best_epoch') FROM models WHERE id = ?", (mid,)).fetchone()
+        assert got == (None, 0.25, 2)
+        assert conn.execute("SELECT json_extract(log, '$[0].train_fd') FROM training_runs WHERE id = ?",
+                            (rid,)).fetchone() == (0.5,)
+    # read back, a number with no value is NaN again for the code that computes with it
+    m = fresh_store.model(mid)
+    assert math.isnan(m["log"][0]["class_change"]) and m["log"][1]["class_change"] == 0.25
+    assert math.isnan(m["metrics"]["test_fd"]) and m["metrics"]["best_epoch"] == 2
+    assert math.isnan(fresh_store.run(rid)["log"][0]["class_change"])
+    assert math.isnan(fresh_store.run_progress(rid)["log"][0]["class_change"])
+    file_obj = strict_json(model_file_json(m))
+    assert file_obj["log"][0]["class_change"] is None and file_obj["metrics"]["test_fd"] is None
+
+
+def test_the_bundled_model_files_are_standard_json():
+    for path in sorted((Path(__file__).resolve().parents[2] / "static_scenarios" / "models").glob("*.json")):
+        strict_json(path.read_text(encoding="utf-8"))
 
 
 def test_training_run_updates(fresh_store):
