@@ -69,6 +69,7 @@ from app.studies import (
     step_paths,
 )
 from app.study_timing import PAUSE, Trajectory, path_trajectory
+from app.wording import count_of
 from planner.scenario import Scenario
 from storage.store import Store, StoreError, StudyClosedError
 
@@ -300,9 +301,18 @@ class StudyApp:
         if s.phase is not Phase.JOIN or s.step_gui is None or s.step_gui.code_text is None:
             return
         typed = s.step_gui.code_text.value
-        shown = Store.normalise_study_code(typed)[:12]
+        norm = Store.normalise_study_code(typed)
+        shown = norm[:12]
         if not shown:
             self._say(s, "**Type the study code first.**")
+            return
+        if len(norm) != Store.STUDY_CODE_LENGTH:
+            # no code of another length exists, so this is no guess and not counted towards the
+            # lock; also what the page gets when Join is pressed before the browser sent the whole
+            # code (typed or pasted and Enter at once: the server had 'Y' of a 6-letter code)
+            self._say(s, f"**A study code has {Store.STUDY_CODE_LENGTH} characters;** {shown!r} has "
+                         f"{count_of(len(norm), 'character')}. "
+                         "Check the code you were given and type it again.")
             return
         who = self.client_key(s.client)
         wait = self._join_failures.retry_after(who)

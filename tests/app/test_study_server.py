@@ -23,6 +23,7 @@ from app import study_stats
 from app.server import default_roles
 from app.studies import DEMO, QUESTIONS, answer_step, load_study, participant_plan, step_paths
 from app.study_app import NOT_ANSWERED, StudyApp
+from storage.store import Store
 
 PARTICIPANT = "Participant: take part in a study"
 ROBOT = "/study/robot"
@@ -158,7 +159,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
 
         # A wrong code, an empty one, and a study id instead of a code are refused.
         for typed, says in (("ZZZZZZ", "No study has the code 'ZZZZZZ'"), ("", "Type the study code first"),
-                            (str(p.study.id), "No study has the code")):
+                            (str(p.study.id), "**A study code has 6 characters;**")):
             c.set_value("Study code", typed)
             c.click("Join")
             c.wait_markdown(says)
@@ -319,6 +320,12 @@ def test_wrong_study_codes_lock_joining_for_that_client_for_a_while(study_templa
         c.set_value("Study code", "")
         c.click("Join")
         c.wait_markdown("Type the study code first")  # an empty field is not a guess
+        # nor a code of another length: no study has one (and the browser may have sent only the
+        # first letters of a code typed or pasted with Enter at once), so none of these counts
+        for typed in ("Y", "ZZZZZ", "ZZZ-ZZZZ"):
+            c.set_value("Study code", typed)
+            c.click("Join")
+            c.wait_markdown(f"**A study code has 6 characters;** {Store.normalise_study_code(typed)!r} has")
         for k, says in enumerate(("type it again.", "(1 more try before joining is locked",
                                   "Too many wrong study codes: joining is locked for 2 s.")):
             c.set_value("Study code", f"ZZZZZ{k}")
