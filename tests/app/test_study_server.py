@@ -661,9 +661,9 @@ def _lock_out(c, wrong: int) -> None:
     """Type ``wrong`` wrong study codes on ``c`` (a participant's start screen)."""
     c.click(PARTICIPANT)
     for k in range(wrong):
-        c.set_value("Study code", f"WRONG{k}")
+        c.set_value("Study code", f"WRG{k:03d}")  # six characters, as every study code has
         c.click("Join")
-        c.wait_markdown(f"No study has the code 'WRONG{k}'.")
+        c.wait_markdown(f"No study has the code 'WRG{k:03d}'.")
     c.wait_markdown("joining is locked for")
 
 
