@@ -372,7 +372,7 @@ class ResearcherApp:
         status = gui.add_markdown(note or "The researcher's tools need the researcher passphrase.")
         name = gui.add_text("Your name", "", hint="Recorded with what you change (e.g. who excluded a demo)")
         passphrase = gui.add_text("Passphrase", "")
-        sign_in = gui.add_button("Sign in", icon=viser.Icon.LOGIN, color="blue")
+        sign_in = gui.add_button("Sign in", icon=viser.Icon.LOGIN)
         back = gui.add_button("Back to the start screen", icon=viser.Icon.LOGOUT)
         handles += [status, name, passphrase, sign_in, back]
         s.sign_in = SignInGui(status, name, passphrase, sign_in, handles)

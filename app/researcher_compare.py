@@ -17,10 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from app.palette import COLOUR_NAMES, PLANNER_COLOURS
 from app.researcher_data import cell
 from app.researcher_scene import (
-    COLOUR_NAMES,
-    PLANNER_COLOURS,
     PLANNER_LABELS,
     Animation,
     ScenarioView,
@@ -128,7 +127,7 @@ class CompareTab:
         self.scenario = gui.add_dropdown("Scenario", ("-",))
         self.seed = gui.add_number("Seed", 0, min=0, max=2**31 - 1, step=1)
         self.nodes = gui.add_number("RRT nodes", 5000, min=200, max=50000, step=100)
-        self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE, color="blue")
+        self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE)
         self.status_md = gui.add_markdown("Pick a scenario, then **Show and plan**.")
         with gui.add_folder("Paths shown"):
             self.toggles = {key: gui.add_checkbox(f"{PLANNER_LABELS[key]} ({COLOUR_NAMES[key]})", True)

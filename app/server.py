@@ -41,6 +41,11 @@ ROLE_KEY = "ganrrt.role"
 DEFAULT_PORT = 8080
 DEFAULT_DB = "ganrrt.db"
 PANEL_WIDTH = 380
+BRAND_COLOUR = (20, 80, 185)
+"""The page's primary colour, which viser's buttons are filled with (a shade of it: (37, 108, 231)
+for this one): white labels on it reach 4.8:1, WCAG AA's 4.5:1 for text; the (30, 100, 230) before
+gave (75, 131, 235) at 3.7:1, and Mantine's named "blue" (34, 139, 230) 3.6:1, which the app's
+main buttons no longer ask for (measured in chromium from the rendered buttons)."""
 
 
 class RoleApp(Protocol):
@@ -165,7 +170,7 @@ class GanrrtServer:
         through viser's share service. The handler looks the method up
         on the instance, so replacing it there refuses every request.
         """
-        self.viser.gui.configure_theme(show_logo=False, show_share_button=False, brand_color=(30, 100, 230))
+        self.viser.gui.configure_theme(show_logo=False, show_share_button=False, brand_color=BRAND_COLOUR)
         self.viser.request_share_url = lambda *a, **k: None  # type: ignore[method-assign]
 
     @property
@@ -221,8 +226,7 @@ class GanrrtServer:
                                     "**Who are you?**")]
         for choice in ROLE_CHOICES:
             available = choice.role in self.apps
-            btn = gui.add_button(choice.label, disabled=not available,
-                                 color="blue" if available else None)
+            btn = gui.add_button(choice.label, disabled=not available)
             note = choice.about if available else f"{choice.about} *{choice.not_yet}*"
             handles += [btn, gui.add_markdown(note)]
             btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))

@@ -543,7 +543,7 @@ class StudyApp:
         with gui.add_folder("Join a study", order=10) as folder:
             gui.add_markdown(JOIN_TEXT)
             code = gui.add_text("Study code", "")
-            join = gui.add_button("Join", icon=viser.Icon.LOGIN, color="blue")
+            join = gui.add_button("Join", icon=viser.Icon.LOGIN)
             gui.add_markdown(f"Your answers are stored under the anonymous id **{s.participant}**, which this "
                              "browser keeps so that you can continue later. Nothing else about you is recorded.")
         s.step_gui = StepGui(folder=folder, code_text=code)

@@ -89,3 +89,18 @@ def patch(img: np.ndarray, uv: tuple[int, int], r: int = 2) -> np.ndarray:
     """Mean colour of a small square around a pixel."""
     u, v = uv
     return img[v - r:v + r + 1, u - r:u + r + 1].reshape(-1, 3).mean(axis=0)
+
+
+def css_rgb(value: str) -> tuple[int, int, int]:
+    """``rgb(r, g, b)`` or ``rgba(r, g, b, a)`` as computed by the browser."""
+    return tuple(int(float(v)) for v in value[value.index("(") + 1:value.index(")")].split(",")[:3])
+
+
+def contrast_ratio(a, b) -> float:
+    """WCAG 2's contrast ratio of two sRGB colours (1 to 21)."""
+    def luminance(rgb):
+        c = np.asarray(rgb, dtype=float) / 255.0
+        c = np.where(c <= 0.03928, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+        return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+    hi, lo = sorted((luminance(a), luminance(b)), reverse=True)
+    return (hi + 0.05) / (lo + 0.05)

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from browser_support import APPEAR_MS, Projector, patch, poll, screenshot
+from browser_support import APPEAR_MS, Projector, contrast_ratio, css_rgb, patch, poll, screenshot
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START
 
 from app.teleop import Phase
@@ -191,3 +191,23 @@ def test_on_a_phone_the_map_is_above_the_control_sheet(page, server, tmp_path):
         poll(lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3, 10, "the robot to drive")
     finally:
         page.mouse.up()
+
+
+def test_the_buttons_labels_are_readable_on_their_colour(page, server):
+    """WCAG AA asks 4.5:1 for text: the primary buttons' white labels had 3.6-3.7:1 on the blue
+    they were filled with (an accessibility pass measured it from screenshots)."""
+    page.goto(server.url)
+    buttons = ["Volunteer: drive the robot"]
+    page.get_by_role("button", name=buttons[0]).wait_for(timeout=APPEAR_MS)
+
+    def ratio(name):
+        el = page.get_by_role("button", name=name).first.element_handle()
+        style = page.evaluate("(el) => [getComputedStyle(el).backgroundColor, getComputedStyle(el).color]", el)
+        return contrast_ratio(css_rgb(style[0]), css_rgb(style[1]))
+
+    ratios = {buttons[0]: ratio(buttons[0])}
+    page.get_by_role("button", name=buttons[0]).click()
+    for name in ("Forward", "Turn left"):
+        page.get_by_role("button", name=name).wait_for(timeout=APPEAR_MS)
+        ratios[name] = ratio(name)
+    assert all(r >= 4.5 for r in ratios.values()), ratios
