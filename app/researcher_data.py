@@ -16,7 +16,8 @@ import numpy as np
 import viser
 
 from app.markdown_guard import text as markdown_text
-from app.researcher_scene import PLANNER_COLOURS, Animation, ScenarioView
+from app.palette import PLANNER_COLOURS
+from app.researcher_scene import Animation, ScenarioView
 from app.wording import count_of
 
 OTHER_DEMOS = (150, 185, 225)

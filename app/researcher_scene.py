@@ -24,17 +24,6 @@ ROOT = "/researcher"
 
 PLANNER_LABELS = {"demo": "Demonstrations", "rrt": "RRT", "astar": "A*", "rrt*": "RRT*", "rtirl": "RTIRL",
                   "nn-rrt*": "NN-RRT*", "gan-rrt*": "GAN-RRT*"}
-PLANNER_COLOURS = {
-    "demo": (30, 110, 200),
-    "rrt": (140, 140, 140),
-    "astar": (235, 150, 0),
-    "rrt*": (220, 50, 50),
-    "rtirl": (0, 165, 165),
-    "nn-rrt*": (60, 170, 60),
-    "gan-rrt*": (130, 40, 180),
-}
-COLOUR_NAMES = {"demo": "blue", "rrt": "grey", "astar": "orange", "rrt*": "red", "rtirl": "teal",
-                "nn-rrt*": "green", "gan-rrt*": "purple"}
 HIGHLIGHT = (255, 200, 0)
 
 Z_HEAT = 0.003

@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.markdown_guard import text as markdown_text
+from app.palette import hex_colour
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 
 CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "question", "scenario", "shown_order",
                "position", "answer", "picked_planner", "rating_planner", "shown_at", "answered_at", "seconds"]
-COLOURS = {"demo": "#1f6ec8", "rrt": "#a0a0a0", "rrt*": "#dc3232", "nn-rrt*": "#3caa3c", "gan-rrt*": "#7828aa"}
 
 
 @dataclass
@@ -251,7 +251,7 @@ def plot_likert(st: StudyStats, out: Path) -> Path:
             float(np.std(per_participant, ddof=1)) if len(per_participant) > 1 else math.nan]
         se = [sd / math.sqrt(n) if n > 1 and not math.isnan(sd) else 0.0 for sd, n in zip(sds, ns)]
         bars = ax.bar(x + (j - (len(lt.planners) - 1) / 2) * width, means, width, yerr=se, capsize=2,
-                      color=COLOURS.get(p), label=PLANNER_LABELS[p])
+                      color=hex_colour(p), label=PLANNER_LABELS[p])
         for b, m in zip(bars, means):
             if not math.isnan(m):
                 label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90)
@@ -287,7 +287,7 @@ def plot_turing(st: StudyStats, out: Path) -> Path:
     hi = [100 * (tur.by_role[r].ci_high - tur.by_role[r].share) for r in roles]
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     bars = ax.bar([PLANNER_LABELS[r] for r in roles], shares, yerr=[lo, hi], capsize=4,
-                  color=[COLOURS[r] for r in roles])
+                  color=[hex_colour(r) for r in roles])
     for b, s in zip(bars, shares):
         label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize=8)
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")

@@ -53,10 +53,11 @@ def cmd_plan(args) -> int:
     if out.suffix.lower() == ".json":
         out.write_text(planned_path_json(result, scn, name, model_ref, args.seed, args.nodes), encoding="utf-8")
     else:
+        from app.palette import bgr
         from app.render import render_scenario, save_png
 
         label = name + (f" ({model_ref})" if model_ref else "")
-        paths = [(label, result.path, (170, 40, 120))] if result.ok else []
+        paths = [(label, result.path, bgr(name))] if result.ok else []
         tree = (result.tree_xy, result.tree_parent) if args.tree and len(result.tree_xy) else None
         save_png(render_scenario(scn, demos=demos, paths=paths, tree=tree), out)
     if result.warning:

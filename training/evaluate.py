@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.palette import PLANNER_COLOURS, bgr
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
 from planner.metrics import dissimilarity, feature_counts, resample, same_homotopy, social_metrics
@@ -261,15 +262,8 @@ def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
             w.writerow(row)
 
 
-PLANNER_COLOURS = {  # BGR for cv2 overlays; matplotlib gets the RGB of the same
-    "rrt": (160, 160, 160), "astar": (40, 160, 230), "rrt*": (50, 50, 220),
-    "rtirl": (180, 100, 240), "nn-rrt*": (60, 170, 60), "gan-rrt*": (170, 40, 120),
-}
-
-
 def _rgb(p):
-    b, g, r = PLANNER_COLOURS.get(p, (0, 0, 0))
-    return (r / 255, g / 255, b / 255)
+    return tuple(v / 255 for v in PLANNER_COLOURS.get(p, (0, 0, 0)))
 
 
 def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
@@ -330,7 +324,7 @@ def overlay_sheet(res: EvalResult, scenarios: list[Scenario], demos: dict, out: 
 
     tiles = []
     for scn in scenarios[:limit]:
-        paths = [(p, res.paths[(p, scn.id, 0)], PLANNER_COLOURS.get(p, (0, 0, 0)))
+        paths = [(p, res.paths[(p, scn.id, 0)], bgr(p))
                  for p in res.table if (p, scn.id, 0) in res.paths]
         tiles.append(render_scenario(scn, demos=demos.get(scn.id, []), paths=paths, scale=2))
     h = max(t.shape[0] for t in tiles)

@@ -16,7 +16,7 @@ import pytest
 from browser_support import APPEAR_MS, Projector, patch, screenshot
 from researcher_fixtures import PASSPHRASE, poll
 
-from app.researcher_scene import PLANNER_COLOURS
+from app.palette import PLANNER_COLOURS
 from app.scene_view import COLORS
 
 pytestmark = pytest.mark.browser

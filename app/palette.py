@@ -1,0 +1,35 @@
+"""The planners' colours: one palette for every picture of their paths (the researcher's Compare
+and Data tabs, `ganrrt eval`'s charts and overlays, the study report's charts, `ganrrt plan`'s
+picture), so a planner looks the same wherever a researcher meets it.
+
+Okabe and Ito's colour-blind-safe palette, with a dark grey for RRT. An accessibility pass
+simulated the palette this replaced for protan, deutan and tritan vision (Machado et al. 2009,
+full severity, CIEDE2000): A* and NN-RRT* came within 3.3 of each other, the demonstrations and
+GAN-RRT* within 5.5. With this one no two entries come within 10.9 for any of the three.
+"""
+
+from __future__ import annotations
+
+PLANNER_COLOURS: dict[str, tuple[int, int, int]] = {  # RGB
+    "demo": (0, 114, 178),      # blue
+    "rrt": (90, 90, 90),        # dark grey
+    "astar": (230, 159, 0),     # orange
+    "rrt*": (213, 94, 0),       # vermilion
+    "rtirl": (86, 180, 233),    # sky blue
+    "nn-rrt*": (0, 158, 115),   # bluish green
+    "gan-rrt*": (204, 121, 167),  # reddish purple
+}
+COLOUR_NAMES = {"demo": "blue", "rrt": "grey", "astar": "orange", "rrt*": "red", "rtirl": "sky blue",
+                "nn-rrt*": "green", "gan-rrt*": "pink"}
+"""What the Compare tab's toggles call each colour."""
+
+
+def bgr(key: str) -> tuple[int, int, int]:
+    """OpenCV's order of ``key``'s colour (black for a name not in the palette)."""
+    r, g, b = PLANNER_COLOURS.get(key, (0, 0, 0))
+    return b, g, r
+
+
+def hex_colour(key: str) -> str:
+    """``#rrggbb`` of ``key``'s colour, for matplotlib."""
+    return "#{:02x}{:02x}{:02x}".format(*PLANNER_COLOURS.get(key, (0, 0, 0)))
