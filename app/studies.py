@@ -72,9 +72,9 @@ QUESTIONS: dict[str, dict] = {
     "consent": {
         "text": ("This study is about how robots should move among people. You will answer three short "
                  "questions and then watch a robot cross a room with people in it, several times, and say "
-                 "what you think of the way it moves. It takes about {minutes} minutes. Your answers are stored "
-                 "under a random id, not your name, and are used for research only. You may stop at any "
-                 "time. Do you agree to take part?"),
+                 "what you think of the way it moves. It takes about {minutes} minutes. Your answers, and how "
+                 "long each took, are stored under a random id, not your name, and are used for research only. "
+                 "You may stop at any time. Do you agree to take part?"),
         "options": [["yes", "I agree to take part"]],
     },
     "q1": {
