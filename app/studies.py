@@ -74,7 +74,9 @@ QUESTIONS: dict[str, dict] = {
                  "questions and then watch a robot cross a room with people in it, several times, and say "
                  "what you think of the way it moves. It takes about {minutes} minutes. Your answers, and how "
                  "long each took, are stored under a random id, not your name, and are used for research only. "
-                 "You may stop at any time. Do you agree to take part?"),
+                 "You may stop at any time, and have your answers deleted later: give the researcher the "
+                 "completion code shown at the end, or the id shown before the study starts. "
+                 "Do you agree to take part?"),
         "options": [["yes", "I agree to take part"]],
     },
     "q1": {

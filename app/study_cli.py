@@ -1,4 +1,4 @@
-"""CLI commands of the studies: ``study create|close|reopen``, ``studies``, ``study-report``.
+"""CLI commands of the studies: ``study create|close|reopen|withdraw``, ``studies``, ``study-report``.
 
 ``app.cli`` finds this module and calls :func:`register`; the handlers import
 the heavy modules (planning, statistics, matplotlib) only when they run.
@@ -44,6 +44,11 @@ def register(sub) -> None:
         c = ssub.add_parser(action, help=helptext)
         c.add_argument("study", metavar="STUDY", help="join code or id")
         c.set_defaults(func=cmd_study_close, close=action == "close")
+
+    c = ssub.add_parser("withdraw", help="delete one participant's answers (they withdrew)")
+    c.add_argument("study", metavar="STUDY", help="join code or id")
+    c.add_argument("who", metavar="WHO", help="the participant's id (p-...) or completion code")
+    c.set_defaults(func=cmd_study_withdraw)
 
     s = sub.add_parser("studies", help="list studies with participants started and finished")
     s.set_defaults(func=cmd_studies)
@@ -103,6 +108,23 @@ def cmd_study_close(args) -> int:
     else:
         print(f"study {rec['id']} {rec['code']} {rec['name']!r}: open to new participants"
               + ("" if was is not None else " (it was not closed)"))
+    return 0
+
+
+def cmd_study_withdraw(args) -> int:
+    from app.cli import CliError, open_store
+    from storage.store import StoreError
+
+    with open_store(args, write=True) as store:
+        rec = store.study(args.study)
+        if rec is None:
+            raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
+        try:
+            participant, n = store.withdraw_participant(rec["id"], args.who)
+        except StoreError as e:
+            raise CliError(str(e)) from None
+    print(f"study {rec['id']} {rec['code']} {rec['name']!r}: participant {participant} withdrawn, "
+          f"{n} answer(s) deleted; the report leaves them out")
     return 0
 
 

@@ -1389,6 +1389,29 @@ class Store:
                          " WHERE study_id = ? AND participant = ?", (_now(), code, int(study_id), participant))
             return code
 
+    def withdraw_participant(self, study_id: int, who: str) -> tuple[str, int]:
+        """Delete everything one participant gave a study: their answers and their start and
+        completion, in one transaction. ``who``: their participant id (the page shows it on the
+        study's first screen) or their completion code (shown at the end). Returns (participant
+        id, answers deleted); raises :class:`StoreError` naming ``who`` when the study has no
+        such participant. The study's report is computed from what is stored, so it leaves them
+        out from then on."""
+        who = str(who).strip()
+        with self._write() as conn:
+            if conn.execute("SELECT 1 FROM studies WHERE id = ?", (int(study_id),)).fetchone() is None:
+                raise StoreError(f"no study with id {study_id}")
+            row = conn.execute("SELECT participant FROM study_participants WHERE study_id = ?"
+                               " AND (participant = ? OR completion_code = ?)",
+                               (int(study_id), who, self.normalise_study_code(who))).fetchone()
+            if row is None:
+                raise StoreError(f"study {study_id} has no participant with the id or completion code {who!r}")
+            participant = row["participant"]
+            n = conn.execute("DELETE FROM responses WHERE study_id = ? AND participant = ?",
+                             (int(study_id), participant)).rowcount
+            conn.execute("DELETE FROM study_participants WHERE study_id = ? AND participant = ?",
+                         (int(study_id), participant))
+            return participant, int(n)
+
     # ---- end of studies
 
     # ---- researcher

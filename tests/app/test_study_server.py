@@ -172,6 +172,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         assert c.local_storage["ganrrt.study"] == code
         assert p.study.questions["consent"]["text"] in c.markdown()
         assert "Your answers, and how long each took, are stored" in c.markdown()  # the times are stored too
+        assert "have your answers deleted later" in c.markdown()  # ganrrt study withdraw
         plan = p.plan
         # The consent is not a question: no progress on it; the questions count from 1 after it.
         assert "Question" not in c.markdown() and progress_bar(c) is None

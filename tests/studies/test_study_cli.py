@@ -79,3 +79,38 @@ def test_cli_errors_name_the_problem(study_template, tmp_path, capsys):
     assert "no study 'NOPE22'" in capsys.readouterr().err
     with Store(db) as s:
         assert s.counts() == before
+
+
+def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template, tmp_path, capsys):
+    """``ganrrt study withdraw``: by the participant's id or completion code, one transaction
+    deletes their answers and their start; the others' stay, and the report leaves them out."""
+    path, code = study_template
+    db = copy_db(path, tmp_path / "cli.db")
+    with Store(db) as s:
+        study = load_study(s, code)
+        finished = run_participant(s, study, "p-0000000000a1", complete=True)
+        run_participant(s, study, "p-0000000000a2", until="q3")
+        run_participant(s, study, "p-0000000000a3", complete=True)
+        kept = s.answers(study.id, "p-0000000000a3")
+        completion = s.study_participant(study.id, "p-0000000000a1")["completion_code"]
+    assert finished is not None and completion
+    # by the completion code the end screen showed, typed as people type codes
+    assert main(["--db", str(db), "study", "withdraw", code, f"{completion[:4].lower()}-{completion[4:]}"]) == 0
+    out = capsys.readouterr().out
+    assert "participant p-0000000000a1 withdrawn" in out and "answer(s) deleted" in out
+    # by the id shown on the study's first screen, before finishing
+    assert main(["--db", str(db), "study", "withdraw", code, "p-0000000000a2"]) == 0
+    with Store(db) as s:
+        for gone in ("p-0000000000a1", "p-0000000000a2"):
+            assert s.answers(study.id, gone) == [] and s.study_participant(study.id, gone) is None
+        assert s.answers(study.id, "p-0000000000a3") == kept
+        assert [p["participant"] for p in s.study_participants(study.id)] == ["p-0000000000a3"]
+    # nobody by that name: said, nothing deleted
+    assert main(["--db", str(db), "study", "withdraw", code, "p-0000000000a2"]) == 2
+    assert "has no participant with the id or completion code 'p-0000000000a2'" in capsys.readouterr().err
+    with Store(db) as s:
+        assert s.answers(study.id, "p-0000000000a3") == kept
+    assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep")]) == 0
+    counts = {ln.split()[0]: ln.split()[-1] for ln in capsys.readouterr().out.splitlines()
+              if ln.split()[:1] in (["started"], ["finished"])}
+    assert counts == {"started": "1", "finished": "1"}, counts
