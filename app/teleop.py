@@ -64,6 +64,8 @@ DRAFT_EVERY = 1.0
 """Seconds between draft saves while recording: a dropped connection or a
 server restart loses at most this much driving."""
 BLOCK_FLASH = 0.6
+CLICK_AFTER_HOLD_S = 0.5
+"""A drive button's click this soon after one of its holds ends a pointer's press, not a key's."""
 """How long the robot stays red after a blocked move (s)."""
 STATUS_EVERY = 0.5
 """The status line's timer is refreshed at most this often (s)."""
@@ -112,7 +114,7 @@ INSTRUCTIONS = (
 CONTROLS_HELP = (
     "**Keys** (click the map once first): **I** forward, **M** back, **J** / **L** turn, "
     "**U** / **O** curve left / right, **K** stop. Hold a key to keep driving.\n\n"
-    "**Buttons:** press and hold one above.\n\n"
+    "**Buttons:** press and hold one above (from the keyboard: Tab to it, then hold Enter).\n\n"
     "**Mouse:** drag the robot to where it should go; it drives there."
 )
 
@@ -188,6 +190,8 @@ class Session:
     blocked_until: float = -math.inf
     blocked_by: str | None = None
     last_key: tuple[str, float] | None = None
+    last_hold: float = -math.inf
+    """When a drive button's last hold message came (the clock's time)."""
     drag_offset: tuple[float, float] = (0.0, 0.0)
     replay_t0: float = 0.0
     draft: dict | None = None
@@ -429,8 +433,18 @@ class TeleopApp:
     # ================================================================ driving
 
     def _hold(self, s: Session, speed: float, turn: float) -> None:
+        s.last_hold = self.clock()
         if s.phase in DRIVING:
-            s.robot.drive(speed, turn, self.clock(), HOLD_TIMEOUT)
+            s.robot.drive(speed, turn, s.last_hold, HOLD_TIMEOUT)
+
+    def _pressed(self, s: Session, speed: float, turn: float) -> None:
+        """A drive button's click with no hold just before it: pressed from the keyboard (Enter
+        or Space on the focused button; viser sends holds only for a pointer, and a pointer's
+        press ends with a click right after its holds). It drives as one key press does, and
+        Enter held down repeats it as a held key does."""
+        now = self.clock()
+        if s.phase in DRIVING and now - s.last_hold > CLICK_AFTER_HOLD_S:
+            s.robot.drive(speed, turn, now, KEY_FIRST_TIMEOUT)
 
     def _key(self, s: Session, key: str) -> None:
         if s.phase not in DRIVING:
@@ -773,6 +787,7 @@ class TeleopApp:
             # never reported, the request simply lapses.
             btn.on_hold(lambda e, v=speed, w=turn: self._with_session(e.client_id, self._hold, v, w),
                         callback_hz=self.tick_hz)
+            btn.on_click(lambda e, v=speed, w=turn: self._with_session(e.client_id, self._pressed, v, w))
         self._on(g.stop_btn, self._stop_robot)
         self._on(g.restart_btn, self._restart)
         self._on(g.skip_btn, self._ask_skip, True)

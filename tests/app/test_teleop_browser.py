@@ -211,3 +211,16 @@ def test_the_buttons_labels_are_readable_on_their_colour(page, server):
         page.get_by_role("button", name=name).wait_for(timeout=APPEAR_MS)
         ratios[name] = ratio(name)
     assert all(r >= 4.5 for r in ratios.values()), ratios
+
+
+def test_the_drive_buttons_work_from_the_keyboard(page, server):
+    """Tab to a drive button and press Enter (held: the keyboard repeats it): the robot drives.
+    viser sends such a button's holds only for a pointer, so this did nothing."""
+    s, _ = open_as_volunteer(page, server)
+    page.get_by_role("button", name="Forward").focus()
+    end = time.monotonic() + 10.0
+    while not (s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2):
+        assert time.monotonic() < end, "Enter on the focused Forward button did not drive the robot 0.2 m in 10 s"
+        page.keyboard.press("Enter")
+        time.sleep(0.03)
+    assert s.phase is Phase.RECORDING

@@ -18,7 +18,7 @@ from support import poll
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL
 from viser_client import ViserTestClient
 
-from app.robot import DriveLimits
+from app.robot import HOLD_TIMEOUT, DriveLimits
 from app.scene_view import CAMERA_FOV
 from app.server import GanrrtServer
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
@@ -536,6 +536,30 @@ def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(server):
         poll(lambda: abs(s.fitted_aspect - 896 / 800) < 1e-3, 10, "the view fitted again")
         c.wait_for(lambda: 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * 896 / 800
                    >= 5.0 * 0.999, 5, "the 5 m corridor's whole width in view")
+
+
+def test_a_drive_button_pressed_from_the_keyboard_drives(server):
+    """viser sends a hold button's holds only for a pointer: Enter or Space on the focused
+    button sends a click alone, which did nothing (an accessibility pass). A click with no
+    hold before it drives as a key press does; the click that ends a pointer's press does not
+    drive on after its holds."""
+    app = server.apps["volunteer"]
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        s = app.sessions()[0]
+        c.click("Forward")
+        c.wait_for(lambda: robot_xy(c)[0] > CORRIDOR_START[0] + 0.05, 5.0, "one press to drive the robot")
+        wait_still(c)
+        assert "Recording" in c.markdown()
+        # a pointer's press: holds, then its release's click
+        timeouts, clicks = [], []
+        drive, pressed = s.robot.drive, app._pressed
+        s.robot.drive = lambda *a: (timeouts.append(a[3]), drive(*a))
+        app._pressed = lambda *a: (pressed(*a), clicks.append(a))
+        c.hold("Forward", 0.3)
+        c.click("Forward")
+        poll(lambda: clicks, 5.0, "the server to take the click")
+        assert timeouts and set(timeouts) == {HOLD_TIMEOUT}, timeouts  # the holds' drives only
 
 
 def test_skipping_a_scenario_assigns_another(server):
