@@ -47,6 +47,15 @@ def open_as_volunteer(page, server, viewport=None):
     return s, Projector(page, s.client.camera)
 
 
+def hold_key_until(page, key: str, done, what: str, timeout: float = 10.0) -> None:
+    """Press ``key`` as a held key's auto-repeat does (a key-down every 30 ms) until ``done()``."""
+    end = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < end, f"timed out after {timeout} s waiting for {what}"
+        page.keyboard.press(key)
+        time.sleep(0.03)
+
+
 def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     page.goto(server.url)
     page.get_by_role("button", name="Volunteer: drive the robot").click(timeout=APPEAR_MS)
@@ -81,11 +90,8 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     # "i" as auto-repeat would (a key-down every 30-50 ms) until the robot has
     # gone 0.3 m: a second of it was not always enough on a loaded machine.
     page.mouse.click(*proj(2.0, 0.4))
-    end = time.monotonic() + 10.0
-    while not (s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3):
-        assert time.monotonic() < end, "the keys did not drive the robot 0.3 m in 10 s"
-        page.keyboard.press("i")
-        time.sleep(0.03)
+    hold_key_until(page, "i", lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.3,
+                   "the keys to drive the robot 0.3 m")
     assert s.phase is Phase.RECORDING
 
     # Then the on-screen hold button, pressed until the goal is reached.
@@ -218,9 +224,6 @@ def test_the_drive_buttons_work_from_the_keyboard(page, server):
     viser sends such a button's holds only for a pointer, so this did nothing."""
     s, _ = open_as_volunteer(page, server)
     page.get_by_role("button", name="Forward").focus()
-    end = time.monotonic() + 10.0
-    while not (s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2):
-        assert time.monotonic() < end, "Enter on the focused Forward button did not drive the robot 0.2 m in 10 s"
-        page.keyboard.press("Enter")
-        time.sleep(0.03)
+    hold_key_until(page, "Enter", lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2,
+                   "Enter on the focused Forward button to drive the robot 0.2 m")
     assert s.phase is Phase.RECORDING
