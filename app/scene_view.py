@@ -28,6 +28,8 @@ and 20 degrees keeps the map's edges nearly undistorted."""
 FIT_MARGIN = 1.06
 CANVAS_RECHECKS_S = (1.0, 3.0)
 """After a fit, the browser is asked for its canvas's size again this many seconds later."""
+FOV_NUDGE = 1e-4
+"""How much each such ask moves the field of view (relative): see :func:`ask_for_canvas_later`."""
 
 MAP_TEXTURE_PX = 1250
 """Upscale the map image (nearest neighbour) to about this many pixels on its
@@ -369,9 +371,6 @@ def _ask_for_canvas(client: viser.ClientHandle, fov: float) -> None:
     if not client_gone(client):
         cam = client.camera
         cam.fov = fov * (1.0 + FOV_NUDGE) if math.isclose(cam.fov, fov, rel_tol=FOV_NUDGE / 2) else fov
-
-
-FOV_NUDGE = 1e-4
 
 
 def canvas_reshaped(client: viser.ClientHandle, fitted_aspect: float | None) -> bool:

@@ -64,9 +64,9 @@ DRAFT_EVERY = 1.0
 """Seconds between draft saves while recording: a dropped connection or a
 server restart loses at most this much driving."""
 BLOCK_FLASH = 0.6
+"""How long the robot stays red after a blocked move (s)."""
 CLICK_AFTER_HOLD_S = 0.5
 """A drive button's click this soon after one of its holds ends a pointer's press, not a key's."""
-"""How long the robot stays red after a blocked move (s)."""
 STATUS_EVERY = 0.5
 """The status line's timer is refreshed at most this often (s)."""
 ARRIVE_MARGIN = 0.005
