@@ -46,7 +46,7 @@ COLORS = {
     "robot_nose": (255, 255, 255),
     "person": (225, 105, 0),
     "person_head": (110, 55, 15),
-    "keep_out": (235, 120, 120),
+    "keep_out": (200, 60, 60),  # 4.7:1 on the floor (was (235, 120, 120): 2.6:1, under WCAG's 3:1 for graphics)
     "start": (110, 110, 110),
     "goal": (40, 170, 70),
     "path": (150, 50, 200),

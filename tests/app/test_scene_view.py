@@ -53,3 +53,13 @@ def test_the_robots_nose_is_a_slender_wedge_from_the_centre_to_the_rim():
     assert tip[1] == 0.0 and ROBOT_RADIUS - 0.03 <= tip[0] <= ROBOT_RADIUS  # pointing +x, ending at the rim
     assert (xs.max() - xs.min()) >= 1.8 * (ys.max() - ys.min())
     assert xs.min() > -0.05  # nothing of it far behind the centre, where the body is grabbed to drag it
+
+
+def test_the_keep_out_ring_stands_out_from_the_floor():
+    """WCAG 2.2 asks 3:1 for the graphics needed to understand a picture: the ring marks how near
+    the robot may come to a person, and it had 2.6:1 on the floor (an accessibility pass)."""
+    from browser_support import contrast_ratio
+
+    from app.scene_view import COLORS
+
+    assert contrast_ratio(COLORS["keep_out"], COLORS["free"]) >= 3.0
