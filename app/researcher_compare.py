@@ -150,7 +150,7 @@ class CompareTab:
         """The heat map drawn now (for checks against a screenshot)."""
 
         app.bind(self.plan_btn, self.show_and_plan)
-        app.bind(self.scenario, self.show, "Scenario")  # a researcher's pick; the editor's select() does not draw
+        app.bind(self.scenario, self.picked, "Scenario")  # a researcher's pick; the editor's select() does not draw
         for key, box in self.toggles.items():
             app.bind(box, lambda k=key: self._toggle(k), f"show {key}")
         app.bind(self.heat, self.show_heat)
@@ -208,6 +208,15 @@ class CompareTab:
             self.scenario.value = scenario_id
 
     # ------------------------------------------------------------ planning
+
+    def picked(self) -> None:
+        """The Scenario dropdown changed: show the pick. A Show and plan clicked right behind the
+        pick can run first (viser runs callbacks on a pool) and already shows it, planning or
+        planned: showing it again would drop that plan, so it is left alone."""
+        if self.view is not None and self.view.scenario.id == self.scenario.value \
+                and (self.planned or self.plan_btn.disabled):
+            return
+        self.show()
 
     def show(self):
         """Draw the chosen scenario with its demonstrations and no plans yet; returns it

@@ -233,6 +233,24 @@ def pick_compare_scenario(c, sid: str) -> None:
     c.wait_tab_markdown("Compare", f"**{sid}**: ")
 
 
+def test_a_pick_that_runs_after_its_show_and_plan_keeps_the_plan(rserver):
+    """viser runs the Scenario dropdown's callback and the Show and plan click's on a pool: a
+    click right behind a pick can run first. The pick's redraw then dropped the plan the click
+    had started (the status stayed "Planning with ..."). Run in that order here."""
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        s = app.sessions()[0]
+        tab = s.tab("compare")
+        cid = s.client.client_id
+        with s.lock:
+            tab.scenario.value = "corridor_c"  # what the pick's message set, before either callback ran
+        app._act(cid, lambda _s: tab.show_and_plan(), "Show and plan")
+        app._act(cid, lambda _s: tab.picked(), "Scenario")  # the pick's own callback, last
+        c.wait_tab_markdown("Compare", "planned path(s)", timeout=30)
+        assert tab.view.scenario.id == "corridor_c" and tab.planned
+
+
 def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
     store = rserver.store
     with open_researcher(rserver) as c:
