@@ -313,7 +313,7 @@ class PathDrawing:
 
 def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, float],
                fov: float = CAMERA_FOV, margin: float = FIT_MARGIN,
-               rechecks: tuple[float, ...] | None = None) -> float:
+               rechecks: tuple[float, ...] = CANVAS_RECHECKS_S) -> float:
     """Look straight down on ``bounds`` so all of it fits the canvas; +y up.
 
     On a portrait canvas the map sits at the top of the canvas, not in its
@@ -324,7 +324,7 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
     Returns the canvas aspect ratio the view was fitted for (the canvas
     changes size when the panel docks; callers refit when it differs). The
     browser is asked for its canvas's size again ``rechecks`` seconds later
-    (default :data:`CANVAS_RECHECKS_S`; see :func:`ask_for_canvas_later`).
+    (see :func:`ask_for_canvas_later`).
     """
     xmin, ymin, xmax, ymax = bounds
     cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
@@ -343,11 +343,11 @@ def fit_camera(client: viser.ClientHandle, bounds: tuple[float, float, float, fl
         cam.fov = fov
         cam.far = max(1000.0, 4.0 * dist)
         cam.max_orbit_distance = 3.0 * dist
-    ask_for_canvas_later(client, fov, CANVAS_RECHECKS_S if rechecks is None else rechecks)
+    ask_for_canvas_later(client, fov, rechecks)
     return aspect
 
 
-def ask_for_canvas_later(client: viser.ClientHandle, fov: float, delays=CANVAS_RECHECKS_S) -> None:
+def ask_for_canvas_later(client: viser.ClientHandle, fov: float, delays: tuple[float, ...]) -> None:
     """Have the browser report its camera, with its canvas's size, ``delays`` seconds from now.
 
     Why: once, in a fresh-clone CI run on a loaded machine, a researcher's page after a reload

@@ -59,6 +59,16 @@ def register(sub) -> None:
     s.set_defaults(func=cmd_study_report)
 
 
+def _study(store, ref: str) -> dict:
+    """The stored study ``ref`` (join code or id) names, or a CliError saying there is none."""
+    from app.cli import CliError
+
+    rec = store.study(ref)
+    if rec is None:
+        raise CliError(f"no study {ref!r} (see `ganrrt studies`)")
+    return rec
+
+
 def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
     from app.studies import StudyError, create_study, demo_source_note
@@ -91,12 +101,10 @@ def cmd_study_create(args) -> int:
 
 
 def cmd_study_close(args) -> int:
-    from app.cli import CliError, open_store
+    from app.cli import open_store
 
     with open_store(args, write=True) as store:
-        rec = store.study(args.study)
-        if rec is None:
-            raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
+        rec = _study(store, args.study)
         was = rec["closed_at"]
         rec = store.set_study_closed(rec["id"], args.close)
         started = next(st for st in store.studies() if st["id"] == rec["id"])
@@ -116,9 +124,7 @@ def cmd_study_withdraw(args) -> int:
     from storage.store import StoreError
 
     with open_store(args, write=True) as store:
-        rec = store.study(args.study)
-        if rec is None:
-            raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
+        rec = _study(store, args.study)
         try:
             participant, n = store.withdraw_participant(rec["id"], args.who)
         except StoreError as e:
@@ -149,9 +155,7 @@ def cmd_study_report(args) -> int:
     from app.study_report import study_report
 
     with open_store(args) as store:
-        rec = store.study(args.study)
-        if rec is None:
-            raise CliError(f"no study {args.study!r} (see `ganrrt studies`)")
+        rec = _study(store, args.study)
         out = Path(args.out) if args.out else Path("out") / f"study-{rec['code']}"
         try:
             rep = study_report(store, args.study, out_dir=out)

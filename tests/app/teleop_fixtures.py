@@ -52,6 +52,14 @@ def write_corridor_dataset(root: Path, n: int = 2) -> Path:
     return root
 
 
+def visible_width(c, aspect: float) -> float:
+    """How wide a strip of the ground the top-down camera the server set last on test client ``c``
+    shows on a canvas of ``aspect``."""
+    from app.scene_view import CAMERA_FOV
+
+    return 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * aspect
+
+
 # Fixtures live here rather than in a tests/app/conftest.py: other test
 # folders import the top-level tests/conftest.py as the module "conftest",
 # and a second conftest.py would shadow it. Test modules import these.

@@ -17,9 +17,8 @@ import numpy as np
 import pytest
 from browser_support import APPEAR_MS
 from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
-from teleop_fixtures import corridor_map
+from teleop_fixtures import corridor_map, visible_width
 
-from app.scene_view import CAMERA_FOV
 from planner.metrics import point_to_polyline
 from storage.store import StudyClosedError
 
@@ -178,11 +177,6 @@ def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
         xmin, ymin, xmax, ymax = bounds
         half_w = cam.position[2] * math.tan(cam.fov / 2) * 0.5  # the half height times the aspect
         assert cam.position[2] > wide[2] and half_w >= (xmax - xmin) / 2 * 0.999
-
-
-def visible_width(c: ResearcherClient, aspect: float) -> float:
-    """How wide a strip of the ground the camera the server set last shows on a canvas of ``aspect``."""
-    return 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * aspect
 
 
 def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(rserver):

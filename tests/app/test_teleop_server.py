@@ -15,11 +15,10 @@ import time
 import numpy as np
 import pytest
 from support import poll
-from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL
+from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START, WALL, visible_width
 from viser_client import ViserTestClient
 
 from app.robot import HOLD_TIMEOUT, DriveLimits
-from app.scene_view import CAMERA_FOV
 from app.server import GanrrtServer
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
 from storage.checks import check_demo
@@ -534,8 +533,7 @@ def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(server):
         enter_as_volunteer(c)
         s = server.apps["volunteer"].sessions()[0]
         poll(lambda: abs(s.fitted_aspect - 896 / 800) < 1e-3, 10, "the view fitted again")
-        c.wait_for(lambda: 2 * c.camera["Position"]["position"][2] * math.tan(CAMERA_FOV / 2) * 896 / 800
-                   >= 5.0 * 0.999, 5, "the 5 m corridor's whole width in view")
+        c.wait_for(lambda: visible_width(c, 896 / 800) >= 5.0 * 0.999, 5, "the 5 m corridor's whole width in view")
 
 
 def test_a_drive_button_pressed_from_the_keyboard_drives(server):

@@ -109,19 +109,20 @@ class ViserTestClient:
         return self
 
     def send_camera(self, position=(0.0, 0.0, 10.0), look_at=(0.0, 0.0, 0.0), fov=0.9) -> None:
+        self.send(self._camera_message(position, look_at, fov))
+
+    def _camera_message(self, position, look_at, fov) -> dict:
+        """A camera report at the canvas size this client has now."""
         w, h = self.size
-        self.send({"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(position),
-                   "fov": fov, "near": 0.01, "far": 1000.0, "image_height": h, "image_width": w,
-                   "look_at": tuple(look_at), "up_direction": (0.0, 0.0, 1.0)})
+        return {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": tuple(position),
+                "fov": fov, "near": 0.01, "far": 1000.0, "image_height": h, "image_width": w,
+                "look_at": tuple(look_at), "up_direction": (0.0, 0.0, 1.0)}
 
     def _camera_report(self) -> dict:
         """The camera the server last set, at the canvas size this client has now."""
-        w, h = self.size
-        return {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
-                "position": tuple(self.camera.get("Position", {}).get("position", (0.0, 0.0, 10.0))),
-                "fov": self.camera["Fov"]["fov"], "near": 0.01, "far": 1000.0, "image_height": h,
-                "image_width": w, "look_at": tuple(self.camera.get("LookAt", {}).get("look_at", (0.0, 0.0, 0.0))),
-                "up_direction": (0.0, 0.0, 1.0)}
+        return self._camera_message(self.camera.get("Position", {}).get("position", (0.0, 0.0, 10.0)),
+                                    self.camera.get("LookAt", {}).get("look_at", (0.0, 0.0, 0.0)),
+                                    self.camera["Fov"]["fov"])
 
     def narrow_after_first_fit(self, size: tuple[int, int]) -> None:
         """The canvas takes ``size`` right after this client answered the server's first
