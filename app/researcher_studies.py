@@ -5,6 +5,8 @@ so it runs on the worker pool with a progress bar. The tab then shows the
 study's join code (what participants type), how many participants started
 and finished (refreshed every few seconds), and its report: the markdown
 tables and the PNG charts of :func:`app.study_report.study_report`, in the page.
+A participant who withdraws is found by the id or completion code their page
+showed, and their answers deleted after a second click (as ``ganrrt study withdraw``).
 """
 
 from __future__ import annotations
@@ -68,6 +70,15 @@ class StudiesTab:
                                         hint="Those who started may still finish; you can reopen it")
         self.report_btn = gui.add_button("Open the report", icon=viser.Icon.REPORT)
         self.csv_btn = gui.add_button("Download answers (CSV)", icon=viser.Icon.DOWNLOAD)
+        with gui.add_folder("A participant withdrew", expand_by_default=False):
+            gui.add_markdown("Their answers are deleted, and nothing more is stored from their browser in this "
+                             "study. Type the participant id their first screen showed, or their completion code.")
+            self.withdraw_who = gui.add_text("Participant id or code", "")
+            self.withdraw_find_btn = gui.add_button("Find the participant", icon=viser.Icon.SEARCH)
+            self.withdraw_md = gui.add_markdown("")
+            self.withdraw_btn = gui.add_button("Delete their answers", icon=viser.Icon.TRASH, visible=False)
+        self.withdrawing: tuple[int, str, str] | None = None
+        """(study id, participant, the text typed) found and shown, waiting for the second click."""
         self.report_folder = gui.add_folder("Report", visible=False)
         self.report_handles: list = []
         self.report_study: int | None = None
@@ -82,6 +93,9 @@ class StudiesTab:
         app.bind(self.close_btn, self.toggle_closed)
         app.bind(self.report_btn, self.open_report)
         app.bind(self.csv_btn, self.download_csv)
+        app.bind(self.withdraw_find_btn, self.find_withdrawing)
+        app.bind(self.withdraw_btn, self.withdraw)
+        app.bind(self.withdraw_who, self._withdraw_text_changed)
         self.refresh("models")
         self.refresh("studies")
 
@@ -188,6 +202,8 @@ class StudiesTab:
         self.report_btn.disabled = self.csv_btn.disabled = self.close_btn.disabled = st is None
         if self.report_study is not None and (st is None or st["id"] != self.report_study):
             self._hide_report()  # another study chosen: its report is not that one's
+        if self.withdrawing is not None and (st is None or st["id"] != self.withdrawing[0]):
+            self._forget_withdrawing("")  # found in another study: the second click must not delete here
         if st is None:
             self.info_md.content = "No study yet."
             return
@@ -224,6 +240,58 @@ class StudiesTab:
         self._show_info()
         if self.report_study == st["id"]:
             self.open_report()  # the report says open or closed: made again, not left contradicting the line above
+
+    # ------------------------------------------------------------ withdrawal
+
+    def _forget_withdrawing(self, message: str) -> None:
+        self.withdrawing = None
+        self.withdraw_btn.visible = False
+        self.withdraw_md.content = message
+
+    def _withdraw_text_changed(self) -> None:
+        if self.withdrawing is not None and self.withdraw_who.value.strip() != self.withdrawing[2]:
+            self._forget_withdrawing("")  # the second click deletes only whom the page shows
+
+    def find_withdrawing(self) -> None:
+        """First click: show whom the text names, with what is stored of them."""
+        st = self._current()
+        who = self.withdraw_who.value.strip()
+        if st is None or not who:
+            self._forget_withdrawing("**Choose a study and type a participant id or completion code.**")
+            return
+        found = self.app.store.find_participant(st["id"], who)
+        shown = markdown_text(who[:60])
+        if found is None:
+            gone = self.app.store.withdrawal(st["id"], who)
+            self._forget_withdrawing(f"**{shown} withdrew already** ({when(gone)}); their answers are deleted."
+                                     if gone is not None else
+                                     f"**Study {st['code']} has no participant {shown}.** Check the id or code.")
+            return
+        self.withdrawing = (st["id"], found["participant"], who)
+        done = f"finished {when(found['completed_at'])}" if found["completed_at"] else "not finished"
+        self.withdraw_md.content = (f"Participant **{markdown_text(found['participant'])}** of study {st['code']}: "
+                                    f"started {when(found['started_at'])}, {done}, "
+                                    f"{found['answers']} answer(s) stored. Delete them?")
+        self.withdraw_btn.visible = True
+
+    def withdraw(self) -> None:
+        """Second click: delete the participant found by the first (one transaction)."""
+        from storage.store import StoreError
+
+        if self.withdrawing is None:
+            return
+        study_id, participant, _ = self.withdrawing
+        try:
+            _, n = self.app.store.withdraw_participant(study_id, participant)
+        except StoreError as e:
+            self._forget_withdrawing(f"**Not withdrawn:** {markdown_text(str(e))}")
+            return
+        self._forget_withdrawing(f"Participant **{markdown_text(participant)}** withdrawn: {n} answer(s) deleted; "
+                                 "the report leaves them out.")
+        self.withdraw_who.value = ""
+        self._show_info()
+        if self.report_study == study_id:
+            self.open_report()  # made again without them
 
     def _hide_report(self) -> None:
         for h in self.report_handles:

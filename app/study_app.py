@@ -71,7 +71,7 @@ from app.studies import (
 from app.study_timing import PAUSE, Trajectory, path_trajectory
 from app.wording import count_of
 from planner.scenario import Scenario
-from storage.store import Store, StoreError, StudyClosedError
+from storage.store import ParticipantWithdrawnError, Store, StoreError, StudyClosedError
 
 KEPT_STEPS = 10_000
 """How many unanswered steps' progress (paths watched, answers chosen) the server keeps for
@@ -97,6 +97,9 @@ PART_TITLES = {"consent": "Before you start", "stage1": "Part 1 of 4: about you"
 
 CLOSED_TEXT = ("**This study is closed:** it takes no new participants. "
                "Thank you for your interest; you may close this page.")
+
+WITHDRAWN_TEXT = ("**You withdrew from this study:** your answers were deleted, and nothing more is stored "
+                  "from this browser's anonymous id in it. Thank you; you may close this page.")
 
 JOIN_TEXT = ("### Take part in a study\n\n"
              "Type the **study code** you were given (six letters and digits), then press *Join*.")
@@ -337,6 +340,9 @@ class StudyApp:
         """Open ``study`` for the participant: at their next step, or their completion.
 
         A closed study lets in only those who had started it (they may finish)."""
+        if self.store.withdrawal(study.id, s.participant) is not None:
+            self._withdrawn(s)
+            return
         rec = self.store.study(study.id)
         if (rec is None or rec["closed_at"] is not None) \
                 and self.store.study_participant(study.id, s.participant) is None:
@@ -362,6 +368,13 @@ class StudyApp:
         s.client.local_storage.remove_item(STUDY_KEY)
         self._show_join(s)
         self._say(s, CLOSED_TEXT)
+
+    def _withdrawn(self, s: Session) -> None:
+        """The participant withdrew (``ganrrt study withdraw`` or the Studies tab): back to
+        the join screen, also for a page that was open on a question then."""
+        s.client.local_storage.remove_item(STUDY_KEY)
+        self._show_join(s)
+        self._say(s, WITHDRAWN_TEXT)
 
     def _decline(self, s: Session, index: int) -> None:
         if not self._on_step(s, index, "consent"):
@@ -484,6 +497,9 @@ class StudyApp:
             self._closed(s)  # closed between showing the consent and agreeing to it
             return
         except (StudyError, StoreError) as e:
+            if isinstance(e, ParticipantWithdrawnError) or self.store.withdrawal(s.study.id, s.participant):
+                self._withdrawn(s)  # their answers are gone, so a later question is "out of order" too
+                return
             # Answered meanwhile in another window, or the study was completed
             # there: go on from what is stored.
             state = progress(self.store, s.study, s.participant)

@@ -66,6 +66,10 @@ class StudyClosedError(StoreError):
     """A first answer to a study closed to new participants."""
 
 
+class ParticipantWithdrawnError(StoreError):
+    """An answer from a participant who withdrew from the study."""
+
+
 MIGRATIONS: list[str] = [
     # 1: the foundation
     """
@@ -235,6 +239,16 @@ MIGRATIONS: list[str] = [
     # 5: a study can be closed to new participants (those who started may finish)
     """
     ALTER TABLE studies ADD COLUMN closed_at REAL;
+    """,
+    # 6: who withdrew from a study (their answers deleted): that anonymous id gives
+    # the study nothing more, also from a page still open or a browser coming back
+    """
+    CREATE TABLE study_withdrawals (
+        study_id INTEGER NOT NULL REFERENCES studies(id),
+        participant TEXT NOT NULL,
+        withdrawn_at REAL NOT NULL,
+        PRIMARY KEY (study_id, participant)
+    );
     """,
 ]
 
@@ -1169,7 +1183,8 @@ class Store:
     # every participant sees the same paths and nothing is ever replanned.
     # Answers are one row each in `responses`, written the moment they are
     # given; `study_participants` (migration 2) records when a participant
-    # started and their single completion. The store checks only what it can
+    # started and their single completion; `study_withdrawals` (migration 6) who
+    # withdrew, so that nothing more is taken from them. The store checks only what it can
     # know (ids, finality, completion); what a valid answer is belongs to
     # app.studies.
 
@@ -1314,6 +1329,10 @@ class Store:
             if part is not None and part["completed_at"] is not None:
                 raise StoreError(f"participant {participant!r} has completed study {study_id}; "
                                  f"no further answers are accepted")
+            if part is None and conn.execute("SELECT 1 FROM study_withdrawals WHERE study_id = ? AND participant = ?",
+                                             (int(study_id), participant)).fetchone() is not None:
+                raise ParticipantWithdrawnError(f"participant {participant!r} withdrew from study {study_id}; "
+                                                f"nothing more is stored from them")
             if part is None and study["closed_at"] is not None:
                 raise StudyClosedError(f"study {study_id} is closed: it takes no new participants")
             old = conn.execute(
@@ -1389,27 +1408,61 @@ class Store:
                          " WHERE study_id = ? AND participant = ?", (_now(), code, int(study_id), participant))
             return code
 
+    def _find_participant(self, conn, study_id: int, who: str):
+        """The study's participant with the id or completion code ``who`` (None if none)."""
+        who = str(who).strip()
+        if conn.execute("SELECT 1 FROM studies WHERE id = ?", (int(study_id),)).fetchone() is None:
+            raise StoreError(f"no study with id {study_id}")
+        return conn.execute("SELECT * FROM study_participants WHERE study_id = ?"
+                            " AND (participant = ? OR completion_code = ?)",
+                            (int(study_id), who, self.normalise_study_code(who))).fetchone()
+
+    def find_participant(self, study_id: int, who: str) -> dict | None:
+        """One participant of a study found by their id or completion code, with ``answers``
+        (how many are stored); None when the study has no such participant (one who withdrew has
+        none either: :meth:`withdrawal` says when)."""
+        with self.snapshot():
+            conn = self._conn()
+            row = self._find_participant(conn, study_id, who)
+            if row is None:
+                return None
+            n = conn.execute("SELECT COUNT(*) FROM responses WHERE study_id = ? AND participant = ?",
+                             (int(study_id), row["participant"])).fetchone()[0]
+            return {**self._participant_row(row), "answers": int(n)}
+
+    def withdrawal(self, study_id: int, participant: str) -> float | None:
+        """When ``participant`` withdrew from the study (None if they did not)."""
+        rows = self._read("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
+                          (int(study_id), str(participant)))
+        return rows[0]["withdrawn_at"] if rows else None
+
     def withdraw_participant(self, study_id: int, who: str) -> tuple[str, int]:
         """Delete everything one participant gave a study: their answers and their start and
-        completion, in one transaction. ``who``: their participant id (the page shows it on the
+        completion, in one transaction, and note that they withdrew (their anonymous id only,
+        so that :meth:`record_answer` takes nothing more from them, also from a page of theirs
+        still open). ``who``: their participant id (the page shows it on the
         study's first screen) or their completion code (shown at the end). Returns (participant
         id, answers deleted); raises :class:`StoreError` naming ``who`` when the study has no
         such participant. The study's report is computed from what is stored, so it leaves them
         out from then on."""
-        who = str(who).strip()
         with self._write() as conn:
-            if conn.execute("SELECT 1 FROM studies WHERE id = ?", (int(study_id),)).fetchone() is None:
-                raise StoreError(f"no study with id {study_id}")
-            row = conn.execute("SELECT participant FROM study_participants WHERE study_id = ?"
-                               " AND (participant = ? OR completion_code = ?)",
-                               (int(study_id), who, self.normalise_study_code(who))).fetchone()
+            row = self._find_participant(conn, study_id, who)
             if row is None:
-                raise StoreError(f"study {study_id} has no participant with the id or completion code {who!r}")
+                gone = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
+                                    (int(study_id), str(who).strip())).fetchone()
+                if gone is not None:
+                    raise StoreError(f"participant {str(who).strip()!r} withdrew from study {study_id} already "
+                                     f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone['withdrawn_at']))}); "
+                                     f"their answers are deleted")
+                raise StoreError(f"study {study_id} has no participant with the id or completion code "
+                                 f"{str(who).strip()!r}")
             participant = row["participant"]
             n = conn.execute("DELETE FROM responses WHERE study_id = ? AND participant = ?",
                              (int(study_id), participant)).rowcount
             conn.execute("DELETE FROM study_participants WHERE study_id = ? AND participant = ?",
                          (int(study_id), participant))
+            conn.execute("INSERT OR REPLACE INTO study_withdrawals (study_id, participant, withdrawn_at)"
+                         " VALUES (?, ?, ?)", (int(study_id), participant, _now()))
             return participant, int(n)
 
     # ---- end of studies

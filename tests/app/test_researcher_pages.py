@@ -688,6 +688,45 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         c.wait_for(lambda: f"# Study {code}: Pilot" not in c.tab_markdown("Studies"), what="the Pilot's report gone")
 
 
+def test_a_participant_who_withdrew_is_found_and_their_answers_deleted_after_a_second_click(rserver):
+    """The Studies tab's withdrawal, as ``ganrrt study withdraw``: the first click shows whom the
+    text names and what is stored; only the second deletes, and only the one shown."""
+    from app.studies import answer_step, create_study, participant_plan
+
+    store = rserver.store
+    register_models(store)
+    study = create_study(store, name="Pilot", turing_scenarios=["corridor_c"], likert_scenarios=["corridor_b"],
+                         validity_scenario="corridor_a", nodes=1000)
+    for pid in ("p-00000000aaa1", "p-00000000aaa2"):
+        for step in participant_plan(study, pid)[:2]:
+            answer_step(store, study, pid, step.trial, True if step.kind == "consent" else "18-24")
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_tab_markdown("Studies", "2 started, 0 finished")
+        c.tab_set("Studies", "Participant id or code", "p-00000000fff0")
+        c.tab_click("Studies", "Find the participant")
+        c.wait_tab_markdown("Studies", f"**Study {study.code} has no participant p-00000000fff0.**")
+        c.tab_set("Studies", "Participant id or code", " p-00000000aaa1 ")
+        c.tab_click("Studies", "Find the participant")
+        c.wait_tab_markdown("Studies", "2 answer(s) stored. Delete them?")
+        assert "p-00000000aaa1" in c.tab_markdown("Studies") and "not finished" in c.tab_markdown("Studies")
+        assert store.answers(study.id, "p-00000000aaa1") != []  # nothing deleted by the first click
+        # the text changed after finding: the delete button goes, nobody is deleted by it
+        c.tab_set("Studies", "Participant id or code", "p-00000000aaa2")
+        c.wait_for(lambda: c.in_tab("Studies", "Delete their answers", shown=None).props["visible"] is False,
+                   what="the delete button hidden")
+        c.tab_set("Studies", "Participant id or code", "p-00000000aaa1")
+        c.tab_click("Studies", "Find the participant")
+        c.tab_click("Studies", "Delete their answers")
+        c.wait_tab_markdown("Studies", "Participant **p-00000000aaa1** withdrawn: 2 answer(s) deleted")
+        c.wait_tab_markdown("Studies", "1 started, 0 finished")
+        assert store.answers(study.id, "p-00000000aaa1") == [] and store.withdrawal(study.id, "p-00000000aaa1")
+        assert len(store.answers(study.id, "p-00000000aaa2")) == 2
+        c.tab_set("Studies", "Participant id or code", "p-00000000aaa1")
+        c.tab_click("Studies", "Find the participant")
+        c.wait_tab_markdown("Studies", "**p-00000000aaa1 withdrew already**")
+
+
 def test_a_study_that_cannot_be_created_says_why(rserver):
     with open_researcher(rserver) as c:
         sign_in(c)

@@ -496,6 +496,40 @@ def test_a_closed_study_takes_no_new_participants_and_lets_started_ones_finish(s
     assert [r["trial"] for r in srv.store.answers(study.id, started)] == ["consent", "q1"]
 
 
+def test_a_participant_who_withdrew_gives_the_study_nothing_more(study_server):
+    """Withdrawn (by the researcher, from the participant's code) while their page is open: their
+    next answer is not stored and the page says why; a browser coming back is told the same."""
+    srv, code = study_server
+    study = load_study(srv.store, code)
+    p = Participant(srv, code)
+    try:
+        p.enter_and_join()
+        p.answer(p.plan[0])
+        p.answered(1)
+        pid = p.pid
+        srv.store.withdraw_participant(study.id, pid)
+        step = p.plan[1]  # the page still shows question 1
+        p.c.set_value("Your answer", step.labels[step.shown.index("25-34")])
+        p.next_enabled("Next")
+        p.c.click("Next")
+        p.c.wait_markdown("**You withdrew from this study:** your answers were deleted")
+        assert p.c.element("Study code") is not None
+        assert "ganrrt.study" not in p.c.local_storage
+    finally:
+        p.close()
+    assert srv.store.answers(study.id, pid) == [] and srv.store.study_participant(study.id, pid) is None
+    back = Participant(srv, code, {"ganrrt.role": "participant", "ganrrt.participant": pid, "ganrrt.study": code})
+    try:
+        back.c.wait_markdown("**You withdrew from this study:**")
+        back.c.set_value("Study code", code)  # joining again by hand: the same answer
+        back.c.click("Join")
+        back.c.wait_for(lambda: back.c.markdown().count("**You withdrew from this study:**") >= 1
+                        and back.c.element("I agree to take part") is None, what="the refusal")
+    finally:
+        back.close()
+    assert srv.store.study_participant(study.id, pid) is None
+
+
 def test_a_second_completion_is_refused_with_a_clear_message(study_server):
     srv, code = study_server
     study = load_study(srv.store, code)

@@ -7,7 +7,7 @@ from study_fixtures import TEST_NODES, copy_db, run_participant
 
 from app.cli import main
 from app.studies import load_study
-from storage.store import Store, StudyClosedError
+from storage.store import ParticipantWithdrawnError, Store, StudyClosedError
 
 
 def test_create_list_report(study_template, tmp_path, capsys):
@@ -105,9 +105,17 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
             assert s.answers(study.id, gone) == [] and s.study_participant(study.id, gone) is None
         assert s.answers(study.id, "p-0000000000a3") == kept
         assert [p["participant"] for p in s.study_participants(study.id)] == ["p-0000000000a3"]
-    # nobody by that name: said, nothing deleted
+    # a page of theirs still open gives the study nothing more, not even a fresh start
+    with Store(db) as s:
+        with pytest.raises(ParticipantWithdrawnError, match="p-0000000000a2.* withdrew"):
+            run_participant(s, study, "p-0000000000a2", complete=True)
+        assert s.answers(study.id, "p-0000000000a2") == [] and s.withdrawal(study.id, "p-0000000000a2")
+        assert s.withdrawal(study.id, "p-0000000000a3") is None
+    # twice, or nobody by that name: said, nothing deleted
     assert main(["--db", str(db), "study", "withdraw", code, "p-0000000000a2"]) == 2
-    assert "has no participant with the id or completion code 'p-0000000000a2'" in capsys.readouterr().err
+    assert "'p-0000000000a2' withdrew from study" in capsys.readouterr().err
+    assert main(["--db", str(db), "study", "withdraw", code, "p-00000000fff0"]) == 2
+    assert "has no participant with the id or completion code 'p-00000000fff0'" in capsys.readouterr().err
     with Store(db) as s:
         assert s.answers(study.id, "p-0000000000a3") == kept
     assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep")]) == 0
