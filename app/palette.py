@@ -6,6 +6,8 @@ Okabe and Ito's colour-blind-safe palette, with a dark grey for RRT. An accessib
 simulated the palette this replaced for protan, deutan and tritan vision (Machado et al. 2009,
 full severity, CIEDE2000): A* and NN-RRT* came within 3.3 of each other, the demonstrations and
 GAN-RRT* within 5.5. With this one no two entries come within 10.9 for any of the three.
+
+Also the pages' own colours (the buttons'), chosen so that their labels reach WCAG AA's 4.5:1.
 """
 
 from __future__ import annotations
@@ -22,6 +24,17 @@ PLANNER_COLOURS: dict[str, tuple[int, int, int]] = {  # RGB
 COLOUR_NAMES = {"demo": "blue", "rrt": "grey", "astar": "orange", "rrt*": "red", "rtirl": "sky blue",
                 "nn-rrt*": "green", "gan-rrt*": "pink"}
 """What the Compare tab's toggles call each colour."""
+
+
+BRAND_COLOUR = (20, 80, 185)
+"""The page's primary colour, which viser's buttons are filled with (a shade of it: (37, 108, 231)
+for this one): white labels on it reach 4.8:1, WCAG AA's 4.5:1 for text; the (30, 100, 230) before
+gave (75, 131, 235) at 3.7:1, and Mantine's named "blue" (34, 139, 230) 3.6:1, which the app's
+main buttons no longer ask for (measured in chromium from the rendered buttons)."""
+DANGER_COLOUR = (201, 42, 42)
+"""Buttons that stop, skip or delete (Mantine's red 9): white labels on it have 5.5:1; Mantine's named
+"red" (250, 82, 82), which they asked for before, 3.3:1 (measured in chromium). A colour given as
+RGB fills the button as given, a named one takes its shade 6."""
 
 
 def bgr(key: str) -> tuple[int, int, int]:

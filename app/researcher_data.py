@@ -16,7 +16,7 @@ import numpy as np
 import viser
 
 from app.markdown_guard import text as markdown_text
-from app.palette import PLANNER_COLOURS
+from app.palette import DANGER_COLOUR, PLANNER_COLOURS
 from app.researcher_scene import Animation, ScenarioView
 from app.wording import count_of
 
@@ -108,7 +108,7 @@ class DataTab:
             self.demo_md = gui.add_markdown("")
             self.replay_btn = gui.add_button("Replay on the map", icon=viser.Icon.PLAYER_PLAY)
             self.reason = gui.add_text("Reason", "", hint="Why this demo is left out (kept with your name)")
-            self.exclude_btn = gui.add_button("Exclude this demo", icon=viser.Icon.TRASH, color="red")
+            self.exclude_btn = gui.add_button("Exclude this demo", icon=viser.Icon.TRASH, color=DANGER_COLOUR)
             self.include_btn = gui.add_button("Include it again", icon=viser.Icon.ARROW_BACK_UP, visible=False)
         with gui.add_folder("Download"):
             self.with_excluded = gui.add_checkbox("With excluded demos", False)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.palette import DANGER_COLOUR
 from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import RUN_DEFAULTS, TRAIN_NODES
@@ -412,7 +413,7 @@ class TrainingTab:
         self.status_md = gui.add_markdown("No training has run yet.")
         self.progress = gui.add_progress_bar(0.0, visible=False)
         self.chart = gui.add_image(np.full((8, 8, 3), 255, np.uint8), format="png", visible=False)
-        self.cancel_btn = gui.add_button("Cancel training", icon=viser.Icon.PLAYER_STOP, color="red", visible=False)
+        self.cancel_btn = gui.add_button("Cancel training", icon=viser.Icon.PLAYER_STOP, color=DANGER_COLOUR, visible=False)
         self.resume_btn = gui.add_button("Resume training", icon=viser.Icon.PLAYER_PLAY, visible=False)
         with gui.add_folder("New model", visible=False) as self.result_folder:
             self.result_md = gui.add_markdown("")

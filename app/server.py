@@ -32,6 +32,7 @@ import viser
 
 from app import markdown_guard
 from app.browser_ids import ClientGone, client_gone
+from app.palette import BRAND_COLOUR
 from app.phone_layout import add_phone_layout
 from storage.formats import DatasetInvalid
 from storage.store import Store, StoreError
@@ -41,11 +42,6 @@ ROLE_KEY = "ganrrt.role"
 DEFAULT_PORT = 8080
 DEFAULT_DB = "ganrrt.db"
 PANEL_WIDTH = 380
-BRAND_COLOUR = (20, 80, 185)
-"""The page's primary colour, which viser's buttons are filled with (a shade of it: (37, 108, 231)
-for this one): white labels on it reach 4.8:1, WCAG AA's 4.5:1 for text; the (30, 100, 230) before
-gave (75, 131, 235) at 3.7:1, and Mantine's named "blue" (34, 139, 230) 3.6:1, which the app's
-main buttons no longer ask for (measured in chromium from the rendered buttons)."""
 
 
 class RoleApp(Protocol):

@@ -39,6 +39,7 @@ import viser
 
 from app.browser_ids import stored_id
 from app.markdown_guard import text as markdown_text
+from app.palette import DANGER_COLOUR
 from app.robot import (
     HOLD_TIMEOUT,
     KEY_FIRST_TIMEOUT,
@@ -822,7 +823,7 @@ class TeleopApp:
     def _build_drive_controls(gui):
         with gui.add_folder("Drive", visible=False) as folder:
             holds = [gui.add_button(label, icon=icon, hint="Press and hold") for label, icon, _, _ in HOLD_BUTTONS]
-            stop = gui.add_button("Stop", icon=viser.Icon.HAND_STOP, color="red")
+            stop = gui.add_button("Stop", icon=viser.Icon.HAND_STOP, color=DANGER_COLOUR)
             gui.add_markdown(CONTROLS_HELP)
             restart = gui.add_button("Start again", icon=viser.Icon.ARROW_BACK_UP, visible=False,
                                      hint="Back to the start; this drive is thrown away")
@@ -831,7 +832,7 @@ class TeleopApp:
                 gui.add_markdown("It will not be offered to you again.")
                 # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
-                yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color="red")
+                yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
         return folder, holds, stop, restart, skip, (confirm, yes, no)
 
     @staticmethod

@@ -201,7 +201,7 @@ def test_on_a_phone_the_map_is_above_the_control_sheet(page, server, tmp_path):
 
 def test_the_buttons_labels_are_readable_on_their_colour(page, server):
     """WCAG AA asks 4.5:1 for text: the primary buttons' white labels had 3.6-3.7:1 on the blue
-    they were filled with (an accessibility pass measured it from screenshots)."""
+    they were filled with (an accessibility pass measured it from screenshots), Stop's 3.3:1 on red."""
     page.goto(server.url)
     buttons = ["Volunteer: drive the robot"]
     page.get_by_role("button", name=buttons[0]).wait_for(timeout=APPEAR_MS)
@@ -213,7 +213,7 @@ def test_the_buttons_labels_are_readable_on_their_colour(page, server):
 
     ratios = {buttons[0]: ratio(buttons[0])}
     page.get_by_role("button", name=buttons[0]).click()
-    for name in ("Forward", "Turn left"):
+    for name in ("Forward", "Turn left", "Stop"):
         page.get_by_role("button", name=name).wait_for(timeout=APPEAR_MS)
         ratios[name] = ratio(name)
     assert all(r >= 4.5 for r in ratios.values()), ratios
