@@ -114,7 +114,8 @@ INSTRUCTIONS = (
 )
 CONTROLS_HELP = (
     "**Keys** (click the map once first): **I** forward, **M** back, **J** / **L** turn, "
-    "**U** / **O** curve left / right, **K** stop. Hold a key to keep driving.\n\n"
+    "**U** / **O** curve left / right, **K** stop. Hold a key to keep driving "
+    "(they can be switched off below, e.g. for a screen reader's own letter keys).\n\n"
     "**Buttons:** press and hold one above (from the keyboard: Tab to it, then hold Enter).\n\n"
     "**Mouse:** drag the robot to where it should go; it drives there."
 )
@@ -163,6 +164,7 @@ class TeleopGui:
     id_text: viser.GuiTextHandle
     id_btn: viser.GuiButtonHandle
     commands: list[viser.CommandHandle]
+    letter_keys: viser.GuiCheckboxHandle
     all: list = field(default_factory=list)
     """Top-level handles, removed when the volunteer leaves."""
 
@@ -196,6 +198,8 @@ class Session:
     drag_offset: tuple[float, float] = (0.0, 0.0)
     replay_t0: float = 0.0
     draft: dict | None = None
+    letter_keys: bool = True
+    """The letter keys drive (WCAG 2.1.4: single-character shortcuts can be switched off)."""
     confirm_skip: bool = False
     """The volunteer asked to skip and has not said yes or no yet (cleared on any phase change)."""
     message: str = ""
@@ -447,8 +451,12 @@ class TeleopApp:
         if s.phase in DRIVING and now - s.last_hold > CLICK_AFTER_HOLD_S:
             s.robot.drive(speed, turn, now, KEY_FIRST_TIMEOUT)
 
+    def _set_letter_keys(self, s: Session) -> None:
+        s.letter_keys = bool(s.gui.letter_keys.value)
+        self._show_phase(s)
+
     def _key(self, s: Session, key: str) -> None:
-        if s.phase not in DRIVING:
+        if s.phase not in DRIVING or not s.letter_keys:  # (disabled in the browser; a forged one)
             return
         now = self.clock()
         if key == STOP_KEY:
@@ -654,7 +662,7 @@ class TeleopApp:
         g.reset_view_btn.visible = p not in (Phase.ALL_DONE, Phase.MOVED, Phase.LOADING)
         g.id_folder.visible = p in MAY_CHANGE_ID
         for c in g.commands:
-            c.disabled = p not in DRIVING
+            c.disabled = p not in DRIVING or not s.letter_keys
         if p is Phase.ALL_DONE:
             g.scenario_md.content = ""  # not the last scenario skipped, whose map is gone
         elif s.scenario is not None:
@@ -779,7 +787,8 @@ class TeleopApp:
             drive_folder=drive[0], hold_buttons=drive[1], stop_btn=drive[2], restart_btn=drive[3],
             skip_btn=drive[4], skip_confirm=drive[5][0], result_folder=result[0], replay_btn=result[1], redo_btn=result[2],
             submit_btn=result[3], next_btn=next_btn, reset_view_btn=reset_view, id_folder=id_folder,
-            id_md=id_md, id_text=id_text, id_btn=id_btn, commands=self._build_hotkeys(gui), all=top)
+            id_md=id_md, id_text=id_text, id_btn=id_btn, commands=self._build_hotkeys(gui), letter_keys=drive[6],
+            all=top)
 
         self._on(cont, self._continue_draft)
         self._on(disc, self._discard_draft)
@@ -790,6 +799,7 @@ class TeleopApp:
                         callback_hz=self.tick_hz)
             btn.on_click(lambda e, v=speed, w=turn: self._with_session(e.client_id, self._pressed, v, w))
         self._on(g.stop_btn, self._stop_robot)
+        g.letter_keys.on_update(lambda e: self._with_session(e.client_id, self._set_letter_keys))
         self._on(g.restart_btn, self._restart)
         self._on(g.skip_btn, self._ask_skip, True)
         self._on(drive[5][1], self._skip)
@@ -833,7 +843,9 @@ class TeleopApp:
                 # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
                 yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
-        return folder, holds, stop, restart, skip, (confirm, yes, no)
+            letters = gui.add_checkbox("Letter keys drive the robot", True,
+                                       hint="Off: I, J, K, L, M, U and O do nothing here")
+        return folder, holds, stop, restart, skip, (confirm, yes, no), letters
 
     @staticmethod
     def _build_result_controls(gui):

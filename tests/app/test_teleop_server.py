@@ -217,6 +217,26 @@ def test_keyboard_drives_like_teleop_twist_keyboard(server):
         assert abs(robot_yaw(c) - yaw_at_k[0]) < 0.5
 
 
+def test_the_letter_keys_can_be_switched_off(server):
+    """WCAG 2.1.4: single-letter shortcuts can be turned off (a screen reader's own letter keys,
+    or typing elsewhere, must not drive the robot); the buttons drive on."""
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        c.set_value("Letter keys drive the robot", False)
+        c.wait_for(lambda: c.command("I")[1]["disabled"] and c.command("K")[1]["disabled"],
+                   what="the letter keys disabled")
+        s = server.apps["volunteer"].sessions()[0]
+        for _ in range(10):
+            c.press("I")  # as a forged or late trigger would
+            time.sleep(1 / 30)
+        c.click("Forward")  # a click on a drive button, as from the keyboard's Enter
+        poll(lambda: s.robot.x > CORRIDOR_START[0] + 0.02, 5.0, "the Forward button to drive")
+        time.sleep(0.3)  # (viser runs callbacks on a pool: any I still under way)
+        assert s.last_key is None, "no letter key was taken"
+        c.set_value("Letter keys drive the robot", True)
+        c.wait_for(lambda: not c.command("I")[1]["disabled"], what="the letter keys back")
+
+
 def test_dragging_the_robot_follows_the_pointer_without_jumps(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
