@@ -1152,13 +1152,16 @@ class Store:
         return r
 
     def save_eval_run(self, params: dict, results: dict) -> int:
+        """Store an evaluation (``EvalResult.to_json``) as standard JSON: a metric with no value
+        (NaN: no plan reached the goal; infinity: no one to keep a distance from) is written as
+        null, which :meth:`eval_runs` reads back as NaN."""
         with self._write() as conn:
             cur = conn.execute("INSERT INTO eval_runs (params, results, created_at) VALUES (?, ?, ?)",
-                               (json.dumps(params), json.dumps(results), _now()))
+                               (finite_json(params), finite_json(results), _now()))
             return int(cur.lastrowid)
 
     def eval_runs(self) -> list[dict]:
-        return [{"id": r["id"], "params": json.loads(r["params"]), "results": json.loads(r["results"]),
+        return [{"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
                  "created_at": r["created_at"]} for r in self._read("SELECT * FROM eval_runs ORDER BY id")]
 
     # ----------------------------------------------------------- counts
@@ -1634,6 +1637,23 @@ def _numbers(record: dict) -> dict:
 
 def _log_records(text: str) -> list[dict]:
     return [_numbers(r) for r in json.loads(text)]
+
+
+def _eval_results(text: str) -> dict:
+    """An evaluation read back: its table's (mean, sd) pairs and its per-plan rows hold numbers
+    (and strings), so a null there is NaN; ``params`` keeps its nulls (a planner with no model)."""
+    def pairs(row):
+        if not isinstance(row, dict):
+            return row
+        return {m: [math.nan if v is None else v for v in pair] if isinstance(pair, list) else pair
+                for m, pair in row.items()}
+
+    res = json.loads(text)
+    if isinstance(res.get("table"), dict):
+        res["table"] = {p: pairs(row) for p, row in res["table"].items()}
+    if isinstance(res.get("per_scenario"), list):
+        res["per_scenario"] = [_numbers(r) if isinstance(r, dict) else r for r in res["per_scenario"]]
+    return res
 
 
 def _split_sql(script: str) -> list[str]:

@@ -338,6 +338,29 @@ def test_numbers_with_no_value_are_stored_as_standard_json(fresh_store):
     assert file_obj["log"][0]["class_change"] is None and file_obj["metrics"]["test_fd"] is None
 
 
+def test_an_evaluation_with_metrics_of_no_value_is_stored_as_standard_json(fresh_store):
+    """A planner whose every plan failed has NaN distances; a scene with no people an infinite
+    distance to them: stored as Python writes them, SQLite's json_extract refused the whole row."""
+    params = {"planners": ["rrt", "gan-rrt*"], "models": {"rrt": None, "gan-rrt*": "gan-rtirl:1"}}
+    results = {"params": params,
+               "table": {"rrt": {"homotopy_rate": [0.5, 0.1], "dissimilarity": [math.nan, math.nan]}},
+               "per_scenario": [{"planner": "rrt", "scenario": "a", "ok": True, "min_ped_distance": math.inf},
+                                {"planner": "rrt", "scenario": "b", "ok": False, "error": "no path"}]}
+    eid = fresh_store.save_eval_run(params, results)
+    with sqlite3.connect(fresh_store.path) as conn:
+        row = conn.execute("SELECT json_extract(results, '$.table.rrt.homotopy_rate[0]'),"
+                           " json_extract(results, '$.table.rrt.dissimilarity[0]'), params, results"
+                           " FROM eval_runs WHERE id = ?", (eid,)).fetchone()
+    assert row[:2] == (0.5, None)
+    strict_json(row[2]), strict_json(row[3])
+    run = fresh_store.eval_runs()[0]
+    assert run["params"] == params and run["results"]["params"]["models"]["rrt"] is None  # no model: None
+    assert all(math.isnan(v) for v in run["results"]["table"]["rrt"]["dissimilarity"])
+    assert run["results"]["table"]["rrt"]["homotopy_rate"] == [0.5, 0.1]
+    rows = run["results"]["per_scenario"]
+    assert math.isnan(rows[0]["min_ped_distance"]) and rows[1] == results["per_scenario"][1]
+
+
 def test_the_bundled_model_files_are_standard_json():
     for path in sorted((Path(__file__).resolve().parents[2] / "static_scenarios" / "models").glob("*.json")):
         strict_json(path.read_text(encoding="utf-8"))
