@@ -186,6 +186,9 @@ class DataTab:
         if shortest and demo.length >= DETOUR_FLAG * shortest:
             lines.append(f"**{demo.length / shortest:.1f} times as long as the shortest way** ({shortest:.1f} m): "
                          "a detour, or driving in circles? Replay it before training on it.")
+        off = self._off_limits(demo)
+        if off:
+            lines.append(off)
         if d["excluded_at"]:
             lines.append(f"**Excluded** by {cell(d['excluded_by'])} on {when(d['excluded_at'])}"
                          + (f": {cell(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training leaves it out.")
@@ -193,6 +196,29 @@ class DataTab:
         self.exclude_btn.visible = not d["excluded_at"]
         self.reason.visible = not d["excluded_at"]
         self.include_btn.visible = bool(d["excluded_at"])
+
+    def _off_limits(self, demo) -> str:
+        """A line for a demo that runs where the robot may not be (nearer a person than the
+        planners keep, or a wall than the robot's radius; an imported one: the page's robot
+        cannot), or "" when it does not."""
+        from app.robot import FreeSpace
+        from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS
+
+        scn = self.app.store.scenario(demo.scenario)
+        if scn is None:
+            return ""
+        xy = np.asarray(demo.xy, dtype=np.float64)
+        blocked = FreeSpace(scn).blockers(xy)
+        seg = np.hypot(*np.diff(xy, axis=0).T)
+        # a stretch counts when either end of it is somewhere the robot may not be
+        off = (blocked[:-1] != "") | (blocked[1:] != "")
+        if not off.any():
+            return ""
+        names = {FreeSpace.PERSON: f"nearer than {PEDESTRIAN_CLEARANCE:g} m to a person",
+                 FreeSpace.WALL: f"nearer than {ROBOT_RADIUS:g} m to a wall", FreeSpace.OUTSIDE: "outside the map"}
+        what = " and ".join(name for w, name in names.items() if (blocked == w).any())
+        return (f"**{float(seg[off].sum()):.1f} m of it run where the robot may not be** ({what}): no planner can follow it there, so a planned path "
+                "can match it only in which side of each person it takes.")
 
     def _shortest(self, sid: str) -> float | None:
         """The shortest way from start to goal (A*, the path-length cost), once per scenario

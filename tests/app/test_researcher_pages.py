@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import sqlite3
 import time
 import zipfile
@@ -123,21 +124,49 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_tab_markdown("Data", "(excluded ones too, listed in excluded.csv)")
 
 
-def test_a_demo_far_longer_than_the_shortest_way_is_flagged(rserver):
-    """Circling drives were stored and listed like any other: nothing told the researcher to look."""
-    from planner.planners import plan
+def _demo_through(scenario: str, volunteer: str, corners, step: float = 0.05):
+    """A demonstration along the polyline ``corners``, a pose every ``step`` m."""
     from planner.scenario import Demonstration
 
-    store = rserver.store
-    corners = np.array([[1.0, 1.0], [1.0, 0.6], [4.5, 0.6], [1.5, 0.6], [4.5, 0.6], [4.0, 1.0]])
+    corners = np.asarray(corners, dtype=np.float64)
     pts = [corners[0]]
     for a, b in zip(corners[:-1], corners[1:]):
-        n = max(1, int(np.ceil(np.linalg.norm(b - a) / 0.05)))
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
         pts += [a + (b - a) * k / n for k in range(1, n + 1)]
     xy = np.array(pts)
     heading = np.arctan2(*np.diff(xy, axis=0, append=xy[-1:] + (xy[-1:] - xy[-2:-1]))[:, ::-1].T)
-    poses = np.column_stack([0.1 * np.arange(len(xy)), xy, heading])
-    store.save_demo(Demonstration("corridor_a", "bob", "teleop", poses))
+    return Demonstration(scenario, volunteer, "teleop", np.column_stack([0.1 * np.arange(len(xy)), xy, heading]))
+
+
+def test_a_demo_that_runs_where_the_robot_may_not_be_is_flagged(rserver):
+    """An imported demonstration may pass nearer a person than the planners keep (0.45 m): no
+    planner can follow it there, which nothing told the researcher (the page's robot cannot)."""
+    store = rserver.store
+    # corridor_a's person stands at (2.5, 1.6): this passes 0.3 m from them for about 0.7 m
+    store.save_demo(_demo_through("corridor_a", "eve", [[1.0, 1.0], [2.2, 1.3], [2.8, 1.3], [4.0, 1.0]]))
+    store.save_demo(_demo_through("corridor_a", "fay", [[1.0, 1.0], [4.0, 1.0]]))  # 0.6 m from them
+    close = store.demos(scenario="corridor_a", volunteer="eve")[0]
+    clear = store.demos(scenario="corridor_a", volunteer="fay")[0]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.tab_set("Data", "Scenario", "corridor_a (4 demos)")
+        c.tab_set("Data", "Demo", f"#{close.db_id} eve (teleop)")
+        md = c.wait_tab_markdown("Data", "run where the robot may not be")
+        metres = float(re.search(r"\*\*([0-9.]+) m of it run where the robot may not be", md).group(1))
+        assert 0.4 < metres < 1.0, md
+        assert "(nearer than 0.45 m to a person)" in md and "wall" not in md
+        c.tab_set("Data", "Demo", f"#{clear.db_id} fay (teleop)")
+        c.wait_tab_markdown("Data", "**fay**")
+        assert "may not be" not in c.tab_markdown("Data")
+
+
+def test_a_demo_far_longer_than_the_shortest_way_is_flagged(rserver):
+    """Circling drives were stored and listed like any other: nothing told the researcher to look."""
+    from planner.planners import plan
+
+    store = rserver.store
+    store.save_demo(_demo_through("corridor_a", "bob", [[1.0, 1.0], [1.0, 0.6], [4.5, 0.6], [1.5, 0.6],
+                                                         [4.5, 0.6], [4.0, 1.0]]))
     circling = store.demos(scenario="corridor_a", volunteer="bob")[0]
     with open_researcher(rserver) as c:
         sign_in(c)
