@@ -90,7 +90,7 @@ def _scale_note(study: Study) -> str:
 
 
 def _sections(study: Study, st: StudyStats, started: int, finished: int, markdown: bool,
-              closed_at: float | None = None) -> str:
+              closed_at: float | None = None, withdrawn: int = 0) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     out = []
     title = f"Study {study.code}: {markdown_text(study.name) if markdown else study.name}"
@@ -105,6 +105,7 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
     out.append(h("Participants"))
     out.append(_table(["", "count"], [
         ["started", str(started)], ["finished", str(finished)],
+        *([["withdrew (answers deleted, not counted above)", str(withdrawn)]] if withdrawn else []),
         ["valid (stage-2 rule)", str(len(st.valid))], ["invalid", str(len(st.invalid))],
         ["undetermined (q2 or q4 unanswered)", str(len(st.undetermined))]], markdown))
     out.append("Valid: answered 2a to question 2 and picked the RRT path in question 4, or answered 2b and "
@@ -314,9 +315,12 @@ def study_report(store, study, out_dir=None) -> Report:
     st = study_stats(answers, turing_scenarios=study.turing_scenarios, likert_scenarios=study.likert_scenarios)
     started, finished = len(parts), len(completed)
     closed_at = store.study(study.id)["closed_at"]
+    withdrawn = store.withdrawals(study.id)
     rep = Report(study=study, stats=st, participants_started=started, participants_finished=finished,
-                 text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at),
-                 markdown=_sections(study, st, started, finished, markdown=True, closed_at=closed_at),
+                 text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at,
+                                withdrawn=withdrawn),
+                 markdown=_sections(study, st, started, finished, markdown=True, closed_at=closed_at,
+                                    withdrawn=withdrawn),
                  rows=answer_rows(study, answers, st.validity, completed))
     if out_dir is not None:
         out = Path(out_dir)

@@ -1439,6 +1439,10 @@ class Store:
                           (int(study_id), str(participant)))
         return rows[0]["withdrawn_at"] if rows else None
 
+    def withdrawals(self, study_id: int) -> int:
+        """How many participants withdrew from the study (their answers deleted)."""
+        return int(self._read("SELECT COUNT(*) FROM study_withdrawals WHERE study_id = ?", (int(study_id),))[0][0])
+
     def withdraw_participant(self, study_id: int, who: str) -> tuple[str, int]:
         """Delete everything one participant gave a study: their answers and their start and
         completion, in one transaction, and note that they withdrew (their anonymous id only,

@@ -120,5 +120,5 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
         assert s.answers(study.id, "p-0000000000a3") == kept
     assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep")]) == 0
     counts = {ln.split()[0]: ln.split()[-1] for ln in capsys.readouterr().out.splitlines()
-              if ln.split()[:1] in (["started"], ["finished"])}
-    assert counts == {"started": "1", "finished": "1"}, counts
+              if ln.split()[:1] in (["started"], ["finished"], ["withdrew"])}
+    assert counts == {"started": "1", "finished": "1", "withdrew": "2"}, counts
