@@ -138,6 +138,12 @@ def _demo_through(scenario: str, volunteer: str, corners, step: float = 0.05):
     return Demonstration(scenario, volunteer, "teleop", np.column_stack([0.1 * np.arange(len(xy)), xy, heading]))
 
 
+def _pick_demo(c, scenario_label: str, demo) -> None:
+    """Choose ``demo`` in the Data tab (its scenario listed as ``scenario_label``)."""
+    c.tab_set("Data", "Scenario", scenario_label)
+    c.tab_set("Data", "Demo", f"#{demo.db_id} {demo.volunteer} ({demo.source})")
+
+
 def test_a_demo_that_runs_where_the_robot_may_not_be_is_flagged(rserver):
     """An imported demonstration may pass nearer a person than the planners keep (0.45 m): no
     planner can follow it there, which nothing told the researcher (the page's robot cannot)."""
@@ -149,8 +155,7 @@ def test_a_demo_that_runs_where_the_robot_may_not_be_is_flagged(rserver):
     clear = store.demos(scenario="corridor_a", volunteer="fay")[0]
     with open_researcher(rserver) as c:
         sign_in(c)
-        c.tab_set("Data", "Scenario", "corridor_a (4 demos)")
-        c.tab_set("Data", "Demo", f"#{close.db_id} eve (teleop)")
+        _pick_demo(c, "corridor_a (4 demos)", close)
         md = c.wait_tab_markdown("Data", "run where the robot may not be")
         metres = float(re.search(r"\*\*([0-9.]+) m of it run where the robot may not be", md).group(1))
         assert 0.4 < metres < 1.0, md
@@ -170,8 +175,7 @@ def test_a_demo_far_longer_than_the_shortest_way_is_flagged(rserver):
     circling = store.demos(scenario="corridor_a", volunteer="bob")[0]
     with open_researcher(rserver) as c:
         sign_in(c)
-        c.tab_set("Data", "Scenario", "corridor_a (3 demos)")
-        c.tab_set("Data", "Demo", f"#{circling.db_id} bob (teleop)")
+        _pick_demo(c, "corridor_a (3 demos)", circling)
         md = c.wait_tab_markdown("Data", "times as long as the shortest way")
         shortest = plan(store.scenario("corridor_a"), "astar").length  # the corridor's 3 m, in A*'s steps
         assert 2.9 < shortest < 3.3 and circling.length > 10
