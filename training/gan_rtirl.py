@@ -8,6 +8,8 @@ memory), ``train_gen`` (G moves its cost on every node by D's
 judgement: down where D takes the node for a demonstration node, up where
 it recognises a planned one, weighted by 2 D - 1 and scaled to the NN
 signal's total magnitude, so D sets the direction and the schedule the size).
+In the first ``pretrain_gen_epochs`` (10) epochs G learns by NN-RTIRL's own
+signal while D trains beside it: Algorithm 1's pre-training of G and D.
 
 Conventions in names: ``logits_demo_is_high`` (D's logit is large for
 demonstration nodes) and ``labels_demo_is_one``.
@@ -36,7 +38,8 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
-                 disc_weighting: str = "scenario", disc_history: int = 5, hold_at_chance: bool = False, **kw):
+                 disc_weighting: str = "scenario", disc_history: int = 5, hold_at_chance: bool = False,
+                 pretrain_gen_epochs: int = 10, **kw):
         if kw.get("plan_history"):
             raise ValueError("plan_history is NN-RTIRL's; GAN-RTIRL's memory of past plans is D's (disc_history)")
         super().__init__(data, config, executor, **kw)
@@ -52,6 +55,14 @@ class GanRtirlTrainer(NnRtirlTrainer):
         """Leave G as it is in an epoch whose D is at chance (``disc/at_chance``): there the
         rescaled signal is D's noise at full size (off: by cross-validation +0.3 points, not adopted;
         docs/results.md, "Holding G when D is at chance")."""
+        if int(pretrain_gen_epochs) < 0:
+            raise ValueError(f"pretrain_gen_epochs: a number of epochs >= 0, got {pretrain_gen_epochs!r}")
+        self.pretrain_gen_epochs = int(pretrain_gen_epochs)
+        """G learns by the NN-RTIRL signal (D's judgement unused) in this many first epochs, while D
+        trains on their plans as always: Algorithm 1's "pre-train G" read as G pre-trained by NN-RTIRL
+        (by cross-validation +2.9 points, adopted 2026-12-21; 0: G starts from the flat cost and D's
+        judgement moves it from the first epoch, as until then; docs/results.md, "Pre-training G by
+        NN-RTIRL"). A run's checkpoint keeps it, so a resume goes on as the run began."""
         if disc_weighting not in ("node", "scenario"):
             raise ValueError(f"disc_weighting: 'node' or 'scenario', got {disc_weighting!r}")
         self.disc_weighting = disc_weighting
@@ -171,11 +182,21 @@ class GanRtirlTrainer(NnRtirlTrainer):
             self._history = (self._history + [(plan_nodes, plan_w)])[-self.disc_history:]
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
+        plan_f, plan_w = torch.as_tensor(plan_nodes), torch.as_tensor(plan_weights, dtype=torch.float32)
+        if self.epoch < self.pretrain_gen_epochs:  # G's pre-training: the NN signal, D only watches
+            signal = NnRtirlTrainer.node_weights(self, self._demo_f, plan_f, plan_w)
+            return {**d_stats, **self.train_gen(self._demo_f, plan_f, plan_w, signal=signal), "gen/pretrain": True}
         if self.hold_at_chance and d_stats["disc/at_chance"]:
             return {**d_stats, "gen/held": True}
-        g_stats = self.train_gen(self._demo_f, torch.as_tensor(plan_nodes),
-                                 torch.as_tensor(plan_weights, dtype=torch.float32))
-        return {**d_stats, **g_stats}
+        return {**d_stats, **self.train_gen(self._demo_f, plan_f, plan_w)}
+
+    def converged(self) -> bool:
+        """As every trainer, counting only the epochs after G's pre-training (planned paths that
+        stopped changing under the NN signal say nothing of what D's signal does)."""
+        patience = self.config.patience
+        if patience is not None and self.epoch < self.pretrain_gen_epochs + patience:
+            return False
+        return super().converged()
 
     def _with_history(self, plan_nodes, plan_weights):
         """The planned side of D's data: this epoch's nodes, plus the stored
@@ -186,19 +207,22 @@ class GanRtirlTrainer(NnRtirlTrainer):
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "disc": state_dict_bytes(self.disc), "disc_opt": _opt_bytes(self.disc_opt),
-                "disc_history": list(self._history)}
+                "disc_history": list(self._history), "pretrain_gen_epochs": self.pretrain_gen_epochs}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         load_state_dict_bytes(self.disc, state["disc"])
         _load_opt(self.disc_opt, state["disc_opt"])
         self._history = list(state.get("disc_history", []))
+        # a checkpoint from before the option was trained without G's pre-training
+        self.pretrain_gen_epochs = int(state.get("pretrain_gen_epochs", 0))
 
     def model_params(self) -> dict:
         return {**super().model_params(), "disc_hidden": self.disc_hidden, "disc_lr": self.disc_lr,
                 "disc_steps": self.disc_steps, "match_step": self.match_step,
                 "disc_weighting": self.disc_weighting, "disc_history": self.disc_history,
-                **({"hold_at_chance": True} if self.hold_at_chance else {})}
+                **({"hold_at_chance": True} if self.hold_at_chance else {}),
+                "pretrain_gen_epochs": self.pretrain_gen_epochs}
 
 
 def discriminator_learned(log: list[dict]) -> bool:

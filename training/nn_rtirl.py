@@ -107,9 +107,11 @@ class NnRtirlTrainer(IrlTrainer):
         self._plan_history = (past + [(nodes, weights)])[-self.plan_history:]
         return with_past_plans(nodes, weights, past, per_epoch=False)
 
-    def train_gen(self, demo_f, plan_f, plan_w) -> dict:
+    def train_gen(self, demo_f, plan_f, plan_w, signal=None) -> dict:
+        """``self.steps`` Adam steps on the signal's loss; ``signal`` = (demo, planned) node
+        weights, ``node_weights``' when not given."""
         s = float(len(self.data.train))
-        w_demo, w_plan = self.node_weights(demo_f, plan_f, plan_w)
+        w_demo, w_plan = self.node_weights(demo_f, plan_f, plan_w) if signal is None else signal
         first = last = None
         for _ in range(self.steps):
             self.opt.zero_grad()

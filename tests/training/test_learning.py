@@ -233,12 +233,46 @@ def test_hold_at_chance_leaves_the_generator_as_it_is_when_the_discriminator_can
 
         monkeypatch.setattr(GanRtirlTrainer, "train_disc", at_chance)
         for hold in (True, False):
-            tr = GanRtirlTrainer(small_data, small_config(epochs=1), ex, hold_at_chance=hold)
+            tr = GanRtirlTrainer(small_data, small_config(epochs=1), ex, hold_at_chance=hold, pretrain_gen_epochs=0)
             before = tr.weights_bytes()
             rec = tr.train_epoch()
             assert (tr.weights_bytes() == before) == hold
             assert rec.get("gen/held", False) == hold
         assert tr.model_params().get("hold_at_chance") is None  # off: the stored params as before
+
+
+def test_pretraining_the_generator_learns_as_nn_rtirl_while_the_discriminator_trains(small_data):
+    """``pretrain_gen_epochs``: G's first epochs take NN-RTIRL's steps exactly (D trains beside);
+    afterwards D's judgement moves G; the early stop counts only the epochs after."""
+    with SerialExecutor(small_data.scenarios) as ex:
+        nn_rtirl = NnRtirlTrainer(small_data, small_config(epochs=2), ex)
+        gan = GanRtirlTrainer(small_data, small_config(epochs=2), ex, pretrain_gen_epochs=1)
+        disc_before = state_dict_bytes(gan.disc)
+        assert gan.train_epoch().get("gen/pretrain") is True
+        nn_rtirl.train_epoch()
+        assert gan.weights_bytes() == nn_rtirl.weights_bytes()
+        assert state_dict_bytes(gan.disc) != disc_before, "D learns during G's pre-training"
+        rec = gan.train_epoch()
+        nn_rtirl.train_epoch()
+        assert "gen/pretrain" not in rec and gan.weights_bytes() != nn_rtirl.weights_bytes()
+        assert gan.model_params()["pretrain_gen_epochs"] == 1
+        # planned paths that stopped changing in the pre-training do not stop the run
+        still = GanRtirlTrainer(small_data, small_config(min_epochs=0, patience=2), ex, pretrain_gen_epochs=3)
+        still.log = [{"class_change": 0.0}] * 4
+        for epoch, stops in ((3, False), (4, False), (5, True)):
+            still.epoch = epoch
+            assert still.converged() == stops, epoch
+        with pytest.raises(ValueError, match="pretrain_gen_epochs"):
+            GanRtirlTrainer(small_data, small_config(), ex, pretrain_gen_epochs=-1)
+        # the method's default; a resume goes on as its run began, one from before the option without
+        assert GanRtirlTrainer(small_data, small_config(), ex).pretrain_gen_epochs == 10
+        state = gan.state_dict()
+        again = GanRtirlTrainer(small_data, small_config(), ex)
+        again.load_state_dict(state)
+        assert again.pretrain_gen_epochs == 1
+        del state["pretrain_gen_epochs"]
+        again.load_state_dict(state)
+        assert again.pretrain_gen_epochs == 0
 
 
 def test_discriminator_weighs_nodes_as_the_generator_signal_does(small_data):
