@@ -217,8 +217,8 @@ class DataTab:
         names = {FreeSpace.PERSON: f"nearer than {PEDESTRIAN_CLEARANCE:g} m to a person",
                  FreeSpace.WALL: f"nearer than {ROBOT_RADIUS:g} m to a wall", FreeSpace.OUTSIDE: "outside the map"}
         what = " and ".join(name for w, name in names.items() if (blocked == w).any())
-        return (f"**{float(seg[off].sum()):.1f} m of it run where the robot may not be** ({what}): no planner can follow it there, so a planned path "
-                "can match it only in which side of each person it takes.")
+        return (f"**{float(seg[off].sum()):.1f} m of it run where the robot may not be** ({what}): no planner "
+                "can follow it there, so a planned path can match it only in which side of each person it takes.")
 
     def _shortest(self, sid: str) -> float | None:
         """The shortest way from start to goal (A*, the path-length cost), once per scenario

@@ -497,7 +497,8 @@ class StudyApp:
             self._closed(s)  # closed between showing the consent and agreeing to it
             return
         except (StudyError, StoreError) as e:
-            if isinstance(e, ParticipantWithdrawnError) or self.store.withdrawal(s.study.id, s.participant):
+            if isinstance(e, ParticipantWithdrawnError) \
+                    or self.store.withdrawal(s.study.id, s.participant) is not None:
                 self._withdrawn(s)  # their answers are gone, so a later question is "out of order" too
                 return
             # Answered meanwhile in another window, or the study was completed

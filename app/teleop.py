@@ -844,7 +844,7 @@ class TeleopApp:
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
                 yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
             letters = gui.add_checkbox("Letter keys drive the robot", True,
-                                       hint="Off: I, J, K, L, M, U and O do nothing here")
+                                       hint=f"Off: {', '.join(sorted([*KEYS, STOP_KEY]))} do nothing here")
         return folder, holds, stop, restart, skip, (confirm, yes, no), letters
 
     @staticmethod

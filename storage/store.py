@@ -1452,17 +1452,17 @@ class Store:
         id, answers deleted); raises :class:`StoreError` naming ``who`` when the study has no
         such participant. The study's report is computed from what is stored, so it leaves them
         out from then on."""
+        who = str(who).strip()
         with self._write() as conn:
             row = self._find_participant(conn, study_id, who)
             if row is None:
                 gone = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
-                                    (int(study_id), str(who).strip())).fetchone()
+                                    (int(study_id), who)).fetchone()
                 if gone is not None:
-                    raise StoreError(f"participant {str(who).strip()!r} withdrew from study {study_id} already "
+                    raise StoreError(f"participant {who!r} withdrew from study {study_id} already "
                                      f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone['withdrawn_at']))}); "
                                      f"their answers are deleted")
-                raise StoreError(f"study {study_id} has no participant with the id or completion code "
-                                 f"{str(who).strip()!r}")
+                raise StoreError(f"study {study_id} has no participant with the id or completion code {who!r}")
             participant = row["participant"]
             n = conn.execute("DELETE FROM responses WHERE study_id = ? AND participant = ?",
                              (int(study_id), participant)).rowcount

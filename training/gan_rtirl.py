@@ -183,7 +183,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
         for g in self.opt.param_groups:
             g["lr"] = self._lr_now()
         plan_f, plan_w = torch.as_tensor(plan_nodes), torch.as_tensor(plan_weights, dtype=torch.float32)
-        if self.epoch < self.pretrain_gen_epochs:  # G's pre-training: the NN signal, D only watches
+        if self.epoch < self.pretrain_gen_epochs:  # G's pre-training: the NN signal; D trained above, unheard
             signal = NnRtirlTrainer.node_weights(self, self._demo_f, plan_f, plan_w)
             return {**d_stats, **self.train_gen(self._demo_f, plan_f, plan_w, signal=signal), "gen/pretrain": True}
         if self.hold_at_chance and d_stats["disc/at_chance"]:
