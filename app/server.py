@@ -223,9 +223,10 @@ class GanrrtServer:
         for choice in ROLE_CHOICES:
             available = choice.role in self.apps
             btn = gui.add_button(choice.label, disabled=not available)
+            # at once: a click that arrives before its callback is registered is dropped by viser
+            btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
             note = choice.about if available else f"{choice.about} *{choice.not_yet}*"
             handles += [btn, gui.add_markdown(note)]
-            btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
         with self._lock:
             self._welcome[client.client_id] = handles
         if self._gone(client):  # it left while the screen was built: see _gone
