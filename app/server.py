@@ -218,16 +218,19 @@ class GanrrtServer:
 
     def _show_welcome(self, client: viser.ClientHandle) -> None:
         gui = client.gui
-        handles = [gui.add_markdown("## Welcome\n\nThis is a study on how robots should move among people. "
-                                    "**Who are you?**")]
-        for choice in ROLE_CHOICES:
-            available = choice.role in self.apps
-            btn = gui.add_button(choice.label, disabled=not available)
-            # at once: a click that arrives before its callback is registered is dropped by viser
-            btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
-            note = choice.about if available else f"{choice.about} *{choice.not_yet}*"
-            handles += [btn, gui.add_markdown(note)]
+        # Built under the lock: a role button's click runs _choose on viser's pool as soon as the
+        # button is in the browser, and must find the whole screen registered (a click while the
+        # later buttons were still being added found none and was lost: the page stayed here).
         with self._lock:
+            handles = [gui.add_markdown("## Welcome\n\nThis is a study on how robots should move among people. "
+                                        "**Who are you?**")]
+            for choice in ROLE_CHOICES:
+                available = choice.role in self.apps
+                btn = gui.add_button(choice.label, disabled=not available)
+                # at once: a click that arrives before its callback is registered is dropped by viser
+                btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
+                note = choice.about if available else f"{choice.about} *{choice.not_yet}*"
+                handles += [btn, gui.add_markdown(note)]
             self._welcome[client.client_id] = handles
         if self._gone(client):  # it left while the screen was built: see _gone
             self._on_disconnect(client)

@@ -190,16 +190,7 @@ class ResearcherClient(ViserTestClient):
 def open_researcher(srv, **kw) -> ResearcherClient:
     c = ResearcherClient(srv.url, **kw).connect()
     c.click(RESEARCHER)
-    try:
-        c.wait_element("Sign in")
-    except TimeoutError:
-        # Seen once in CI (cause not confirmed): viser drops a click that reaches the server
-        # before the button's callback is registered (a scripted client clicks within a
-        # millisecond of seeing it; under load the server's thread can be between the two), so
-        # once more if the welcome screen is still there; else a slow page, given longer
-        if c.element(RESEARCHER) is not None:
-            c.click(RESEARCHER)
-        c.wait_element("Sign in", 30.0)
+    c.wait_element("Sign in")
     return c
 
 

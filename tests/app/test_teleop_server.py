@@ -179,6 +179,29 @@ def test_whole_session_from_first_screen_to_stored_demos(server):
         assert sorted(d.scenario for d in server.store.demos(volunteer=vid)) == sorted([sid, sid2])
 
 
+def test_a_role_clicked_while_the_welcome_screen_is_still_being_built_is_taken(server, monkeypatch):
+    """The role buttons reach the browser one by one; a click on the first while the server was
+    still adding the others found no welcome screen registered and was lost (seen as a CI test
+    and the load bench waiting forever). The last note is made slow here to hold that moment."""
+    import viser._gui_api as gui_api
+
+    from app.server import ROLE_CHOICES
+
+    real = gui_api.GuiApi.add_markdown
+    last_note = ROLE_CHOICES[-1].about
+
+    def slow(self, content, *a, **kw):
+        if content.startswith(last_note):
+            time.sleep(1.0)
+        return real(self, content, *a, **kw)
+
+    monkeypatch.setattr(gui_api.GuiApi, "add_markdown", slow)
+    with open_page(server) as c:
+        c.click(VOLUNTEER)  # as soon as the button is there: the screen is still being built
+        c.wait_markdown("Ready.")
+        assert c.element("Researcher") is None, "the welcome screen is gone"
+
+
 def test_keyboard_drives_like_teleop_twist_keyboard(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
