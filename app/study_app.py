@@ -341,12 +341,12 @@ class StudyApp:
 
         A closed study lets in only those who had started it (they may finish)."""
         if self.store.withdrawal(study.id, s.participant) is not None:
-            self._withdrawn(s)
+            self._leave_study(s, WITHDRAWN_TEXT)  # (ganrrt study withdraw, or the Studies tab)
             return
         rec = self.store.study(study.id)
         if (rec is None or rec["closed_at"] is not None) \
                 and self.store.study_participant(study.id, s.participant) is None:
-            self._closed(s)
+            self._leave_study(s, CLOSED_TEXT)
             return
         s.study = study
         s.plan = participant_plan(study, s.participant)
@@ -364,29 +364,21 @@ class StudyApp:
         if step.index > 0:
             self._say(s, "**Welcome back.** You continue where you stopped; your earlier answers are kept.")
 
-    def _closed(self, s: Session) -> None:
+    def _leave_study(self, s: Session, message: str = "") -> None:
+        """Back to the join screen, saying ``message``; a reload does not enter the study again."""
         s.client.local_storage.remove_item(STUDY_KEY)
         self._show_join(s)
-        self._say(s, CLOSED_TEXT)
-
-    def _withdrawn(self, s: Session) -> None:
-        """The participant withdrew (``ganrrt study withdraw`` or the Studies tab): back to
-        the join screen, also for a page that was open on a question then."""
-        s.client.local_storage.remove_item(STUDY_KEY)
-        self._show_join(s)
-        self._say(s, WITHDRAWN_TEXT)
+        if message:
+            self._say(s, message)
 
     def _decline(self, s: Session, index: int) -> None:
-        if not self._on_step(s, index, "consent"):
-            return
-        s.client.local_storage.remove_item(STUDY_KEY)
-        self._show_join(s)
-        self._say(s, "You chose not to take part, so nothing was stored. Thank you; you may close this page.")
+        if self._on_step(s, index, "consent"):
+            self._leave_study(s, "You chose not to take part, so nothing was stored. Thank you; you may close "
+                                 "this page.")
 
     def _join_another(self, s: Session) -> None:
         if s.phase is Phase.FINISHED:
-            s.client.local_storage.remove_item(STUDY_KEY)
-            self._show_join(s)
+            self._leave_study(s)
 
     # ================================================================ answering
 
@@ -494,12 +486,13 @@ class StudyApp:
         try:
             fut.result()
         except StudyClosedError:
-            self._closed(s)  # closed between showing the consent and agreeing to it
+            self._leave_study(s, CLOSED_TEXT)  # closed between showing the consent and agreeing to it
             return
         except (StudyError, StoreError) as e:
             if isinstance(e, ParticipantWithdrawnError) \
                     or self.store.withdrawal(s.study.id, s.participant) is not None:
-                self._withdrawn(s)  # their answers are gone, so a later question is "out of order" too
+                # also for a page open on a question then: their answers are gone, so it is "out of order" too
+                self._leave_study(s, WITHDRAWN_TEXT)
                 return
             # Answered meanwhile in another window, or the study was completed
             # there: go on from what is stored.

@@ -165,6 +165,7 @@ class TeleopGui:
     id_btn: viser.GuiButtonHandle
     commands: list[viser.CommandHandle]
     letter_keys: viser.GuiCheckboxHandle
+    """Whether the letter keys drive (WCAG 2.1.4: single-character shortcuts can be switched off)."""
     all: list = field(default_factory=list)
     """Top-level handles, removed when the volunteer leaves."""
 
@@ -198,8 +199,6 @@ class Session:
     drag_offset: tuple[float, float] = (0.0, 0.0)
     replay_t0: float = 0.0
     draft: dict | None = None
-    letter_keys: bool = True
-    """The letter keys drive (WCAG 2.1.4: single-character shortcuts can be switched off)."""
     confirm_skip: bool = False
     """The volunteer asked to skip and has not said yes or no yet (cleared on any phase change)."""
     message: str = ""
@@ -451,12 +450,8 @@ class TeleopApp:
         if s.phase in DRIVING and now - s.last_hold > CLICK_AFTER_HOLD_S:
             s.robot.drive(speed, turn, now, KEY_FIRST_TIMEOUT)
 
-    def _set_letter_keys(self, s: Session) -> None:
-        s.letter_keys = bool(s.gui.letter_keys.value)
-        self._show_phase(s)
-
     def _key(self, s: Session, key: str) -> None:
-        if s.phase not in DRIVING or not s.letter_keys:  # (disabled in the browser; a forged one)
+        if s.phase not in DRIVING or not s.gui.letter_keys.value:  # (disabled in the browser; a forged one)
             return
         now = self.clock()
         if key == STOP_KEY:
@@ -662,7 +657,7 @@ class TeleopApp:
         g.reset_view_btn.visible = p not in (Phase.ALL_DONE, Phase.MOVED, Phase.LOADING)
         g.id_folder.visible = p in MAY_CHANGE_ID
         for c in g.commands:
-            c.disabled = p not in DRIVING or not s.letter_keys
+            c.disabled = p not in DRIVING or not g.letter_keys.value
         if p is Phase.ALL_DONE:
             g.scenario_md.content = ""  # not the last scenario skipped, whose map is gone
         elif s.scenario is not None:
@@ -799,7 +794,7 @@ class TeleopApp:
                         callback_hz=self.tick_hz)
             btn.on_click(lambda e, v=speed, w=turn: self._with_session(e.client_id, self._pressed, v, w))
         self._on(g.stop_btn, self._stop_robot)
-        g.letter_keys.on_update(lambda e: self._with_session(e.client_id, self._set_letter_keys))
+        g.letter_keys.on_update(lambda e: self._with_session(e.client_id, self._show_phase))
         self._on(g.restart_btn, self._restart)
         self._on(g.skip_btn, self._ask_skip, True)
         self._on(drive[5][1], self._skip)

@@ -1332,8 +1332,7 @@ class Store:
             if part is not None and part["completed_at"] is not None:
                 raise StoreError(f"participant {participant!r} has completed study {study_id}; "
                                  f"no further answers are accepted")
-            if part is None and conn.execute("SELECT 1 FROM study_withdrawals WHERE study_id = ? AND participant = ?",
-                                             (int(study_id), participant)).fetchone() is not None:
+            if part is None and self._withdrawn_at(conn, study_id, participant) is not None:
                 raise ParticipantWithdrawnError(f"participant {participant!r} withdrew from study {study_id}; "
                                                 f"nothing more is stored from them")
             if part is None and study["closed_at"] is not None:
@@ -1433,11 +1432,16 @@ class Store:
                              (int(study_id), row["participant"])).fetchone()[0]
             return {**self._participant_row(row), "answers": int(n)}
 
+    @staticmethod
+    def _withdrawn_at(conn, study_id: int, participant: str) -> float | None:
+        row = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
+                           (int(study_id), str(participant))).fetchone()
+        return None if row is None else row["withdrawn_at"]
+
     def withdrawal(self, study_id: int, participant: str) -> float | None:
         """When ``participant`` withdrew from the study (None if they did not)."""
-        rows = self._read("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
-                          (int(study_id), str(participant)))
-        return rows[0]["withdrawn_at"] if rows else None
+        with self._in_use():
+            return self._withdrawn_at(self._conn(), study_id, participant)
 
     def withdrawals(self, study_id: int) -> int:
         """How many participants withdrew from the study (their answers deleted)."""
@@ -1456,11 +1460,10 @@ class Store:
         with self._write() as conn:
             row = self._find_participant(conn, study_id, who)
             if row is None:
-                gone = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
-                                    (int(study_id), who)).fetchone()
+                gone = self._withdrawn_at(conn, study_id, who)
                 if gone is not None:
                     raise StoreError(f"participant {who!r} withdrew from study {study_id} already "
-                                     f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone['withdrawn_at']))}); "
+                                     f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone))}); "
                                      f"their answers are deleted")
                 raise StoreError(f"study {study_id} has no participant with the id or completion code {who!r}")
             participant = row["participant"]
