@@ -27,13 +27,20 @@ def stored_id(client, key: str, pattern: re.Pattern, prefix: str, nbytes: int) -
     else a new ``prefix`` + random hex id, stored there. Raises :class:`ClientGone`
     when the browser left instead of answering (a new id would be a person stored
     for a visit that never was)."""
-    try:
-        value = client.local_storage.get_item(key, timeout=LOCAL_STORAGE_TIMEOUT)
-    except (TimeoutError, RuntimeError):
-        if client_gone(client):
-            raise ClientGone from None
-        value = None  # storage blocked or slow: an id for this visit only
+    value = stored_value(client, key)  # None where storage is blocked or slow: an id for this visit only
     if not value or not pattern.match(value):
         value = f"{prefix}{secrets.token_hex(nbytes)}"
         client.local_storage.set_item(key, value)
     return value
+
+
+def stored_value(client, key: str) -> str | None:
+    """What this browser keeps under ``key`` in its localStorage; None if nothing, or if
+    storage is blocked or slow to answer. Raises :class:`ClientGone` when the browser left
+    instead of answering."""
+    try:
+        return client.local_storage.get_item(key, timeout=LOCAL_STORAGE_TIMEOUT)
+    except (TimeoutError, RuntimeError):
+        if client_gone(client):
+            raise ClientGone from None
+        return None

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
-from app.browser_ids import stored_id
+from app.browser_ids import stored_id, stored_value
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
 from app.robot import (
@@ -58,6 +58,8 @@ from storage.formats import FormatError
 from storage.store import Store, StoreError
 
 VOLUNTEER_KEY = "ganrrt.volunteer"
+LETTER_KEYS_KEY = "ganrrt.letter_keys"
+"""localStorage: "off" where the volunteer switched the letter keys off (kept over a reload)."""
 """localStorage key of the browser's volunteer id."""
 VOLUNTEER_ID_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -245,11 +247,12 @@ class TeleopApp:
         when the volunteer goes back to the start screen.
         """
         volunteer = self._volunteer_id(client)
+        letter_keys = stored_value(client, LETTER_KEYS_KEY) != "off"
         s = Session(client=client, volunteer=volunteer, leave=leave)
         self._sessions.add(client.client_id, s)
         self._take_over(s)
         with s.lock:
-            s.gui = self._build_gui(s)
+            s.gui = self._build_gui(s, letter_keys)
             self._load_assignment(s)
 
     def detach(self, client: viser.ClientHandle) -> None:
@@ -641,6 +644,11 @@ class TeleopApp:
         self._show_phase(s)
         self._update_status(s, force=True)
 
+    def _letter_keys_switched(self, s: Session) -> None:
+        """Kept in this browser, so a reload (or the next visit) keeps the volunteer's choice."""
+        s.client.local_storage.set_item(LETTER_KEYS_KEY, "on" if s.gui.letter_keys.value else "off")
+        self._show_phase(s)
+
     def _show_phase(self, s: Session) -> None:
         """Which controls the browser shows (the server checks again on use)."""
         g, p = s.gui, s.phase
@@ -760,7 +768,7 @@ class TeleopApp:
     def _on(self, handle, fn, *args) -> None:
         handle.on_click(lambda e: self._with_session(e.client_id, fn, *args))
 
-    def _build_gui(self, s: Session) -> TeleopGui:
+    def _build_gui(self, s: Session, letter_keys: bool = True) -> TeleopGui:
         gui = s.client.gui
         top = [gui.add_markdown("### Drive the robot to the goal")]
         with gui.add_folder("What to do", expand_by_default=True) as how:
@@ -769,7 +777,7 @@ class TeleopApp:
         status_md = gui.add_markdown("Loading...")
         top += [how, scenario_md, status_md]
         draft_folder, draft_md, cont, disc = self._build_draft_offer(gui)
-        drive = self._build_drive_controls(gui)
+        drive = self._build_drive_controls(gui, letter_keys)
         result = self._build_result_controls(gui)
         next_btn = gui.add_button("Next scenario", icon=viser.Icon.PLAYER_TRACK_NEXT, color="green", visible=False)
         reset_view = gui.add_button("Reset view", icon=viser.Icon.FOCUS_CENTERED)
@@ -794,7 +802,7 @@ class TeleopApp:
                         callback_hz=self.tick_hz)
             btn.on_click(lambda e, v=speed, w=turn: self._with_session(e.client_id, self._pressed, v, w))
         self._on(g.stop_btn, self._stop_robot)
-        g.letter_keys.on_update(lambda e: self._with_session(e.client_id, self._show_phase))
+        g.letter_keys.on_update(lambda e: self._with_session(e.client_id, self._letter_keys_switched))
         self._on(g.restart_btn, self._restart)
         self._on(g.skip_btn, self._ask_skip, True)
         self._on(drive[5][1], self._skip)
@@ -825,7 +833,7 @@ class TeleopApp:
         return folder, md, cont, disc
 
     @staticmethod
-    def _build_drive_controls(gui):
+    def _build_drive_controls(gui, letter_keys: bool):
         with gui.add_folder("Drive", visible=False) as folder:
             holds = [gui.add_button(label, icon=icon, hint="Press and hold") for label, icon, _, _ in HOLD_BUTTONS]
             stop = gui.add_button("Stop", icon=viser.Icon.HAND_STOP, color=DANGER_COLOUR)
@@ -838,7 +846,7 @@ class TeleopApp:
                 # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
                 yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
-            letters = gui.add_checkbox("Letter keys drive the robot", True,
+            letters = gui.add_checkbox("Letter keys drive the robot", letter_keys,
                                        hint=f"Off: {', '.join(sorted([*KEYS, STOP_KEY]))} do nothing here")
         return folder, holds, stop, restart, skip, (confirm, yes, no), letters
 

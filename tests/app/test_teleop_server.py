@@ -260,6 +260,28 @@ def test_the_letter_keys_can_be_switched_off(server):
         c.wait_for(lambda: not c.command("I")[1]["disabled"], what="the letter keys back")
 
 
+def test_the_letter_keys_switch_is_kept_over_a_reload(server):
+    """Switched off, the letter keys stay off when the volunteer reloads or comes back (and on
+    again, on); a browser that never switched them has them on."""
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        assert not c.command("I")[1]["disabled"]
+        c.set_value("Letter keys drive the robot", False)
+        c.wait_for(lambda: c.local_storage.get("ganrrt.letter_keys") == "off", what="the switch kept")
+        storage = dict(c.local_storage)
+    with open_page(server, storage) as c:  # the reload: the role is remembered
+        c.wait_markdown("Ready.")
+        assert c.wait_element("Letter keys drive the robot").value is False
+        assert c.command("I")[1]["disabled"] and c.command("K")[1]["disabled"]
+        c.set_value("Letter keys drive the robot", True)
+        c.wait_for(lambda: c.local_storage.get("ganrrt.letter_keys") == "on", what="the switch kept on")
+        storage = dict(c.local_storage)
+    with open_page(server, storage) as c:
+        c.wait_markdown("Ready.")
+        assert c.wait_element("Letter keys drive the robot").value is True
+        assert not c.command("I")[1]["disabled"]
+
+
 def test_dragging_the_robot_follows_the_pointer_without_jumps(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
