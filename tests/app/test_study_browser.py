@@ -288,3 +288,84 @@ def test_on_a_touch_phone_a_question_is_answered_from_its_list(study_db_template
                 browser.close()
     finally:
         srv.close()
+
+
+def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_page_says_so(
+        study_db_template, tmp_path):
+    """The whole withdrawal in two browsers: the participant reads their anonymous id off the
+    join screen and asks to withdraw; the researcher finds it on the Studies tab and deletes the
+    answers on a second click; the participant's page, still open on a question, says they
+    withdrew at their next answer and stores nothing; the study code again says the same."""
+    import functools
+
+    from browser_support import CHROMIUM, CHROMIUM_ARGS
+    from playwright.sync_api import sync_playwright
+    from researcher_fixtures import PASSPHRASE
+
+    from app.researcher import ResearcherApp
+    from app.server import GanrrtServer
+    from app.study_app import StudyApp
+    from app.teleop import TeleopApp
+
+    path, (_code, code) = study_db_template
+    srv = GanrrtServer(copy_db(path, tmp_path / "app.db"), host="127.0.0.1", port=0, load_bundled=False,
+                       verbose=False, roles=[TeleopApp, lambda store: StudyApp(store, speed=SPEED),
+                                             functools.partial(ResearcherApp, train_workers=1)])
+    srv.store.set_researcher_passphrase(PASSPHRASE)
+    try:
+        study = load_study(srv.store, code)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+            try:
+                # each person in a browser of their own (their own localStorage)
+                part = browser.new_context(viewport={"width": 1280, "height": 800}).new_page()
+                part.goto(srv.url)
+                part.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
+                part.get_by_text("Study code", exact=True).wait_for(timeout=APPEAR_MS)
+                pid = re.search(r"anonymous id (p-[0-9a-f]{12})", part.locator("body").inner_text()).group(1)
+                label = part.get_by_text("Study code", exact=True)
+                label.locator("xpath=ancestor::*[.//input][1]//input").fill(code)
+                part.get_by_role("button", name="Join").click()
+                part.get_by_role("button", name="I agree to take part").click(timeout=APPEAR_MS)
+                n = len(participant_plan(study, pid))
+                part.get_by_text(f"Question 1 of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
+                choose(part, "Your answer", "25-34")
+                part.get_by_role("button", name="Next").click()
+                part.get_by_text(f"Question 2 of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
+                assert len(srv.store.answers(study.id, pid)) == 2
+
+                res = browser.new_context(viewport={"width": 1280, "height": 800}).new_page()
+                res.goto(srv.url)
+                res.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
+                for name, value in (("Your name", "Ada"), ("Passphrase", PASSPHRASE)):
+                    res.locator(f"xpath=//label[normalize-space(.)='{name}']/ancestor::div[.//input][1]//input")\
+                        .first.fill(value)
+                res.get_by_role("button", name="Sign in").click()
+                res.get_by_role("tab", name="Studies").click(timeout=APPEAR_MS)
+                res.get_by_text(f"Join code: {code}").wait_for(timeout=APPEAR_MS)  # the newest study, chosen
+                res.get_by_text("A participant withdrew", exact=True).click()
+                who = res.locator("xpath=//label[normalize-space(.)='Participant id or code']"
+                                  "/ancestor::div[.//input][1]//input").first
+                who.fill(pid)
+                res.get_by_role("button", name="Find the participant").click()
+                res.get_by_text("2 answer(s) stored. Delete them?", exact=False).wait_for(timeout=APPEAR_MS)
+                assert len(srv.store.answers(study.id, pid)) == 2  # the first click deletes nothing
+                res.get_by_role("button", name="Delete their answers").click()
+                res.get_by_text("withdrawn: 2 answer(s) deleted", exact=False).wait_for(timeout=APPEAR_MS)
+                assert srv.store.answers(study.id, pid) == [] and srv.store.withdrawal(study.id, pid)
+
+                # The participant's page, still on question 2, answers on: nothing is stored.
+                choose(part, "Your answer", "Like a person: the way a person would walk there")
+                part.get_by_role("button", name="Next").click()
+                part.get_by_text("You withdrew from this study:", exact=False).wait_for(timeout=APPEAR_MS)
+                part.get_by_text("Study code", exact=True).wait_for(timeout=APPEAR_MS)  # back at the join screen
+                label = part.get_by_text("Study code", exact=True)
+                label.locator("xpath=ancestor::*[.//input][1]//input").fill(code)
+                part.get_by_role("button", name="Join").click()
+                part.get_by_text("You withdrew from this study:", exact=False).wait_for(timeout=APPEAR_MS)
+                assert part.get_by_role("button", name="I agree to take part").count() == 0
+                assert srv.store.answers(study.id, pid) == []
+            finally:
+                browser.close()
+    finally:
+        srv.close()
