@@ -37,11 +37,10 @@ from app.scene_view import (
     COLORS,
     Z_MARK,
     circle_segments,
+    draw_goal,
     draw_groups,
     draw_map,
     draw_people,
-    ellipse_rim,
-    fan_mesh,
 )
 from app.wording import count_of
 from planner.scenario import GOAL_TOLERANCE, PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, GridMap, Pedestrian, Pose, Scenario
@@ -658,12 +657,7 @@ class EditorTab:
             scene.add_label(f"{root}/start_label", "Start", position=(st.x, st.y - ROBOT_RADIUS - 0.1, 0.1),
                             anchor="top-center")
         if d.goal is not None:
-            g = d.goal
-            v, f = fan_mesh(ellipse_rim(d.goal_tolerance, d.goal_tolerance, 48, g.xy), Z_MARK)
-            scene.add_mesh_simple(f"{root}/goal", v, f, color=COLORS["goal"], opacity=0.55, side="double",
-                                  cast_shadow=False, receive_shadow=False)
-            scene.add_label(f"{root}/goal_label", "Goal", position=(g.x, g.y + d.goal_tolerance + 0.05, 0.1),
-                            anchor="bottom-center")
+            draw_goal(scene, d.goal.xy, d.goal_tolerance, root)
         if self.selected is not None:
             p = d.pedestrians[self.selected]
             scene.add_line_segments(f"{root}/selected", ring_segments(p.x, p.y, PEDESTRIAN_CLEARANCE + 0.08,

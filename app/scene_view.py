@@ -48,7 +48,8 @@ COLORS = {
     "person_head": (110, 55, 15),
     "keep_out": (200, 60, 60),  # 4.7:1 on the floor (was (235, 120, 120): 2.6:1, under WCAG's 3:1 for graphics)
     "start": (110, 110, 110),
-    "goal": (40, 170, 70),
+    "goal": (40, 170, 70),  # the disc, at GOAL_OPACITY: 1.8:1 on the floor as drawn, so its rim says where it ends
+    "goal_rim": (20, 120, 50),  # 5.3:1 on the floor (WCAG's 3:1 for the graphics a picture needs)
     "path": (150, 50, 200),
 }
 GROUP_COLORS = [(250, 190, 0), (60, 170, 250), (170, 120, 250), (80, 200, 120), (250, 110, 170)]
@@ -59,6 +60,8 @@ Z_GROUP, Z_MARK, Z_RING, Z_PATH, Z_PERSON = 0.004, 0.006, 0.008, 0.02, 0.03
 
 
 KEEP_OUT_PX = 1.5
+GOAL_OPACITY = 0.55
+GOAL_RIM_PX = 3.0
 """Width of a person's keep-out ring on the screen, in pixels."""
 
 
@@ -197,10 +200,18 @@ def draw_start_goal(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
                             colors=COLORS["start"], thickness=0.04)
     scene.add_label(f"{root}/start_label", "Start", position=(s.x, s.y - ROBOT_RADIUS - 0.1, 0.1),
                     anchor="top-center")
-    v, f = fan_mesh(ellipse_rim(scn.goal_tolerance, scn.goal_tolerance, 48, g.xy), Z_MARK)
-    scene.add_mesh_simple(f"{root}/goal", v, f, color=COLORS["goal"], opacity=0.55, side="double",
+    draw_goal(scene, g.xy, scn.goal_tolerance, root)
+
+
+def draw_goal(scene: viser.SceneApi, xy, tolerance: float, root: str) -> None:
+    """The goal: a light disc of the goal tolerance (the robot stays visible on it), a rim that
+    stands out from the floor where the disc alone would not, and its label."""
+    v, f = fan_mesh(ellipse_rim(tolerance, tolerance, 48, xy), Z_MARK)
+    scene.add_mesh_simple(f"{root}/goal", v, f, color=COLORS["goal"], opacity=GOAL_OPACITY, side="double",
                           cast_shadow=False, receive_shadow=False)
-    scene.add_label(f"{root}/goal_label", "Goal", position=(g.x, g.y + scn.goal_tolerance + 0.05, 0.1),
+    scene.add_line_segments(f"{root}/goal_rim", circle_segments(xy, tolerance, Z_MARK), colors=COLORS["goal_rim"],
+                            thickness=GOAL_RIM_PX, thickness_units="screen")
+    scene.add_label(f"{root}/goal_label", "Goal", position=(xy[0], xy[1] + tolerance + 0.05, 0.1),
                     anchor="bottom-center")
 
 
