@@ -192,8 +192,9 @@ def test_on_a_phone_the_map_is_above_the_control_sheet(page, server, tmp_path):
     img = screenshot(page, tmp_path / "phone.png")
     goal = patch(img, proj(CORRIDOR_GOAL[0], CORRIDOR_GOAL[1] - 0.2))
     assert goal[1] > goal[0] + 25 and goal[1] > goal[2] + 25, f"goal pixel {goal}"
-    # where the goal ends stands out from the floor (WCAG's 3:1 for graphics): the disc alone had 1.8:1
-    u, v = proj(CORRIDOR_GOAL[0], CORRIDOR_GOAL[1] - scn.goal_tolerance)
+    # the goal's rim stands out on a phone's small map too (there it is fewer pixels from the disc)
+    free = patch(img, proj(1.5, 0.5))
+    u, v = proj(CORRIDOR_GOAL[0], CORRIDOR_GOAL[1] - s.scenario.goal_tolerance)
     rim = min((img[v + dv, u] for dv in range(-4, 5)), key=lambda px: int(px.sum()))
     assert contrast_ratio(rim, free) >= 3.0, f"goal rim {rim} on floor {free}"
     assert is_blue(patch(img, proj(*behind((*CORRIDOR_START, 0.0))), 2)), "robot at the start"
