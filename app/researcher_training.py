@@ -36,7 +36,7 @@ import viser
 from app.palette import DANGER_COLOUR
 from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
-from training.budget import RUN_DEFAULTS, TRAIN_NODES
+from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 ACTIVE = ACTIVE_RUN_STATUSES
@@ -143,7 +143,7 @@ class TrainingMonitor:
 
     def start(self, *, method: str, epochs: int, seed: int, source: str = RUN_DEFAULTS["source"],
               volunteer: str | None = None, runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
-              early_stop: bool = True) -> int:
+              early_stop: bool = True, pretrain_epochs: int | None = None) -> int:
         """Create a run and start its process; returns the run id.
 
         Raises :class:`TrainingRefused` while another training is running,
@@ -156,7 +156,8 @@ class TrainingMonitor:
             self._refuse_if_busy()
             run_id = create_run(self.store, method, epochs=int(epochs), seed=int(seed), runs=int(runs),
                                 nodes=int(nodes), source=source, volunteer=volunteer,
-                                patience=3 if early_stop else None, activate=False, workers=self.workers)
+                                patience=3 if early_stop else None, activate=False, workers=self.workers,
+                                pretrain_epochs=pretrain_epochs)
             self._launch(run_id)
         return run_id
 
@@ -408,6 +409,9 @@ class TrainingTab:
             self.nodes = gui.add_number("RRT* nodes", TRAIN_NODES, min=200, max=50000, step=100)
             self.early = gui.add_checkbox("Stop early", True,
                                           hint="Stop when the planned paths stop changing class (after 10 epochs)")
+            self.pretrain = gui.add_number("G's pre-training epochs", PRETRAIN_GEN_EPOCHS, min=0, max=500, step=1,
+                                           hint="GAN-RTIRL: epochs in which G learns as NN-RTIRL does before D's "
+                                                "judgement moves it (0: D's from the first epoch)")
         self.start_btn = gui.add_button("Start training", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.message_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("No training has run yet.")
@@ -431,6 +435,7 @@ class TrainingTab:
         self.run_labels: dict[str, int] = {}
 
         app.bind(self.source, self._source_changed)
+        app.bind(self.method, self._method_changed)
         app.bind(self.start_btn, self.start)
         app.bind(self.cancel_btn, self.cancel)
         app.bind(self.resume_btn, self.resume)
@@ -454,6 +459,9 @@ class TrainingTab:
     def _source_changed(self) -> None:
         self.volunteer.visible = self.source.value == "one volunteer"
 
+    def _method_changed(self) -> None:
+        self.pretrain.visible = METHODS[self.method.value] == "gan-rtirl"  # (the other methods have no D)
+
     def start(self) -> None:
         method = METHODS[self.method.value]
         source = SOURCES[self.source.value]
@@ -465,7 +473,8 @@ class TrainingTab:
         self.message_md.content = "Starting the training process..."
         params = dict(method=method, epochs=int(self.epochs.value), seed=int(self.seed.value), source=source,
                       volunteer=volunteer, runs=int(self.runs.value), nodes=int(self.nodes.value),
-                      early_stop=bool(self.early.value))
+                      early_stop=bool(self.early.value),
+                      pretrain_epochs=int(self.pretrain.value) if method == "gan-rtirl" else None)
 
         def done(run_id):
             self.start_btn.disabled = False

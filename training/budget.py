@@ -14,3 +14,7 @@ RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "sourc
 MAX_SEED = 2**32 - 1
 """The largest training seed: torch is seeded with seed * 1000 + epoch, which must fit its 64 bits
 (a seed of 2^64 failed the run at its first epoch)."""
+
+PRETRAIN_GEN_EPOCHS = 10
+"""GAN-RTIRL's epochs of G pre-trained by NN-RTIRL, the method's (``GanRtirlTrainer(pretrain_gen_epochs)``,
+``ganrrt train --pretrain-epochs``; docs/gan-rtirl.md)."""

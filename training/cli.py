@@ -11,9 +11,10 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of
-from training.budget import MAX_SEED, RUN_DEFAULTS
+from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS
 
-RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "no_early_stop")
+RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
+               "no_early_stop")
 """What makes a run: fixed when it is created, so `--resume` refuses them."""
 
 
@@ -61,6 +62,9 @@ def register_training(sub) -> None:
     s.add_argument("--margin", type=float, default=None,
                    help="loss-augmented planning of the training scenarios: cells away from the demonstrations "
                         "cost up to this share less while training (training/margin.py; default 0, the plain cost)")
+    s.add_argument("--pretrain-epochs", type=int_at_least(0), default=None,
+                   help=f"GAN-RTIRL: epochs in which G learns by NN-RTIRL's signal before D's judgement moves it "
+                        f"(default {PRETRAIN_GEN_EPOCHS}; 0: from the flat cost, D from the first epoch)")
     s.add_argument("--no-early-stop", action="store_true", help="train every epoch even when paths stop changing")
     # ... and those a resume may give anew (training.runner.RESUME_CHOICES)
     s.add_argument("--activate", action="store_true", help="make the new model the one the app uses")
@@ -110,7 +114,8 @@ def cmd_train(args) -> int:
                 run_id = runner.create_run(
                     store, args.method, **made, volunteer=args.volunteer, data_dir=args.data,
                     patience=None if args.no_early_stop else 3, activate=args.activate, workers=args.workers,
-                    pid=os.getpid(), **({} if args.margin is None else {"margin": args.margin}))
+                    pid=os.getpid(), pretrain_epochs=args.pretrain_epochs,
+                    **({} if args.margin is None else {"margin": args.margin}))
             except (runner.RunError, NoTrainingData, DatasetInvalid, ValueError) as e:
                 raise CliError(str(e)) from None
             print(f"training run {run_id}: {args.method}; if it is interrupted, continue it with "

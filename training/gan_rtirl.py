@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from training.budget import PRETRAIN_GEN_EPOCHS
 from training.data import with_past_plans
 from training.networks import Discriminator, load_state_dict_bytes, state_dict_bytes
 from training.nn_rtirl import NnRtirlTrainer, _load_opt, _opt_bytes
@@ -39,7 +40,7 @@ class GanRtirlTrainer(NnRtirlTrainer):
     def __init__(self, data, config=None, executor=None, disc_hidden: int = 16, disc_lr: float = 0.01,
                  disc_steps: int = 60, pretrain_disc_steps: int = 240, match_step: bool = True,
                  disc_weighting: str = "scenario", disc_history: int = 5, hold_at_chance: bool = False,
-                 pretrain_gen_epochs: int = 10, **kw):
+                 pretrain_gen_epochs: int = PRETRAIN_GEN_EPOCHS, **kw):
         if kw.get("plan_history"):
             raise ValueError("plan_history is NN-RTIRL's; GAN-RTIRL's memory of past plans is D's (disc_history)")
         super().__init__(data, config, executor, **kw)

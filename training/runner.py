@@ -49,7 +49,7 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
                runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
                source: str = RUN_DEFAULTS["source"], volunteer: str | None = None, data_dir: str | None = None,
                patience: int | None = 3, activate: bool = False, workers: int | None = None,
-               margin: float = TrainConfig.margin, pid: int | None = None) -> int:
+               margin: float = TrainConfig.margin, pretrain_epochs: int | None = None, pid: int | None = None) -> int:
     """A queued run (validated, its data checked); ``pid``: the process that
     will train it when it is this one (``ganrrt train``), so that the run
     counts as starting, not as abandoned, until it is claimed."""
@@ -64,12 +64,19 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
         raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
     if not 0.0 <= margin < 1.0:
         raise RunError(f"--margin: must be at least 0 and below 1, got {margin:g}")
+    if pretrain_epochs is not None:
+        if method != "gan-rtirl":
+            raise RunError(f"--pretrain-epochs: G's pre-training is GAN-RTIRL's, not {method}'s")
+        if not isinstance(pretrain_epochs, int) or isinstance(pretrain_epochs, bool) or pretrain_epochs < 0:
+            raise RunError(f"--pretrain-epochs: must be an integer of at least 0, got {pretrain_epochs!r}")
     if data_dir is not None:
         # as an absolute path: a resume from another working directory reads the same folder
         data_dir = str(Path(data_dir).expanduser().resolve())
     params = {"method": method, "epochs": epochs, "seed": seed, "runs": runs, "nodes": nodes, "source": source,
               "volunteer": volunteer, "data_dir": data_dir, "patience": patience, "activate": activate,
               "workers": workers, "margin": margin}
+    if pretrain_epochs is not None:  # (left out: the trainer's default, the method's)
+        params["pretrain_epochs"] = pretrain_epochs
     # fail before a run exists if there is nothing to learn from
     _load_data(store, params)
     return store.create_run(method, params, epochs, pid=pid)
@@ -91,7 +98,8 @@ def _config(params) -> TrainConfig:
 
 def build_trainer(store, params, executor=None):
     data = _load_data(store, params)
-    return TRAINERS[params["method"]](data, _config(params), executor), data
+    options = {} if params.get("pretrain_epochs") is None else {"pretrain_gen_epochs": int(params["pretrain_epochs"])}
+    return TRAINERS[params["method"]](data, _config(params), executor, **options), data
 
 
 RESUME_CHOICES = ("activate", "workers")

@@ -54,9 +54,21 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
     with open_researcher(rserver) as c:
         sign_in(c)
         set_training(c, epochs=3)
+        # G's pre-training is GAN-RTIRL's: its number is shown for that method only
+        assert c.element("G's pre-training epochs", shown=None).props["visible"] is True
+        c.set_value("Method", "NN-RTIRL")
+        c.wait_for(lambda: c.element("G's pre-training epochs", shown=None).props["visible"] is False,
+                   what="the pre-training number hidden for NN-RTIRL")
+        c.set_value("Method", "GAN-RTIRL")
+        c.wait_for(lambda: c.element("G's pre-training epochs", shown=None).props["visible"] is True,
+                   what="the pre-training number shown again")
+        c.set_value("G's pre-training epochs", 1)
+        tab = app.sessions()[0].tab("training")
+        poll(lambda: tab.pretrain.value == 1 and tab.method.value == "GAN-RTIRL", 5, "the choices to arrive")
         c.click("Start training")
         c.wait_markdown("Run 1 started", timeout=20)
         assert "GAN-RTIRL, 3 epochs, seed 0, all" in c.markdown()
+        assert rserver.store.run(1)["params"]["pretrain_epochs"] == 1
 
         # A second start while the first trains is refused, with the reason.
         c.click("Start training")
@@ -92,6 +104,9 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         assert model["ref"] == "gan-rtirl:1" and model["run_id"] == 1
         assert model["metrics"]["epochs"] == 3 and "test_homotopy_rate" in model["metrics"]
         assert [r["epoch"] for r in model["log"]] == [1, 2, 3]
+        # one epoch of G pre-trained by NN-RTIRL, as chosen, then D's judgement
+        assert model["params"]["pretrain_gen_epochs"] == 1
+        assert [bool(r.get("gen/pretrain")) for r in model["log"]] == [True, False, False]
         assert {"gen/loss", "disc/loss", "disc/acc", "train_homotopy", "test_homotopy", "train_fd"} <= set(model["log"][0])
         assert rserver.store.active_model("gan-rtirl")["id"] == model["id"]
         c.wait_markdown("gan-rtirl:1 (id", timeout=10)  # listed among the models (refreshed after the result)

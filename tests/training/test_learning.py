@@ -133,6 +133,30 @@ def test_a_run_with_impossible_settings_is_refused_before_it_exists(tmp_path, bu
         assert store.runs() == []
 
 
+def test_g_pretraining_is_a_gan_rtirl_run_option_kept_with_the_run(tmp_path, bundled):
+    """``--pretrain-epochs`` (and the Retraining tab's number): a GAN-RTIRL run keeps what it was
+    given and its trainer pre-trains G that long; left out, the method's default; refused, before
+    a run exists, for a method without D or a negative count."""
+    from training.budget import PRETRAIN_GEN_EPOCHS
+
+    root = _dataset_folder(tmp_path, bundled)
+    common = dict(epochs=1, runs=1, nodes=800, data_dir=str(root), workers=1)
+    with Store(tmp_path / "a.db") as store:
+        with pytest.raises(runner.RunError, match="--pretrain-epochs: G's pre-training is GAN-RTIRL's, not nn-rtirl's"):
+            runner.create_run(store, "nn-rtirl", pretrain_epochs=3, **common)
+        with pytest.raises(runner.RunError, match="--pretrain-epochs: must be an integer of at least 0, got -1"):
+            runner.create_run(store, "gan-rtirl", pretrain_epochs=-1, **common)
+        assert store.runs() == []
+        for given, expected in ((0, 0), (4, 4), (None, PRETRAIN_GEN_EPOCHS)):
+            params = store.run(runner.create_run(store, "gan-rtirl", pretrain_epochs=given, **common))["params"]
+            assert params.get("pretrain_epochs") == given
+            trainer, _ = runner.build_trainer(store, params)
+            try:
+                assert trainer.pretrain_gen_epochs == expected
+            finally:
+                trainer.close()
+
+
 def test_resume_after_an_interrupted_epoch_gives_the_same_model(tmp_path, bundled):
     root = _dataset_folder(tmp_path, bundled)
     common = dict(epochs=3, seed=5, runs=1, nodes=1200, data_dir=str(root), patience=None, workers=1)

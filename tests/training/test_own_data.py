@@ -148,7 +148,8 @@ def test_data_changed_before_the_first_epoch_is_what_the_run_trains_on(tmp_path,
 
 
 @pytest.mark.parametrize("option", [("--epochs", "9"), ("--method", "gan-rtirl"), ("--seed", "5"), ("--seed", "0"),
-                                    ("--data", "elsewhere"), ("--volunteer", "v2"), ("--no-early-stop",)])
+                                    ("--data", "elsewhere"), ("--volunteer", "v2"), ("--no-early-stop",),
+                                    ("--pretrain-epochs", "0"), ("--margin", "0.2")])
 def test_a_resume_refuses_what_would_make_another_run(tmp_path, two_volunteers, capsys, option):
     db = tmp_path / "g.db"
     rid = interrupted_run(db, two_volunteers)
@@ -250,3 +251,15 @@ def test_the_model_list_says_which_gan_never_learnt(tmp_path, capsys):
     assert run(db, "models") == 0
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("gan-rtirl:")]
     assert [r.endswith("(D at chance throughout: the GAN did not learn)") for r in rows] == [True, False]
+
+
+def test_train_takes_g_s_pretraining_for_gan_rtirl_and_refuses_it_for_the_others(tmp_path, two_volunteers, capsys):
+    db = tmp_path / "g.db"
+    assert run(db, "train", "--method", "rtirl", "--pretrain-epochs", "2", "--data", str(two_volunteers)) == 2
+    assert "--pretrain-epochs: G's pre-training is GAN-RTIRL's, not rtirl's" in capsys.readouterr().err
+    assert run(db, "train", "--method", "gan-rtirl", "--pretrain-epochs", "0", "--epochs", "1", "--runs", "1",
+               "--nodes", "800", "--workers", "1", "--data", str(two_volunteers)) == 0, capsys.readouterr().err
+    m = only_model(db)
+    assert m["params"]["pretrain_gen_epochs"] == 0 and m["params"]["train"]["pretrain_epochs"] == 0
+    # (epoch 1 of a run with G's pre-training would be NN-RTIRL's step: marked in the log)
+    assert not m["log"][0].get("gen/pretrain")
