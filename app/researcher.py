@@ -1,8 +1,8 @@
-"""The researcher role: data, retraining, planner comparison, scenario editor, studies.
+"""The researcher role: data, retraining, evaluation, planner comparison, scenario editor, studies.
 
 One :class:`ResearcherApp` serves every researcher's browser. Choosing
 "Researcher" on the first screen shows only a sign-in form; the page itself
-(five tabs) is built for that browser after the passphrase is accepted and
+(six tabs) is built for that browser after the passphrase is accepted and
 removed again when the session ends, so volunteers and participants are
 never sent a researcher control or anyone's data.
 
@@ -27,8 +27,8 @@ Each connected browser has a :class:`Session` in ``_sessions`` (a
 :class:`SessionRegistry`, locked on its own); a session's own state is behind
 ``Session.lock``. Work that
 takes time (planning, exporting, creating a study, rendering charts) runs on
-a small worker pool, never on viser's callback threads; training runs in a
-process of its own (:mod:`app.researcher_training`). One thread animates
+a small worker pool, never on viser's callback threads; training and evaluation run in a
+process of their own (:mod:`app.researcher_training`, :mod:`app.researcher_evaluation`). One thread animates
 robots at 20 Hz and does the housekeeping once a second.
 """
 
@@ -58,8 +58,8 @@ IDLE_TIMEOUT = 15 * 60.0
 TICK_HZ = 20.0
 HOUSEKEEPING_EVERY = 1.0
 NAME_MAX = 64
-TAB_LABELS = {"data": "Data", "training": "Retraining", "compare": "Compare", "editor": "Editor",
-              "studies": "Studies"}
+TAB_LABELS = {"data": "Data", "training": "Retraining", "evaluation": "Evaluation", "compare": "Compare",
+              "editor": "Editor", "studies": "Studies"}
 TOKEN_KEY = "ganrrt.researcher"
 """localStorage key of the browser's resume token (app.researcher_auth.ResumeTokens)."""
 
@@ -165,6 +165,7 @@ class ResearcherApp:
     def __init__(self, store: Store, *, idle_timeout: float = IDLE_TIMEOUT, limits: SignInLimits | None = None,
                  client_key: Callable[[viser.ClientHandle], str] = client_key, train_workers: int | None = None,
                  housekeeping_every: float = HOUSEKEEPING_EVERY, clock: Callable[[], float] = time.monotonic):
+        from app.researcher_evaluation import EvaluationMonitor
         from app.researcher_training import TrainingMonitor
 
         self.store = store
@@ -182,6 +183,7 @@ class ResearcherApp:
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
+        self.evaluation = EvaluationMonitor(store, workers=train_workers)
         self._stop = threading.Event()
         self._ticker = threading.Thread(target=self._run, name="researcher-tick", daemon=True)
         self._ticker.start()
@@ -241,6 +243,7 @@ class ResearcherApp:
                 self._close_tabs(s)
         self.work.shutdown(wait=True, cancel_futures=True)
         self.training.close()
+        self.evaluation.close()
 
     def session(self, client_id: int | None) -> Session | None:
         return self._sessions.get(client_id)
@@ -476,6 +479,7 @@ class ResearcherApp:
         from app.researcher_compare import CompareTab
         from app.researcher_data import DataTab
         from app.researcher_editor import EditorTab
+        from app.researcher_evaluation import EvaluationTab
         from app.researcher_studies import StudiesTab
         from app.researcher_training import TrainingTab
 
@@ -490,6 +494,7 @@ class ResearcherApp:
         s.page = page
         for key, icon, cls in (("data", viser.Icon.DATABASE, DataTab),
                                ("training", viser.Icon.BRAIN, TrainingTab),
+                               ("evaluation", viser.Icon.CHART_BAR, EvaluationTab),
                                ("compare", viser.Icon.ROUTE, CompareTab),
                                ("editor", viser.Icon.PENCIL, EditorTab),
                                ("studies", viser.Icon.USERS, StudiesTab)):

@@ -47,6 +47,18 @@ SOURCES = {"all": "all", "teleop only": "teleop", "synthetic only": "synthetic",
            "one volunteer": "all"}
 
 
+def start_logged(cmd: list[str], log: Path, cwd: Path) -> subprocess.Popen:
+    """``cmd`` as a process of its own, its output appended to ``log`` after the command line.
+    A new session: Ctrl+C on the server's terminal, or the server stopping, does not reach it
+    (and ``os.killpg`` reaches its workers too)."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "ab") as out:
+        out.write(f"\n$ {' '.join(cmd)}\n".encode())
+        out.flush()
+        return subprocess.Popen(cmd, cwd=cwd, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdin=subprocess.DEVNULL,
+                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True, close_fds=True)
+
+
 class TrainingRefused(RuntimeError):
     """A start, resume or cancel that cannot happen now; the message says why."""
 
@@ -90,18 +102,9 @@ class TrainingMonitor:
         return db.with_name(f"{db.stem}-training") / f"run-{int(run_id)}.log"
 
     def _launch(self, run_id: int) -> None:
-        log = self.log_path(run_id)
-        log.parent.mkdir(parents=True, exist_ok=True)
         cmd = [self.python, "-m", "app.cli", "--db", str(Path(self.store.path).resolve()), "train",
                "--resume", str(int(run_id))]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        with open(log, "ab") as out:
-            out.write(f"\n$ {' '.join(cmd)}\n".encode())
-            out.flush()
-            # A new session: Ctrl+C on the server's terminal, or the server
-            # stopping, does not reach the training.
-            proc = subprocess.Popen(cmd, cwd=self.cwd, env=env, stdin=subprocess.DEVNULL, stdout=out,
-                                    stderr=subprocess.STDOUT, start_new_session=True, close_fds=True)
+        proc = start_logged(cmd, self.log_path(run_id), self.cwd)
         self._procs[int(run_id)] = (proc, time.monotonic())
         # the run's owner from now on (the process claims it under the same pid
         # once it has started): other pages and servers see it as starting. A

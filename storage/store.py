@@ -1164,6 +1164,23 @@ class Store:
         return [{"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
                  "created_at": r["created_at"]} for r in self._read("SELECT * FROM eval_runs ORDER BY id")]
 
+    def eval_run_summaries(self) -> list[dict]:
+        """Every stored evaluation's id, params and time, oldest first, without its results
+        (their per-scenario rows make an evaluation large)."""
+        return [{"id": r["id"], "params": json.loads(r["params"]), "created_at": r["created_at"]}
+                for r in self._read("SELECT id, params, created_at FROM eval_runs ORDER BY id")]
+
+    def eval_run(self, eval_id: int) -> dict | None:
+        rows = self._read("SELECT * FROM eval_runs WHERE id = ?", (int(eval_id),))
+        if not rows:
+            return None
+        r = rows[0]
+        return {"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
+                "created_at": r["created_at"]}
+
+    def newest_eval_id(self) -> int | None:
+        return self._read("SELECT max(id) AS id FROM eval_runs")[0]["id"]
+
     # ----------------------------------------------------------- counts
 
     def holds_no_data(self) -> bool:

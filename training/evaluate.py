@@ -78,6 +78,14 @@ class EvalResult:
                 "table": {p: {m: list(v) for m, v in row.items()} for p, row in self.table.items()},
                 "per_scenario": self.per_scenario}
 
+    @classmethod
+    def from_json(cls, data: dict) -> EvalResult:
+        """What :meth:`to_json` stored (``Store.eval_runs``), without the paths: enough for the
+        table and the bar charts."""
+        return cls(params=dict(data["params"]),
+                   table={p: {m: tuple(v) for m, v in row.items()} for p, row in data["table"].items()},
+                   per_scenario=list(data.get("per_scenario", [])))
+
 
 def seed_for(base: int, scenario: str, run: int) -> int:
     """A planning seed per (scenario, run), stable across processes (no hash())."""

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
+import signal
 import uuid as _uuid
 from pathlib import Path
 
@@ -63,6 +65,10 @@ def make_server(db: Path, dataset: Path, **researcher_kw):
 def stop_server(srv) -> None:
     app = srv.apps["researcher"]
     procs = list(app.training.processes.values())
+    job = app.evaluation.poll()
+    if job is not None and job.proc.poll() is None:  # an evaluation left running: its result is not wanted
+        os.killpg(job.proc.pid, signal.SIGTERM)
+        procs.append(job.proc)
     srv.close()
     for p in procs:  # a test that ends mid-training must not leave it running
         try:

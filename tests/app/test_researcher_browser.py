@@ -179,3 +179,40 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
         assert np.abs(got - expected).max() < 20, f"at {xy}: screen {got}, heat map {expected}"
     wall = patch(img, proj(2.5, 0.04), 1)
     assert wall.max() < 110, f"walls stay uncovered: {wall}"
+
+
+def test_the_evaluation_tab_runs_the_papers_comparison_and_shows_its_table_and_charts(page, rserver, tmp_path):
+    from researcher_fixtures import register_models
+
+    register_models(rserver.store)
+    page.goto(rserver.url)
+    page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
+    text_input(page, "Your name").fill("Ada")
+    text_input(page, "Passphrase").fill(PASSPHRASE)
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("tab", name="Evaluation").click(timeout=APPEAR_MS)
+    close_notifications(page)
+    page.get_by_text("No evaluation is stored yet.").wait_for(timeout=APPEAR_MS)
+    choose(page, "Scenarios", "all scenarios")
+    shown(page, "Planning runs").fill("1")
+    shown(page, "RRT node budget").fill("1000")
+    tab = poll(lambda: rserver.apps["researcher"].sessions() and rserver.apps["researcher"].sessions()[0], 5,
+               "the session").tab("evaluation")
+    poll(lambda: (tab.split.value, tab.runs.value, tab.nodes.value) == ("all scenarios", 1, 1000), 5,
+         "the inputs to arrive")
+    page.get_by_role("button", name="Run the evaluation").click()
+    page.get_by_text("Evaluation started", exact=False).wait_for(timeout=APPEAR_MS)
+    page.get_by_text("finished and was stored as evaluation 1", exact=False).wait_for(timeout=120_000)
+    page.get_by_role("heading", name="Evaluation 1", exact=False).wait_for(timeout=APPEAR_MS)
+    table = page.locator("table").filter(visible=True).filter(has_text="homotopy rate").first
+    table.wait_for(timeout=APPEAR_MS)
+    rows = table.locator("tr").all_inner_texts()
+    assert any(r.startswith("gan-rrt* (gan-rtirl:1)") for r in rows) and any(r.startswith("astar") for r in rows), rows
+    # the two charts, drawn: images of some size with more than one colour in them
+    poll(lambda: page.locator("img").filter(visible=True).count() >= 2, 30, "the two charts")
+    for k in range(2):
+        img = page.locator("img").filter(visible=True).nth(k)
+        box = img.bounding_box()
+        assert box["width"] > 150 and box["height"] > 80, box
+    shot = screenshot(page, tmp_path / "evaluation.png")
+    assert shot.std() > 10

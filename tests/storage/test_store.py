@@ -361,6 +361,21 @@ def test_an_evaluation_with_metrics_of_no_value_is_stored_as_standard_json(fresh
     assert math.isnan(rows[0]["min_ped_distance"]) and rows[1] == results["per_scenario"][1]
 
 
+def test_one_evaluation_is_read_by_its_id_and_the_list_holds_no_results(fresh_store):
+    """What the Evaluation tab reads: the list (id, params, time) without the large results, one
+    evaluation whole by id, and the newest id (to notice one stored by ``ganrrt eval``)."""
+    assert fresh_store.eval_run_summaries() == [] and fresh_store.newest_eval_id() is None
+    assert fresh_store.eval_run(1) is None
+    first = fresh_store.save_eval_run({"split": "test"}, {"params": {"split": "test"}, "table": {},
+                                                          "per_scenario": [{"ok": True}]})
+    second = fresh_store.save_eval_run({"split": "all"}, {"params": {"split": "all"}, "table": {}, "per_scenario": []})
+    summaries = fresh_store.eval_run_summaries()
+    assert [r["id"] for r in summaries] == [first, second] and "results" not in summaries[0]
+    assert summaries[1]["params"] == {"split": "all"} and summaries[1]["created_at"] > 0
+    assert fresh_store.eval_run(first) == fresh_store.eval_runs()[0]
+    assert fresh_store.newest_eval_id() == second
+
+
 def test_the_bundled_model_files_are_standard_json():
     for path in sorted((Path(__file__).resolve().parents[2] / "static_scenarios" / "models").glob("*.json")):
         strict_json(path.read_text(encoding="utf-8"))

@@ -1,0 +1,326 @@
+"""The paper's comparison from the browser: the researcher page's "Evaluation" tab.
+
+:class:`EvaluationMonitor` (one per app) runs ``python -m app.cli --db DB eval ...``
+as a process of its own, as the Retraining tab runs a training: the planning
+uses every core and must not compete with the web server for the interpreter.
+The process is the command line's own evaluation, so what the page starts is
+what ``ganrrt eval`` stores (the table, per-scenario rows, CSVs and charts, the
+app's models as the learned planners). Its progress is read from the bar it
+prints to its log; one evaluation runs at a time; a cancel stops the process,
+which has then stored nothing (an evaluation is stored whole at its end).
+
+:class:`EvaluationTab` chooses the scenarios (a split), planning runs, node
+budget and seed; starts and cancels; and shows any stored evaluation, this
+tab's or one run in a terminal, as its table and its two charts (drawn from
+the stored rows, so they need none of the files).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import viser
+
+from app.palette import DANGER_COLOUR
+from app.researcher_data import when
+from app.researcher_training import PROJECT_ROOT, start_logged
+from app.wording import count_of
+from training.budget import TRAIN_NODES
+
+SPLITS = {"test split": "test", "training split": "train", "all scenarios": "all"}
+SPLIT_LABELS = {v: k for k, v in SPLITS.items()}
+RUNS_DEFAULT = 5
+"""Planning runs per scenario, as ``ganrrt eval`` and docs/results.md."""
+
+_BAR = re.compile(r"planning:\s+\d+%\|[^|\r\n]*\|\s*(\d+)/(\d+)")
+_STORED = re.compile(r"stored as evaluation (\d+)")
+
+
+class EvaluationRefused(RuntimeError):
+    """A start or cancel that cannot happen now; the message says why."""
+
+
+@dataclass
+class EvalJob:
+    """One evaluation process this server started."""
+
+    number: int
+    params: dict
+    proc: subprocess.Popen
+    log: Path
+    out: Path
+    started_at: float = field(default_factory=time.monotonic)
+    status: str = "running"
+    """running, finished, failed or cancelled."""
+    done: int = 0
+    total: int = 0
+    eval_id: int | None = None
+    error: str = ""
+
+
+class EvaluationMonitor:
+    def __init__(self, store, *, workers: int | None = None, python: str = sys.executable,
+                 cwd: Path = PROJECT_ROOT):
+        self.store = store
+        self.workers = workers
+        self.python = python
+        self.cwd = Path(cwd)
+        self._lock = threading.Lock()
+        self._job: EvalJob | None = None
+        self._count = 0
+
+    def folder(self) -> Path:
+        """Where evaluations started here write their files and logs: beside the database."""
+        db = Path(self.store.path).resolve()
+        return db.with_name(f"{db.stem}-evaluations")
+
+    def start(self, *, split: str, runs: int, nodes: int, seed: int) -> EvalJob:
+        if split not in SPLIT_LABELS:
+            raise EvaluationRefused(f"Scenarios: one of {', '.join(SPLIT_LABELS)}, not {split!r}.")
+        for name, value, lowest in (("Planning runs", runs, 1), ("RRT node budget", nodes, 2),
+                                    ("Planning seed", seed, 0)):
+            if int(value) != value or value < lowest:
+                raise EvaluationRefused(f"{name}: a whole number of at least {lowest}, not {value!r}.")
+        with self._lock:
+            self._update()
+            if self._job is not None and self._job.status == "running":
+                raise EvaluationRefused(f"Evaluation {self._job.number} is still running; wait for it or "
+                                        "cancel it.")
+            self._count += 1
+            folder = self.folder()
+            folder.mkdir(parents=True, exist_ok=True)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            out = folder / f"eval-{stamp}-{self._count}"
+            log = folder / f"eval-{stamp}-{self._count}.log"
+            cmd = [self.python, "-m", "app.cli", "--db", str(Path(self.store.path).resolve()), "eval",
+                   "--split", split, "--runs", str(int(runs)), "--nodes", str(int(nodes)), "--seed", str(int(seed)),
+                   "--out", str(out)]
+            if self.workers:
+                cmd += ["--workers", str(int(self.workers))]
+            proc = start_logged(cmd, log, self.cwd)
+            self._job = EvalJob(number=self._count, params=dict(split=split, runs=int(runs), nodes=int(nodes),
+                                                                seed=int(seed)),
+                                proc=proc, log=log, out=out)
+            return self._job
+
+    def cancel(self) -> str:
+        with self._lock:
+            self._update()
+            job = self._job
+            if job is None or job.status != "running":
+                raise EvaluationRefused("No evaluation is running.")
+            try:
+                os.killpg(job.proc.pid, signal.SIGTERM)  # its planning workers too (one session)
+            except ProcessLookupError:
+                pass
+            job.proc.wait(timeout=30)
+            job.status = "cancelled"
+            return f"Evaluation {job.number} cancelled; nothing of it was stored."
+
+    def poll(self) -> EvalJob | None:
+        """The evaluation started last (its progress read now), or None."""
+        with self._lock:
+            self._update()
+            return self._job
+
+    def _update(self) -> None:
+        job = self._job
+        if job is None or job.status != "running":
+            return
+        text = _read_tail(job.log)
+        bars = _BAR.findall(text)
+        if bars:
+            job.done, job.total = int(bars[-1][0]), int(bars[-1][1])
+        code = job.proc.poll()
+        if code is None:
+            return
+        stored = _STORED.findall(text)
+        if code == 0 and stored:
+            job.status, job.eval_id = "finished", int(stored[-1])
+            job.done = job.total
+        else:
+            job.status = "failed"
+            lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]
+            job.error = lines[-1] if lines else f"the evaluation process exited with code {code}"
+
+    def close(self) -> None:
+        """An evaluation under way goes on and stores its result; only forget it."""
+        with self._lock:
+            self._job = None
+
+
+def _read_tail(path: Path, size: int = 16_384) -> str:
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(max(0, path.stat().st_size - size))
+            return fh.read().decode("utf-8", errors="replace")
+    except OSError:
+        return ""
+
+
+def eval_label(row: dict) -> str:
+    p = row["params"]
+    split = p.get("split", "?")
+    return (f"evaluation {row['id']}: {split}, {count_of(int(p.get('runs', 0)), 'run')}, "
+            f"{p.get('nodes', '?')} nodes, {when(row['created_at'])}")
+
+
+def describe(row: dict) -> str:
+    """The stored evaluation as the tab shows it: what was planned, then the paper's table."""
+    from training.evaluate import EvalResult, format_table
+
+    res = EvalResult.from_json(row["results"])
+    p = res.params
+    models = ", ".join(f"{k} = {v}" for k, v in sorted(p.get("models", {}).items())) or "none"
+    head = (f"### Evaluation {row['id']} ({when(row['created_at'])})\n\n"
+            f"{count_of(len(p.get('scenarios', [])), 'scenario')} ({SPLIT_LABELS.get(p.get('split'), p.get('split'))}), "
+            f"{p.get('demos', '?')} demonstrations, {count_of(int(p.get('runs', 0)), 'planning run')} "
+            f"(seed {p.get('seed', '?')}), {p.get('nodes', '?')} RRT nodes; models: {models}. "
+            "Mean ± sd over the runs.")
+    return head + "\n\n" + format_table(res)
+
+
+def charts(row: dict) -> list[np.ndarray]:
+    """The evaluation's charts as RGB images: the homotopy rate, then dissimilarity and F_fd."""
+    from training.evaluate import EvalResult, plot_bars
+
+    res = EvalResult.from_json(row["results"])
+    with tempfile.TemporaryDirectory(prefix="ganrrt-eval-charts-") as tmp:
+        files = plot_bars(res, Path(tmp))
+        order = sorted(files, key=lambda f: "homotopy" not in f.name)
+        return [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in order]
+
+
+class EvaluationTab:
+    def __init__(self, app, s):
+        self.app, self.s = app, s
+        self.monitor: EvaluationMonitor = app.evaluation
+        gui = s.client.gui
+        gui.add_markdown("Plan with every planner on the scenarios of a split and compare the paths with the "
+                         "demonstrations: the paper's metrics (homotopy rate, dissimilarity, feature difference). "
+                         "The learned planners use the app's models. Runs as a process of its own, as "
+                         "`ganrrt eval` does, and goes on if you close this page.")
+        self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value="test split")
+        self.runs = gui.add_number("Planning runs", RUNS_DEFAULT, min=1, max=50, step=1,
+                                   hint="Plans per scenario and planner, each with its own seed (A* plans once)")
+        self.nodes = gui.add_number("RRT node budget", TRAIN_NODES, min=200, max=50000, step=100)
+        self.seed = gui.add_number("Planning seed", 0, min=0, max=2**31 - 1, step=1)
+        self.start_btn = gui.add_button("Run the evaluation", icon=viser.Icon.PLAYER_PLAY, color="green")
+        self.message_md = gui.add_markdown("")
+        self.status_md = gui.add_markdown("")
+        self.progress = gui.add_progress_bar(0.0, visible=False)
+        self.cancel_btn = gui.add_button("Cancel the evaluation", icon=viser.Icon.PLAYER_STOP, color=DANGER_COLOUR,
+                                         visible=False)
+        self.show = gui.add_dropdown("Show evaluation", ("-",), hint="A stored evaluation: this tab's or ganrrt eval's")
+        self.result_md = gui.add_markdown("No evaluation is stored yet.")
+        self.chart_imgs = [gui.add_image(np.full((8, 8, 3), 255, np.uint8), format="png", visible=False)
+                           for _ in range(2)]
+        self.labels: dict[str, int] = {}
+        self.shown_id: int | None = None
+        self.newest: int | None = None
+        """The newest stored evaluation this tab has listed: a newer one (this tab's, another
+        researcher's or ``ganrrt eval``'s) is listed and shown when it appears."""
+        self.job_key = None
+
+        app.bind(self.start_btn, self.start)
+        app.bind(self.cancel_btn, self.cancel)
+        app.bind(self.show, self._show_chosen, "Show evaluation")
+        self.refresh("evaluations")
+
+    # ------------------------------------------------------------ stored evaluations
+
+    def refresh(self, what: str) -> None:
+        if what != "evaluations":
+            return
+        rows = self.app.store.eval_run_summaries()
+        chosen = self.labels.get(self.show.value)
+        newest = rows[-1]["id"] if rows else None
+        self.labels = {eval_label(r): r["id"] for r in reversed(rows)}
+        self.show.options = tuple(self.labels) or ("-",)
+        if self.labels:
+            if newest != self.newest:
+                chosen = newest  # a new evaluation: shown
+            back = next((k for k, v in self.labels.items() if v == chosen), None)
+            self.show.value = back or next(iter(self.labels))
+        self.newest = newest
+        self._show_chosen()
+
+    def _show_chosen(self) -> None:
+        eval_id = self.labels.get(self.show.value)
+        if eval_id is None or eval_id == self.shown_id:
+            return
+        row = self.app.store.eval_run(eval_id)
+        if row is None:
+            return
+        self.shown_id = eval_id
+        self.result_md.content = describe(row)
+        for img in self.chart_imgs:
+            img.visible = False
+
+        def done(images):
+            if self.shown_id != eval_id:
+                return  # another evaluation was chosen meanwhile
+            for handle, img in zip(self.chart_imgs, images):
+                handle.image = img
+                handle.visible = True
+
+        self.app.background(self.s, lambda: charts(row), done)
+
+    # ------------------------------------------------------------ running one
+
+    def start(self) -> None:
+        try:
+            job = self.monitor.start(split=SPLITS[self.split.value], runs=int(self.runs.value),
+                                     nodes=int(self.nodes.value), seed=int(self.seed.value))
+        except EvaluationRefused as e:
+            self.message_md.content = f"**Not started:** {e}"
+            return
+        p = job.params
+        self.message_md.content = (f"**Evaluation started** ({self.split.value}, {count_of(p['runs'], 'planning run')}, "
+                                   f"{p['nodes']} nodes, seed {p['seed']}). Its files go to `{job.out}`.")
+        self.tick(time.monotonic(), None)
+
+    def cancel(self) -> None:
+        try:
+            self.message_md.content = self.monitor.cancel()
+        except EvaluationRefused as e:
+            self.message_md.content = f"**{e}**"
+        self.tick(time.monotonic(), None)
+
+    def tick(self, now: float, _snapshot) -> None:
+        if self.app.store.newest_eval_id() != self.newest:
+            self.refresh("evaluations")
+        job = self.monitor.poll()
+        key = None if job is None else (job.number, job.status, job.done, job.total)
+        if key == self.job_key or job is None:  # (a message only when something changed)
+            return
+        self.job_key = key
+        running = job.status == "running"
+        self.start_btn.disabled = running
+        self.cancel_btn.visible = running
+        self.progress.visible = running
+        if running:
+            if job.total:
+                self.progress.value = 100.0 * job.done / job.total
+                self.status_md.content = (f"**Evaluation {job.number}**: planning, {job.done} of {job.total} plans "
+                                          f"({now - job.started_at:.0f} s so far).")
+            else:
+                self.status_md.content = f"**Evaluation {job.number}**: starting (loading the scenarios and models)."
+        elif job.status == "finished":
+            self.status_md.content = (f"**Evaluation {job.number}** finished and was stored as evaluation "
+                                      f"{job.eval_id} (shown below); its files are in `{job.out}`.")
+        elif job.status == "failed":
+            self.status_md.content = f"**Evaluation {job.number} failed:** {job.error}"
+        else:
+            self.status_md.content = f"**Evaluation {job.number}** was cancelled; nothing of it was stored."

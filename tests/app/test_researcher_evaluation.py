@@ -1,0 +1,133 @@
+"""The researcher page's Evaluation tab: the paper's comparison started from the
+browser as a process of its own (``ganrrt eval``), its progress, its stored
+table and charts; evaluations run in a terminal listed too; cancel; failure.
+On the tiny corridor dataset of researcher_fixtures (3 scenarios), 1 run.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from researcher_fixtures import open_researcher, poll, register_models, sign_in
+
+from app.cli import main
+
+pytestmark = pytest.mark.slow
+
+TAB = "Evaluation"
+
+
+def set_small(c, split: str = "all scenarios", runs: int = 1, nodes: int = 1000) -> None:
+    c.tab_set(TAB, "Scenarios", split)
+    c.tab_set(TAB, "Planning runs", runs)
+    c.tab_set(TAB, "RRT node budget", nodes)
+
+
+def chart_images(c) -> list[np.ndarray]:
+    """The tab's charts now shown (the first images after its result table)."""
+    out = []
+    with c.cond:
+        box = c._tab_container(TAB)
+        uuids = [el.uuid for el in c.gui.values()
+                 if el.type == "GuiImageMessage" and c._inside(el, box) and c.shown(el)]
+    for u in uuids:
+        img = c.image(uuid=u)
+        if img is not None and img.shape[0] > 100:
+            out.append(img)
+    return out
+
+
+def wait_no_process(app) -> None:
+    job = app.evaluation.poll()
+    if job is not None:
+        poll(lambda: job.proc.poll() is not None, 60, "the evaluation process to exit")
+
+
+def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts(rserver, tmp_path):
+    store = rserver.store
+    register_models(store)
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_tab_markdown(TAB, "No evaluation is stored yet.")
+        set_small(c)
+        s = app.sessions()[0]
+        tab = s.tab("evaluation")
+        poll(lambda: (tab.split.value, tab.runs.value, tab.nodes.value) == ("all scenarios", 1, 1000), 5,
+             "the choices to arrive")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0)")
+        # a second start while it runs is refused, with the reason (the process takes seconds to start)
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Not started:** Evaluation 1 is still running")
+        job = app.evaluation.poll()
+        # the command line's own evaluation, in a process of its own, on this test's database
+        assert job.proc.pid != os.getpid() and "eval" in job.proc.args
+        assert job.proc.args[job.proc.args.index("--db") + 1] == str(store.path.resolve())
+        c.wait_tab_markdown(TAB, "finished and was stored as evaluation 1 (shown below)", timeout=120)
+
+        # the stored evaluation, its table and both charts, in the tab
+        (row,) = store.eval_runs()
+        assert row["params"]["split"] == "all" and row["params"]["runs"] == 1 and row["params"]["nodes"] == 1000
+        assert set(row["params"]["models"]) == {"rtirl", "nn-rrt*", "gan-rrt*"}
+        md = c.wait_tab_markdown(TAB, "### Evaluation 1 (")
+        assert "3 scenarios (all scenarios), 6 demonstrations, 1 planning run (seed 0), 1000 RRT nodes" in md
+        for planner in ("| rrt |", "| astar |", "| rrt* |", "| gan-rrt* (gan-rtirl:1) |"):
+            assert planner in md, planner
+        assert "homotopy rate" in md
+        charts = c.wait_for(lambda: len(chart_images(c)) == 2 and chart_images(c), 30, "the two charts")
+        assert all(img.std() > 10 for img in charts)  # drawn, not blank
+        # the command line's files, where the page said
+        assert (job.out / "table.csv").read_text().startswith("planner,model")
+        assert (job.out / "homotopy_rate.png").exists()
+
+        # an evaluation run in a terminal on the same database is listed and shown
+        assert main(["--db", str(store.path), "eval", "--split", "test", "--runs", "1", "--nodes", "800",
+                     "--planners", "rrt,astar", "--workers", "1", "--out", str(tmp_path / "cli-eval")]) == 0
+        c.wait_tab_markdown(TAB, "### Evaluation 2 (", timeout=20)
+        md = c.tab_markdown(TAB)
+        assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
+        # and the first chosen again
+        first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))
+        c.tab_set(TAB, "Show evaluation", first)
+        c.wait_tab_markdown(TAB, "### Evaluation 1 (")
+        c.wait_for(lambda: len(chart_images(c)) == 2, 30, "evaluation 1's charts again")
+    wait_no_process(app)
+
+
+def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        set_small(c, runs=50, nodes=20000)  # minutes of planning
+        s = app.sessions()[0]
+        tab = s.tab("evaluation")
+        poll(lambda: (tab.runs.value, tab.nodes.value) == (50, 20000), 5, "the choices to arrive")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "planning,", timeout=60)  # the progress line: "planning, 3 of 450 plans"
+        assert c.in_tab(TAB, "Cancel the evaluation").props["visible"] is True
+        job = app.evaluation.poll()
+        c.tab_click(TAB, "Cancel the evaluation")
+        c.wait_tab_markdown(TAB, "Evaluation 1 cancelled; nothing of it was stored.", timeout=40)
+        assert job.proc.poll() is not None and rserver.store.eval_runs() == []
+        c.wait_for(lambda: c.in_tab(TAB, "Run the evaluation").props.get("disabled") is False, 10,
+                   what="the start button back")
+
+
+def test_an_evaluation_that_cannot_run_says_why(rserver):
+    store = rserver.store
+    for d in store.demo_info():
+        if d["scenario"] == "corridor_c":  # the one test scenario
+            store.exclude_demo(d["id"], "qa", "test")
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        set_small(c, split="test split")
+        tab = app.sessions()[0].tab("evaluation")
+        poll(lambda: tab.split.value == "test split", 5, "the choice to arrive")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Evaluation 1 failed:** ganrrt eval: no test scenario has a demonstration",
+                            timeout=60)
+    assert store.eval_runs() == []
