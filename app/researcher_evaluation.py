@@ -40,6 +40,8 @@ from training.budget import TRAIN_NODES
 
 SPLITS = {"test split": "test", "training split": "train", "all scenarios": "all"}
 SPLIT_LABELS = {v: k for k, v in SPLITS.items()}
+TABLE_METRICS = ("homotopy_rate", "dissimilarity", "feature_difference", "failures")
+"""The columns the panel has room for (the paper's three, and failed plans); the download has all."""
 RUNS_DEFAULT = 5
 """Planning runs per scenario, as ``ganrrt eval`` and docs/results.md."""
 
@@ -95,8 +97,8 @@ class EvaluationMonitor:
         with self._lock:
             self._update()
             if self._job is not None and self._job.status == "running":
-                raise EvaluationRefused(f"Evaluation {self._job.number} is still running; wait for it or "
-                                        "cancel it.")
+                raise EvaluationRefused(f"An evaluation is still running ({describe_job(self._job)}); wait for "
+                                        "it or cancel it.")
             self._count += 1
             folder = self.folder()
             folder.mkdir(parents=True, exist_ok=True)
@@ -126,7 +128,7 @@ class EvaluationMonitor:
                 pass
             job.proc.wait(timeout=30)
             job.status = "cancelled"
-            return f"Evaluation {job.number} cancelled; nothing of it was stored."
+            return "The evaluation was cancelled; nothing of it was stored."
 
     def poll(self) -> EvalJob | None:
         """The evaluation started last (its progress read now), or None."""
@@ -169,11 +171,21 @@ def _read_tail(path: Path, size: int = 16_384) -> str:
         return ""
 
 
+def describe_job(job: EvalJob) -> str:
+    p = job.params
+    return (f"{SPLIT_LABELS[p['split']]}, {count_of(p['runs'], 'planning run')}, {p['nodes']} nodes, "
+            f"seed {p['seed']}")
+
+
 def eval_label(row: dict) -> str:
+    """A stored evaluation in the list: what it planned, and with which planners when not all."""
+    from training.evaluate import ALL_PLANNERS
+
     p = row["params"]
-    split = p.get("split", "?")
-    return (f"evaluation {row['id']}: {split}, {count_of(int(p.get('runs', 0)), 'run')}, "
-            f"{p.get('nodes', '?')} nodes, {when(row['created_at'])}")
+    planners = list(p.get("planners", ALL_PLANNERS))
+    which = "" if sorted(planners) == sorted(ALL_PLANNERS) else f", {'/'.join(planners)} only"
+    return (f"evaluation {row['id']}: {p.get('split', '?')}, {count_of(int(p.get('runs', 0)), 'run')}, "
+            f"{p.get('nodes', '?')} nodes{which}, {when(row['created_at'])}")
 
 
 def describe(row: dict) -> str:
@@ -188,7 +200,9 @@ def describe(row: dict) -> str:
             f"{p.get('demos', '?')} demonstrations, {count_of(int(p.get('runs', 0)), 'planning run')} "
             f"(seed {p.get('seed', '?')}), {p.get('nodes', '?')} RRT nodes; models: {models}. "
             "Mean ± sd over the runs.")
-    return head + "\n\n" + format_table(res)
+    return head + "\n\n" + format_table(res, TABLE_METRICS) + (
+        "\n\nThe paper's metrics; *Download the table* has them all (search misses, lengths, distances to people, "
+        "plan times), as `ganrrt eval`'s table.csv.")
 
 
 def charts(row: dict) -> list[np.ndarray]:
@@ -197,7 +211,7 @@ def charts(row: dict) -> list[np.ndarray]:
 
     res = EvalResult.from_json(row["results"])
     with tempfile.TemporaryDirectory(prefix="ganrrt-eval-charts-") as tmp:
-        files = plot_bars(res, Path(tmp))
+        files = plot_bars(res, Path(tmp), stacked=True)
         order = sorted(files, key=lambda f: "homotopy" not in f.name)
         return [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in order]
 
@@ -224,6 +238,7 @@ class EvaluationTab:
                                          visible=False)
         self.show = gui.add_dropdown("Show evaluation", ("-",), hint="A stored evaluation: this tab's or ganrrt eval's")
         self.result_md = gui.add_markdown("No evaluation is stored yet.")
+        self.download_btn = gui.add_button("Download the table (CSV)", icon=viser.Icon.DOWNLOAD, visible=False)
         self.chart_imgs = [gui.add_image(np.full((8, 8, 3), 255, np.uint8), format="png", visible=False)
                            for _ in range(2)]
         self.labels: dict[str, int] = {}
@@ -236,6 +251,7 @@ class EvaluationTab:
         app.bind(self.start_btn, self.start)
         app.bind(self.cancel_btn, self.cancel)
         app.bind(self.show, self._show_chosen, "Show evaluation")
+        app.bind(self.download_btn, self.download)
         self.refresh("evaluations")
 
     # ------------------------------------------------------------ stored evaluations
@@ -265,6 +281,7 @@ class EvaluationTab:
             return
         self.shown_id = eval_id
         self.result_md.content = describe(row)
+        self.download_btn.visible = True
         for img in self.chart_imgs:
             img.visible = False
 
@@ -277,6 +294,14 @@ class EvaluationTab:
 
         self.app.background(self.s, lambda: charts(row), done)
 
+    def download(self) -> None:
+        from training.evaluate import EvalResult, table_csv
+
+        row = self.app.store.eval_run(self.shown_id) if self.shown_id is not None else None
+        if row is not None:
+            data = table_csv(EvalResult.from_json(row["results"])).encode()
+            self.s.client.send_file_download(f"evaluation-{row['id']}-table.csv", data, save_immediately=True)
+
     # ------------------------------------------------------------ running one
 
     def start(self) -> None:
@@ -286,14 +311,13 @@ class EvaluationTab:
         except EvaluationRefused as e:
             self.message_md.content = f"**Not started:** {e}"
             return
-        p = job.params
-        self.message_md.content = (f"**Evaluation started** ({self.split.value}, {count_of(p['runs'], 'planning run')}, "
-                                   f"{p['nodes']} nodes, seed {p['seed']}). Its files go to `{job.out}`.")
+        self.message_md.content = f"**Evaluation started** ({describe_job(job)}). Its files go to `{job.out}`."
         self.tick(time.monotonic(), None)
 
     def cancel(self) -> None:
         try:
-            self.message_md.content = self.monitor.cancel()
+            self.monitor.cancel()
+            self.message_md.content = ""  # (the status line says it)
         except EvaluationRefused as e:
             self.message_md.content = f"**{e}**"
         self.tick(time.monotonic(), None)
@@ -310,17 +334,22 @@ class EvaluationTab:
         self.start_btn.disabled = running
         self.cancel_btn.visible = running
         self.progress.visible = running
+        what = describe_job(job)
         if running:
-            if job.total:
+            if job.total and job.done >= job.total:
+                self.progress.value = 100.0
+                self.status_md.content = (f"**Evaluating** ({what}): every plan made; measuring them against the "
+                                          f"demonstrations and drawing the charts ({now - job.started_at:.0f} s so far).")
+            elif job.total:
                 self.progress.value = 100.0 * job.done / job.total
-                self.status_md.content = (f"**Evaluation {job.number}**: planning, {job.done} of {job.total} plans "
+                self.status_md.content = (f"**Evaluating** ({what}): planning, {job.done} of {job.total} plans "
                                           f"({now - job.started_at:.0f} s so far).")
             else:
-                self.status_md.content = f"**Evaluation {job.number}**: starting (loading the scenarios and models)."
+                self.status_md.content = f"**Evaluating** ({what}): starting (loading the scenarios and models)."
         elif job.status == "finished":
-            self.status_md.content = (f"**Evaluation {job.number}** finished and was stored as evaluation "
-                                      f"{job.eval_id} (shown below); its files are in `{job.out}`.")
+            self.status_md.content = (f"**Finished** ({what}): stored as evaluation {job.eval_id} (shown below); "
+                                      f"its files are in `{job.out}`.")
         elif job.status == "failed":
-            self.status_md.content = f"**Evaluation {job.number} failed:** {job.error}"
+            self.status_md.content = f"**The evaluation failed** ({what}): {job.error}"
         else:
-            self.status_md.content = f"**Evaluation {job.number}** was cancelled; nothing of it was stored."
+            self.status_md.content = f"**The evaluation was cancelled** ({what}); nothing of it was stored."

@@ -588,9 +588,16 @@ class TrainingTab:
         else:
             status_text = status
         src = p.get("source", "all") + (f", volunteer {p['volunteer']}" if p.get("volunteer") else "")
-        lines = [f"**Run {run['id']}: {label}**, {status_text}: epoch {run['epoch']} of {run['epochs']} "
-                 f"(seed {p.get('seed')}, {src} demos, R = {p.get('runs')}, {p.get('nodes')} nodes)."]
         log = run["log"]
+        pre = ""
+        if run["method"] == "gan-rtirl":
+            # (a run created without the option has the method's default)
+            n = int(p.get("pretrain_epochs", PRETRAIN_GEN_EPOCHS))
+            pre = f", G pre-trained by NN-RTIRL in its first {count_of(n, 'epoch')}" if n else ", G not pre-trained"
+            if status == "running" and log and log[-1].get("gen/pretrain") and run["epoch"] < n:
+                pre += ", under way"
+        lines = [f"**Run {run['id']}: {label}**, {status_text}: epoch {run['epoch']} of {run['epochs']} "
+                 f"(seed {p.get('seed')}, {src} demos, R = {p.get('runs')}, {p.get('nodes')} nodes{pre})."]
         if log:
             last = log[-1]
             t = _seconds_per_epoch(log)

@@ -837,6 +837,9 @@ class TeleopApp:
         with gui.add_folder("Drive", visible=False) as folder:
             holds = [gui.add_button(label, icon=icon, hint="Press and hold") for label, icon, _, _ in HOLD_BUTTONS]
             stop = gui.add_button("Stop", icon=viser.Icon.HAND_STOP, color=DANGER_COLOUR)
+            # where it is seen without scrolling, above the help that names the keys
+            letters = gui.add_checkbox("Letter keys drive the robot", letter_keys,
+                                       hint=f"Off: {', '.join(sorted([*KEYS, STOP_KEY]))} do nothing here")
             gui.add_markdown(CONTROLS_HELP)
             restart = gui.add_button("Start again", icon=viser.Icon.ARROW_BACK_UP, visible=False,
                                      hint="Back to the start; this drive is thrown away")
@@ -846,8 +849,6 @@ class TeleopApp:
                 # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
                 yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
-            letters = gui.add_checkbox("Letter keys drive the robot", letter_keys,
-                                       hint=f"Off: {', '.join(sorted([*KEYS, STOP_KEY]))} do nothing here")
         return folder, holds, stop, restart, skip, (confirm, yes, no), letters
 
     @staticmethod

@@ -28,9 +28,10 @@ def register(sub) -> None:
     s = sub.add_parser("eval", help="the paper's comparison of planners on a split")
     s.add_argument("--planners", default=None,
                    help="comma-separated (default: rrt,astar,rrt*, plus every learned planner with a model)")
-    s.add_argument("--split", default="test", choices=["train", "test", "all"])
+    s.add_argument("--split", default="test", choices=["train", "test", "all"],
+                   help="which scenarios are planned (default test)")
     s.add_argument("--runs", type=int_at_least(1), default=5, help="plans per scenario and planner (default 5)")
-    s.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per plan")
+    s.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per plan (default 5000)")
     s.add_argument("--seed", type=int_at_least(0), default=0)
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
     s.add_argument("--model", action="append", default=[], metavar="PLANNER=REF",
@@ -93,15 +94,15 @@ def cmd_train(args) -> int:
 
     with open_store(args, write=True) as store:
         if args.resume is not None:
+            run = store.run(args.resume)
+            if run is None:  # (first: a run that is not there has no options to keep)
+                raise CliError(f"--resume: no training run {args.resume} (see `ganrrt runs`)")
             # None: left out (the parser's defaults are None, so that --seed 0 given counts as given)
             given = [f"--{o.replace('_', '-')}" for o in RUN_OPTIONS
                      if (v := getattr(args, o)) is not None and v is not False]
             if given:
                 raise CliError(f"--resume {args.resume} continues the run as it was started, so {', '.join(given)} "
                                "cannot be given with it (only --activate and --workers); start a new run instead")
-            run = store.run(args.resume)
-            if run is None:
-                raise CliError(f"--resume: no training run {args.resume} (see `ganrrt runs`)")
             if run["status"] == "finished":
                 raise CliError(f"--resume: run {args.resume} has finished already "
                                f"(model {store.model_ref(run['model_id'])})")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -253,11 +254,18 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
 
 def write_csv(res: EvalResult, path: Path) -> None:
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["planner", "model"] + [f"{m}_{s}" for m in METRICS for s in ("mean", "std")])
-        models = res.params.get("models", {})
-        for p, row in res.table.items():
-            w.writerow([p, models.get(p, "")] + [f"{v:.6g}" for m in METRICS for v in row[m]])
+        fh.write(table_csv(res))
+
+
+def table_csv(res: EvalResult) -> str:
+    """The table as CSV: one row per planner, every metric's mean and sd over runs."""
+    fh = io.StringIO(newline="")
+    w = csv.writer(fh)
+    w.writerow(["planner", "model"] + [f"{m}_{s}" for m in METRICS for s in ("mean", "std")])
+    models = res.params.get("models", {})
+    for p, row in res.table.items():
+        w.writerow([p, models.get(p, "")] + [f"{v:.6g}" for m in METRICS for v in row[m]])
+    return fh.getvalue()
 
 
 def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
@@ -274,8 +282,10 @@ def _rgb(p):
     return tuple(v / 255 for v in PLANNER_COLOURS.get(p, (0, 0, 0)))
 
 
-def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
-    """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate."""
+def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
+    """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate. ``stacked``:
+    the two metrics one above the other, for a narrow column (the researcher page's panel), where
+    side by side they were shrunk to an unreadable size."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -284,7 +294,7 @@ def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     files = []
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 6.8) if stacked else (9, 3.6))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
@@ -299,7 +309,8 @@ def plot_bars(res: EvalResult, out_dir: Path) -> list[Path]:
         ax.set_title(METRIC_LABELS[m])
         ax.tick_params(axis="x", rotation=30)
         ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"{len(res.params['scenarios'])} scenarios, {res.params['runs']} runs (mean ± sd over runs)")
+    n, runs = len(res.params["scenarios"]), int(res.params["runs"])
+    fig.suptitle(f"{n} scenario{'s' if n != 1 else ''}, {runs} run{'s' if runs != 1 else ''} (mean ± sd over runs)")
     fig.tight_layout()
     files.append(out_dir / "dissimilarity_feature_difference.png")
     fig.savefig(files[-1], dpi=110)

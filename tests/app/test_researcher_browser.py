@@ -202,7 +202,7 @@ def test_the_evaluation_tab_runs_the_papers_comparison_and_shows_its_table_and_c
          "the inputs to arrive")
     page.get_by_role("button", name="Run the evaluation").click()
     page.get_by_text("Evaluation started", exact=False).wait_for(timeout=APPEAR_MS)
-    page.get_by_text("finished and was stored as evaluation 1", exact=False).wait_for(timeout=120_000)
+    page.get_by_text("stored as evaluation 1 (shown below)", exact=False).wait_for(timeout=120_000)
     page.get_by_role("heading", name="Evaluation 1", exact=False).wait_for(timeout=APPEAR_MS)
     table = page.locator("table").filter(visible=True).filter(has_text="homotopy rate").first
     table.wait_for(timeout=APPEAR_MS)

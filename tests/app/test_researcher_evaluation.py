@@ -61,12 +61,13 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0)")
         # a second start while it runs is refused, with the reason (the process takes seconds to start)
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**Not started:** Evaluation 1 is still running")
+        c.wait_tab_markdown(TAB, "**Not started:** An evaluation is still running (all scenarios, 1 planning run")
         job = app.evaluation.poll()
         # the command line's own evaluation, in a process of its own, on this test's database
         assert job.proc.pid != os.getpid() and "eval" in job.proc.args
         assert job.proc.args[job.proc.args.index("--db") + 1] == str(store.path.resolve())
-        c.wait_tab_markdown(TAB, "finished and was stored as evaluation 1 (shown below)", timeout=120)
+        c.wait_tab_markdown(TAB, "**Finished** (all scenarios, 1 planning run, 1000 nodes, seed 0): stored as "
+                                 "evaluation 1 (shown below)", timeout=120)
 
         # the stored evaluation, its table and both charts, in the tab
         (row,) = store.eval_runs()
@@ -76,9 +77,18 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         assert "3 scenarios (all scenarios), 6 demonstrations, 1 planning run (seed 0), 1000 RRT nodes" in md
         for planner in ("| rrt |", "| astar |", "| rrt* |", "| gan-rrt* (gan-rtirl:1) |"):
             assert planner in md, planner
-        assert "homotopy rate" in md
+        # the panel's table: the paper's metrics and failed plans (the whole table did not fit it)
+        assert "| planner | homotopy rate | dissimilarity | F_fd | failed plans per run |" in md
+        assert "length (m)" not in md
         charts = c.wait_for(lambda: len(chart_images(c)) == 2 and chart_images(c), 30, "the two charts")
         assert all(img.std() > 10 for img in charts)  # drawn, not blank
+        # the second chart's two metrics one above the other: side by side they shrank out of reading
+        assert charts[1].shape[0] > charts[1].shape[1]
+        # the whole table, as ganrrt eval's table.csv
+        c.tab_click(TAB, "Download the table (CSV)")
+        name, data = c.wait_download()
+        assert name == "evaluation-1-table.csv"
+        assert data == (job.out / "table.csv").read_bytes() and "length_mean" in data.decode()
         # the command line's files, where the page said
         assert (job.out / "table.csv").read_text().startswith("planner,model")
         assert (job.out / "homotopy_rate.png").exists()
@@ -89,6 +99,7 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "### Evaluation 2 (", timeout=20)
         md = c.tab_markdown(TAB)
         assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
+        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, rrt/astar only")
         # and the first chosen again
         first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))
         c.tab_set(TAB, "Show evaluation", first)
@@ -110,7 +121,9 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
         assert c.in_tab(TAB, "Cancel the evaluation").props["visible"] is True
         job = app.evaluation.poll()
         c.tab_click(TAB, "Cancel the evaluation")
-        c.wait_tab_markdown(TAB, "Evaluation 1 cancelled; nothing of it was stored.", timeout=40)
+        c.wait_tab_markdown(TAB, "**The evaluation was cancelled** (all scenarios, 50 planning runs, 20000 nodes, "
+                                 "seed 0); nothing of it was stored.", timeout=40)
+        assert c.tab_markdown(TAB).count("cancelled") == 1  # said once
         assert job.proc.poll() is not None and rserver.store.eval_runs() == []
         c.wait_for(lambda: c.in_tab(TAB, "Run the evaluation").props.get("disabled") is False, 10,
                    what="the start button back")
@@ -128,6 +141,6 @@ def test_an_evaluation_that_cannot_run_says_why(rserver):
         tab = app.sessions()[0].tab("evaluation")
         poll(lambda: tab.split.value == "test split", 5, "the choice to arrive")
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**Evaluation 1 failed:** ganrrt eval: no test scenario has a demonstration",
-                            timeout=60)
+        c.wait_tab_markdown(TAB, "**The evaluation failed** (test split, 1 planning run, 1000 nodes, seed 0): "
+                                 "ganrrt eval: no test scenario has a demonstration", timeout=60)
     assert store.eval_runs() == []

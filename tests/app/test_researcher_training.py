@@ -69,6 +69,7 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         c.wait_markdown("Run 1 started", timeout=20)
         assert "GAN-RTIRL, 3 epochs, seed 0, all" in c.markdown()
         assert rserver.store.run(1)["params"]["pretrain_epochs"] == 1
+        c.wait_markdown("1000 nodes, G pre-trained by NN-RTIRL in its first 1 epoch).", timeout=20)
 
         # A second start while the first trains is refused, with the reason.
         c.click("Start training")

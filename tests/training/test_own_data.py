@@ -255,6 +255,8 @@ def test_the_model_list_says_which_gan_never_learnt(tmp_path, capsys):
 
 def test_train_takes_g_s_pretraining_for_gan_rtirl_and_refuses_it_for_the_others(tmp_path, two_volunteers, capsys):
     db = tmp_path / "g.db"
+    assert run(db, "train", "--resume", "99", "--pretrain-epochs", "0") == 2  # no such run: said first
+    assert "--resume: no training run 99 (see `ganrrt runs`)" in capsys.readouterr().err
     assert run(db, "train", "--method", "rtirl", "--pretrain-epochs", "2", "--data", str(two_volunteers)) == 2
     assert "--pretrain-epochs: G's pre-training is GAN-RTIRL's, not rtirl's" in capsys.readouterr().err
     assert run(db, "train", "--method", "gan-rtirl", "--pretrain-epochs", "0", "--epochs", "1", "--runs", "1",
