@@ -116,7 +116,7 @@ class EvaluationMonitor:
                                 proc=proc, log=log, out=out)
             return self._job
 
-    def cancel(self) -> str:
+    def cancel(self) -> None:
         with self._lock:
             self._update()
             job = self._job
@@ -128,7 +128,6 @@ class EvaluationMonitor:
                 pass
             job.proc.wait(timeout=30)
             job.status = "cancelled"
-            return "The evaluation was cancelled; nothing of it was stored."
 
     def poll(self) -> EvalJob | None:
         """The evaluation started last (its progress read now), or None."""
@@ -335,15 +334,16 @@ class EvaluationTab:
         self.cancel_btn.visible = running
         self.progress.visible = running
         what = describe_job(job)
+        took = time.monotonic() - job.started_at  # (the job's own clock; ``now`` is the app's)
         if running:
             if job.total and job.done >= job.total:
                 self.progress.value = 100.0
                 self.status_md.content = (f"**Evaluating** ({what}): every plan made; measuring them against the "
-                                          f"demonstrations and drawing the charts ({now - job.started_at:.0f} s so far).")
+                                          f"demonstrations and drawing the charts ({took:.0f} s so far).")
             elif job.total:
                 self.progress.value = 100.0 * job.done / job.total
                 self.status_md.content = (f"**Evaluating** ({what}): planning, {job.done} of {job.total} plans "
-                                          f"({now - job.started_at:.0f} s so far).")
+                                          f"({took:.0f} s so far).")
             else:
                 self.status_md.content = f"**Evaluating** ({what}): starting (loading the scenarios and models)."
         elif job.status == "finished":

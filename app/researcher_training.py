@@ -591,8 +591,9 @@ class TrainingTab:
         log = run["log"]
         pre = ""
         if run["method"] == "gan-rtirl":
-            # (a run created without the option has the method's default)
-            n = int(p.get("pretrain_epochs", PRETRAIN_GEN_EPOCHS))
+            n = p.get("pretrain_epochs")
+            if n is None:  # created without the option: the default of its day, which its first epoch tells
+                n = PRETRAIN_GEN_EPOCHS if not log or log[0].get("gen/pretrain") else 0
             pre = f", G pre-trained by NN-RTIRL in its first {count_of(n, 'epoch')}" if n else ", G not pre-trained"
             if status == "running" and log and log[-1].get("gen/pretrain") and run["epoch"] < n:
                 pre += ", under way"

@@ -60,9 +60,10 @@ Z_GROUP, Z_MARK, Z_RING, Z_PATH, Z_PERSON = 0.004, 0.006, 0.008, 0.02, 0.03
 
 
 KEEP_OUT_PX = 1.5
+"""Width of a person's keep-out ring on the screen, in pixels."""
 GOAL_OPACITY = 0.55
 GOAL_RIM_PX = 3.0
-"""Width of a person's keep-out ring on the screen, in pixels."""
+"""Width of the goal's rim on the screen, in pixels."""
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:

@@ -58,9 +58,9 @@ from storage.formats import FormatError
 from storage.store import Store, StoreError
 
 VOLUNTEER_KEY = "ganrrt.volunteer"
+"""localStorage key of the browser's volunteer id."""
 LETTER_KEYS_KEY = "ganrrt.letter_keys"
 """localStorage: "off" where the volunteer switched the letter keys off (kept over a reload)."""
-"""localStorage key of the browser's volunteer id."""
 VOLUNTEER_ID_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 DRAFT_EVERY = 1.0

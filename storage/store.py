@@ -1161,8 +1161,7 @@ class Store:
             return int(cur.lastrowid)
 
     def eval_runs(self) -> list[dict]:
-        return [{"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
-                 "created_at": r["created_at"]} for r in self._read("SELECT * FROM eval_runs ORDER BY id")]
+        return [_eval_row(r) for r in self._read("SELECT * FROM eval_runs ORDER BY id")]
 
     def eval_run_summaries(self) -> list[dict]:
         """Every stored evaluation's id, params and time, oldest first, without its results
@@ -1172,11 +1171,7 @@ class Store:
 
     def eval_run(self, eval_id: int) -> dict | None:
         rows = self._read("SELECT * FROM eval_runs WHERE id = ?", (int(eval_id),))
-        if not rows:
-            return None
-        r = rows[0]
-        return {"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
-                "created_at": r["created_at"]}
+        return _eval_row(rows[0]) if rows else None
 
     def newest_eval_id(self) -> int | None:
         return self._read("SELECT max(id) AS id FROM eval_runs")[0]["id"]
@@ -1661,6 +1656,11 @@ def _numbers(record: dict) -> dict:
 
 def _log_records(text: str) -> list[dict]:
     return [_numbers(r) for r in json.loads(text)]
+
+
+def _eval_row(r: sqlite3.Row) -> dict:
+    return {"id": r["id"], "params": json.loads(r["params"]), "results": _eval_results(r["results"]),
+            "created_at": r["created_at"]}
 
 
 def _eval_results(text: str) -> dict:

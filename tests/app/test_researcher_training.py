@@ -200,3 +200,21 @@ def test_the_time_per_epoch_is_read_from_when_epochs_ended():
     assert _seconds_per_epoch(log) == 10.0  # the pause of a resume (480 s) does not count
     assert _seconds_per_epoch(log[:1]) == 1.0  # one epoch: its own time
     assert _seconds_per_epoch([{"epoch": 1}]) is None
+
+
+@pytest.mark.parametrize("params,first_epoch,words", [
+    ({"pretrain_epochs": 0}, {}, "G not pre-trained)."),
+    ({"pretrain_epochs": 4}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 4 epochs)."),
+    # created before the option: the first epoch says which default it had
+    ({}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 10 epochs)."),
+    ({}, {}, "G not pre-trained)."),
+])
+def test_a_gan_rtirl_runs_line_says_how_long_g_is_pre_trained(rserver, params, first_epoch, words):
+    store = rserver.store
+    base = {"method": "gan-rtirl", "epochs": 3, "seed": 0, "runs": 1, "nodes": 1000, "source": "all"}
+    rid = store.create_run("gan-rtirl", {**base, **params}, epochs=3)
+    store.update_run(rid, status="interrupted", epoch=1, log=[{"epoch": 1, "train_homotopy": 0.5, **first_epoch}])
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_markdown(f"**Run {rid}: GAN-RTIRL**, interrupted: epoch 1 of 3", timeout=20)
+        c.wait_markdown(words, timeout=10)
