@@ -542,8 +542,11 @@ def test_an_unsaved_draft_is_kept_over_a_reload_until_sign_out(rserver):
 
     with ResearcherClient(rserver.url, local_storage=storage).connect() as c:  # the reload
         c.wait_markdown("Signed in as **Ada**", timeout=15)
-        md = c.wait_tab_markdown("Editor", "Your unsaved draft is back")
-        assert "1 person; person 1 selected." in md and "Start (1, 1), heading 0 deg; goal (4, 1)." in md
+        c.wait_tab_markdown("Editor", "Your unsaved draft is back")
+        # each waited for: the panel's lines are messages of their own, applied by this client one by one
+        # (read once right after the first, a CI run found the next ones not yet there)
+        c.wait_tab_markdown("Editor", "1 person; person 1 selected.")
+        c.wait_tab_markdown("Editor", "Start (1, 1), heading 0 deg; goal (4, 1).")
         assert c.in_tab("Editor", "New scenario id").value == "kept_draft"
         assert c.in_tab("Editor", "Clicking the map").value == "adds a person"
         c.wait_markdown("**Map** (Data tab)")  # the page opens on the Data tab; the draft waits for Show
