@@ -228,48 +228,32 @@ def test_the_buttons_labels_are_readable_on_their_colour(page, server):
     assert all(r >= 4.5 for r in ratios.values()), ratios
 
 
-def test_the_drive_buttons_work_from_the_keyboard(page, server):
-    """Tab to a drive button and press Enter (held: the keyboard repeats it): the robot drives.
-    viser sends such a button's holds only for a pointer, so this did nothing."""
-    s, _ = open_as_volunteer(page, server)
-    page.get_by_role("button", name="Forward").focus()
-    hold_key_until(page, "Enter", lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2,
-                   "Enter on the focused Forward button to drive the robot 0.2 m")
-    assert s.phase is Phase.RECORDING
-
-
-def test_the_letter_keys_can_be_switched_off_and_stay_off_over_a_reload(page, server):
-    """WCAG 2.1.4 in the browser: with the switch off, a letter key does nothing (the buttons
-    still drive), after a reload too; switched on again, the same key drives."""
+def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_off(page, server):
+    """Tab to a drive button and press Enter (held: the keyboard repeats it): the robot drives
+    (viser sent such a button's holds only for a pointer, so this did nothing). WCAG 2.1.4: with
+    the letter keys switched off a letter does nothing, the buttons still drive, and the browser
+    keeps the choice (a reload reads it back: test_teleop_server); switched on, the letter drives."""
     s, _ = open_as_volunteer(page, server)
     switch = page.get_by_role("checkbox", name="Letter keys drive the robot")
     switch.uncheck(timeout=APPEAR_MS)
     poll(lambda: not s.gui.letter_keys.value, 10, "the server to see the switch off")
     page.evaluate("document.activeElement && document.activeElement.blur()")  # keys go to the page, not the box
-
-    def letter_i_for(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            page.keyboard.press("i")
-            time.sleep(0.03)
-
-    letter_i_for(1.0)
+    end = time.monotonic() + 0.7
+    while time.monotonic() < end:
+        page.keyboard.press("i")
+        time.sleep(0.03)
     time.sleep(0.3)
     assert s.robot.x == pytest.approx(CORRIDOR_START[0], abs=1e-9) and s.last_key is None
+    poll(lambda: page.evaluate("localStorage.getItem('viser-user:ganrrt.letter_keys')") == "off", 5,
+         "the browser to keep the switch")
 
-    page.reload()
-    page.get_by_role("button", name="Forward").wait_for(timeout=APPEAR_MS)  # the role is remembered
-    app = server.apps["volunteer"]
-    s = poll(lambda: next((x for x in app.sessions() if x is not s and x.robot is not None), None), 10,
-             "the reloaded page's session")
-    switch = page.get_by_role("checkbox", name="Letter keys drive the robot")
-    assert not switch.is_checked()
-    page.evaluate("document.activeElement && document.activeElement.blur()")
-    letter_i_for(1.0)
-    time.sleep(0.3)
-    assert s.robot.x == pytest.approx(CORRIDOR_START[0], abs=1e-9) and s.last_key is None
+    page.get_by_role("button", name="Forward").focus()
+    hold_key_until(page, "Enter", lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2,
+                   "Enter on the focused Forward button to drive the robot 0.2 m")
+    assert s.phase is Phase.RECORDING
 
     switch.check()
     poll(lambda: s.gui.letter_keys.value, 10, "the server to see the switch on")
     page.evaluate("document.activeElement && document.activeElement.blur()")
-    hold_key_until(page, "i", lambda: s.robot.x > CORRIDOR_START[0] + 0.2, "the I key to drive the robot 0.2 m")
+    x = s.robot.x
+    hold_key_until(page, "i", lambda: s.robot.x > x + 0.2, "the I key to drive the robot 0.2 m")
