@@ -31,6 +31,7 @@ from typing import Protocol
 import viser
 
 from app import markdown_guard
+from app.accessible_names import install as install_accessible_names
 from app.browser_ids import ClientGone, client_gone
 from app.palette import BRAND_COLOUR
 from app.phone_layout import add_phone_layout
@@ -195,6 +196,7 @@ class GanrrtServer:
             client.gui.main_panel.dock_right()
             client.gui.main_panel.set_width(PANEL_WIDTH)
             add_phone_layout(client.gui)  # finger-sized answer buttons on phones
+            install_accessible_names(client)  # text inputs and answer buttons named for screen readers
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)
             except (TimeoutError, RuntimeError):

@@ -42,8 +42,7 @@ def choose(page, label: str, option: str) -> None:
 
 def tap(page, label: str, option: str) -> None:
     """Tap ``option`` in the row of answer buttons labelled ``label`` (its label is the row's first text)."""
-    row = page.get_by_text(label, exact=True).locator("xpath=ancestor::*[.//button][1]")
-    row.get_by_role("button", name=option, exact=True).click()
+    page.get_by_role("button", name=f"{label}: {option}", exact=True).click()  # (app/accessible_names.py)
 
 
 def is_purple(rgb) -> bool:
@@ -87,9 +86,8 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     app = srv.apps["participant"]
     page.goto(srv.url)
     page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
-    label = page.get_by_text("Study code", exact=True)
-    label.wait_for(timeout=APPEAR_MS)
-    label.locator("xpath=ancestor::*[.//input][1]//input").fill(code.lower())
+    # by its accessible name: viser's text inputs had none (app/accessible_names.py)
+    page.get_by_role("textbox", name="Study code", exact=True).fill(code.lower(), timeout=APPEAR_MS)
     page.get_by_role("button", name="Join").click()
     page.get_by_role("button", name="I agree to take part").click(timeout=APPEAR_MS)
 
@@ -344,9 +342,7 @@ def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_
                 res.get_by_role("tab", name="Studies").click(timeout=APPEAR_MS)
                 res.get_by_text(f"Join code: {code}").wait_for(timeout=APPEAR_MS)  # the newest study, chosen
                 res.get_by_text("A participant withdrew", exact=True).click()
-                who = res.locator("xpath=//label[normalize-space(.)='Participant id or code']"
-                                  "/ancestor::div[.//input][1]//input").first
-                who.fill(pid)
+                res.get_by_role("textbox", name="Participant id or code", exact=True).fill(pid)
                 res.get_by_role("button", name="Find the participant").click()
                 res.get_by_text("2 answer(s) stored. Delete them?", exact=False).wait_for(timeout=APPEAR_MS)
                 assert len(srv.store.answers(study.id, pid)) == 2  # the first click deletes nothing

@@ -1,0 +1,57 @@
+"""Accessible names for the controls viser leaves without one.
+
+viser 1.1.1 labels a control with a ``<label for=UUID>`` in its row, but a text
+input's ``<input>`` carries another id, and a row of answer buttons
+(``add_button_group``: the Likert rows) names each button only by its text, so a
+screen reader announced "edit text" for the study code and "1", "2", ... for
+every path's rating, without the path. This script, run once in each page
+(:func:`install`, on connect), gives such an input its row's label as
+``aria-label`` and each such button "ROW: TEXT" ("Path A: 3"), again whenever
+the page changes (viser builds and replaces controls as the server sends them).
+Controls viser labels itself (number inputs, dropdowns, checkboxes) are left
+as they are.
+"""
+
+from __future__ import annotations
+
+NAMES_JS = """
+(function () {
+  if (window.__ganrrtNames) return;
+  window.__ganrrtNames = true;
+  function setName(el, name) {
+    if (el.getAttribute('aria-label') !== name) el.setAttribute('aria-label', name);
+  }
+  function nameAll() {
+    document.querySelectorAll('p > label[for]').forEach(function (label) {
+      const own = document.getElementById(label.htmlFor);
+      if (own && (own.tagName === 'INPUT' || own.tagName === 'TEXTAREA')) return;  // labelled already
+      const text = label.textContent.trim();
+      const row = label.parentElement.parentElement && label.parentElement.parentElement.parentElement;
+      if (!text || !row) return;
+      row.querySelectorAll('input:not([type=checkbox]), textarea').forEach(function (input) {
+        setName(input, text);
+      });
+      row.querySelectorAll('button').forEach(function (button) {
+        setName(button, text + ': ' + button.textContent.trim());
+      });
+    });
+  }
+  let queued = false;
+  new MutationObserver(function () {
+    if (queued) return;
+    queued = true;
+    requestAnimationFrame(function () { queued = false; nameAll(); });
+  }).observe(document.body, {childList: true, subtree: true, characterData: true});
+  nameAll();
+})();
+"""
+
+
+def install(client) -> None:
+    """Run the naming script in ``client``'s page (once per page load: a reload is a new client)."""
+    try:
+        from viser import _messages  # private: pinned viser==1.1.1
+
+        client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=NAMES_JS))  # noqa: SLF001
+    except Exception:
+        pass  # the controls keep viser's names; nothing else depends on this
