@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import viser
 
 from app.attempt_limits import client_key
-from app.browser_ids import LOCAL_STORAGE_TIMEOUT
+from app.browser_ids import stored_value
 from app.markdown_guard import text as markdown_text
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
@@ -193,10 +193,7 @@ class ResearcherApp:
     def attach(self, client: viser.ClientHandle, leave: Callable[[viser.ClientHandle], None]) -> None:
         """The sign-in form, or the page straight away for a browser whose
         session is still good (a reload; blocks for a localStorage round trip)."""
-        try:
-            token = client.local_storage.get_item(TOKEN_KEY, timeout=LOCAL_STORAGE_TIMEOUT)
-        except (TimeoutError, RuntimeError):
-            token = None
+        token = stored_value(client, TOKEN_KEY)
         s = Session(client=client, leave=leave)
         self._sessions.add(client.client_id, s)
         cid = client.client_id

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import viser
 
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
-from app.browser_ids import LOCAL_STORAGE_TIMEOUT, stored_id
+from app.browser_ids import stored_id, stored_value
 from app.scene_view import PathDrawing, RobotMarker, canvas_reshaped, draw_scenario, fit_camera
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
@@ -251,10 +251,7 @@ class StudyApp:
         callback, never from the event loop.
         """
         participant = self._participant_id(client)
-        try:
-            code = client.local_storage.get_item(STUDY_KEY, timeout=LOCAL_STORAGE_TIMEOUT)
-        except (TimeoutError, RuntimeError):
-            code = None
+        code = stored_value(client, STUDY_KEY)
         s = Session(client=client, participant=participant, leave=leave)
         self._sessions.add(client.client_id, s)
         with s.lock, client.atomic():
