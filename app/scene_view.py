@@ -48,7 +48,7 @@ COLORS = {
     "person_head": (110, 55, 15),
     "keep_out": (200, 60, 60),  # 4.7:1 on the floor (was (235, 120, 120): 2.6:1, under WCAG's 3:1 for graphics)
     "start": (110, 110, 110),
-    "goal": (40, 170, 70),  # the disc, at GOAL_OPACITY: 1.8:1 on the floor as drawn, so its rim says where it ends
+    "goal": (40, 170, 70),  # the disc, at GOAL_OPACITY: 1.7:1 on the floor as drawn, so its rim says where it ends
     "goal_rim": (20, 120, 50),  # 5.3:1 on the floor (WCAG's 3:1 for the graphics a picture needs)
     "path": (150, 50, 200),
 }
@@ -64,6 +64,14 @@ KEEP_OUT_PX = 1.5
 GOAL_OPACITY = 0.55
 GOAL_RIM_PX = 3.0
 """Width of the goal's rim on the screen, in pixels."""
+MESH_MATERIAL = "toon3"
+"""The material of every mesh drawn (robot, people, goal, groups). viser's default, three.js's
+physically based "standard" material, is one shader that a browser without a GPU (a virtual
+machine, a remote desktop, CI: WebGL on the CPU, SwiftShader) compiles in 5-7 s, the page frozen
+meanwhile: the volunteer's page took 9-11 s to appear after the role click, 3 s of it the
+server's. The toon material's shader compiles in a fraction of a second, and lit from above as
+these flat shapes are it shows their colours as the palette has them (the standard material
+washed the robot's blue out to (123, 168, 243)); ``bench/page_load.py``."""
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
@@ -176,7 +184,7 @@ def draw_people(scene: viser.SceneApi, people, name: str) -> None:
     scene.add_frame(name, show_axes=False)
     for part, (v, f), color in zip(("bodies", "heads"), _person_meshes(), ("person", "person_head")):
         scene.add_batched_meshes_simple(f"{name}/{part}", v, f, batched_wxyzs=wxyzs, batched_positions=positions,
-                                        batched_colors=_linear_rgb(COLORS[color]), lod="off", side="double",
+                                        batched_colors=_linear_rgb(COLORS[color]), lod="off", side="double", material=MESH_MATERIAL,
                                         cast_shadow=False, receive_shadow=False)
     rings = np.concatenate([circle_segments(p.xy, PEDESTRIAN_CLEARANCE, Z_RING) for p in people])
     scene.add_line_segments(f"{name}/keep_out", rings, colors=COLORS["keep_out"], thickness=KEEP_OUT_PX,
@@ -192,7 +200,7 @@ def draw_groups(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
         r = g.radius + PEDESTRIAN_RADIUS + 0.15
         v, f = fan_mesh(ellipse_rim(r, r, 48, (g.x, g.y)), Z_GROUP)
         scene.add_mesh_simple(f"{root}/{g.group}", v, f, color=GROUP_COLORS[k % len(GROUP_COLORS)], opacity=0.4,
-                              side="double", cast_shadow=False, receive_shadow=False)
+                              side="double", material=MESH_MATERIAL, cast_shadow=False, receive_shadow=False)
 
 
 def draw_start_goal(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
@@ -209,7 +217,7 @@ def draw_goal(scene: viser.SceneApi, xy, tolerance: float, root: str) -> None:
     stands out from the floor where the disc alone would not, and its label."""
     v, f = fan_mesh(ellipse_rim(tolerance, tolerance, 48, xy), Z_MARK)
     scene.add_mesh_simple(f"{root}/goal", v, f, color=COLORS["goal"], opacity=GOAL_OPACITY, side="double",
-                          cast_shadow=False, receive_shadow=False)
+                          material=MESH_MATERIAL, cast_shadow=False, receive_shadow=False)
     scene.add_line_segments(f"{root}/goal_rim", circle_segments(xy, tolerance, Z_MARK), colors=COLORS["goal_rim"],
                             thickness=GOAL_RIM_PX, thickness_units="screen")
     scene.add_label(f"{root}/goal_label", "Goal", position=(xy[0], xy[1] + tolerance + 0.05, 0.1),
@@ -234,11 +242,11 @@ class RobotMarker:
         self.frame = scene.add_frame(name, show_axes=False, position=(pose[0], pose[1], 0.0),
                                      wxyz=yaw_wxyz(pose[2]))
         self.body = scene.add_cylinder(f"{name}/body", radius=ROBOT_RADIUS, height=0.1,
-                                       color=COLORS["robot"], position=(0.0, 0.0, 0.06),
+                                       color=COLORS["robot"], position=(0.0, 0.0, 0.06), material=MESH_MATERIAL,
                                        cast_shadow=False, receive_shadow=False)
         v, f = fan_mesh(ROBOT_NOSE, 0.115)
         self.nose = scene.add_mesh_simple(f"{name}/nose", v, f, color=COLORS["robot_nose"], side="double",
-                                          cast_shadow=False, receive_shadow=False)
+                                          material=MESH_MATERIAL, cast_shadow=False, receive_shadow=False)
         self.blocked = False
 
     def set_pose(self, client: viser.ClientHandle, pose: tuple[float, float, float]) -> None:

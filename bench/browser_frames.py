@@ -1,6 +1,6 @@
 """Frame cost of a map with many people in a software-rendered browser, and the clicks it keeps.
 
-    python bench/browser_frames.py [--people 10,30,60] [--repeats 3] [--settle 5]
+    python bench/browser_frames.py [--people 10,30,60] [--repeats 3] [--settle 5] [--clicks 15] [--drain 5]
 
 Browsers without a GPU (virtual machines, remote desktops, CI) draw WebGL on the CPU. There, a
 scene's frame can take long enough to lose input: viser's client sends scene clicks through a
@@ -11,7 +11,7 @@ For each number of people this draws a bundled map with that many people standin
 (``app.scene_view.draw_scenario``, as every page draws a scenario) in an in-process viser server,
 opens it in Debian's chromium (headless, software WebGL, as the browser tests), and measures
 
-* how many of 15 clicks on the map, 0.35 s apart, reach the server;
+* how many of 15 clicks on the map (``--clicks``), 0.35 s apart, reach the server;
 * the browser's long tasks (main-thread work over 50 ms) meanwhile, median in ms: each click
   makes viser draw (it draws on demand), so they are mostly the scene's frames.
 
@@ -45,7 +45,7 @@ from planner.scenario import PEDESTRIAN_CLEARANCE, Pedestrian  # noqa: E402
 from storage.formats import read_scenario_file  # noqa: E402
 
 SCENARIO = ROOT / "static_scenarios" / "scenarios" / "corridor_01_a.json"
-CLICKS, CLICK_GAP_S = 15, 0.35
+CLICK_GAP_S = 0.35
 WORLD_RING_M = 0.015
 """The keep-out rings' width before: 0.015 m in world units."""
 
@@ -112,8 +112,9 @@ LONG_TASKS_JS = """() => { window._lt = []; new PerformanceObserver(
     l => l.getEntries().forEach(e => window._lt.push(e.duration))).observe({entryTypes: ['longtask']}); }"""
 
 
-def measure(browser, scene: Scene, settle: float) -> tuple[float, int]:
-    """(median long task in ms while clicking, clicks of CLICKS received) for one page of ``scene``.
+def measure(browser, scene: Scene, settle: float, clicks: int, drain: float) -> tuple[float, int]:
+    """(median long task in ms while clicking, clicks of ``clicks`` received) for one page of ``scene``;
+    ``drain``: seconds left after the last click for the clicks still queued to arrive.
     A click makes the page draw a frame (viser draws on demand), so the clicks' long tasks are
     mostly the scene's frames."""
     page = browser.new_page(viewport={"width": 1280, "height": 800})
@@ -126,10 +127,10 @@ def measure(browser, scene: Scene, settle: float) -> tuple[float, int]:
         with scene.lock:
             scene.clicks = 0
         page.evaluate(LONG_TASKS_JS)
-        for k in range(CLICKS):
+        for k in range(clicks):
             page.mouse.click(cx - 200 + 25 * k, cy)
             time.sleep(CLICK_GAP_S)
-        time.sleep(5.0)  # queued clicks still on their way
+        time.sleep(drain)  # queued clicks still on their way
         tasks = page.evaluate("window._lt")
         with scene.lock:
             got = scene.clicks
@@ -144,11 +145,16 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="pages per variant and size; medians reported (default 3)")
     ap.add_argument("--settle", type=float, default=5.0,
                     help="seconds a page is left to load and draw before the clicks (default 5)")
+    ap.add_argument("--clicks", type=int, default=15, help="clicks on the map per page (default 15)")
+    ap.add_argument("--drain", type=float, default=5.0,
+                    help="seconds after the last click for queued clicks to arrive (default 5)")
     args = ap.parse_args(argv)
     try:
         sizes = [int(v) for v in args.people.split(",")]
     except ValueError:
         ap.error(f"--people: expected numbers separated by commas, got {args.people!r}")
+    if args.clicks < 1:
+        ap.error(f"--clicks: expected at least 1, got {args.clicks}")
     from playwright.sync_api import sync_playwright
 
     base = read_scenario_file(SCENARIO)
@@ -163,23 +169,23 @@ def main(argv=None) -> int:
                 for rep in range(args.repeats):  # alternating, so that a busy spell hits both
                     for label, before in (("baseline", True), ("app", False)):
                         scene.before = before
-                        got[label].append(measure(browser, scene, args.settle))
+                        got[label].append(measure(browser, scene, args.settle, args.clicks, args.drain))
                         print(f"{n} people, {label} ({rep + 1} of {args.repeats}): long tasks median "
-                              f"{got[label][-1][0]:.0f} ms, {got[label][-1][1]} of {CLICKS} clicks",
+                              f"{got[label][-1][0]:.0f} ms, {got[label][-1][1]} of {args.clicks} clicks",
                               file=sys.stderr, flush=True)
                 rows.append((n, *(tuple(statistics.median(v) for v in zip(*got[k])) for k in ("baseline", "app"))))
             browser.close()
     finally:
         scene.server.stop()
 
-    print(f"\nA software-rendered chromium, {CLICKS} clicks {CLICK_GAP_S} s apart; long tasks: their median "
+    print(f"\nA software-rendered chromium, {args.clicks} clicks {CLICK_GAP_S} s apart; long tasks: their median "
           "meanwhile.\n")
     print(f"Medians over {args.repeats} pages each.\n")
     print("| people | baseline long task | app long task | baseline / app | baseline clicks | app clicks |")
     print("|---|---|---|---|---|---|")
     for n, (b_ms, b_clicks), (a_ms, a_clicks) in rows:
         ratio = f"{b_ms / a_ms:.2f}x" if a_ms > 0 else "-"
-        print(f"| {n} | {b_ms:.0f} ms | {a_ms:.0f} ms | {ratio} | {b_clicks:g} of {CLICKS} | {a_clicks:g} of {CLICKS} |")
+        print(f"| {n} | {b_ms:.0f} ms | {a_ms:.0f} ms | {ratio} | {b_clicks:g} of {args.clicks} | {a_clicks:g} of {args.clicks} |")
     return 0
 
 

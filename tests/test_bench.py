@@ -60,7 +60,16 @@ def test_training_bench_splits_the_time_and_gives_the_ratios():
 @pytest.mark.slow
 @pytest.mark.browser
 def test_browser_frames_bench_gives_the_ratio_to_the_old_drawing():
-    out = bench("browser_frames", "--people", "10", "--repeats", "1", "--settle", "1")
+    out = bench("browser_frames", "--people", "10", "--repeats", "1", "--settle", "1", "--clicks", "4", "--drain", "1")
     row = next(line for line in out.splitlines() if line.startswith("| 10 |"))
     assert re.search(r"\| " + NUMBER + r"x \|", row) or "| - |" in row, out
-    assert re.search(r"\| \d+ of 15 \| \d+ of 15 \|$", row), out
+    assert re.search(r"\| \d+ of 4 \| \d+ of 4 \|$", row), out
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_page_load_bench_times_the_volunteers_page_against_the_standard_material():
+    out = bench("page_load", "--repeats", "1")
+    assert re.search(r"\| baseline \(standard material\) \| " + NUMBER + r" s \| \d+ ms \|", out), out
+    assert re.search(r"\| app \(toon3 material\) \| " + NUMBER + r" s \| \d+ ms \|", out), out
+    assert re.search(r"baseline / app: " + NUMBER + r"x the wait, " + NUMBER + r"x the longest task", out), out

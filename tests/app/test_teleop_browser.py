@@ -15,6 +15,7 @@ import pytest
 from browser_support import APPEAR_MS, Projector, contrast_ratio, css_rgb, patch, poll, screenshot
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START
 
+from app.scene_view import COLORS
 from app.teleop import Phase
 from storage.store import Store
 
@@ -84,6 +85,12 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     assert free.min() > 220, f"floor pixel {free}"
     assert is_blue(robot), f"robot pixel {robot}"
     assert goal[1] > goal[0] + 25 and goal[1] > goal[2] + 25, f"goal pixel {goal}"
+    # the robot and the people in the palette's own colours: drawn in the "standard" material the
+    # robot's blue came out (123, 168, 243) and the people's orange a pale (253, 183, 85)
+    p = scn.pedestrians[0]  # on a shoulder: beside the centre, across where they look
+    person = patch(img, proj(p.x - 0.17 * math.sin(p.yaw), p.y + 0.17 * math.cos(p.yaw)), 1)
+    assert np.abs(robot - COLORS["robot"]).max() < 30, f"robot pixel {robot}, palette {COLORS['robot']}"
+    assert np.abs(person - COLORS["person"]).max() < 30, f"person pixel {person}, palette {COLORS['person']}"
     # where the goal ends stands out from the floor (WCAG's 3:1 for graphics): the disc alone had 1.8:1
     u, v = proj(CORRIDOR_GOAL[0], CORRIDOR_GOAL[1] - scn.goal_tolerance)
     rim = min((img[v + dv, u] for dv in range(-4, 5)), key=lambda px: int(px.sum()))
@@ -171,7 +178,7 @@ def test_the_robots_nose_points_where_it_drives(page, server, tmp_path):
     vv, uu = np.mgrid[0:img.shape[0], 0:img.shape[1]]
     on_body = (uu - cu) ** 2 + (vv - cv) ** 2 < (0.9 * r_px) ** 2
     assert is_blue(patch(img, proj(*behind((x, y, yaw))), 2)), "the robot is where the server has it"
-    white = on_body & (img.min(axis=2) > 225)
+    white = on_body & (img.min(axis=2) > 200)  # the nose's white is drawn (225, 225, 225), lit from above
     pts = np.column_stack([uu[white] - cu, cv - vv[white]]).astype(float)  # screen y up
     assert len(pts) > 30, f"{len(pts)} nose pixels"
     centred = pts - pts.mean(axis=0)
