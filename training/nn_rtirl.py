@@ -17,6 +17,8 @@ start; only the per-node weights of this signal differ (gan_rtirl.py).
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import torch
 
@@ -28,6 +30,9 @@ from training.trainer import IrlTrainer, PlanBatch
 
 REFERENCE_CELLS = 20000
 PRETRAIN_STEPS = 300
+FLAT_STARTS_KEPT = 16
+_FLAT_STARTS: dict[bytes, dict[str, torch.Tensor]] = {}
+"""Flat starts computed in this process, by what they depend on (``NnRtirlTrainer._pretrain``)."""
 
 
 def reference_features(data, n: int = REFERENCE_CELLS, seed: int = 0) -> np.ndarray:
@@ -68,13 +73,27 @@ class NnRtirlTrainer(IrlTrainer):
         self._demo_w = torch.as_tensor(self.demo_weights, dtype=torch.float32)
 
     def _pretrain(self) -> None:
-        """Start from a flat cost (c = 1 everywhere): the first plans are shortest paths."""
+        """Start from a flat cost (c = 1 everywhere): the first plans are shortest paths.
+
+        The flat start is a function of the network's initial weights (its seed), its floor
+        and the reference cells alone, and takes a few seconds (300 Adam steps on 20000
+        cells): a process that builds several trainers on the same data and seed (NN-RTIRL
+        and GAN-RTIRL side by side in tools/results.py, the tests) computes it once."""
+        key = hashlib.sha256(repr((self.floor, PRETRAIN_STEPS)).encode()
+                             + b"".join(v.detach().numpy().tobytes() for v in self.net.state_dict().values())
+                             + self.ref.numpy().tobytes()).digest()
+        if key in _FLAT_STARTS:
+            self.net.load_state_dict(_FLAT_STARTS[key])
+            return
         opt = torch.optim.Adam(self.net.parameters(), lr=0.05)
         for _ in range(PRETRAIN_STEPS):
             opt.zero_grad()
             loss = ((self.net(self.ref) - 1.0) ** 2).mean()
             loss.backward()
             opt.step()
+        if len(_FLAT_STARTS) >= FLAT_STARTS_KEPT:
+            del _FLAT_STARTS[next(iter(_FLAT_STARTS))]  # the oldest
+        _FLAT_STARTS[key] = {k: v.detach().clone() for k, v in self.net.state_dict().items()}
 
     def cost_model(self):
         from planner.costs import NetworkCost

@@ -502,3 +502,30 @@ def test_nn_rtirl_plan_history_weighs_past_epochs_as_one_half_and_survives_a_res
         resumed.train()
     assert resumed.weights_bytes() == straight.weights_bytes()
     assert straight.model_params()["plan_history"] == 2
+
+
+def test_the_flat_start_is_computed_once_per_process_and_is_the_one_computed(small_data, monkeypatch):
+    """Every NN-RTIRL and GAN-RTIRL trainer starts from G trained to a flat cost (300 Adam steps,
+    seconds): a second trainer on the same data and seed takes the first one's start, the very
+    weights it would have computed; another seed or other data computes its own."""
+    from training import nn_rtirl
+
+    monkeypatch.setattr(nn_rtirl, "_FLAT_STARTS", {})
+    made = []
+    adam = torch.optim.Adam
+    monkeypatch.setattr(torch.optim, "Adam", lambda params, lr, **kw: made.append(lr) or adam(params, lr=lr, **kw))
+    with SerialExecutor(small_data.scenarios) as ex:
+        first = NnRtirlTrainer(small_data, small_config(), ex)
+        assert made.count(0.05) == 1  # the flat start's optimiser
+        second = NnRtirlTrainer(small_data, small_config(), ex)
+        gan = GanRtirlTrainer(small_data, small_config(), ex)
+        assert made.count(0.05) == 1, "computed again"
+        assert second.weights_bytes() == first.weights_bytes() == state_dict_bytes(gan.net)
+        nn_rtirl._FLAT_STARTS.clear()
+        assert NnRtirlTrainer(small_data, small_config(), ex).weights_bytes() == first.weights_bytes()
+        assert made.count(0.05) == 2
+        other_seed = NnRtirlTrainer(small_data, small_config(seed=4), ex)
+        fewer = TrainingData(small_data.train[:3], small_data.test, small_data.demos)
+        other_data = NnRtirlTrainer(fewer, small_config(), ex)
+    assert made.count(0.05) == 4
+    assert len({first.weights_bytes(), other_seed.weights_bytes(), other_data.weights_bytes()}) == 3
