@@ -49,7 +49,7 @@ from app.browser_ids import stored_value
 from app.markdown_guard import text as markdown_text
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
-from app.scene_view import canvas_reshaped
+from app.scene_view import needs_refit
 from app.session_registry import SessionRegistry
 from storage.store import Store
 
@@ -516,7 +516,7 @@ class ResearcherApp:
         s.fitted = (tuple(bounds), fit_view(s.client, bounds))
 
     def _camera_moved(self, s: Session) -> None:
-        if s.fitted is not None and not s.closed and canvas_reshaped(s.client, s.fitted[1]):
+        if s.fitted is not None and not s.closed and needs_refit(s.client, s.fitted[1]):
             self.fit(s, s.fitted[0])
 
     def take_scene(self, s: Session, owner: str, shows: str) -> None:

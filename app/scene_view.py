@@ -393,8 +393,29 @@ def _ask_for_canvas(client: viser.ClientHandle, fov: float) -> None:
         cam.fov = fov * (1.0 + FOV_NUDGE) if math.isclose(cam.fov, fov, rel_tol=FOV_NUDGE / 2) else fov
 
 
+def needs_refit(client: viser.ClientHandle, fitted_aspect: float | None) -> bool:
+    """Whether the view fitted for ``fitted_aspect`` is to be fitted again: the canvas changed
+    shape, or the camera no longer looks straight down. A zoom or pan is left alone."""
+    return canvas_reshaped(client, fitted_aspect) or (fitted_aspect is not None and camera_tilted(client))
+
+
 def canvas_reshaped(client: viser.ClientHandle, fitted_aspect: float | None) -> bool:
     """Whether the canvas changed shape since the view was fitted for ``fitted_aspect``
     (the panel docked, the window was resized, a reload reported its size): the old
     framing would crop the map. A zoom or pan leaves the shape, and the view, alone."""
     return fitted_aspect is not None and abs(client.camera.aspect - fitted_aspect) > 0.01 * fitted_aspect
+
+
+TILT_TOLERANCE = math.radians(2.0)
+
+
+def camera_tilted(client: viser.ClientHandle) -> bool:
+    """Whether the camera looks more than ``TILT_TOLERANCE`` away from straight down. viser's
+    camera cannot be locked: a drag on the map that misses the robot (or a touch that misses a
+    person in the Editor) orbits it, tilting the map until it shows mirrored and the robot and
+    the people, seen edge-on, vanish; each role fits the view again on the next camera report
+    (viser-facts.md measured the browser settling after such resets)."""
+    cam = client.camera
+    d = np.asarray(cam.look_at, dtype=np.float64) - np.asarray(cam.position, dtype=np.float64)
+    n = float(np.linalg.norm(d))
+    return n > 0.0 and -d[2] / n < math.cos(TILT_TOLERANCE)

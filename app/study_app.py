@@ -54,7 +54,7 @@ import viser
 
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import stored_id, stored_value
-from app.scene_view import PathDrawing, RobotMarker, canvas_reshaped, draw_scenario, fit_camera
+from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera, needs_refit
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
 from app.studies import (
@@ -878,7 +878,7 @@ class StudyApp:
             s.fitted_aspect = fit_camera(s.client, s.scenario.map.bounds)
 
     def _camera_moved(self, s: Session) -> None:
-        if s.scenario is not None and canvas_reshaped(s.client, s.fitted_aspect):
+        if s.scenario is not None and needs_refit(s.client, s.fitted_aspect):
             self._reset_view(s)
 
     def _leave(self, s: Session) -> None:

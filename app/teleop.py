@@ -48,7 +48,7 @@ from app.robot import (
     FreeSpace,
     Robot,
 )
-from app.scene_view import PathDrawing, RobotMarker, canvas_reshaped, draw_scenario, fit_camera
+from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera, needs_refit
 from app.session_registry import SessionRegistry
 from app.session_ticker import run_ticks
 from app.wording import count_of
@@ -514,7 +514,7 @@ class TeleopApp:
             s.fitted_aspect = fit_camera(s.client, s.scenario.map.bounds)
 
     def _camera_moved(self, s: Session) -> None:
-        if s.scenario is not None and canvas_reshaped(s.client, s.fitted_aspect):
+        if s.scenario is not None and needs_refit(s.client, s.fitted_aspect):
             self._reset_view(s)
 
     def _leave(self, s: Session) -> None:

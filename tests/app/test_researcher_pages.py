@@ -20,6 +20,7 @@ from browser_support import APPEAR_MS
 from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
 from teleop_fixtures import corridor_map, visible_width
 
+from app.scene_view import camera_tilted
 from planner.metrics import point_to_polyline
 from storage.store import StudyClosedError
 
@@ -210,6 +211,9 @@ def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
         xmin, ymin, xmax, ymax = bounds
         half_w = cam.position[2] * math.tan(cam.fov / 2) * 0.5  # the half height times the aspect
         assert cam.position[2] > wide[2] and half_w >= (xmax - xmin) / 2 * 0.999
+        framed = tuple(cam.position)
+        c.orbit_camera()  # a drag that missed: the view straight down again, on the whole map
+        assert not camera_tilted(s.client) and np.allclose(s.client.camera.position, framed)
 
 
 def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(rserver):

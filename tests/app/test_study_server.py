@@ -20,6 +20,7 @@ from support import poll
 from viser_client import ViserTestClient
 
 from app import study_stats
+from app.scene_view import camera_tilted
 from app.server import default_roles
 from app.studies import DEMO, QUESTIONS, answer_step, load_study, participant_plan, step_paths
 from app.study_app import NOT_ANSWERED, StudyApp
@@ -207,6 +208,8 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.wait_markdown("Now showing: **the first**")
         assert "You can replay and answer once all of them have been shown." in c.markdown()  # why greyed out
         assert c.node("/study/map") is not None and c.node(ROBOT) is not None
+        c.orbit_camera()  # a drag on the map: the view straight down again
+        assert not camera_tilted(app.sessions()[0].client)
         first, second = c.element("The first"), c.element("The second")
         assert first.props["disabled"] and second.props["disabled"]  # the pick buttons, greyed out
         s = app.sessions()[0]

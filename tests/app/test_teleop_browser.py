@@ -15,7 +15,7 @@ import pytest
 from browser_support import APPEAR_MS, Projector, contrast_ratio, css_rgb, patch, poll, screenshot
 from teleop_fixtures import CORRIDOR_GOAL, CORRIDOR_START
 
-from app.scene_view import COLORS
+from app.scene_view import COLORS, camera_tilted
 from app.teleop import Phase
 from storage.store import Store
 
@@ -132,8 +132,22 @@ def test_a_volunteer_drives_to_the_goal_and_submits(page, server, tmp_path):
     assert math.dist(demos[0].poses[-1, 1:3], CORRIDOR_GOAL) <= scn.goal_tolerance
 
 
-def test_dragging_the_robot_with_the_mouse_drives_it(page, server):
+def test_dragging_the_robot_with_the_mouse_drives_it(page, server, tmp_path):
     s, proj = open_as_volunteer(page, server)
+
+    # A drag that misses the robot orbits viser's camera (it cannot be locked): the map tilted
+    # until it showed mirrored. The view comes back straight down on the whole map.
+    page.mouse.move(*proj(1.4, 1.5))
+    page.mouse.down()
+    for k in range(1, 8):
+        page.mouse.move(*proj(1.4 + 0.2 * k, 1.5 - 0.1 * k), steps=2)
+    page.mouse.up()
+    poll(lambda: not camera_tilted(s.client) and abs(s.client.camera.position[0] - 2.5) < 1e-3, 10,
+         "the view straight down again")
+    time.sleep(1.0)  # the browser's own reports after the drag
+    assert not camera_tilted(s.client) and abs(s.client.camera.position[0] - 2.5) < 1e-3, s.client.camera.position
+    img = screenshot(page, tmp_path / "after-orbit.png")
+    assert patch(img, proj(2.5, 0.04), 1).max() < 110 and patch(img, proj(1.5, 0.5)).min() > 220, "the map as before"
 
     # Grab the robot's body (behind its nose) and pull the pointer to the goal.
     grab = behind((*CORRIDOR_START, 0.0), 0.08)

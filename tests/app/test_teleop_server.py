@@ -128,8 +128,8 @@ def test_whole_session_from_first_screen_to_stored_demos(server):
         c.size = (800, 800)
         c.send_camera()
         c.wait_for(lambda: c.camera["Position"]["position"][2] > 1.4 * z_wide, 5.0, "the view to be refitted")
-        # "Reset view" puts the camera back after the volunteer moved it.
-        c.send_camera(position=(9.0, 9.0, 3.0))
+        # "Reset view" puts the camera back after the volunteer moved it (a pan and a zoom).
+        c.send_camera(position=(9.0, 9.0, 3.0), look_at=(9.0, 9.0, 0.0))
         n = sum(r.message["type"] == "SetCameraPositionMessage" for r in list(c.log))
         c.click("Reset view")
         c.wait_for(lambda: sum(r.message["type"] == "SetCameraPositionMessage" for r in c.log) > n, 5.0,
@@ -588,6 +588,25 @@ def test_actions_are_checked_against_server_state(server):
         assert scenario_of(c) == sid and np.allclose(robot_xy(c), CORRIDOR_START)
         poll(lambda: server.store.draft(vid) is None, 5.0, "the draft to be deleted")
         assert drawn_path(c).size == 0
+
+
+def test_an_orbited_camera_is_put_back_straight_down_and_a_pan_or_zoom_is_kept(server):
+    """viser's camera cannot be locked: a drag that misses the robot orbits it, and the map
+    tilted until it showed mirrored, the robot and the people edge-on and gone (a QA pass)."""
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        s = server.apps["volunteer"].sessions()[0]
+        poll(lambda: s.fitted_aspect is not None, 5, "the first framing")
+        fitted = tuple(c.camera["Position"]["position"])
+        n = len(c.log)
+        c.send_camera(position=(2.0, 1.0, 3.0), look_at=(2.0, 1.0, 0.0))  # a pan and a zoom: kept
+        poll(lambda: tuple(s.client.camera.position) == (2.0, 1.0, 3.0), 5, "the zoom to arrive")
+        time.sleep(0.5)
+        assert not any(r.message["type"] == "SetCameraPositionMessage" for r in list(c.log)[n:])
+        assert tuple(s.client.camera.position) == (2.0, 1.0, 3.0)
+        c.orbit_camera()
+        assert tuple(c.camera["Position"]["position"]) == fitted and tuple(c.camera["LookAt"]["look_at"])[:2] == fitted[:2]
+        assert np.allclose(s.client.camera.position, fitted)  # straight down on the whole map, as fitted
 
 
 def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(server):

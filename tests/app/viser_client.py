@@ -124,6 +124,16 @@ class ViserTestClient:
                                     self.camera.get("LookAt", {}).get("look_at", (0.0, 0.0, 0.0)),
                                     self.camera["Fov"]["fov"])
 
+    def orbit_camera(self, timeout: float = 10.0) -> None:
+        """Report the camera orbited 50 degrees off straight down over the map's centre (a drag
+        on the map that missed what it meant to grab), and wait for the server to set the camera
+        again (a timeout if it leaves the view tilted)."""
+        x, y, z = self.camera["Position"]["position"]
+        sets = lambda: sum(r.message["type"] == "SetCameraPositionMessage" for r in list(self.log))  # noqa: E731
+        n = sets()
+        self.send_camera(position=(x, y - 0.77 * z, 0.64 * z), look_at=(x, y, 0.0))
+        self.wait_for(lambda: sets() > n, timeout, "the server to set the camera again")
+
     def narrow_after_first_fit(self, size: tuple[int, int]) -> None:
         """The canvas takes ``size`` right after this client answered the server's first
         field-of-view message, and says nothing of it (the browser's report of the resize
