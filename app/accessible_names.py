@@ -6,7 +6,7 @@ input's ``<input>`` carries another id, and a row of answer buttons
 screen reader announced "edit text" for the study code and "1", "2", ... for
 every path's rating, without the path. This script, run once in each page
 (:func:`install`, on connect), gives such an input its row's label as
-``aria-label`` and each such button "ROW: TEXT" ("Path A: 3"), again whenever
+``aria-label`` and each such button "ROW: TEXT" ("The first: 3"), again whenever
 the page changes (viser builds and replaces controls as the server sends them).
 Controls viser labels itself (number inputs, dropdowns, checkboxes) are left
 as they are.

@@ -117,7 +117,7 @@ INSTRUCTIONS = (
 CONTROLS_HELP = (
     "**Keys** (click the map once first): **I** forward, **M** back, **J** / **L** turn, "
     "**U** / **O** curve left / right, **K** stop. Hold a key to keep driving "
-    "(they can be switched off below, e.g. for a screen reader's own letter keys).\n\n"
+    "(the switch above turns them off, e.g. for a screen reader's own letter keys).\n\n"
     "**Buttons:** press and hold one above (from the keyboard: Tab to it, then hold Enter).\n\n"
     "**Mouse:** drag the robot to where it should go; it drives there."
 )
