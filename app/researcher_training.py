@@ -36,7 +36,7 @@ import viser
 from app.palette import DANGER_COLOUR
 from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
-from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES
+from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 ACTIVE = ACTIVE_RUN_STATUSES
@@ -483,8 +483,9 @@ class TrainingTab:
             self.start_btn.disabled = False
             what = f"{self.method.value}, {count_of(params['epochs'], 'epoch')}, seed {params['seed']}, " \
                    f"{self.source.value}" + (f" ({volunteer})" if volunteer else "")
+            note = whole_run_pretraining(method, params["epochs"], params["pretrain_epochs"])
             self.message_md.content = (f"**Run {run_id} started** ({what}). Its output goes to "
-                                       f"`{self.monitor.log_path(run_id)}`.")
+                                       f"`{self.monitor.log_path(run_id)}`." + (f"\n\n**Note:** {note}" if note else ""))
             self.show_run.value = "latest"
             self.tick(time.monotonic(), self.monitor.poll())
 
@@ -595,6 +596,8 @@ class TrainingTab:
             if n is None:  # created without the option: the default of its day, which its first epoch tells
                 n = PRETRAIN_GEN_EPOCHS if not log or log[0].get("gen/pretrain") else 0
             pre = f", G pre-trained by NN-RTIRL in its first {count_of(n, 'epoch')}" if n else ", G not pre-trained"
+            if n >= run["epochs"]:
+                pre += " (the whole run: D never moves G)"
             if status == "running" and log and log[-1].get("gen/pretrain") and run["epoch"] < n:
                 pre += ", under way"
         lines = [f"**Run {run['id']}: {label}**, {status_text}: epoch {run['epoch']} of {run['epochs']} "

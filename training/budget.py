@@ -18,3 +18,15 @@ MAX_SEED = 2**32 - 1
 PRETRAIN_GEN_EPOCHS = 10
 """GAN-RTIRL's epochs of G pre-trained by NN-RTIRL, the method's (``GanRtirlTrainer(pretrain_gen_epochs)``,
 ``ganrrt train --pretrain-epochs``; docs/gan-rtirl.md)."""
+
+
+def whole_run_pretraining(method: str, epochs: int, pretrain_epochs: int | None = None) -> str | None:
+    """What to tell a researcher whose GAN-RTIRL run pre-trains G for all its epochs (D never
+    moves G: the model learns as NN-RTIRL's, under GAN-RTIRL's name); None for any other run.
+    ``pretrain_epochs`` None: the method's default."""
+    n = PRETRAIN_GEN_EPOCHS if pretrain_epochs is None else pretrain_epochs
+    if method != "gan-rtirl" or n < epochs:
+        return None
+    return (f"G's pre-training by NN-RTIRL ({n} epochs) takes the whole run of {epochs}: D never moves G, so "
+            f"the model learns as NN-RTIRL's. Give more than {n} epochs, or fewer pre-training epochs, for "
+            "GAN-RTIRL's own training.")

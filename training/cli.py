@@ -11,7 +11,7 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of
-from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS
+from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
                "no_early_stop")
@@ -121,6 +121,8 @@ def cmd_train(args) -> int:
                 raise CliError(str(e)) from None
             print(f"training run {run_id}: {args.method}; if it is interrupted, continue it with "
                   f"`ganrrt train --resume {run_id}`", file=sys.stderr)
+            if note := whole_run_pretraining(args.method, made["epochs"], args.pretrain_epochs):
+                print(f"note: {note}", file=sys.stderr)
 
         bars = []
 

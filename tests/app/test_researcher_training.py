@@ -67,7 +67,7 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         poll(lambda: tab.pretrain.value == 1 and tab.method.value == "GAN-RTIRL", 5, "the choices to arrive")
         c.click("Start training")
         c.wait_markdown("Run 1 started", timeout=20)
-        assert "GAN-RTIRL, 3 epochs, seed 0, all" in c.markdown()
+        assert "GAN-RTIRL, 3 epochs, seed 0, all" in c.markdown() and "Note:" not in c.markdown()
         assert rserver.store.run(1)["params"]["pretrain_epochs"] == 1
         c.wait_markdown("1000 nodes, G pre-trained by NN-RTIRL in its first 1 epoch).", timeout=20)
 
@@ -204,10 +204,11 @@ def test_the_time_per_epoch_is_read_from_when_epochs_ended():
 
 @pytest.mark.parametrize("params,first_epoch,words", [
     ({"pretrain_epochs": 0}, {}, "G not pre-trained)."),
-    ({"pretrain_epochs": 4}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 4 epochs)."),
+    ({"pretrain_epochs": 2}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 2 epochs)."),
     # created before the option: the first epoch says which default it had
-    ({}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 10 epochs)."),
+    ({}, {"gen/pretrain": True}, "G pre-trained by NN-RTIRL in its first 10 epochs (the whole run: D never moves G))."),
     ({}, {}, "G not pre-trained)."),
+    ({"pretrain_epochs": 3}, {"gen/pretrain": True}, "in its first 3 epochs (the whole run: D never moves G))."),
 ])
 def test_a_gan_rtirl_runs_line_says_how_long_g_is_pre_trained(rserver, params, first_epoch, words):
     store = rserver.store

@@ -11,7 +11,7 @@ from app.researcher_training import TrainingMonitor
 from storage.formats import read_dataset, write_dataset
 from storage.store import BUNDLED_DIR, Store
 from training import runner
-from training.budget import RUN_DEFAULTS, TRAIN_NODES
+from training.budget import RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
 from training.trainer import TrainConfig
 
 
@@ -31,3 +31,14 @@ def test_every_way_to_start_a_training_defaults_to_the_same_budget(tmp_path):
         assert runner._config(store.run(plain)["params"]).nodes == TRAIN_NODES
         # a run resumed later plans with what it was created with, whatever the default is now
         assert runner._config(store.run(small)["params"]).nodes == 1200
+
+
+def test_a_gan_rtirl_run_whose_pre_training_takes_every_epoch_is_named_as_such():
+    """A 2-epoch GAN-RTIRL run with the default 10 epochs of G's pre-training trained NN-RTIRL's
+    model under GAN-RTIRL's name, and nothing said so (a QA pass)."""
+    note = whole_run_pretraining("gan-rtirl", 2)
+    assert note is not None and "(10 epochs) takes the whole run of 2" in note and "more than 10 epochs" in note
+    assert "(3 epochs) takes the whole run of 3" in whole_run_pretraining("gan-rtirl", 3, 3)
+    assert whole_run_pretraining("gan-rtirl", 11) is None  # one epoch of its own
+    assert whole_run_pretraining("gan-rtirl", 2, 1) is None and whole_run_pretraining("gan-rtirl", 1, 0) is None
+    assert whole_run_pretraining("nn-rtirl", 2) is None and whole_run_pretraining("rtirl", 2) is None

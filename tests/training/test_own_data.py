@@ -261,7 +261,12 @@ def test_train_takes_g_s_pretraining_for_gan_rtirl_and_refuses_it_for_the_others
     assert "--pretrain-epochs: G's pre-training is GAN-RTIRL's, not rtirl's" in capsys.readouterr().err
     assert run(db, "train", "--method", "gan-rtirl", "--pretrain-epochs", "0", "--epochs", "1", "--runs", "1",
                "--nodes", "800", "--workers", "1", "--data", str(two_volunteers)) == 0, capsys.readouterr().err
+    assert "note:" not in capsys.readouterr().err
     m = only_model(db)
     assert m["params"]["pretrain_gen_epochs"] == 0 and m["params"]["train"]["pretrain_epochs"] == 0
     # (epoch 1 of a run with G's pre-training would be NN-RTIRL's step: marked in the log)
     assert not m["log"][0].get("gen/pretrain")
+    # a run that is pre-training all along is said to be, before it trains
+    assert run(db, "train", "--method", "gan-rtirl", "--epochs", "1", "--runs", "1", "--nodes", "300",
+               "--workers", "1", "--data", str(two_volunteers)) == 0
+    assert "note: G's pre-training by NN-RTIRL (10 epochs) takes the whole run of 1" in capsys.readouterr().err
