@@ -324,15 +324,21 @@ class TeleopApp:
             return
         new = s.gui.id_text.value.strip()
         if not VOLUNTEER_ID_RE.match(new):
-            s.message = "An id may use letters, digits, '.', '_' and '-' (at most 64)."
+            problem = "Type an id first." if not new else "An id may use letters, digits, '.', '_' and '-' (at most 64)."
+            s.message = problem
             self._update_status(s, force=True)
+            # said beside the box too: the status line is at the top of the panel, out of view
+            # once the panel is scrolled down to the id (a QA pass)
+            s.gui.id_md.content = f"{self._id_text(s)}\n\n**Not changed:** {problem}"
             return
         if new == s.volunteer:
+            s.gui.id_md.content = self._id_text(s)
             return
         self.store.ensure_person(new, "volunteer")
         s.volunteer = new
         s.client.local_storage.set_item(VOLUNTEER_KEY, new)
-        s.gui.id_md.content = self._id_text(s)
+        s.gui.id_md.content = (f"{self._id_text(s)}\n\n**Changed.** The scenario above is now this id's next "
+                               "one, and its drives are stored under it.")
         self._take_over(s)
         self._load_assignment(s)
 

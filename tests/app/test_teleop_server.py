@@ -675,14 +675,23 @@ def test_skipping_a_scenario_assigns_another(server):
 
 
 def test_a_volunteer_may_use_an_id_a_researcher_gave_them(server):
+    def beside_the_box():  # the markdown in the id's folder (the status line is out of view there)
+        box = c.element("Volunteer id")
+        return "\n".join(el.props.get("_markdown", "") for el in list(c.gui.values())
+                         if el.type == "GuiMarkdownMessage" and el.container == box.container)
+
     with open_page(server) as c:
         enter_as_volunteer(c)
-        c.set_value("Volunteer id", "bad id!")
-        c.click("Use this id")
-        c.wait_markdown("An id may use letters")
+        for typed, says in (("bad id!", "An id may use letters"), ("", "Type an id first.")):
+            c.set_value("Volunteer id", typed)
+            c.click("Use this id")
+            c.wait_for(lambda says=says: f"**Not changed:** {says}" in beside_the_box(), what=f"{says!r} beside the box")
+            c.wait_markdown(says)  # and in the status line
         c.set_value("Volunteer id", "__lab__")  # an id may hold underscores: they read as typed, not as bold
         c.click("Use this id")
         c.wait_markdown(r"volunteer **\_\_lab\_\_**")
+        assert "**Changed.** The scenario above is now this id's" in beside_the_box()
+        assert "Not changed" not in beside_the_box()
         c.set_value("Volunteer id", "lab-07")
         c.click("Use this id")
         c.wait_markdown("volunteer **lab-07**")
