@@ -228,9 +228,12 @@ class GanrrtServer:
                                         "**Who are you?**")]
             for choice in ROLE_CHOICES:
                 available = choice.role in self.apps
-                btn = gui.add_button(choice.label, disabled=not available)
-                # at once: a click that arrives before its callback is registered is dropped by viser
+                # shown only once its callback is registered: viser drops a click that arrives
+                # before (a scripted client clicks within a millisecond of seeing the button, and on
+                # a loaded machine the thread can pause between the two calls: a CI run's lost click)
+                btn = gui.add_button(choice.label, disabled=not available, visible=False)
                 btn.on_click(lambda e, r=choice.role: self._choose(e.client, r))
+                btn.visible = True
                 note = choice.about if available else f"{choice.about} *{choice.not_yet}*"
                 handles += [btn, gui.add_markdown(note)]
             self._welcome[client.client_id] = handles

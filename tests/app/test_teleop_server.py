@@ -202,6 +202,28 @@ def test_a_role_clicked_while_the_welcome_screen_is_still_being_built_is_taken(s
         assert c.element("Researcher") is None, "the welcome screen is gone"
 
 
+def test_a_role_clicked_the_moment_its_button_arrives_is_taken(server, monkeypatch):
+    """viser drops a click on a button whose callback is not registered yet; the button reached
+    the browser before its callback was registered, and a CI run's researcher test clicked in
+    between (its "Sign in" never came). Registering is made slow here to hold that moment."""
+    import viser._gui_handles as gui_handles
+
+    from app.server import ROLE_CHOICES
+
+    real = gui_handles.GuiButtonHandle.on_click
+    roles = {choice.label for choice in ROLE_CHOICES}
+
+    def slow(self, func):
+        if self.label in roles:
+            time.sleep(0.5)
+        return real(self, func)
+
+    monkeypatch.setattr(gui_handles.GuiButtonHandle, "on_click", slow)
+    with open_page(server) as c:
+        c.click(VOLUNTEER)  # as soon as the button is shown
+        c.wait_markdown("Ready.")
+
+
 def test_keyboard_drives_like_teleop_twist_keyboard(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
