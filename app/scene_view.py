@@ -68,10 +68,11 @@ MESH_MATERIAL = "toon3"
 """The material of every mesh drawn (robot, people, goal, groups). viser's default, three.js's
 physically based "standard" material, is one shader that a browser without a GPU (a virtual
 machine, a remote desktop, CI: WebGL on the CPU, SwiftShader) compiles in 5-7 s, the page frozen
-meanwhile: the volunteer's page took 9-11 s to appear after the role click, 3 s of it the
-server's. The toon material's shader compiles in a fraction of a second, and lit from above as
-these flat shapes are it shows their colours as the palette has them (the standard material
-washed the robot's blue out to (123, 168, 243)); ``bench/page_load.py``."""
+meanwhile: the volunteer's page appeared 5.9 s after the role click (about 1 s of it the
+server's), 1.3 s with this one (``bench/page_load.py``, medians). The toon material's shader
+compiles in a fraction of a second, and lit from above as these flat shapes are it shows their
+colours as the palette has them (the standard material washed the robot's blue out to
+(123, 168, 243)); the nose's white comes out (225, 225, 225)."""
 
 
 def yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
@@ -184,8 +185,8 @@ def draw_people(scene: viser.SceneApi, people, name: str) -> None:
     scene.add_frame(name, show_axes=False)
     for part, (v, f), color in zip(("bodies", "heads"), _person_meshes(), ("person", "person_head")):
         scene.add_batched_meshes_simple(f"{name}/{part}", v, f, batched_wxyzs=wxyzs, batched_positions=positions,
-                                        batched_colors=_linear_rgb(COLORS[color]), lod="off", side="double", material=MESH_MATERIAL,
-                                        cast_shadow=False, receive_shadow=False)
+                                        batched_colors=_linear_rgb(COLORS[color]), lod="off", side="double",
+                                        material=MESH_MATERIAL, cast_shadow=False, receive_shadow=False)
     rings = np.concatenate([circle_segments(p.xy, PEDESTRIAN_CLEARANCE, Z_RING) for p in people])
     scene.add_line_segments(f"{name}/keep_out", rings, colors=COLORS["keep_out"], thickness=KEEP_OUT_PX,
                             thickness_units="screen")
