@@ -189,19 +189,25 @@ def eval_label(row: dict) -> str:
 
 def describe(row: dict) -> str:
     """The stored evaluation as the tab shows it: what was planned, then the paper's table."""
-    from training.evaluate import EvalResult, format_table
+    from training.evaluate import EvalResult, failure_warning, format_table
 
     res = EvalResult.from_json(row["results"])
     p = res.params
     models = ", ".join(f"{k} = {v}" for k, v in sorted(p.get("models", {}).items())) or "none"
+    runs = int(p.get("runs", 0))
+    left_out = p.get("left_out", [])
     head = (f"### Evaluation {row['id']} ({when(row['created_at'])})\n\n"
             f"{count_of(len(p.get('scenarios', [])), 'scenario')} ({SPLIT_LABELS.get(p.get('split'), p.get('split'))}), "
-            f"{p.get('demos', '?')} demonstrations, {count_of(int(p.get('runs', 0)), 'planning run')} "
+            f"{p.get('demos', '?')} demonstrations, {count_of(runs, 'planning run')} "
             f"(seed {p.get('seed', '?')}), {p.get('nodes', '?')} RRT nodes; models: {models}. "
-            "Mean ± sd over the runs.")
-    return head + "\n\n" + format_table(res, TABLE_METRICS) + (
-        "\n\nThe paper's metrics; *Download the table* has them all (search misses, lengths, distances to people, "
-        "plan times), as `ganrrt eval`'s table.csv.")
+            + ("Mean ± sd over the runs." if runs != 1 else "One planning run: no spread is measured (the ± 0 "
+               "says nothing).")
+            + (f" Left out, having no demonstration to measure against: {', '.join(left_out)}." if left_out else ""))
+    warning = failure_warning(res)
+    return head + "\n\n" + format_table(res, TABLE_METRICS) + (f"\n\n**Warning:** {warning}" if warning else "") + (
+        "\n\nThe paper's metrics (a higher homotopy rate and a lower dissimilarity and F_fd are closer to the "
+        "demonstrations); *Download the table* has them all (search misses, lengths, distances to people, plan "
+        "times), as `ganrrt eval`'s table.csv.")
 
 
 def charts(row: dict) -> list[np.ndarray]:
@@ -308,7 +314,13 @@ class EvaluationTab:
             job = self.monitor.start(split=SPLITS[self.split.value], runs=int(self.runs.value),
                                      nodes=int(self.nodes.value), seed=int(self.seed.value))
         except EvaluationRefused as e:
-            self.message_md.content = f"**Not started:** {e}"
+            running = self.monitor.poll()
+            if running is not None and running.status == "running":
+                # (not "Not started", which read as if the run just started had failed: a double click)
+                self.message_md.content = (f"**Already running** ({describe_job(running)}): one evaluation at a "
+                                           "time; start the next once it has finished, or cancel it.")
+            else:
+                self.message_md.content = f"**Not started:** {e}"
             return
         self.message_md.content = f"**Evaluation started** ({describe_job(job)}). Its files go to `{job.out}`."
         self.tick(time.monotonic(), None)

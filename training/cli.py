@@ -275,7 +275,8 @@ def cmd_synthesize(args) -> int:
 
 
 def _load_eval_data(args, store):
-    """(scenarios, demos by scenario) from --data or the store."""
+    """(scenarios, demos by scenario, the ids of the split's scenarios left out for having no
+    demonstration) from --data or the store."""
     from app.cli import CliError
     from storage.formats import DatasetInvalid, read_dataset
 
@@ -302,7 +303,7 @@ def _load_eval_data(args, store):
     scenarios = [s for s in scenarios if demos.get(s.id)]
     if not scenarios:
         raise CliError(f"no {args.split} scenario has a demonstration")
-    return scenarios, demos
+    return scenarios, demos, missing
 
 
 def cmd_eval(args) -> int:
@@ -316,7 +317,7 @@ def cmd_eval(args) -> int:
         # before the planning, which can take long, not after it
         raise CliError(f"--out: {args.out} is a file; give a folder for the table and charts")
     with open_store(args, write=True) as store:
-        scenarios, demos = _load_eval_data(args, store)
+        scenarios, demos, missing = _load_eval_data(args, store)
         explicit = {}
         for item in args.model:
             planner, eq, ref = item.partition("=")
@@ -350,6 +351,8 @@ def cmd_eval(args) -> int:
                               models=models, workers=args.workers, progress=bar.update)
         res.params["models"] = model_refs
         res.params["split"] = args.split
+        if missing:
+            res.params["left_out"] = missing  # without demonstrations: nothing to measure against
         res.params["data"] = str(args.data) if args.data else "store"
         table = ev.format_table(res)
         eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
@@ -359,6 +362,8 @@ def cmd_eval(args) -> int:
           f"{count_of(args.runs, 'run')}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
+    if warning := ev.failure_warning(res):
+        print(f"\nwarning: {warning}")
     print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")
     return 0
 

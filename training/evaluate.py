@@ -231,6 +231,25 @@ def planner_label(res: EvalResult, planner: str, sep: str = " ") -> str:
     return f"{planner}{sep}({model})" if model else planner
 
 
+FAILURE_WARN_SHARE = 0.1
+"""A planner whose plans failed more often than this (per run) is named under the table."""
+
+
+def failure_warning(res: EvalResult, share: float = FAILURE_WARN_SHARE) -> str | None:
+    """What to say under the table when planners failed on more than ``share`` of the scenarios
+    per run: their distances (dissimilarity, F_fd, ...) are over the plans that found a path, so
+    a budget too small to find most paths can look better than one that finds them all; None if
+    none did."""
+    n = len(res.params.get("scenarios", [])) or 1
+    bad = [(p, row["failures"][0]) for p, row in res.table.items() if row["failures"][0] > share * n]
+    if not bad:
+        return None
+    which = ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in bad)
+    return (f"Many plans failed (per run: {which}). A failed plan counts as a miss in the homotopy rate, but "
+            "the distances (dissimilarity, F_fd and the rest) are over the plans that found a path, so they can "
+            "look better than with every path found: raise the RRT node budget.")
+
+
 def format_table(res: EvalResult, metrics=METRICS) -> str:
     """A Markdown table: one row per planner (and its model), mean ± std over runs."""
     head = "| planner | " + " | ".join(METRIC_LABELS[m] for m in metrics) + " |"

@@ -61,7 +61,8 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0)")
         # a second start while it runs is refused, with the reason (the process takes seconds to start)
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**Not started:** An evaluation is still running (all scenarios, 1 planning run")
+        c.wait_tab_markdown(TAB, "**Already running** (all scenarios, 1 planning run, 1000 nodes, seed 0): one "
+                                 "evaluation at a time")
         job = app.evaluation.poll()
         # the command line's own evaluation, in a process of its own, on this test's database
         assert job.proc.pid != os.getpid() and "eval" in job.proc.args
@@ -75,6 +76,7 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         assert set(row["params"]["models"]) == {"rtirl", "nn-rrt*", "gan-rrt*"}
         md = c.wait_tab_markdown(TAB, "### Evaluation 1 (")
         assert "3 scenarios (all scenarios), 6 demonstrations, 1 planning run (seed 0), 1000 RRT nodes" in md
+        assert "One planning run: no spread is measured" in md
         for planner in ("| rrt |", "| astar |", "| rrt* |", "| gan-rrt* (gan-rtirl:1) |"):
             assert planner in md, planner
         # the panel's table: the paper's metrics and failed plans (the whole table did not fit it)
@@ -144,3 +146,25 @@ def test_an_evaluation_that_cannot_run_says_why(rserver):
         c.wait_tab_markdown(TAB, "**The evaluation failed** (test split, 1 planning run, 1000 nodes, seed 0): "
                                  "ganrrt eval: no test scenario has a demonstration", timeout=60)
     assert store.eval_runs() == []
+
+
+def test_the_tab_says_when_plans_failed_a_run_was_alone_or_scenarios_were_left_out():
+    """Read as the tab shows a stored evaluation: 21 of 25 plans failed and the distances looked
+    better than with every path found; one run read '± 0.0'; a scenario without demonstrations
+    was left out with only the log saying so (a QA pass)."""
+    from app.researcher_evaluation import describe
+    from training.evaluate import EvalResult
+
+    def row(runs, failures, **params):
+        res = EvalResult({"scenarios": [f"s{k}" for k in range(25)], "runs": runs, "split": "test", "seed": 0,
+                          "nodes": 200, "demos": 50, **params},
+                         {"rrt": {"homotopy_rate": (0.1, 0.0), "dissimilarity": (0.03, 0.0),
+                                  "feature_difference": (0.4, 0.0), "failures": (failures, 0.0)}})
+        return {"id": 1, "created_at": 1766303222.0, "results": res.to_json()}
+
+    md = describe(row(1, 21.0, left_out=["qa_doorway_copy"]))
+    assert "One planning run: no spread is measured" in md and "Mean ± sd over the runs" not in md
+    assert "Left out, having no demonstration to measure against: qa_doorway_copy." in md
+    assert "**Warning:** Many plans failed (per run: rrt 21 of 25)" in md
+    md = describe(row(5, 0.0))
+    assert "Mean ± sd over the runs." in md and "Warning" not in md and "Left out" not in md

@@ -69,13 +69,16 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
     root = write_small_dataset(tmp_path / "ds")
     p = root / "scenarios" / "hall_a.json"
     p.write_text(p.read_text().replace('"train"', '"test"'))
+    (root / "scenarios" / "hall_b.json").write_text(p.read_text().replace('"hall_a"', '"hall_b"'))  # no demo
     out = tmp_path / "out"
     db = tmp_path / "e.db"
     rc = main(["--db", str(db), "--bare", "eval", "--data", str(root), "--planners", "rrt,astar,rrt*",
                "--runs", "2", "--nodes", "2000", "--workers", "1", "--out", str(out)])
     assert rc == 0
-    printed = capsys.readouterr().out
+    said = capsys.readouterr()
+    printed = said.out
     assert "| rrt* |" in printed and "homotopy rate" in printed and "1 test scenario, 1 demonstrations" in printed
+    assert "left out: hall_b" in said.err and "warning:" not in printed
     rows = (out / "table.csv").read_text().splitlines()
     assert rows[0].startswith("planner,model,homotopy_rate_mean") and len(rows) == 4 and rows[1].startswith("rrt,,")
     for name in ("dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png"):
@@ -85,12 +88,17 @@ def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
     with Store(db) as s:
         runs = s.eval_runs()
     assert len(runs) == 1 and runs[0]["params"]["planners"] == ["rrt", "astar", "rrt*"]
+    assert runs[0]["params"]["left_out"] == ["hall_b"]  # kept with it: the Evaluation tab says so
     assert set(runs[0]["results"]["table"]) == {"rrt", "astar", "rrt*"}
     json.dumps(runs[0]["results"])
     # a learned planner without a model is a clear error
     rc = main(["--db", str(db), "eval", "--data", str(root), "--planners", "gan-rrt*", "--workers", "1"])
     assert rc == 2
     assert "no gan-rtirl model" in capsys.readouterr().err
+    # a budget too small to find the path: said under the table, with what its distances are over
+    assert main(["--db", str(db), "eval", "--data", str(root), "--planners", "rrt", "--runs", "1", "--nodes", "5",
+                 "--workers", "1", "--out", str(tmp_path / "tiny")]) == 0
+    assert "warning: Many plans failed (per run: rrt 1 of 1)" in capsys.readouterr().out
 
 
 
@@ -222,3 +230,18 @@ def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
     plot_bars(res, tmp_path)
     assert ticks[0] == [["rrt", "rrt*"], ["rrt", "rrt*"]]  # with every value nan only "rrt" was in view
+
+
+def test_a_table_with_many_failed_plans_says_what_its_distances_are_over():
+    """With 200 nodes most plans failed, and the few found (short, easy ones) gave a better
+    dissimilarity than a budget that found them all, with nothing said (a QA pass)."""
+    from training.evaluate import EvalResult, failure_warning
+
+    def result(failures):
+        return EvalResult({"scenarios": [f"s{k}" for k in range(25)], "runs": 1},
+                          {p: {"failures": (f, 0.0)} for p, f in failures.items()})
+
+    assert failure_warning(result({"rrt": 2.0, "astar": 0.0})) is None  # 8%: within reason
+    said = failure_warning(result({"rrt": 21.0, "rrt*": 21.0, "astar": 0.0}))
+    assert "per run: rrt 21 of 25, rrt* 21 of 25)" in said and "astar" not in said
+    assert "over the plans that found a path" in said and "raise the RRT node budget" in said
