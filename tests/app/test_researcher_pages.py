@@ -599,6 +599,8 @@ def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
         # The original id is refused: a stored scenario is never changed.
         c.tab_set("Editor", "New scenario id", "corridor_a")
         c.wait_tab_markdown("Editor", "`id`: 'corridor_a' is already used by a stored scenario")
+        c.tab_set("Editor", "New scenario id", "Corridor_A")  # the same file on macOS or Windows
+        c.wait_tab_markdown("Editor", "`id`: 'Corridor_A' differs from the stored 'corridor_a' only in letter case")
         c.click_uuid(c.in_tab("Editor", "Save as a new scenario").uuid)
         c.wait_tab_markdown("Editor", "**Not saved:**")
         # A start next to the wall is shown at the start.
