@@ -244,6 +244,8 @@ class EvaluationTab:
         self.show = gui.add_dropdown("Show evaluation", ("-",), hint="A stored evaluation: this tab's or ganrrt eval's")
         self.result_md = gui.add_markdown("No evaluation is stored yet.")
         self.download_btn = gui.add_button("Download the table (CSV)", icon=viser.Icon.DOWNLOAD, visible=False)
+        self.per_scenario_btn = gui.add_button("Download per scenario (CSV)", icon=viser.Icon.DOWNLOAD, visible=False,
+                                               hint="Every plan's metrics: planner, scenario and planning run")
         self.chart_imgs = [gui.add_image(np.full((8, 8, 3), 255, np.uint8), format="png", visible=False)
                            for _ in range(2)]
         self.labels: dict[str, int] = {}
@@ -257,6 +259,7 @@ class EvaluationTab:
         app.bind(self.cancel_btn, self.cancel)
         app.bind(self.show, self._show_chosen, "Show evaluation")
         app.bind(self.download_btn, self.download)
+        app.bind(self.per_scenario_btn, self.download_per_scenario)
         self.refresh("evaluations")
 
     # ------------------------------------------------------------ stored evaluations
@@ -286,7 +289,7 @@ class EvaluationTab:
             return
         self.shown_id = eval_id
         self.result_md.content = describe(row)
-        self.download_btn.visible = True
+        self.download_btn.visible = self.per_scenario_btn.visible = True
         for img in self.chart_imgs:
             img.visible = False
 
@@ -300,12 +303,24 @@ class EvaluationTab:
         self.app.background(self.s, lambda: charts(row), done)
 
     def download(self) -> None:
-        from training.evaluate import EvalResult, table_csv
+        from training.evaluate import table_csv
+
+        self._send(table_csv, "table")
+
+    def download_per_scenario(self) -> None:
+        """Every plan's metrics, as ganrrt eval's per_scenario.csv: for a researcher's own statistics
+        (paired by scenario, as docs/results.md's), which the table's means do not allow."""
+        from training.evaluate import per_scenario_csv
+
+        self._send(per_scenario_csv, "per-scenario")
+
+    def _send(self, as_csv, what: str) -> None:
+        from training.evaluate import EvalResult
 
         row = self.app.store.eval_run(self.shown_id) if self.shown_id is not None else None
         if row is not None:
-            data = table_csv(EvalResult.from_json(row["results"])).encode()
-            self.s.client.send_file_download(f"evaluation-{row['id']}-table.csv", data, save_immediately=True)
+            data = as_csv(EvalResult.from_json(row["results"])).encode()
+            self.s.client.send_file_download(f"evaluation-{row['id']}-{what}.csv", data, save_immediately=True)
 
     # ------------------------------------------------------------ running one
 

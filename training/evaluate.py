@@ -288,13 +288,20 @@ def table_csv(res: EvalResult) -> str:
 
 
 def write_per_scenario_csv(res: EvalResult, path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        fh.write(per_scenario_csv(res))
+
+
+def per_scenario_csv(res: EvalResult) -> str:
+    """One row per planner, scenario and planning run: what the table's means are over."""
     keys = ["planner", "scenario", "run", "ok", "homotopy", "search_miss", "dissimilarity", "mean_separation", "feature_abs_diff",
             "length", "min_ped_distance", "intimate_share", "personal_share", "time_s", "error"]
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        for row in res.per_scenario:
-            w.writerow(row)
+    fh = io.StringIO(newline="")
+    w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+    w.writeheader()
+    for row in res.per_scenario:
+        w.writerow(row)
+    return fh.getvalue()
 
 
 def _rgb(p):

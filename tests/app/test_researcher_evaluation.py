@@ -91,6 +91,12 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         name, data = c.wait_download()
         assert name == "evaluation-1-table.csv"
         assert data == (job.out / "table.csv").read_bytes() and "length_mean" in data.decode()
+        # and every plan's metrics, as ganrrt eval's per_scenario.csv
+        c.tab_click(TAB, "Download per scenario (CSV)")
+        name, data = c.wait_for(lambda: len(c.downloads) == 2 and c.downloads[-1], 30, "the second download")
+        assert name == "evaluation-1-per-scenario.csv"
+        assert data == (job.out / "per_scenario.csv").read_bytes()
+        assert data.decode().startswith("planner,scenario,run,ok,homotopy") and len(data.decode().splitlines()) > 6
         # the command line's files, where the page said
         assert (job.out / "table.csv").read_text().startswith("planner,model")
         assert (job.out / "homotopy_rate.png").exists()
