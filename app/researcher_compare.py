@@ -72,9 +72,10 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
     fg = features_for(scn)
     demo_xy = [d.xy for d in demos]
     demo_counts = [feature_counts(xy, fg) for xy in demo_xy]
-    head = ("| path | length (m) | same class as demos | dissim. | mean sep. (m) | F_fd | closest person (m) "
-            "| intimate | personal | time (ms) |")
-    rows = [head, "|---" * (head.count("|") - 1) + "|"]
+    # Two tables of a few columns each: the ten columns in one were wider than the panel, the
+    # people's and the time's cut off at its edge with no scrollbar to be seen (a QA pass).
+    paper = ["| path | same class as demos | dissim. | F_fd | mean sep. (m) |", "|---|---|---|---|---|"]
+    people = ["| path | length (m) | closest person (m) | intimate | personal | time (ms) |", "|---|---|---|---|---|---|"]
 
     def social(xy):
         sm = social_metrics(xy, scn)
@@ -85,7 +86,8 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
         p = planned.get(name)
         label = PLANNER_LABELS[name] + (f" ({p.model_ref})" if p is not None and p.model_ref else "")
         if p is None or not p.ok:
-            rows.append(f"| {label} | {p.note if p else '-'} | | | | | | | | |")
+            paper.append(f"| {label} | {p.note if p else '-'} | | | |")
+            people.append(f"| {label} | | | | | |")
             continue
         sm, dmin = social(p.path)
         if demo_xy:
@@ -93,18 +95,19 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
             dis = [dissimilarity(p.path, xy) for xy in demo_xy]
             fplan = feature_counts(p.path, fg)
             fd = float(np.mean([np.abs(fd_ - fplan).sum() / 5 for fd_ in demo_counts]))
-            cmp_ = (f"{same} of {len(demo_xy)} | {np.mean([d.dissimilarity for d in dis]):.4f} "
-                    f"| {np.mean([d.mean_separation for d in dis]):.3f} | {fd:.3f}")
+            paper.append(f"| {label} | {same} of {len(demo_xy)} | {np.mean([d.dissimilarity for d in dis]):.4f} "
+                         f"| {fd:.3f} | {np.mean([d.mean_separation for d in dis]):.3f} |")
         else:
-            cmp_ = "no demos | - | - | -"
-        rows.append(f"| {label} | {sm.length:.2f} | {cmp_} | {dmin} | {sm.intimate_share:.0%} "
-                    f"| {sm.personal_share:.0%} | {1000 * p.time_s:.0f} |")
+            paper.append(f"| {label} | no demos | - | - | - |")
+        people.append(f"| {label} | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} | {sm.personal_share:.0%} "
+                      f"| {1000 * p.time_s:.0f} |")
     for d in demos:
         sm, dmin = social(d.xy)
-        rows.append(f"| demo #{d.db_id} ({cell(d.volunteer)}) | {sm.length:.2f} | | | | | {dmin} | {sm.intimate_share:.0%} "
-                    f"| {sm.personal_share:.0%} | |")
-    return "\n".join(rows) + ("\n\nDissimilarity, mean separation and F_fd are means over the demonstrations; "
-                              "intimate (< 0.45 m) and personal (0.45-1.2 m) are shares of the path's length.")
+        people.append(f"| demo #{d.db_id} ({cell(d.volunteer)}) | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} "
+                      f"| {sm.personal_share:.0%} | |")
+    return ("\n".join(paper) + "\n\nSame class, dissimilarity, F_fd and mean separation are against the "
+            "demonstrations (means over them).\n\n" + "\n".join(people)
+            + "\n\nIntimate (< 0.45 m) and personal (0.45-1.2 m) are shares of the path's length.")
 
 
 def heat_for(store, scn, model_id: int):

@@ -156,6 +156,11 @@ def test_sign_in_train_watch_the_curves_and_compare_with_a_heat_map(page, rserve
     choose(page, "Scenario", "corridor_b")
     page.get_by_role("button", name="Show and plan").click()
     page.get_by_text("planned path(s)", exact=False).wait_for(timeout=APPEAR_MS)
+    # the metrics tables fit the panel: in one table of ten columns the last were cut off at its edge
+    page.get_by_text("closest person (m)", exact=False).wait_for(timeout=APPEAR_MS)
+    overflow = page.evaluate("""() => Math.max(0, ...[...document.querySelectorAll('table')]
+        .filter(t => t.offsetParent !== null).map(t => t.getBoundingClientRect().right - window.innerWidth))""")
+    assert overflow <= 1, f"a metrics table runs {overflow:.0f} px past the panel's edge"
     choose(page, "Heat map", "GAN-RTIRL gan-rtirl:1 (the app's)")
     page.get_by_text("Cost of gan-rtirl:1", exact=False).wait_for(timeout=APPEAR_MS)
     compare = s.tab("compare")
