@@ -230,11 +230,16 @@ class EvaluationTab:
                          "demonstrations: the paper's metrics (homotopy rate, dissimilarity, feature difference). "
                          "The learned planners use the app's models. Runs as a process of its own, as "
                          "`ganrrt eval` does, and goes on if you close this page.")
-        self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value="test split")
-        self.runs = gui.add_number("Planning runs", RUNS_DEFAULT, min=1, max=50, step=1,
+        # A page opened (or reloaded) while an evaluation runs shows its settings: the defaults,
+        # shown before, were what the next Run took without anyone having chosen them (a QA pass).
+        running = self.monitor.poll()
+        p = (running.params if running is not None and running.status == "running"
+             else {"split": "test", "runs": RUNS_DEFAULT, "nodes": TRAIN_NODES, "seed": 0})
+        self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value=SPLIT_LABELS[p["split"]])
+        self.runs = gui.add_number("Planning runs", p["runs"], min=1, max=50, step=1,
                                    hint="Plans per scenario and planner, each with its own seed (A* plans once)")
-        self.nodes = gui.add_number("RRT node budget", TRAIN_NODES, min=200, max=50000, step=100)
-        self.seed = gui.add_number("Planning seed", 0, min=0, max=2**31 - 1, step=1)
+        self.nodes = gui.add_number("RRT node budget", p["nodes"], min=200, max=50000, step=100)
+        self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=2**31 - 1, step=1)
         self.start_btn = gui.add_button("Run the evaluation", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.message_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("")

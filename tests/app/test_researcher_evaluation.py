@@ -128,6 +128,12 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
         c.wait_tab_markdown(TAB, "planning,", timeout=60)  # the progress line: "planning, 3 of 450 plans"
         assert c.in_tab(TAB, "Cancel the evaluation").props["visible"] is True
         job = app.evaluation.poll()
+        # a page opened meanwhile (a reload) shows the running one's settings, not the defaults
+        with open_researcher(rserver) as again:
+            sign_in(again)
+            again.wait_tab_markdown(TAB, "planning,", timeout=20)
+            assert [again.in_tab(TAB, label).value for label in ("Scenarios", "Planning runs", "RRT node budget")] \
+                == ["all scenarios", 50, 20000]
         c.tab_click(TAB, "Cancel the evaluation")
         c.wait_tab_markdown(TAB, "**The evaluation was cancelled** (all scenarios, 50 planning runs, 20000 nodes, "
                                  "seed 0); nothing of it was stored.", timeout=40)
