@@ -53,6 +53,14 @@ class EvaluationRefused(RuntimeError):
     """A start or cancel that cannot happen now; the message says why."""
 
 
+class EvaluationRunning(EvaluationRefused):
+    """A start refused because ``job`` still runs."""
+
+    def __init__(self, job: EvalJob):
+        super().__init__(f"An evaluation is still running ({describe_job(job)}); wait for it or cancel it.")
+        self.job = job
+
+
 @dataclass
 class EvalJob:
     """One evaluation process this server started."""
@@ -97,8 +105,7 @@ class EvaluationMonitor:
         with self._lock:
             self._update()
             if self._job is not None and self._job.status == "running":
-                raise EvaluationRefused(f"An evaluation is still running ({describe_job(self._job)}); wait for "
-                                        "it or cancel it.")
+                raise EvaluationRunning(self._job)
             self._count += 1
             folder = self.folder()
             folder.mkdir(parents=True, exist_ok=True)
@@ -333,14 +340,13 @@ class EvaluationTab:
         try:
             job = self.monitor.start(split=SPLITS[self.split.value], runs=int(self.runs.value),
                                      nodes=int(self.nodes.value), seed=int(self.seed.value))
+        except EvaluationRunning as e:
+            # (not "Not started", which read as if the run just started had failed: a double click)
+            self.message_md.content = (f"**Already running** ({describe_job(e.job)}): one evaluation at a time; "
+                                       "start the next once it has finished, or cancel it.")
+            return
         except EvaluationRefused as e:
-            running = self.monitor.poll()
-            if running is not None and running.status == "running":
-                # (not "Not started", which read as if the run just started had failed: a double click)
-                self.message_md.content = (f"**Already running** ({describe_job(running)}): one evaluation at a "
-                                           "time; start the next once it has finished, or cancel it.")
-            else:
-                self.message_md.content = f"**Not started:** {e}"
+            self.message_md.content = f"**Not started:** {e}"
             return
         self.message_md.content = f"**Evaluation started** ({describe_job(job)}). Its files go to `{job.out}`."
         self.tick(time.monotonic(), None)

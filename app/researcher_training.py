@@ -596,7 +596,7 @@ class TrainingTab:
             if n is None:  # created without the option: the default of its day, which its first epoch tells
                 n = PRETRAIN_GEN_EPOCHS if not log or log[0].get("gen/pretrain") else 0
             pre = f", G pre-trained by NN-RTIRL in its first {count_of(n, 'epoch')}" if n else ", G not pre-trained"
-            if n >= run["epochs"]:
+            if whole_run_pretraining(run["method"], run["epochs"], n):
                 pre += " (the whole run: D never moves G)"
             if status == "running" and log and log[-1].get("gen/pretrain") and run["epoch"] < n:
                 pre += ", under way"
