@@ -330,6 +330,17 @@ def _map_sha(gm: GridMap) -> str:
     return h.hexdigest()
 
 
+def _refuse_case_twin(conn, table: str, column: str, key: str, what: str) -> None:
+    """A new map or scenario whose name differs from a stored one's only in letter case is refused:
+    on a disk that ignores case (macOS, Windows) their files are one, and an export would write one
+    over the other. (SQLite's lower() folds ASCII, which is what scenario ids are made of.)"""
+    twin = conn.execute(f"SELECT {column} FROM {table} WHERE lower({column}) = lower(?) AND {column} != ?",
+                        (key, key)).fetchone()
+    if twin is not None:
+        raise StoreError(f"{what} {key!r} differs from the stored {twin[0]!r} only in letter case, and their "
+                         "files would be one on macOS or Windows; give it another name")
+
+
 def _scenario_spec(scn: Scenario) -> str:
     obj = scenario_to_obj(scn, map_ref=scn.map.name)
     return json.dumps(obj, sort_keys=True)
@@ -545,6 +556,7 @@ class Store:
             if row["sha256"] != sha:
                 raise StoreError(f"map {gm.name!r} is already stored with different content")
             return False
+        _refuse_case_twin(conn, "maps", "name", gm.name, "map")
         conn.execute(
             "INSERT INTO maps (name, image_png, resolution, origin_x, origin_y, origin_yaw, negate,"
             " occupied_thresh, free_thresh, sha256) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -566,6 +578,7 @@ class Store:
                     f"scenario {scn.id!r} is already stored with different content; save it under a new id"
                 )
             return False
+        _refuse_case_twin(conn, "scenarios", "id", scn.id, "scenario")
         conn.execute(
             "INSERT INTO scenarios (id, map, spec, split, origin, created_at) VALUES (?, ?, ?, ?, ?, ?)",
             (scn.id, scn.map.name, spec, scn.split, origin, _now()),

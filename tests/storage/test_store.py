@@ -132,6 +132,32 @@ def test_import_conflict_names_the_file_it_came_from_and_partial_skips_only_it(t
     assert [d.volunteer for d in fresh_store.demos(scenario="hall_b")] == ["v6"]
 
 
+def test_import_refuses_ids_and_map_names_differing_only_in_letter_case(tmp_path, fresh_store, small_dataset):
+    # On a disk that ignores case the two would be one file: an export would lose one of them.
+    fresh_store.import_folder(small_dataset)
+    other = write_small_dataset(tmp_path / "other", with_demo=False)
+    twin = other / "scenarios" / "HALL_A.json"
+    (other / "scenarios" / "hall_a.json").rename(twin)
+    twin.write_text(twin.read_text().replace('"hall_a"', '"HALL_A"').replace('"x": 5.4', '"x": 5.3'))
+    before = fresh_store.counts()
+    with pytest.raises(StoreError, match=r"HALL_A\.json: field 'id': scenario 'HALL_A' differs from the stored "
+                                         r"'hall_a' only in letter case.*nothing was imported"):
+        fresh_store.import_folder(other)
+    assert fresh_store.counts() == before
+
+    maps = write_small_dataset(tmp_path / "maps_twin", with_demo=False)
+    (maps / "maps" / "hall.yaml").rename(maps / "maps" / "Hall.yaml")
+    scn = maps / "scenarios" / "hall_a.json"
+    scn.rename(maps / "scenarios" / "hall_c.json")
+    (maps / "scenarios" / "hall_c.json").write_text(
+        scn.with_name("hall_c.json").read_text().replace('"hall_a"', '"hall_c"').replace("hall.yaml", "Hall.yaml"))
+    rep = fresh_store.import_folder(maps, partial=True)
+    rejected = {Path(e.file).name: e.message for e in rep.rejected}
+    assert "map 'Hall' differs from the stored 'hall' only in letter case" in rejected["Hall.yaml"]
+    assert rejected["hall_c.json"] == "its map 'Hall' was rejected"
+    assert fresh_store.scenario_ids() == ["hall_a"] and fresh_store.counts() == before
+
+
 def test_a_non_ganrrt_file_given_as_the_database_is_refused_and_left_alone(tmp_path):
     text = tmp_path / "notes.txt"
     text.write_text("not a database")
