@@ -244,7 +244,8 @@ class EditorTab:
         with gui.add_folder("People"):
             self.person = gui.add_dropdown("Person", ("-",))
             self.facing = gui.add_slider("Facing (deg)", min=-180, max=180, step=5, initial_value=-90)
-            self.group = gui.add_number("Group", 0, min=0, max=99, step=1, hint="0: not in a group")
+            self.group = gui.add_number("Group", 0, min=0, max=99, step=1, hint="People with the same group number talk to each other (a shaded patch "
+                                        "under them; the synthetic volunteer walks round it); 0: not in a group")
             self.remove_btn = gui.add_button("Remove this person", icon=viser.Icon.TRASH)
             self.person_md = gui.add_markdown("")
         with gui.add_folder("Start and goal"):

@@ -62,6 +62,7 @@ def check_scenario(scn: Scenario) -> list[Problem]:
             if d < PERSON_MIN_SPACING - 1e-9:  # 0.3 apart as written in a file is allowed
                 problems.append((f, f"stands {d:.2f} m from pedestrians[{j}]; two people need at least "
                                     f"{PERSON_MIN_SPACING:g} m between them (chest to back)"))
+    problems += _group_problems(scn)
     d = math.hypot(scn.goal.x - scn.start.x, scn.goal.y - scn.start.y)
     if scn.goal_tolerance > 0 and d <= scn.goal_tolerance:
         problems.append(("goal", f"lies {d:.2f} m from the start, within its tolerance of {scn.goal_tolerance:g} m: "
@@ -76,6 +77,26 @@ def check_scenario(scn: Scenario) -> list[Problem]:
     if not (scn.goal_tolerance > 0):
         problems.append(("goal_tolerance", f"must be positive, got {scn.goal_tolerance!r}"))
     return problems
+
+
+def _group_problems(scn: Scenario) -> list[Problem]:
+    """People in one group talk to each other, so no wall stands between them: the group's patch
+    drawn across a wall, and the synthetic volunteer walking round it, would make no sense. Each
+    member is named once, after the first member it is walled off from."""
+    out: list[Problem] = []
+    index = {id(p): i for i, p in enumerate(scn.pedestrians)}
+    for gid, members in sorted(scn.groups().items()):
+        for k, p in enumerate(members):
+            if not scn.map.contains(p.xy) or scn.map.is_occupied(p.xy):
+                continue  # named already
+            for q in members[:k]:
+                if scn.map.contains(q.xy) and not scn.map.is_occupied(q.xy) \
+                        and polyline_hits_obstacle(scn.map, np.array([p.xy, q.xy])) is not None:
+                    out.append((f"pedestrians[{index[id(p)]}]",
+                                f"is in group {gid} with pedestrians[{index[id(q)]}], but a wall stands between "
+                                "them: people in a group talk to each other"))
+                    break
+    return out
 
 
 def check_demo(demo: Demonstration, scn: Scenario) -> list[Problem]:

@@ -113,6 +113,8 @@ CASES = [
      "from the start, within its tolerance"),
     ("two people in one place", lambda r: _edit_json(_scn(r), _people_in_one_place), "hall_a.json", "pedestrians[1]",
      "stands 0.10 m from pedestrians[0]; two people need at least 0.3 m between them (chest to back)"),
+    ("group across a wall", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrians.1.group", 1)), "hall_a.json",
+     "pedestrians[1]", "is in group 1 with pedestrians[0], but a wall stands between them"),
     ("bad split", lambda r: _edit_json(_scn(r), lambda o: _set(o, "split", "val")), "hall_a.json", "split", "'train' or 'test'"),
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),
