@@ -116,7 +116,22 @@ def heat_for(store, scn, model_id: int):
 
     rec = store.model(int(model_id))
     grid = cost_grid_for(scn, cost_model_from_record(rec))
-    return rec, heat_map(grid.values, ~scn.map.occupied)
+    return rec, heat_map(grid.values, heat_cells(scn))
+
+
+def heat_cells(scn) -> np.ndarray:
+    """The cells the heat map colours: free cells that connect to the start's (8-connected, on
+    the map's own obstacles). The unknown grey round a building, and rooms no door leads to, are
+    free to map_server but no path goes there: coloured, they spread the colour scale over costs
+    no planner meets (and covered what the map shows of them)."""
+    import cv2
+
+    free = (~scn.map.occupied).astype(np.uint8)
+    cell = scn.map.nearest_cell(scn.start.xy)
+    if cell is None or not free[cell[1], cell[0]]:
+        return free.astype(bool)
+    _, labels = cv2.connectedComponents(free, connectivity=8)
+    return labels == labels[cell[1], cell[0]]
 
 
 KEEP_KEY = "compare"
@@ -317,7 +332,7 @@ class CompareTab:
             if self.view is not view:
                 return
             view.set_heat(heat)
-            self.heat_md.content = (f"Cost of **{rec['ref']}** over the free space: dark purple is cheap "
+            self.heat_md.content = (f"Cost of **{rec['ref']}** where the robot can go from the start: dark purple is cheap "
                                     f"({heat.low:.4g}), yellow is costly ({heat.high:.4g} and above).")
             self.shown_heat = heat
 

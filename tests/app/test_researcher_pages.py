@@ -359,6 +359,29 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         assert max(point_to_polyline(np.array(seen), path)) < 0.02
 
 
+def test_the_heat_map_colours_only_where_the_robot_can_go_from_the_start():
+    """The unknown grey round a building and a room no door leads to are free to map_server: the
+    heat map covered them, and their costs stretched its colour scale."""
+    from app.researcher_compare import heat_cells
+    from app.researcher_scene import heat_map
+    from planner.scenario import GridMap, Pose, Scenario
+
+    img = np.full((60, 100), 205, np.uint8)  # unknown grey all round
+    img[10:50, 10:90] = 0  # the building's walls
+    img[12:48, 12:60] = 254  # the room with the start and the goal
+    img[12:48, 62:88] = 254  # a room no door leads to
+    gm = GridMap(name="building", image=img, resolution=0.05, origin=(0.0, 0.0, 0.0))
+    scn = Scenario(id="building_a", map=gm, start=Pose(1.0, 1.5, 0.0), goal=Pose(2.5, 1.5, 0.0))
+    cells = heat_cells(scn)
+    assert cells[30, 30] and not cells[30, 70] and not cells[2, 2] and not cells[30, 11]
+    assert np.array_equal(cells, np.flipud(img == 254) & (np.arange(100) < 61)[None, :])
+    values = np.where(np.flipud(img == 205), 100.0, 1.0) + np.linspace(0, 1, 100)[None, :]
+    heat = heat_map(values, cells)
+    alpha = np.flipud(heat.rgba[..., 3])  # back to y up
+    assert np.array_equal(alpha > 0, cells)
+    assert heat.high < 3  # the grey's costly cells no longer set the top of the scale
+
+
 def test_compares_choices_are_kept_over_a_reload(rserver):
     """A reload lost the scenario, seed and toggles chosen (the tab's state is per connection)."""
     with open_researcher(rserver) as c:
