@@ -33,8 +33,8 @@ import viser
 from app import markdown_guard
 from app.accessible_names import install as install_accessible_names
 from app.browser_ids import ClientGone, client_gone
+from app.page_style import add_page_style
 from app.palette import BRAND_COLOUR
-from app.phone_layout import add_phone_layout
 from storage.formats import DatasetInvalid
 from storage.store import Store, StoreError
 
@@ -195,7 +195,7 @@ class GanrrtServer:
             # Docked, so the map is never hidden under the panel.
             client.gui.main_panel.dock_right()
             client.gui.main_panel.set_width(PANEL_WIDTH)
-            add_phone_layout(client.gui)  # finger-sized answer buttons on phones
+            add_page_style(client.gui)  # long words wrapped; finger-sized answer buttons on phones
             install_accessible_names(client)  # text inputs and answer buttons named for screen readers
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)

@@ -221,3 +221,29 @@ def test_the_evaluation_tab_runs_the_papers_comparison_and_shows_its_table_and_c
         assert box["width"] > 150 and box["height"] > 80, box
     shot = screenshot(page, tmp_path / "evaluation.png")
     assert shot.std() > 10
+
+
+def test_a_long_unbroken_word_in_a_message_wraps_inside_the_panel(page, rserver):
+    """An id typed far longer than the 64 characters allowed is quoted in the Editor's problem:
+    one unbroken word, it ran past the panel's edge, the rest of the line out of sight."""
+    page.goto(rserver.url)
+    page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
+    text_input(page, "Your name").fill("Ada")
+    text_input(page, "Passphrase").fill(PASSPHRASE)
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("tab", name="Editor").click(timeout=APPEAR_MS)
+    close_notifications(page)
+    page.get_by_role("button", name="New scenario on this map").click(timeout=APPEAR_MS)
+    page.get_by_text("Editing a new scenario", exact=False).wait_for(timeout=APPEAR_MS)
+    long_id = "corridor_" + "x" * 150
+    text_input(page, "New scenario id").fill(long_id)
+    text_input(page, "New scenario id").press("Tab")
+    problem = page.get_by_text("must be 1-64 letters", exact=False).filter(visible=True).first
+    problem.wait_for(timeout=APPEAR_MS)
+    panel_right = page.evaluate("""() => Math.max(...[...document.querySelectorAll('input')]
+        .filter(i => i.offsetParent !== null).map(i => i.getBoundingClientRect().right))""")
+    box = problem.bounding_box()
+    assert box["x"] + box["width"] <= panel_right + 2, (box, panel_right)
+    widest = page.evaluate("""() => Math.max(...[...document.querySelectorAll('p, li')]
+        .filter(e => e.offsetParent !== null).map(e => e.scrollWidth - e.clientWidth))""")
+    assert widest <= 1, f"a paragraph's text runs {widest} px past its box"

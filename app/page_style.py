@@ -1,6 +1,13 @@
-"""What viser's phone layout lacks, as a style sheet the server sends each page.
+"""What viser's layout lacks, as a style sheet the server sends each page: long words that wrap,
+and answer buttons a finger can hit on a phone.
 
-On a screen narrower than Mantine's ``xs`` breakpoint (36 em) viser shows its
+**Long words.** A word wider than the panel (an id typed far past the 64 characters allowed,
+quoted in the Editor's problem; a volunteer field; a file name) ran past the panel's edge, the
+rest of its line out of sight, and the panel scrolled sideways. Paragraphs and list items break
+such a word where they must (``overflow-wrap: anywhere``); tables keep their own layout (the
+researcher's metrics tables are split to fit instead, and a browser test checks that they do).
+
+**Phones.** On a screen narrower than Mantine's ``xs`` breakpoint (36 em) viser shows its
 controls in a bottom sheet, and a row of answer buttons (``add_button_group``,
 the participant's 1-5 ratings) is Mantine's ``compact-xs`` size: 18 px high,
 under half the usual 44 px touch target, and five share what the label to
@@ -32,7 +39,8 @@ ROW_BUTTON = ".mantine-Button-root[data-size='compact-xs'][data-variant='outline
 ROW = f".mantine-Flex-root:has(> div > .mantine-Flex-root > {ROW_BUTTON})"
 """A labelled row of answer buttons: viser's label box, then the buttons."""
 
-PHONE_CSS = f"""<style>
+PAGE_CSS = f"""<style>
+p, li {{ overflow-wrap: anywhere; }}
 @media (max-width: {PHONE_MAX_WIDTH}) {{
   {ROW_BUTTON} {{
     --button-height: {TOUCH_HEIGHT} !important;
@@ -44,7 +52,7 @@ PHONE_CSS = f"""<style>
 </style>"""
 
 
-def add_phone_layout(gui: viser.GuiApi) -> viser.GuiHtmlHandle:
+def add_page_style(gui: viser.GuiApi) -> viser.GuiHtmlHandle:
     """The style sheet, as an (empty-looking) element at the end of the panel; it lasts
     while the page is open, whichever role the page takes."""
-    return gui.add_html(PHONE_CSS, order=1e9)
+    return gui.add_html(PAGE_CSS, order=1e9)
