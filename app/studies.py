@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.limits import MAX_NODES, MAX_SEED
+
 STAGES = ("consent", "stage1", "stage2", "stage3", "stage4")
 DEMO = "demo"
 """The role of the demonstration path (the other roles are planner names)."""
@@ -302,6 +304,10 @@ def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=No
         raise StudyError("name: a study needs a name")
     if int(nodes) < 100:
         raise StudyError(f"nodes: {nodes} is too few for the RRT family (at least 100)")
+    if int(nodes) > MAX_NODES:
+        raise StudyError(f"nodes: {nodes} is more than the {MAX_NODES} a plan may take")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise StudyError(f"seed: {seed} is outside 0 to {MAX_SEED}")
     models = dict(models or {})
     unknown = sorted(set(models) - set(LEARNED))
     if unknown:

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from app.cli import int_at_least
+from planner.limits import MAX_NODES, MAX_SEED
 
 
 def _ids(text: str | None) -> list[str] | None:
@@ -34,9 +35,9 @@ def register(sub) -> None:
     c.add_argument("--gan-model", metavar="REF", help="GAN-RRT* model, id or kind:version (default: the active one)")
     c.add_argument("--demo-source", choices=["synthetic", "teleop"], default="synthetic",
                    help="which stored demonstrations are shown (default: synthetic)")
-    c.add_argument("--seed", type=int_at_least(0), default=0,
+    c.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
                    help="seed of the scenario draw, the demos shown and the planners")
-    c.add_argument("--nodes", type=int_at_least(100), default=5000,
+    c.add_argument("--nodes", type=int_at_least(100, MAX_NODES), default=5000,
                    help="RRT node budget per path (default 5000, at least 100)")
     c.set_defaults(func=cmd_study_create)
     for action, helptext in (("close", "take no new participants (those who started may finish)"),

@@ -29,6 +29,7 @@ import numpy as np
 from planner.astar import astar
 from planner.costs import CostGrid, CostModel, LinearFeatureCost, NetworkCost, PathLength, cost_grid
 from planner.features import FeatureGrid, compute_features
+from planner.limits import MAX_NODES
 from planner.result import PlanResult
 from planner.rrt import DEFAULT_RRT_PARAMS, RRTParams, rrt, rrt_star
 from planner.scenario import Scenario
@@ -110,6 +111,8 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
     name = planner_name.lower()
     if name not in PLANNERS:
         raise ValueError(f"planner_name: unknown planner {planner_name!r}; choose one of {', '.join(PLANNERS)}")
+    if name != "astar" and not 2 <= int(nodes) <= MAX_NODES:
+        raise ValueError(f"nodes: {nodes} is outside 2 to {MAX_NODES} (the tree's memory is allocated up front)")
     if name in LEARNED_PLANNERS:
         model = _learned_model(name, cost_model)
     elif name == "astar":

@@ -99,6 +99,17 @@ BAD_OPTIONS = [
     (["eval", "--overlays", "-1"], "argument --overlays: must be at least 0"),
     (["researcher", "attempts", "--limit", "0"], "argument --limit: must be at least 1"),
     (["study", "create", "--name", "x", "--nodes", "99"], "argument --nodes: must be at least 100, got 99"),
+    # a node budget is memory allocated up front: these ended in numpy's MemoryError, and a study's
+    # seed past SQLite's 64 bits in an OverflowError after every path was planned
+    (["study", "create", "--name", "x", "--nodes", "99999999999"], "argument --nodes: must be at most 1000000"),
+    (["study", "create", "--name", "x", "--seed", "9" * 23], "argument --seed: must be at most 4294967295"),
+    (["eval", "--nodes", "99999999999"], "argument --nodes: must be at most 1000000"),
+    (["eval", "--seed", "9" * 23], "argument --seed: must be at most 4294967295"),
+    (["train", "--method", "rtirl", "--nodes", "1000001"], "argument --nodes: must be at most 1000000"),
+    (["plan", "hall_a", "--planner", "rrt", "--out", "x.json", "--nodes", "1000001"],
+     "argument --nodes: must be at most 1000000"),
+    (["plan", "hall_a", "--planner", "rrt", "--out", "x.json", "--seed", str(2**32)],
+     "argument --seed: must be at most 4294967295"),
 ]
 
 

@@ -2,6 +2,8 @@
 them: the RRT* node budget of the plans made while training, the defaults, the largest seed (no
 heavy imports: the command line reads them for its options)."""
 
+from planner.limits import MAX_SEED  # noqa: F401  (the largest training seed; planner/limits.py says why)
+
 # The evaluation budget of the comparison (every planner gets 5000 nodes).
 # Twice as many while training (so that fewer training plans are search misses
 # that tell the cost update the wrong thing) was tried by cross-validation and
@@ -10,10 +12,6 @@ TRAIN_NODES = 5000
 
 RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "source": "all"}
 """What a new run takes for a setting left out (``ganrrt train``, ``runner.create_run``)."""
-
-MAX_SEED = 2**32 - 1
-"""The largest training seed: torch is seeded with seed * 1000 + epoch, which must fit its 64 bits
-(a seed of 2^64 failed the run at its first epoch)."""
 
 PRETRAIN_GEN_EPOCHS = 10
 """GAN-RTIRL's epochs of G pre-trained by NN-RTIRL, the method's (``GanRtirlTrainer(pretrain_gen_epochs)``,

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of
+from planner.limits import MAX_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
@@ -31,8 +32,8 @@ def register(sub) -> None:
     s.add_argument("--split", default="test", choices=["train", "test", "all"],
                    help="which scenarios are planned (default test)")
     s.add_argument("--runs", type=int_at_least(1), default=5, help="plans per scenario and planner (default 5)")
-    s.add_argument("--nodes", type=int_at_least(2), default=5000, help="RRT node budget per plan (default 5000)")
-    s.add_argument("--seed", type=int_at_least(0), default=0)
+    s.add_argument("--nodes", type=int_at_least(2, MAX_NODES), default=5000, help="RRT node budget per plan (default 5000)")
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0)
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
     s.add_argument("--model", action="append", default=[], metavar="PLANNER=REF",
                    help="model for a learned planner, e.g. gan-rrt*=gan-rtirl:2 (default: the active one)")
@@ -53,7 +54,7 @@ def register_training(sub) -> None:
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=None, help=f"(default {d['seed']})")
     s.add_argument("--runs", type=int_at_least(1), default=None,
                    help=f"plans per training scenario per epoch (R, default {d['runs']})")
-    s.add_argument("--nodes", type=int_at_least(2), default=None,
+    s.add_argument("--nodes", type=int_at_least(2, MAX_NODES), default=None,
                    help=f"RRT* node budget while training (default {d['nodes']})")
     s.add_argument("--data", default=None,
                    help="learn from a dataset folder instead of the stored demos (its excluded.csv is honoured)")

@@ -127,6 +127,16 @@ def _refused(store, match, **kw):
     assert store.counts() == before
 
 
+def test_a_seed_or_node_budget_out_of_range_is_refused_before_planning(bundled_store, monkeypatch):
+    import planner.planners
+
+    monkeypatch.setattr(planner.planners, "plan", lambda *a, **k: pytest.fail("planned before the check"))
+    # a seed past SQLite's 64 bits failed only when the study was stored, after every path was planned
+    _refused(bundled_store, "seed: 100000000000000000000000 is outside 0 to 4294967295", seed=10**23)
+    _refused(bundled_store, "seed: -1 is outside", seed=-1)
+    _refused(bundled_store, "nodes: 99999999999 is more than the 1000000 a plan may take", nodes=99999999999)
+
+
 def test_unknown_scenario_is_named_and_nothing_is_stored(bundled_store):
     test_ids = bundled_store.scenario_ids("test")
     _refused(bundled_store, "turing_scenarios: unknown scenario 'no_such_room'",
