@@ -184,6 +184,8 @@ class ResearcherApp:
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
         self.evaluation = EvaluationMonitor(store, workers=train_workers)
+        self._marks: dict[str, tuple] | None = None
+        """The store's change marks as the pages last listed them (``_changed_lists``)."""
         self._stop = threading.Event()
         self._ticker = threading.Thread(target=self._run, name="researcher-tick", daemon=True)
         self._ticker.start()
@@ -595,10 +597,23 @@ class ResearcherApp:
         finally:
             s.lock.release()
 
+    def _changed_lists(self) -> list[str]:
+        """The lists ('scenarios', 'demos', 'models', 'studies') whose rows changed since the last
+        look, by anyone: a volunteer's new drive, a terminal's import, training or study. (Changes
+        made on a page refresh every page at once, ``data_changed``; these were seen only after
+        a reload: a study made in a terminal stayed off the Studies tab for good.)"""
+        marks = self.store.change_marks()
+        before, self._marks = self._marks, marks
+        if before is None:
+            return []
+        return [what for what, mark in marks.items() if before.get(what) != mark]
+
     def _housekeeping(self, now: float) -> None:
         self.tokens.purge()
         sessions = self.sessions()
-        snapshot = self.training.poll() if any(s.signed_in for s in sessions) else None
+        signed_in = any(s.signed_in for s in sessions)
+        snapshot = self.training.poll() if signed_in else None
+        changed = self._changed_lists() if signed_in else []
         for s in sessions:
             if not s.lock.acquire(timeout=0.5):
                 continue
@@ -609,6 +624,8 @@ class ResearcherApp:
                 if why is not None:
                     self._end_for(s, why)
                     continue
+                for what in changed:
+                    self._refresh_tabs(s, what)
                 for tab in s.page.tabs.values():
                     if hasattr(tab, "tick"):
                         tab.tick(now, snapshot)

@@ -1189,6 +1189,20 @@ class Store:
     def newest_eval_id(self) -> int | None:
         return self._read("SELECT max(id) AS id FROM eval_runs")[0]["id"]
 
+    CHANGE_MARK_SQL = {
+        "scenarios": "SELECT count(*), max(rowid) FROM scenarios",
+        "demos": "SELECT count(*), max(id), count(excluded_at), total(excluded_at) FROM demos",
+        "models": "SELECT (SELECT count(*) FROM models), (SELECT max(id) FROM models),"
+                  " (SELECT group_concat(kind || '=' || model_id) FROM active_models)",
+        "studies": "SELECT count(*), max(id) FROM studies",
+    }
+    """What the researcher's page lists, each as a few numbers that change when a row is added,
+    excluded, made active or removed, by whichever process (a volunteer's drive, a terminal's
+    ``ganrrt study create``): compared every few seconds, they tell the page to refresh that list."""
+
+    def change_marks(self) -> dict[str, tuple]:
+        return {what: tuple(self._read(sql)[0]) for what, sql in self.CHANGE_MARK_SQL.items()}
+
     # ----------------------------------------------------------- counts
 
     def holds_no_data(self) -> bool:

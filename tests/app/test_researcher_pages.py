@@ -251,6 +251,27 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
         assert "**Map** (Compare tab): scenario **corridor_b**" in a.markdown()
 
 
+def test_what_other_processes_store_reaches_the_lists_without_a_reload(rserver):
+    """A volunteer's drive, a terminal's training or import: the Data tab's counts, the model
+    lists and the scenario lists follow within seconds; the map stays as it is."""
+    store = rserver.store
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        md = c.wait_tab_markdown("Data", "demonstrations** in use")
+        before = re.search(r"\*\*(\d+) demonstrations\*\* in use", md).group(1)
+        store.save_demo(_demo_through("corridor_a", "gus", [[1.0, 1.0], [2.0, 0.6], [3.0, 0.6], [4.0, 1.0]]))
+        c.wait_tab_markdown("Data", f"**{int(before) + 1} demonstrations** in use", timeout=10)
+        c.wait_for(lambda: any(o.startswith("corridor_a (") and "demos" in o
+                               for o in c.in_tab("Data", "Scenario").props["options"]), what="corridor_a listed")
+        assert list(c.in_tab("Compare", "Heat map").props["options"]) == ["off"]
+        register_models(store)
+        c.wait_for(lambda: "GAN-RTIRL gan-rtirl:1 (the app's)" in c.in_tab("Compare", "Heat map").props["options"],
+                   timeout=10, what="the model trained elsewhere offered for the heat map")
+        excluded = store.demos(scenario="corridor_a", volunteer="gus")[0]
+        store.exclude_demo(excluded.db_id, by="Bob", reason="a test")
+        c.wait_tab_markdown("Data", f"**{before} demonstrations** in use", timeout=10)
+
+
 # ---------------------------------------------------------------- Compare
 
 
@@ -744,10 +765,12 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
                              validity_scenario="corridor_a", nodes=1000)
         c.tab_click("Studies", "Open the report")  # the Pilot's, made again
         c.wait_tab_markdown("Studies", f"# Study {code}: Pilot", timeout=20)
-        app = rserver.apps["researcher"]
-        app._refresh_other(app.sessions()[0], "studies")  # as creating it on another researcher's page does
+        # made outside any page (a terminal's `ganrrt study create`): listed within seconds, on
+        # the Data tab too (it was listed only after a reload)
         c.wait_for(lambda: any(o.startswith(other.code) for o in c.in_tab("Studies", "Study").props["options"]),
-                   what="the second study listed")
+                   timeout=10, what="the second study listed")
+        c.wait_for(lambda: any(o.startswith(other.code) for o in c.in_tab("Data", "Study").props["options"]),
+                   timeout=10, what="the second study in the Data tab's list")
         c.tab_set("Studies", "Study", f"{other.code}: Second")
         c.wait_tab_markdown("Studies", f"### Join code: {other.code}", timeout=10)
         c.wait_for(lambda: f"# Study {code}: Pilot" not in c.tab_markdown("Studies"), what="the Pilot's report gone")
