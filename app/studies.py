@@ -77,7 +77,7 @@ QUESTIONS: dict[str, dict] = {
                  "what you think of the way it moves. It takes about {minutes} minutes. Your answers, and how "
                  "long each took, are stored under a random id, not your name, and are used for research only. "
                  "You may stop at any time, and have your answers deleted later: give the researcher the "
-                 "completion code shown at the end, or the id shown before the study starts. "
+                 "completion code shown at the end, or the anonymous id shown under each question. "
                  "Do you agree to take part?"),
         "options": [["yes", "I agree to take part"]],
     },

@@ -162,6 +162,9 @@ class AppGui:
     message_md: viser.GuiMarkdownHandle
     reset_view_btn: viser.GuiButtonHandle
     leave_btn: viser.GuiButtonHandle
+    id_md: viser.GuiMarkdownHandle
+    """The participant's anonymous id, under every step: what they give the researcher to withdraw
+    before the end (the join screen showed it once, before the consent said what it is for)."""
     all: list = field(default_factory=list)
 
 
@@ -697,6 +700,7 @@ class StudyApp:
         g.progress_bar.visible = g.progress_md.visible = on_question or s.phase is Phase.FINISHED
         g.reset_view_btn.visible = s.phase is Phase.STEP and s.step is not None \
             and s.step.kind in ("pick", "rate")
+        g.id_md.visible = s.phase is Phase.STEP
 
     def _show_choice(self, s: Session) -> None:
         """Echo the chosen answers in full, and open "Next" once the answer is complete."""
@@ -858,10 +862,12 @@ class StudyApp:
         progress_md = gui.add_markdown("", visible=False, order=2)
         message_md = gui.add_markdown("", visible=False, order=5)
         reset_view = gui.add_button("Reset view", icon=viser.Icon.FOCUS_CENTERED, visible=False, order=90)
+        id_md = gui.add_markdown(f"Your anonymous id: **{s.participant}** (to stop and have your answers deleted, "
+                                 "give it to the researcher)", visible=False, order=95)
         leave = gui.add_button("Back to the start screen", icon=viser.Icon.LOGOUT, order=100,
                                hint="Your answers so far are kept; choose the study again to continue")
         g = AppGui(progress_bar=bar, progress_md=progress_md, message_md=message_md, reset_view_btn=reset_view,
-                   leave_btn=leave, all=[bar, progress_md, message_md, reset_view, leave])
+                   leave_btn=leave, id_md=id_md, all=[bar, progress_md, message_md, reset_view, id_md, leave])
         self._on(reset_view, self._reset_view)
         self._on(leave, self._leave)
         cid = s.client.client_id

@@ -331,6 +331,7 @@ def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_
                 part.get_by_role("button", name="Next").click()
                 part.get_by_text(f"Question 2 of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
                 assert len(srv.store.answers(study.id, pid)) == 2
+                assert f"Your anonymous id: {pid}" in part.locator("body").inner_text()  # on every question
 
                 res = browser.new_context(viewport={"width": 1280, "height": 800}).new_page()
                 res.goto(srv.url)

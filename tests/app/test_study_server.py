@@ -174,6 +174,10 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         assert p.study.questions["consent"]["text"] in c.markdown()
         assert "Your answers, and how long each took, are stored" in c.markdown()  # the times are stored too
         assert "have your answers deleted later" in c.markdown()  # ganrrt study withdraw
+        # the id the consent speaks of is under every step (it was on the join screen alone, gone
+        # for good once joined: a participant who stopped half-way could not name it)
+        assert "the anonymous id shown under each question" in c.markdown()
+        c.wait_markdown(f"Your anonymous id: **{pid}** (to stop and have your answers deleted")
         plan = p.plan
         # The consent is not a question: no progress on it; the questions count from 1 after it.
         assert "Question" not in c.markdown() and progress_bar(c) is None
@@ -186,6 +190,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         c.wait_markdown(plan[1].text)
         c.wait_markdown(f"Question 1 of {len(plan) - 1}")
         assert progress_bar(c) == 0.0
+        assert f"Your anonymous id: **{pid}**" in c.markdown()
         nxt = c.wait_element("Next")
         assert nxt.props["disabled"] and c.element("Your answer").value == NOT_ANSWERED
         c.click_uuid(nxt.uuid)
