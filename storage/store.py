@@ -250,6 +250,11 @@ MIGRATIONS: list[str] = [
         PRIMARY KEY (study_id, participant)
     );
     """,
+    # 7: the SHA-256 of a withdrawn participant's completion code (not the code): a lookup by
+    # the code they were given says "withdrew already", as one by their id does
+    """
+    ALTER TABLE study_withdrawals ADD COLUMN code_sha256 TEXT;
+    """,
 ]
 
 
@@ -1471,14 +1476,20 @@ class Store:
                              (int(study_id), row["participant"])).fetchone()[0]
             return {**self._participant_row(row), "answers": int(n)}
 
-    @staticmethod
-    def _withdrawn_at(conn, study_id: int, participant: str) -> float | None:
-        row = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ? AND participant = ?",
-                           (int(study_id), str(participant))).fetchone()
+    @classmethod
+    def _code_sha(cls, code: str) -> str:
+        return hashlib.sha256(cls.normalise_study_code(code).encode()).hexdigest()
+
+    @classmethod
+    def _withdrawn_at(cls, conn, study_id: int, who: str) -> float | None:
+        row = conn.execute("SELECT withdrawn_at FROM study_withdrawals WHERE study_id = ?"
+                           " AND (participant = ? OR code_sha256 = ?)",
+                           (int(study_id), str(who).strip(), cls._code_sha(who))).fetchone()
         return None if row is None else row["withdrawn_at"]
 
     def withdrawal(self, study_id: int, participant: str) -> float | None:
-        """When ``participant`` withdrew from the study (None if they did not)."""
+        """When ``participant`` (their id, or the completion code they were given) withdrew from the
+        study (None if they did not)."""
         with self._in_use():
             return self._withdrawn_at(self._conn(), study_id, participant)
 
@@ -1499,19 +1510,22 @@ class Store:
         with self._write() as conn:
             row = self._find_participant(conn, study_id, who)
             if row is None:
+                # named by its join code, as the researcher knows it (its row id said little)
+                code = conn.execute("SELECT code FROM studies WHERE id = ?", (int(study_id),)).fetchone()[0]
                 gone = self._withdrawn_at(conn, study_id, who)
                 if gone is not None:
-                    raise StoreError(f"participant {who!r} withdrew from study {study_id} already "
+                    raise StoreError(f"participant {who!r} withdrew from study {code} already "
                                      f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone))}); "
                                      f"their answers are deleted")
-                raise StoreError(f"study {study_id} has no participant with the id or completion code {who!r}")
+                raise StoreError(f"study {code} has no participant with the id or completion code {who!r}")
             participant = row["participant"]
             n = conn.execute("DELETE FROM responses WHERE study_id = ? AND participant = ?",
                              (int(study_id), participant)).rowcount
             conn.execute("DELETE FROM study_participants WHERE study_id = ? AND participant = ?",
                          (int(study_id), participant))
-            conn.execute("INSERT OR REPLACE INTO study_withdrawals (study_id, participant, withdrawn_at)"
-                         " VALUES (?, ?, ?)", (int(study_id), participant, _now()))
+            code_sha = self._code_sha(row["completion_code"]) if row["completion_code"] else None
+            conn.execute("INSERT OR REPLACE INTO study_withdrawals (study_id, participant, withdrawn_at, code_sha256)"
+                         " VALUES (?, ?, ?, ?)", (int(study_id), participant, _now(), code_sha))
             return participant, int(n)
 
     # ---- end of studies

@@ -113,9 +113,17 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
         assert s.withdrawal(study.id, "p-0000000000a3") is None
     # twice, or nobody by that name: said, nothing deleted
     assert main(["--db", str(db), "study", "withdraw", code, "p-0000000000a2"]) == 2
-    assert "'p-0000000000a2' withdrew from study" in capsys.readouterr().err
+    assert f"'p-0000000000a2' withdrew from study {code} already" in capsys.readouterr().err
+    # by the completion code again (a participant who asks twice): it said "no participant", as
+    # for a typo; the code itself is not kept, its SHA-256 is
+    assert main(["--db", str(db), "study", "withdraw", code, completion.lower()]) == 2
+    assert f"participant {completion.lower()!r} withdrew from study {code} already" in capsys.readouterr().err
+    with Store(db) as s:
+        assert s.withdrawal(study.id, completion) is not None
+        assert completion not in str([tuple(r) for r in s._read("SELECT * FROM study_withdrawals")])
     assert main(["--db", str(db), "study", "withdraw", code, "p-00000000fff0"]) == 2
-    assert "has no participant with the id or completion code 'p-00000000fff0'" in capsys.readouterr().err
+    assert f"study {code} has no participant with the id or completion code 'p-00000000fff0'" \
+        in capsys.readouterr().err
     with Store(db) as s:
         assert s.answers(study.id, "p-0000000000a3") == kept
     assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep")]) == 0
