@@ -90,7 +90,7 @@ def _scale_note(study: Study) -> str:
 
 
 def _sections(study: Study, st: StudyStats, started: int, finished: int, markdown: bool,
-              closed_at: float | None = None, withdrawn: int = 0) -> str:
+              closed_at: float | None = None, withdrawn: int = 0, completed: frozenset[str] = frozenset()) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     out = []
     title = f"Study {study.code}: {markdown_text(study.name) if markdown else study.name}"
@@ -108,8 +108,13 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
         *([["withdrew (answers deleted, not counted above)", str(withdrawn)]] if withdrawn else []),
         ["valid (stage-2 rule)", str(len(st.valid))], ["invalid", str(len(st.invalid))],
         ["undetermined (q2 or q4 unanswered)", str(len(st.undetermined))]], markdown))
+    unfinished = sum(p not in completed for p in st.valid)
     out.append("Valid: answered 2a to question 2 and picked the RRT path in question 4, or answered 2b and "
-               "picked the demonstration. Everything below counts valid participants only.")
+               "picked the demonstration. Everything below counts valid participants only, "
+               + (f"finished or not: {unfinished} of the {len(st.valid)} did not finish, and the answers they gave "
+                  "count (a Likert block is the mean over the scenarios they rated; the CSV's `completed` "
+                  "column tells them apart)." if unfinished else
+                  "every one of whom finished." if st.valid else "and there are none yet."))
     if st.stage1:
         rows = []
         for q in ("q1", "q2", "q3"):
@@ -318,9 +323,9 @@ def study_report(store, study, out_dir=None) -> Report:
     withdrawn = store.withdrawals(study.id)
     rep = Report(study=study, stats=st, participants_started=started, participants_finished=finished,
                  text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at,
-                                withdrawn=withdrawn),
+                                withdrawn=withdrawn, completed=frozenset(completed)),
                  markdown=_sections(study, st, started, finished, markdown=True, closed_at=closed_at,
-                                    withdrawn=withdrawn),
+                                    withdrawn=withdrawn, completed=frozenset(completed)),
                  rows=answer_rows(study, answers, st.validity, completed))
     if out_dir is not None:
         out = Path(out_dir)

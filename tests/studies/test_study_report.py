@@ -88,6 +88,16 @@ def test_report_counts_and_turing(table3_study):
     assert (st.turing.f_ac.k, st.turing.f_ac.n) == (trials - 10, trials)
     assert st.turing.by_role["demo"].k == 10 and st.turing.by_role["rrt"].k == 0
     assert f"F_ac (anthropomorphic confidence) = {100 * (trials - 10) / trials:.2f}%" in rep.text
+    # "gone" is valid and did not finish: the report says that such answers count (it did not)
+    assert f"finished or not: 1 of the {N_PARTICIPANTS + 1} did not finish, and the answers they gave count" \
+        in rep.markdown
+
+
+def test_a_report_whose_valid_participants_all_finished_says_so(study_store):
+    store, study = study_store
+    run_participant(store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
+                    ratings=lambda sid: {"rrt*": 3, "nn-rrt*": 4, "gan-rrt*": 5})
+    assert "counts valid participants only, every one of whom finished." in study_report(store, study).markdown
 
 
 def test_charts_and_long_csv(table3_study, tmp_path):
@@ -151,6 +161,7 @@ def test_report_of_a_study_without_answers(study_store, tmp_path):
     store, study = study_store
     rep = study_report(store, study.id, out_dir=tmp_path)
     assert "No Turing trials" in rep.text and "No Likert answers" in rep.text
+    assert "counts valid participants only, and there are none yet." in rep.text
     assert sorted(f.name for f in rep.files) == ["answers.csv", "report.md"]
     assert rep.csv_text().strip() == ",".join(CSV_COLUMNS)
 
