@@ -41,11 +41,6 @@ def report_contents(store, study_id: int) -> tuple[str, list[tuple[str, np.ndarr
     return rep.markdown, charts
 
 
-def _ids(text: str) -> list[str] | None:
-    ids = [t.strip() for t in text.replace(";", ",").split(",") if t.strip()]
-    return ids or None
-
-
 class StudiesTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
@@ -53,8 +48,8 @@ class StudiesTab:
         with gui.add_folder("New study", expand_by_default=True):
             self.name = gui.add_text("Name", "")
             self.turing = gui.add_text("Turing scenarios", "",
-                                       hint="Comma-separated ids; empty: 10 drawn from the test split")
-            self.likert = gui.add_text("Likert scenarios", "", hint="Comma-separated ids; empty: 5 drawn")
+                                       hint="Comma-separated ids; empty: 10 drawn from the test split; none: no Turing stage")
+            self.likert = gui.add_text("Likert scenarios", "", hint="Comma-separated ids; empty: 5 drawn; none: no Likert stage")
             self.validity = gui.add_text("Validity scenario", "", hint="The stage-2 scenario; empty: drawn")
             self.demo_source = gui.add_dropdown("Demos shown", ("synthetic", "teleop"), initial_value="synthetic")
             self.nn_model = gui.add_dropdown("NN-RRT* model", ("the app's",))
@@ -131,13 +126,14 @@ class StudiesTab:
         if self.creating:
             self.create_md.content = "A study is being created already; wait for it."
             return
-        from app.studies import StudyError, create_study, demo_source_note
+        from app.studies import StudyError, create_study, demo_source_note, scenario_list
 
         name = self.name.value.strip()
         if not name:
             self.create_md.content = "**Give the study a name.**"
             return
-        kwargs = dict(name=name, turing_scenarios=_ids(self.turing.value), likert_scenarios=_ids(self.likert.value),
+        kwargs = dict(name=name, turing_scenarios=scenario_list(self.turing.value),
+                      likert_scenarios=scenario_list(self.likert.value),
                       validity_scenario=(self.validity.value.strip() or None),
                       models={"nn-rrt*": self.model_refs["nn-rrt*"].get(self.nn_model.value),
                               "gan-rrt*": self.model_refs["gan-rrt*"].get(self.gan_model.value)},

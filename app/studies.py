@@ -208,6 +208,23 @@ def _rng(seed: int, *parts: str) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(h[:8], "little"))
 
 
+NO_STAGE = "none"
+"""Typed as a stage's scenario list: the study has no such stage."""
+
+
+def scenario_list(text: str | None) -> list[str] | None:
+    """A stage's scenarios as typed (the Studies tab's field, ``study create --turing``): ids
+    separated by commas or semicolons; None (draw the default) when nothing is typed; [] (no such
+    stage) for ``none``. The command line took an empty list for "no Turing stage" while its help
+    and the page said that empty draws the default."""
+    if text is None:
+        return None
+    if text.strip().lower() == NO_STAGE:
+        return []
+    ids = [t.strip() for t in text.replace(";", ",").split(",") if t.strip()]
+    return ids or None
+
+
 def _check_ids(store, ids, what: str) -> list[str]:
     ids = [str(s).strip() for s in ids]
     if any(not s for s in ids):

@@ -92,8 +92,8 @@ NOT_ANSWERED = "\u2014"
 CHOSEN_MARK = " \u2713"
 """Appended to the chosen button of a row: the one-tap rows show their choice on the button itself."""
 COUNT_WORDS = {1: "one", 2: "two", 3: "three", 4: "four"}
-PART_TITLES = {"consent": "Before you start", "stage1": "Part 1 of 4: about you",
-               "stage2": "Part 2 of 4", "stage3": "Part 3 of 4", "stage4": "Part 4 of 4"}
+PART_SUFFIX = {"stage1": ": about you"}
+"""A part's title after "Part k of n" (the consent is before the parts)."""
 
 CLOSED_TEXT = ("**This study is closed:** it takes no new participants. "
                "Thank you for your interest; you may close this page.")
@@ -678,7 +678,12 @@ class StudyApp:
         g.options.append(options)
 
     def _title(self, s: Session, step: Step) -> str:
-        title = PART_TITLES[step.stage]
+        if step.stage == "consent":
+            return "Before you start"
+        # the parts this study has: one without a Turing or a Likert stage went from "Part 2 of 4"
+        # to "Part 4 of 4"
+        parts = list(dict.fromkeys(x.stage for x in s.plan if x.stage != "consent"))
+        title = f"Part {parts.index(step.stage) + 1} of {len(parts)}{PART_SUFFIX.get(step.stage, '')}"
         if step.stage in ("stage3", "stage4"):
             same = [x for x in s.plan if x.stage == step.stage]
             k = next(i for i, x in enumerate(same) if x.index == step.index)

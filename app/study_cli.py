@@ -14,21 +14,17 @@ from app.cli import int_at_least
 from planner.limits import MAX_NODES, MAX_SEED
 
 
-def _ids(text: str | None) -> list[str] | None:
-    if text is None:
-        return None
-    return [s.strip() for s in text.split(",") if s.strip()]
-
-
 def register(sub) -> None:
     s = sub.add_parser("study", help="create a study (paths are planned once and frozen)")
     ssub = s.add_subparsers(dest="study_command", required=True, metavar="ACTION")
     c = ssub.add_parser("create", help="plan and freeze a study's paths; prints its join code")
     c.add_argument("--name", required=True)
     c.add_argument("--turing", metavar="IDS",
-                   help="comma-separated scenarios of the Turing-like stage (default: 10 of the test split)")
+                   help="comma-separated scenarios of the Turing-like stage (default or empty: 10 of the test split; "
+                        "none: no Turing stage)")
     c.add_argument("--likert", metavar="IDS",
-                   help="comma-separated scenarios of the Likert stage (default: 5 other test scenarios)")
+                   help="comma-separated scenarios of the Likert stage (default or empty: 5 other test scenarios; "
+                        "none: no Likert stage)")
     c.add_argument("--validity", metavar="ID",
                    help="scenario of the stage-2 validity question (default: another test scenario)")
     c.add_argument("--nn-model", metavar="REF", help="NN-RRT* model, id or kind:version (default: the active one)")
@@ -72,7 +68,7 @@ def _study(store, ref: str) -> dict:
 
 def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
-    from app.studies import StudyError, create_study, demo_source_note
+    from app.studies import StudyError, create_study, demo_source_note, scenario_list
 
     with open_store(args, write=True) as store:
         def progress(done, total, label):
@@ -80,7 +76,8 @@ def cmd_study_create(args) -> int:
 
         try:
             study = create_study(
-                store, name=args.name, turing_scenarios=_ids(args.turing), likert_scenarios=_ids(args.likert),
+                store, name=args.name, turing_scenarios=scenario_list(args.turing),
+                likert_scenarios=scenario_list(args.likert),
                 validity_scenario=args.validity, models={"nn-rrt*": args.nn_model, "gan-rrt*": args.gan_model},
                 demo_source=args.demo_source, seed=args.seed, nodes=args.nodes, progress=progress)
         except StudyError as e:

@@ -124,7 +124,9 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
 
     out.append(h("Turing-like test (stage 3)"))
     tur = st.turing
-    if tur.trials == 0:
+    if not study.turing_scenarios:
+        out.append("This study has no Turing-like stage.")
+    elif tur.trials == 0:
         out.append("No Turing trials from valid participants yet.")
     else:
         rows = [[PLANNER_LABELS[r], str(tur.by_role[r].k), str(tur.by_role[r].n), _pct(tur.by_role[r].share),
@@ -142,7 +144,9 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
 
     out.append(h("Likert (stage 4), laid out as the paper's Table 3"))
     lt = st.likert
-    if lt.n_participants == 0:
+    if not study.likert_scenarios:
+        out.append("This study has no Likert stage.")
+    elif lt.n_participants == 0:
         out.append("No Likert answers from valid participants yet.")
     else:
         header = ["planner"] + [f"Scenario {i + 1}" for i in range(len(lt.scenarios))] + ["Average"]

@@ -127,6 +127,35 @@ def _refused(store, match, **kw):
     assert store.counts() == before
 
 
+def test_a_stage_list_as_typed_empty_draws_the_default_and_none_leaves_the_stage_out(bundled_store, capsys):
+    """``study create --turing ','`` made a study without a Turing stage, where its help and the
+    Studies tab said that empty draws 10; its participants then went from Part 2 of 4 to Part 4."""
+    from types import SimpleNamespace
+
+    from app.cli import main
+    from app.studies import scenario_list
+    from app.study_app import StudyApp
+
+    assert scenario_list(None) is None and scenario_list("") is None and scenario_list(" , ;") is None
+    assert scenario_list(" None ") == [] and scenario_list("a; b ,c") == ["a", "b", "c"]
+    test_ids = bundled_store.scenario_ids("test")
+    assert main(["--db", str(bundled_store.path), "study", "create", "--name", "Likert only", "--turing", "none",
+                 "--likert", test_ids[0], "--nodes", str(TEST_NODES)]) == 0
+    assert "turing: -" in capsys.readouterr().out
+    study = bundled_store.studies()[-1]
+    assert study["config"]["turing_scenarios"] == [] and study["config"]["likert_scenarios"] == [test_ids[0]]
+    from app.studies import load_study
+
+    plan = participant_plan(load_study(bundled_store, study["code"]), "p-000000000001")
+    titles = [StudyApp._title(None, SimpleNamespace(plan=plan), step) for step in plan]
+    assert titles == ["Before you start", "Part 1 of 3: about you", "Part 1 of 3: about you",
+                      "Part 1 of 3: about you", "Part 2 of 3", "Part 3 of 3: room 1 of 1"], titles
+    from app.study_report import study_report
+
+    report = study_report(bundled_store, study["code"]).text
+    assert "This study has no Turing-like stage." in report and "No Turing trials" not in report
+
+
 def test_a_seed_or_node_budget_out_of_range_is_refused_before_planning(bundled_store, monkeypatch):
     import planner.planners
 
