@@ -534,14 +534,16 @@ def _normalise_answer(step: Step, answer):
     raise StudyError(f"{where}: unknown step kind {step.kind!r}")
 
 
-def answer_step(store, study: Study, participant: str, trial: str, answer, shown_at: float | None = None) -> dict:
+def answer_step(store, study: Study, participant: str, trial: str, answer, shown_at: float | None = None,
+                first_shown_at: float | None = None, times_shown: int | None = None) -> dict:
     """Store the participant's answer to ``trial`` (a step's trial id) now; returns the stored row.
 
     Answers are taken in plan order: the trial must be the participant's
     next step, or an answered one (then the same answer again is a no-op and
     a different one a :class:`storage.store.StoreError`). The order shown is
     taken from the plan, not from the caller. ``shown_at`` is when the step
-    was put on screen (epoch seconds).
+    was put on screen (epoch seconds), the last time; ``first_shown_at`` the first time and
+    ``times_shown`` how often, when the caller knows (a reload shows a step again).
     """
     plan = participant_plan(study, participant)
     step = next((s for s in plan if s.trial == trial), None)
@@ -554,7 +556,8 @@ def answer_step(store, study: Study, participant: str, trial: str, answer, shown
         if pending.index != step.index:
             raise StudyError(f"{step.stage}/{step.trial} answered out of order: the next step is "
                              f"{pending.stage}/{pending.trial}")
-    return store.record_answer(study.id, participant, step.stage, step.trial, value, list(step.shown), shown_at)
+    return store.record_answer(study.id, participant, step.stage, step.trial, value, list(step.shown), shown_at,
+                               first_shown_at, times_shown)
 
 
 def complete(store, study: Study, participant: str) -> str:

@@ -48,7 +48,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import viser
 
@@ -168,6 +168,22 @@ class AppGui:
     all: list = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class KeptStep:
+    """What the server keeps of a step not answered yet, for a reload or a dropped connection."""
+
+    watched: frozenset[int] = frozenset()
+    """The paths shown to the end."""
+    chosen: dict[int, str] = field(default_factory=dict)
+    """The answers chosen and not yet confirmed with Next."""
+    on_map: int | None = None
+    """The path on the map."""
+    first_shown_at: float | None = None
+    """When the step was first put on screen (its answer's ``shown_at`` is the last time)."""
+    times_shown: int = 0
+    """How often it was put on screen: more than once after a reload or a reconnect."""
+
+
 @dataclass(repr=False)
 class Session:
     """One connected participant. Every field is guarded by ``lock``."""
@@ -235,10 +251,9 @@ class StudyApp:
         """Guards ``_camera_hooked`` and ``_kept``."""
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self._camera_hooked: set[int] = set()
-        self._kept: dict[tuple[int, str, int], tuple[frozenset[int], dict[int, str], int | None]] = {}
-        """Per (study id, participant, step index) not answered yet: the paths shown to the end,
-        the answers chosen and not yet confirmed with Next, and the path on the map. A reload or
-        a dropped connection shows only the other paths again, the choices made, the same map
+        self._kept: dict[tuple[int, str, int], KeptStep] = {}
+        """Per (study id, participant, step index) not answered yet (:class:`KeptStep`). A reload
+        or a dropped connection shows only the other paths again, the choices made, the same map
         (none of it after a server restart: this is memory; the store holds confirmed answers)."""
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
@@ -470,19 +485,27 @@ class StudyApp:
         return s.study.id, s.participant, s.step.index
 
     def _remember(self, s: Session) -> None:
+        """Keep what the step's page holds now: the paths watched, the choices, the map."""
+        self._keep(s, lambda old: replace(old, watched=frozenset(s.watched), chosen=dict(s.chosen),
+                                          on_map=s.on_map))
+
+    def _keep(self, s: Session, change) -> KeptStep:
         key = self._kept_key(s)
         with self._lock:
-            self._kept.pop(key, None)  # to the end: the entries are kept in the order last touched
-            self._kept[key] = (frozenset(s.watched), dict(s.chosen), s.on_map)
+            # to the end: the entries are kept in the order last touched
+            kept = change(self._kept.pop(key, None) or KeptStep(first_shown_at=s.shown_at))
+            self._kept[key] = kept
             while len(self._kept) > KEPT_STEPS:  # participants who left mid-step and never came back
                 del self._kept[next(iter(self._kept))]
+        return kept
 
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step
         with self._lock:
-            self._kept.pop(self._kept_key(s), None)
+            kept = self._kept.pop(self._kept_key(s), None)
+        first, times = (kept.first_shown_at, kept.times_shown) if kept is not None else (s.shown_at, 1)
         fut = self._writer.submit(answer_step, self.store, s.study, s.participant, step.trial, answer,
-                                  shown_at=s.shown_at)
+                                  shown_at=s.shown_at, first_shown_at=first, times_shown=max(1, times))
         try:
             fut.result()
         except StudyClosedError:
@@ -590,8 +613,8 @@ class StudyApp:
             self._show_scenario(s, step)
         else:
             self._clear_scene(s)
-        with self._lock:
-            watched, chosen, on_map = self._kept.get(self._kept_key(s), ((), {}, None))
+        kept = self._keep(s, lambda old: replace(old, times_shown=old.times_shown + 1))
+        watched, chosen, on_map = kept.watched, kept.chosen, kept.on_map
         if step.kind in ("pick", "rate"):
             s.watched = set(watched)
             if s.all_watched and on_map is not None:  # nothing plays: the map as it was left

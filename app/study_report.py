@@ -32,7 +32,12 @@ from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 
 CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "question", "scenario", "shown_order",
-               "position", "answer", "picked_planner", "rating_planner", "shown_at", "answered_at", "seconds"]
+               "position", "answer", "picked_planner", "rating_planner", "shown_at", "answered_at", "seconds",
+               "times_shown", "first_shown_at", "seconds_since_first"]
+"""``shown_at`` and ``seconds`` time the step from its last showing; a page reloaded on a step
+shows it again (``times_shown`` > 1), and ``seconds_since_first`` then counts from the first
+showing, the time away included (empty for answers stored before ganrrt recorded it; a showing
+before a server restart is not counted: the server keeps the showings in memory)."""
 
 
 @dataclass
@@ -213,7 +218,11 @@ def answer_rows(study: Study, answers, validity: dict, completed: set[str]) -> l
                 "shown_order": "|".join(a["shown"]), "position": "", "answer": "",
                 "picked_planner": "", "rating_planner": "", "shown_at": _iso(a["shown_at"]),
                 "answered_at": _iso(a["answered_at"]),
-                "seconds": "" if a["shown_at"] is None else round(a["answered_at"] - a["shown_at"], 3)}
+                "seconds": "" if a["shown_at"] is None else round(a["answered_at"] - a["shown_at"], 3),
+                "times_shown": "" if a.get("times_shown") is None else int(a["times_shown"]),
+                "first_shown_at": _iso(a.get("first_shown_at")),
+                "seconds_since_first": "" if a.get("first_shown_at") is None
+                else round(a["answered_at"] - a["first_shown_at"], 3)}
         ans = a["answer"]
         if "ratings" in ans:
             for i, (role, r) in enumerate(zip(a["shown"], ans["ratings"])):

@@ -255,6 +255,12 @@ MIGRATIONS: list[str] = [
     """
     ALTER TABLE study_withdrawals ADD COLUMN code_sha256 TEXT;
     """,
+    # 8: when an answered step was first shown and how often (a reload shows it again, and
+    # shown_at, the last showing, then timed only the part after the reload)
+    """
+    ALTER TABLE responses ADD COLUMN first_shown_at REAL;
+    ALTER TABLE responses ADD COLUMN times_shown INTEGER;
+    """,
 ]
 
 
@@ -1351,8 +1357,11 @@ class Store:
             raise ValueError("participant: an id must be a string of 1-128 characters")
 
     def record_answer(self, study_id: int, participant: str, stage: str, trial: str, answer, shown,
-                      shown_at: float | None = None) -> dict:
-        """Store one answer now, with the order it was shown in and when it was shown.
+                      shown_at: float | None = None, first_shown_at: float | None = None,
+                      times_shown: int | None = None) -> dict:
+        """Store one answer now, with the order it was shown in and when it was shown (``shown_at``
+        the last time, ``first_shown_at`` the first, ``times_shown`` how often: a page reloaded on
+        the step showed it again).
 
         Idempotent per (study, participant, stage, trial): giving the same
         answer again (a retried request) returns the stored row unchanged; a
@@ -1396,17 +1405,20 @@ class Store:
                 conn.execute("INSERT OR IGNORE INTO people (id, role, created_at) VALUES (?, 'participant', ?)",
                              (participant, now))
             cur = conn.execute(
-                "INSERT INTO responses (study_id, participant, stage, trial, answer, shown, shown_at, answered_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO responses (study_id, participant, stage, trial, answer, shown, shown_at, answered_at,"
+                " first_shown_at, times_shown) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (int(study_id), participant, stage, trial, answer_json, shown_json,
-                 None if shown_at is None else float(shown_at), now))
+                 None if shown_at is None else float(shown_at), now,
+                 None if first_shown_at is None else min(float(first_shown_at), now),
+                 None if times_shown is None else int(times_shown)))
             row = conn.execute("SELECT * FROM responses WHERE id = ?", (int(cur.lastrowid),)).fetchone()
             return self._response_row(row)
 
     def _response_row(self, r) -> dict:
         return {"id": int(r["id"]), "study_id": int(r["study_id"]), "participant": r["participant"],
                 "stage": r["stage"], "trial": r["trial"], "answer": json.loads(r["answer"]),
-                "shown": json.loads(r["shown"]), "shown_at": r["shown_at"], "answered_at": r["answered_at"]}
+                "shown": json.loads(r["shown"]), "shown_at": r["shown_at"], "answered_at": r["answered_at"],
+                "first_shown_at": r["first_shown_at"], "times_shown": r["times_shown"]}
 
     def answers(self, study_id: int, participant: str | None = None) -> list[dict]:
         """A study's answers (one participant's, or everyone's) in the order they were given."""

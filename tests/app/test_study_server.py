@@ -399,6 +399,14 @@ def test_a_dropped_session_resumes_at_the_next_unanswered_step(study_server):
     rows = srv.store.answers(p.study.id, p.pid)
     assert [(r["stage"], r["trial"]) for r in rows] == [s.key for s in plan]
     assert rows[6]["shown_at"] >= t_back  # shown again in the resumed session, and timed from then
+    # ... and said so: the CSV's seconds of such a step read as answered too fast
+    assert rows[6]["times_shown"] == 2 and rows[6]["first_shown_at"] < t_back
+    assert rows[5]["times_shown"] == 1 and rows[5]["first_shown_at"] == rows[5]["shown_at"]
+    from app.study_report import study_report
+
+    csv_row = next(r for r in study_report(srv.store, p.study).rows
+                   if r["participant"] == p.pid and r["trial"] == plan[6].trial)
+    assert csv_row["times_shown"] == 2 and csv_row["seconds_since_first"] > csv_row["seconds"]
 
 
 def test_a_reload_does_not_show_again_the_paths_already_shown(study_template, tmp_path):
@@ -754,10 +762,10 @@ def test_the_progress_kept_for_participants_who_left_mid_step_is_bounded(study_s
     def left_mid_step(pid, watched=frozenset({0})):
         app._remember(types.SimpleNamespace(study=types.SimpleNamespace(id=1), participant=pid,
                                             step=types.SimpleNamespace(index=5), watched=watched,
-                                            chosen={}, on_map=None))
+                                            chosen={}, on_map=None, shown_at=1.0))
     for pid in ("p-a", "p-b", "p-c"):
         left_mid_step(pid)
     left_mid_step("p-a", frozenset({0, 1}))  # p-a came back and watched another path
     left_mid_step("p-d")
     assert list(app._kept) == [(1, "p-c", 5), (1, "p-a", 5), (1, "p-d", 5)]  # p-b, untouched longest, went
-    assert app._kept[(1, "p-a", 5)][0] == {0, 1}
+    assert app._kept[(1, "p-a", 5)].watched == {0, 1}
