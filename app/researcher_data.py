@@ -27,7 +27,9 @@ synthetic volunteers' go up to 1.8 times; a drive in circles is stored like any 
 
 
 def when(t: float | None) -> str:
-    return time.strftime("%Y-%m-%d %H:%M", time.localtime(float(t))) if t else "-"
+    """The server's local time with its zone, as the command line writes it (``2026-12-21 08:57 UTC``;
+    the page wrote no zone, the terminal did)."""
+    return time.strftime("%Y-%m-%d %H:%M %Z", time.localtime(float(t))) if t else "-"
 
 
 def cell(value) -> str:

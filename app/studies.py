@@ -59,6 +59,8 @@ DEMO_SOURCES = ("synthetic", "teleop")
 ORDINALS = ("first", "second", "third", "fourth")
 LIKERT_MIN, LIKERT_MAX = 1, 5
 DEFAULT_TURING = 10
+MAX_NAME = 200
+"""Characters in a study's name at most (it heads the report and every list of studies)."""
 DEFAULT_LIKERT = 5
 PLAN_ATTEMPTS = 5
 """A path is planned with the study seed; where that run finds no path (an
@@ -319,6 +321,8 @@ def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=No
         raise StudyError(f"demo_source: must be one of {', '.join(DEMO_SOURCES)}, got {demo_source!r}")
     if not str(name).strip():
         raise StudyError("name: a study needs a name")
+    if len(str(name)) > MAX_NAME:
+        raise StudyError(f"name: {len(str(name))} characters; a study's name has at most {MAX_NAME}")
     if int(nodes) < 100:
         raise StudyError(f"nodes: {nodes} is too few for the RRT family (at least 100)")
     if int(nodes) > MAX_NODES:

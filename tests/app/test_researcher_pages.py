@@ -791,6 +791,8 @@ def test_a_participant_who_withdrew_is_found_and_their_answers_deleted_after_a_s
     with open_researcher(rserver) as c:
         sign_in(c)
         c.wait_tab_markdown("Studies", "2 started, 0 finished")
+        # the page's times carry their zone, as the terminal's do (it wrote none)
+        assert re.search(r"created 20\d\d-\d\d-\d\d \d\d:\d\d [A-Z][A-Za-z+-]+", c.tab_markdown("Studies"))
         c.tab_set("Studies", "Participant id or code", "p-00000000fff0")
         c.tab_click("Studies", "Find the participant")
         c.wait_tab_markdown("Studies", f"**Study {study.code} has no participant p-00000000fff0.**")

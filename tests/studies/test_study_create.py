@@ -164,6 +164,8 @@ def test_a_seed_or_node_budget_out_of_range_is_refused_before_planning(bundled_s
     _refused(bundled_store, "seed: 100000000000000000000000 is outside 0 to 4294967295", seed=10**23)
     _refused(bundled_store, "seed: -1 is outside", seed=-1)
     _refused(bundled_store, "nodes: 99999999999 is more than the 1000000 a plan may take", nodes=99999999999)
+    # an unbroken 300-character name ran past the Studies tab's panel
+    _refused(bundled_store, "name: 300 characters; a study's name has at most 200", name="n" * 300)
 
 
 def test_unknown_scenario_is_named_and_nothing_is_stored(bundled_store):
