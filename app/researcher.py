@@ -372,14 +372,17 @@ class ResearcherApp:
             note = ("**No researcher passphrase is set yet.** On the server, run "
                     "`ganrrt researcher set-passphrase`, then sign in here.")
         status = gui.add_markdown(note or "The researcher's tools need the researcher passphrase.")
-        name = gui.add_text("Your name", "", hint="Recorded with what you change (e.g. who excluded a demo)")
-        passphrase = gui.add_text("Passphrase", "")
-        sign_in = gui.add_button("Sign in", icon=viser.Icon.LOGIN)
+        # a form: Enter in either field signs in, as a sign-in form does (it did nothing)
+        with gui.add_form(None) as form:
+            name = gui.add_text("Your name", "", hint="Recorded with what you change (e.g. who excluded a demo)")
+            passphrase = gui.add_text("Passphrase", "")
+            sign_in = gui.add_button("Sign in", icon=viser.Icon.LOGIN)
         back = gui.add_button("Back to the start screen", icon=viser.Icon.LOGOUT)
-        handles += [status, name, passphrase, sign_in, back]
+        handles += [status, name, passphrase, sign_in, form, back]
         s.sign_in = SignInGui(status, name, passphrase, sign_in, handles)
-        # Not through the gate: these two are what a client without a session may do.
+        # Not through the gate: these are what a client without a session may do.
         sign_in.on_click(lambda e: self._with_session(e.client_id, self._try_sign_in))
+        form.on_submit(lambda e: self._with_session(e.client_id, self._try_sign_in))
         back.on_click(lambda e: self._with_session(e.client_id, self._leave))
         self._mask(s.client, passphrase)
 

@@ -575,12 +575,14 @@ class StudyApp:
         gui = s.client.gui
         with gui.add_folder("Join a study", order=10) as folder:
             gui.add_markdown(JOIN_TEXT)
-            code = gui.add_text("Study code", "")
-            join = gui.add_button("Join", icon=viser.Icon.LOGIN)
+            with gui.add_form(None) as form:  # Enter in the code's field joins (it did nothing)
+                code = gui.add_text("Study code", "")
+                join = gui.add_button("Join", icon=viser.Icon.LOGIN)
             gui.add_markdown(f"Your answers are stored under the anonymous id **{s.participant}**, which this "
                              "browser keeps so that you can continue later. Nothing else about you is recorded.")
         s.step_gui = StepGui(folder=folder, code_text=code)
         self._on(join, self._join)
+        form.on_submit(lambda e: self._with_session(e.client_id, self._join))
 
     def _show_finished(self, s: Session, *, already: bool) -> None:
         self._clear_step(s)

@@ -225,12 +225,13 @@ def test_the_evaluation_tab_runs_the_papers_comparison_and_shows_its_table_and_c
 
 def test_a_long_unbroken_word_in_a_message_wraps_inside_the_panel(page, rserver):
     """An id typed far longer than the 64 characters allowed is quoted in the Editor's problem:
-    one unbroken word, it ran past the panel's edge, the rest of the line out of sight."""
+    one unbroken word, it ran past the panel's edge, the rest of the line out of sight. (Signed
+    in with Enter in the passphrase's field, which did nothing before.)"""
     page.goto(rserver.url)
     page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
     text_input(page, "Your name").fill("Ada")
     text_input(page, "Passphrase").fill(PASSPHRASE)
-    page.get_by_role("button", name="Sign in").click()
+    text_input(page, "Passphrase").press("Enter")
     page.get_by_role("tab", name="Editor").click(timeout=APPEAR_MS)
     close_notifications(page)
     page.get_by_role("button", name="New scenario on this map").click(timeout=APPEAR_MS)

@@ -88,7 +88,7 @@ def test_a_participant_takes_part_from_the_first_screen_to_the_completion_code(p
     page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
     # by its accessible name: viser's text inputs had none (app/accessible_names.py)
     page.get_by_role("textbox", name="Study code", exact=True).fill(code.lower(), timeout=APPEAR_MS)
-    page.get_by_role("button", name="Join").click()
+    page.get_by_role("textbox", name="Study code", exact=True).press("Enter")  # joins, as Join does (it did not)
     page.get_by_role("button", name="I agree to take part").click(timeout=APPEAR_MS)
 
     s = poll(lambda: app.sessions() and app.sessions()[0], 10, "the participant's session")
