@@ -191,6 +191,18 @@ def demo_source_note(demo_source: str) -> str | None:
     return None
 
 
+def training_split_note(store, study: Study) -> str | None:
+    """What a researcher should know when a study shows learned paths in training scenarios (None:
+    it does not): the defaults draw from the test split, a typed list may take any scenario."""
+    train = set(store.scenario_ids("train"))
+    shown = [s for s in dict.fromkeys([*study.turing_scenarios, *study.likert_scenarios]) if s in train]
+    if not shown:
+        return None
+    return (f"{', '.join(shown)} {'is' if len(shown) == 1 else 'are'} in the training split: the learned planners "
+            "were trained on their demonstrations, so their paths there show what they fitted, not how they "
+            "generalise (the defaults draw from the test split)")
+
+
 def load_study(store, ref) -> Study:
     """A study by join code or id; :class:`StudyError` naming ``ref`` if there is none."""
     if isinstance(ref, Study):

@@ -156,6 +156,23 @@ def test_a_stage_list_as_typed_empty_draws_the_default_and_none_leaves_the_stage
     assert "This study has no Turing-like stage." in report and "No Turing trials" not in report
 
 
+def test_a_study_showing_training_scenarios_says_so(bundled_store, capsys):
+    """A typed list may take training scenarios, where the learned planners' paths show what they
+    fitted: the study was created without a word."""
+    from app.cli import main
+    from app.studies import load_study, training_split_note
+
+    train, test = bundled_store.scenario_ids("train"), bundled_store.scenario_ids("test")
+    assert main(["--db", str(bundled_store.path), "study", "create", "--name", "mixed", "--turing", train[0],
+                 "--likert", f"{test[0]},{train[1]}", "--nodes", str(TEST_NODES)]) == 0
+    err = capsys.readouterr().err
+    assert f"note: {train[0]}, {train[1]} are in the training split: the learned planners were trained" in err
+    study = load_study(bundled_store, bundled_store.studies()[-1]["code"])
+    assert training_split_note(bundled_store, study).startswith(f"{train[0]}, {train[1]} are")
+    default = load_study(bundled_store, bundled_store.studies()[0]["code"])  # the template: the test split
+    assert training_split_note(bundled_store, default) is None
+
+
 def test_a_seed_or_node_budget_out_of_range_is_refused_before_planning(bundled_store, monkeypatch):
     import planner.planners
 
