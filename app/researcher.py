@@ -616,7 +616,9 @@ class ResearcherApp:
         sessions = self.sessions()
         signed_in = any(s.signed_in for s in sessions)
         snapshot = self.training.poll() if signed_in else None
-        changed = self._changed_lists() if signed_in else []
+        # looked at whether anyone is signed in: a baseline taken at the first look after a sign-in
+        # missed a change made between the page being built and that look (it happened in CI)
+        changed = self._changed_lists()
         for s in sessions:
             if not s.lock.acquire(timeout=0.5):
                 continue
