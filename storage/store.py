@@ -1209,7 +1209,7 @@ class Store:
     }
     """What the researcher's page lists, each as a few numbers that change when a row is added,
     excluded, made active or removed, by whichever process (a volunteer's drive, a terminal's
-    ``ganrrt study create``): compared every few seconds, they tell the page to refresh that list."""
+    ``ganrrt study create``): compared every second, they tell the pages to refresh that list."""
 
     def change_marks(self) -> dict[str, tuple]:
         return {what: tuple(self._read(sql)[0]) for what, sql in self.CHANGE_MARK_SQL.items()}
