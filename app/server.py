@@ -82,12 +82,14 @@ ROLE_CHOICES = (
 )
 
 
-def default_roles(client_key: Callable[[viser.ClientHandle], str] | None = None) -> list[Callable[[Store], RoleApp]]:
+def default_roles(client_key: Callable[[viser.ClientHandle], str] | None = None,
+                  volunteer_scenarios: Sequence[str] | None = None) -> list[Callable[[Store], RoleApp]]:
     """The role apps ``ganrrt serve`` offers; a later role adds its class here.
 
     ``client_key``: who a client is for the rate limits of the study join and
     the researcher sign-in (default: its network address,
-    :func:`app.attempt_limits.client_key`).
+    :func:`app.attempt_limits.client_key`). ``volunteer_scenarios``: the ids or
+    patterns of the scenarios volunteers drive (default: all).
     """
     from app.attempt_limits import client_key as address_key
     from app.researcher import ResearcherApp
@@ -95,7 +97,12 @@ def default_roles(client_key: Callable[[viser.ClientHandle], str] | None = None)
     from app.teleop import TeleopApp  # imported here so that role modules never import the server
 
     key = client_key or address_key
-    return [TeleopApp, partial(StudyApp, client_key=key), partial(ResearcherApp, client_key=key)]
+    return [partial(TeleopApp, scenarios=volunteer_scenarios), partial(StudyApp, client_key=key),
+            partial(ResearcherApp, client_key=key)]
+
+
+class NoSuchScenarios(ValueError):
+    """A ``--volunteer-scenarios`` id or pattern that names no stored scenario."""
 
 
 class GanrrtServer:
@@ -103,10 +110,13 @@ class GanrrtServer:
 
     def __init__(self, db: str | Path, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                  bundled: str | Path | None = None, load_bundled: bool = True, verbose: bool = True,
-                 roles: Sequence[Callable[[Store], RoleApp]] | None = None, trusted_proxies: Sequence[str] = ()):
+                 roles: Sequence[Callable[[Store], RoleApp]] | None = None, trusted_proxies: Sequence[str] = (),
+                 volunteer_scenarios: Sequence[str] | None = None):
         """``trusted_proxies``: addresses or networks of reverse proxies whose
         X-Forwarded-For header names the client (``--trusted-proxy``); checked
-        before anything is opened."""
+        before anything is opened. ``volunteer_scenarios``: ids or shell-style patterns of
+        the scenarios volunteers drive (``--volunteer-scenarios``); one that matches no stored
+        scenario is refused (:class:`NoSuchScenarios`) before the server listens."""
         from app.attempt_limits import ClientKeys
 
         client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
@@ -121,18 +131,29 @@ class GanrrtServer:
             raise StoreError(f"{e}; the app records drives and answers in it, so it does not start "
                              "on a database it cannot write") from None
         self.load_message = self._load_bundled(bundled) if load_bundled else self._bare()
+        if volunteer_scenarios:
+            self._check_patterns(volunteer_scenarios)
         self.viser = viser.ViserServer(host=host, port=port, label="ganrrt", verbose=verbose)
         self.host = host
         self._harden()
         self._lock = threading.Lock()
         self._welcome: dict[int, list] = {}
         self.apps: dict[str, RoleApp] = {}
-        for make in roles if roles is not None else default_roles(client_keys):
+        for make in roles if roles is not None else default_roles(client_keys, volunteer_scenarios):
             self.add_app(make(self.store))
         self.viser.on_client_connect(self._on_connect)
         self.viser.on_client_disconnect(self._on_disconnect)
 
     # ------------------------------------------------------------ setup
+
+    def _check_patterns(self, patterns: Sequence[str]) -> None:
+        from fnmatch import fnmatchcase
+
+        ids = self.store.scenario_ids()
+        for p in patterns:
+            if not any(fnmatchcase(sid, p) for sid in ids):
+                self.store.close()
+                raise NoSuchScenarios(f"no stored scenario matches {p!r} (see `ganrrt scenarios`)")
 
     def add_app(self, app: RoleApp) -> None:
         self.apps[app.role] = app
@@ -308,6 +329,9 @@ def _add_serve_args(p: argparse.ArgumentParser, db_default) -> None:
                    help="a reverse proxy (address or network, e.g. 127.0.0.1) whose X-Forwarded-For header names "
                         "the browser, so that the study-code and sign-in limits count each browser on its own; "
                         "repeat for several. Without it, every browser behind a proxy counts as the proxy")
+    p.add_argument("--volunteer-scenarios", default=None, metavar="IDS",
+                   help="the scenarios volunteers drive: comma-separated ids or patterns such as 'lab_*' "
+                        "(default: every stored one; the bundled data's too)")
     p.add_argument("--bundled", default=None, help=argparse.SUPPRESS)
 
 
@@ -340,13 +364,19 @@ def preload_code() -> None:
 
 
 def run_serve(args) -> int:
+    from app.cli import comma_ids
+
     db = getattr(args, "db", None) or DEFAULT_DB
     preload_code()
     try:
         server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),
-                              load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy)
+                              load_bundled=not getattr(args, "bare", False), trusted_proxies=args.trusted_proxy,
+                              volunteer_scenarios=comma_ids(args.volunteer_scenarios))
     except StoreError as e:
         print(f"ganrrt serve: --db: {e}", file=sys.stderr)
+        return 2
+    except NoSuchScenarios as e:
+        print(f"ganrrt serve: --volunteer-scenarios: {e}", file=sys.stderr)
         return 2
     if args.port and server.port != args.port:
         # viser moves on to the next free port by itself; a second server on

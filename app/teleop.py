@@ -30,9 +30,10 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from fnmatch import fnmatchcase
 
 import numpy as np
 import viser
@@ -224,8 +225,12 @@ class TeleopApp:
 
     role = "volunteer"
 
-    def __init__(self, store: Store, *, tick_hz: float = TICK_HZ, clock: Callable[[], float] = time.monotonic):
+    def __init__(self, store: Store, *, tick_hz: float = TICK_HZ, clock: Callable[[], float] = time.monotonic,
+                 scenarios: Sequence[str] | None = None):
+        """``scenarios``: ids or shell-style patterns (``lab_*``) of the scenarios volunteers are
+        given (``ganrrt serve --volunteer-scenarios``); None: every stored one."""
         self.store = store
+        self.scenario_patterns = tuple(scenarios) if scenarios else None
         self.tick_hz = tick_hz
         self.clock = clock
         self._lock = threading.Lock()
@@ -374,13 +379,15 @@ class TeleopApp:
                     "Continue it, or discard it and start again?")
             self._enter(s, Phase.OFFER_DRAFT)
             return
-        sid = self.store.assign_scenario(s.volunteer)
+        pool = self.volunteer_pool()
+        sid = self.store.assign_scenario(s.volunteer, among=pool)
         scn = self.store.scenario(sid) if sid else None
         if scn is None:
             self._clear_scene(s)
             self._enter(s, Phase.ALL_DONE)
-            total = len(self.store.scenario_ids())
-            driven = len({d.scenario for d in self.store.demos(volunteer=s.volunteer, include_excluded=True)})
+            total = len(self.store.scenario_ids() if pool is None else pool)
+            driven = len({d.scenario for d in self.store.demos(volunteer=s.volunteer, include_excluded=True)
+                          if pool is None or d.scenario in pool})
             if not total:
                 s.message = ("**No scenarios are stored yet.** A researcher has to add some first "
                              "(`ganrrt import DATASET_FOLDER`).")
@@ -391,6 +398,13 @@ class TeleopApp:
             return
         self._show_scenario(s, scn)
         self._start_fresh(s)
+
+    def volunteer_pool(self) -> list[str] | None:
+        """The stored scenarios volunteers are given now (None: all): matched again at each
+        assignment, so that a scenario imported later that matches joins the pool."""
+        if self.scenario_patterns is None:
+            return None
+        return [sid for sid in self.store.scenario_ids() if any(fnmatchcase(sid, p) for p in self.scenario_patterns)]
 
     def _start_fresh(self, s: Session) -> None:
         scn = s.scenario

@@ -25,6 +25,7 @@ import re
 import sqlite3
 import threading
 import time
+from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -783,14 +784,15 @@ class Store:
             " ORDER BY assigned_at DESC LIMIT 1", (volunteer,))
         return rows[0]["scenario"] if rows else None
 
-    def assign_scenario(self, volunteer: str) -> str | None:
+    def assign_scenario(self, volunteer: str, among: Sequence[str] | None = None) -> str | None:
         """The volunteer's open assignment, else a new one: a scenario they have not
-        driven with the fewest human demonstrations plus open assignments."""
+        driven with the fewest human demonstrations plus open assignments; ``among``: only
+        these scenarios (``ganrrt serve --volunteer-scenarios``; None: every one)."""
         with self._write() as conn:
             row = conn.execute(
                 "SELECT scenario FROM assignments WHERE volunteer = ? AND closed_at IS NULL"
                 " ORDER BY assigned_at DESC LIMIT 1", (volunteer,)).fetchone()
-            if row is not None:
+            if row is not None and (among is None or row["scenario"] in among):
                 return row["scenario"]
             now = _now()
             rows = conn.execute(
@@ -805,6 +807,9 @@ class Store:
                    ORDER BY load, s.id""",
                 (now - ASSIGNMENT_TTL_S, volunteer, volunteer),
             ).fetchall()
+            if among is not None:
+                keep = set(among)
+                rows = [r for r in rows if r["id"] in keep]
             if not rows:
                 return None
             least = rows[0]["load"]

@@ -795,6 +795,32 @@ def test_serve_on_a_port_in_use_is_refused_not_moved_to_the_next_one(server, tmp
     with open_page(server) as c:  # the first server goes on serving
         c.wait_element(VOLUNTEER)
 
+def test_volunteers_can_be_given_only_some_scenarios(tmp_path, corridor_dataset, capsys):
+    """A researcher serving their own scenarios beside the bundled ones: every scenario without
+    a human drive tied, so volunteers were given bundled ones by chance (a QA pass)."""
+    from app.cli import main
+
+    srv = GanrrtServer(tmp_path / "app.db", host="127.0.0.1", port=0, bundled=corridor_dataset, verbose=False,
+                       volunteer_scenarios=["corridor_b*"])
+    try:
+        for _ in range(2):  # two volunteers, both on the one scenario of the pool
+            with open_page(srv) as c:
+                c.click(VOLUNTEER)
+                assert scenario_of(c) == "corridor_b"
+        # one who skips it has none left (of the pool: the other scenario is not offered)
+        with open_page(srv) as c:
+            c.click(VOLUNTEER)
+            assert scenario_of(c) == "corridor_b"
+            c.click("Skip this scenario")
+            c.click("Yes, skip it")
+            c.wait_markdown("You drove 0 of the 1 scenarios and skipped the others")
+    finally:
+        srv.close()
+    rc = main(["--db", str(tmp_path / "app.db"), "serve", "--port", "0", "--volunteer-scenarios", "corridor_a, lab_*"])
+    assert rc == 2
+    assert "--volunteer-scenarios: no stored scenario matches 'lab_*' (see `ganrrt scenarios`)" in capsys.readouterr().err
+
+
 def test_no_stored_scenarios_says_so(tmp_path):
     srv = GanrrtServer(tmp_path / "empty.db", host="127.0.0.1", port=0, bundled=tmp_path / "nothing",
                        verbose=False)
