@@ -566,7 +566,9 @@ class Store:
         row = conn.execute("SELECT sha256 FROM maps WHERE name = ?", (gm.name,)).fetchone()
         if row is not None:
             if row["sha256"] != sha:
-                raise StoreError(f"map {gm.name!r} is already stored with different content")
+                raise StoreError(f"map {gm.name!r} is already stored with different content; a map is named "
+                                 "after its YAML file: rename the file (and the scenarios' \"map\" paths to "
+                                 "it) to store it beside the other")
             return False
         _refuse_case_twin(conn, "maps", "name", gm.name, "map")
         conn.execute(

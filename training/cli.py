@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import sys
@@ -137,9 +138,14 @@ def cmd_train(args) -> int:
             bars.append(tqdm(total=run["epochs"], initial=run["epoch"], desc=run["method"], unit="epoch",
                              file=sys.stderr))
 
+        def shown(v, fmt):
+            """A value of the epoch's record; '-' where there is none yet (the first epoch has no plans
+            before it to change from, and printed 'changed=nan')."""
+            return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
         def progress(rec, tr):
-            post = {"train_h": f"{rec['train_homotopy']:.2f}", "test_h": f"{rec.get('test_homotopy', float('nan')):.2f}",
-                    "fd": f"{rec['train_fd']:.3f}", "changed": f"{rec['class_change']:.2f}"}
+            post = {"train_h": shown(rec["train_homotopy"], ".2f"), "test_h": shown(rec.get("test_homotopy"), ".2f"),
+                    "fd": shown(rec["train_fd"], ".3f"), "changed": shown(rec.get("class_change"), ".2f")}
             if "disc/acc" in rec:
                 post["D_acc"] = f"{rec['disc/acc']:.2f}"
             bars[0].set_postfix(post)

@@ -157,6 +157,14 @@ def test_import_refuses_ids_and_map_names_differing_only_in_letter_case(tmp_path
     assert rejected["hall_c.json"] == "its map 'Hall' was rejected"
     assert fresh_store.scenario_ids() == ["hall_a"] and fresh_store.counts() == before
 
+    # the same name with other content: refused with what to do about it (it said only that)
+    edited = write_small_dataset(tmp_path / "map_edited", with_demo=False)
+    yaml = edited / "maps" / "hall.yaml"
+    yaml.write_text(yaml.read_text().replace("free_thresh: 0.196", "free_thresh: 0.2"))
+    with pytest.raises(StoreError, match=r"hall\.yaml: map 'hall' is already stored with different content; a map "
+                                         r"is named after its YAML file: rename the file"):
+        fresh_store.import_folder(edited)
+
 
 def test_a_non_ganrrt_file_given_as_the_database_is_refused_and_left_alone(tmp_path):
     text = tmp_path / "notes.txt"

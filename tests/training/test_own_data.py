@@ -61,7 +61,10 @@ def test_a_folders_excluded_demonstrations_are_not_trained_on(tmp_path, two_volu
     db = tmp_path / "g.db"
     assert run(db, "train", "--method", "rtirl", *QUICK, "--data", str(two_volunteers)) == 0
     assert only_model(db)["training_demos"] == ["hall_a__v1"]  # both, before
-    assert "learning from" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "learning from" in err
+    # the progress bar's first epoch has no plans before it to change from: '-', not 'nan'
+    assert "changed=-" in err and "nan" not in err, err[-500:]
 
 
 def test_a_folders_demonstrations_are_chosen_by_volunteer_and_source(tmp_path, two_volunteers):
