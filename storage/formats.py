@@ -829,8 +829,12 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
         except FormatError as e:
             errors.append(e)
             sid = obj.get("id") if isinstance(obj, dict) else None
-            if isinstance(sid, str) and sid not in ds.scenarios:
-                invalid_scenarios.setdefault(sid, sp)
+            # its id as written, and its file's name (which names the id by convention): a file
+            # that is not JSON, or whose id is itself the problem, still names what its demos ask
+            # for (they were told "unknown scenario", as if it were not there at all)
+            for name in {sid, sp.stem} if isinstance(sid, str) else {sp.stem}:
+                if name not in ds.scenarios:
+                    invalid_scenarios.setdefault(name, sp)
 
     seen: dict[str, Path] = {}
     for dp in _listed(root / "demos", ".json"):

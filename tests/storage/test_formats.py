@@ -183,6 +183,21 @@ def test_every_problem_the_checks_find_in_a_file_is_named(tmp_path, fresh_store)
     assert fresh_store.counts()["scenarios"] == 0
 
 
+@pytest.mark.parametrize("breakage", ["not JSON", "bad id"])
+def test_a_demo_of_a_scenario_whose_file_cannot_be_read_names_that_file(tmp_path, fresh_store, breakage):
+    """Its demonstration said "unknown scenario 'hall_a'" as if the file were not there (a QA pass)."""
+    bad = write_small_dataset(tmp_path / "bad")
+    if breakage == "not JSON":
+        _scn(bad).write_text("{ nope")
+    else:
+        _edit_json(_scn(bad), lambda o: _set(o, "id", "hall a"))
+    with pytest.raises(DatasetInvalid) as exc:
+        fresh_store.import_folder(bad)
+    demo_err = next(e for e in exc.value.errors if str(e.file).endswith("hall_a__v1.json"))
+    assert demo_err.message == ("scenario 'hall_a' is invalid (see scenarios/hall_a.json); this demonstration "
+                                "is checked once it is mended"), demo_err.message
+
+
 def test_every_field_problem_of_a_file_is_named_at_once(tmp_path, fresh_store):
     """A file's field problems (missing, mistyped, unknown) stopped at the first: each fix met the next."""
     bad = write_small_dataset(tmp_path / "bad")
