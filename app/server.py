@@ -147,13 +147,15 @@ class GanrrtServer:
     # ------------------------------------------------------------ setup
 
     def _check_patterns(self, patterns: Sequence[str]) -> None:
-        from fnmatch import fnmatchcase
+        from app.teleop import scenarios_matching
 
         ids = self.store.scenario_ids()
         for p in patterns:
-            if not any(fnmatchcase(sid, p) for sid in ids):
+            if not scenarios_matching(ids, [p]):
                 self.store.close()
                 raise NoSuchScenarios(f"no stored scenario matches {p!r} (see `ganrrt scenarios`)")
+        self.load_message += (f"; volunteers drive {len(scenarios_matching(ids, patterns))} of the {len(ids)} "
+                              f"scenarios ({', '.join(patterns)})")
 
     def add_app(self, app: RoleApp) -> None:
         self.apps[app.role] = app

@@ -58,6 +58,12 @@ from planner.scenario import PEDESTRIAN_CLEARANCE, Demonstration, Scenario
 from storage.formats import FormatError
 from storage.store import Store, StoreError
 
+
+def scenarios_matching(ids: Sequence[str], patterns: Sequence[str]) -> list[str]:
+    """The ids that match any of ``patterns`` (ids or shell-style patterns, ``lab_*``; letter case counts)."""
+    return [sid for sid in ids if any(fnmatchcase(sid, p) for p in patterns)]
+
+
 VOLUNTEER_KEY = "ganrrt.volunteer"
 """localStorage key of the browser's volunteer id."""
 LETTER_KEYS_KEY = "ganrrt.letter_keys"
@@ -404,7 +410,7 @@ class TeleopApp:
         assignment, so that a scenario imported later that matches joins the pool."""
         if self.scenario_patterns is None:
             return None
-        return [sid for sid in self.store.scenario_ids() if any(fnmatchcase(sid, p) for p in self.scenario_patterns)]
+        return scenarios_matching(self.store.scenario_ids(), self.scenario_patterns)
 
     def _start_fresh(self, s: Session) -> None:
         scn = s.scenario

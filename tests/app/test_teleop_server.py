@@ -802,6 +802,7 @@ def test_volunteers_can_be_given_only_some_scenarios(tmp_path, corridor_dataset,
 
     srv = GanrrtServer(tmp_path / "app.db", host="127.0.0.1", port=0, bundled=corridor_dataset, verbose=False,
                        volunteer_scenarios=["corridor_b*"])
+    assert srv.load_message.endswith("; volunteers drive 1 of the 2 scenarios (corridor_b*)")
     try:
         for _ in range(2):  # two volunteers, both on the one scenario of the pool
             with open_page(srv) as c:
