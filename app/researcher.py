@@ -310,7 +310,8 @@ class ResearcherApp:
         print(f"researcher: refused {what or 'an action'} from client {client_id}: {why}", file=sys.stderr)
 
     def bind(self, handle, fn: Callable[[], None], what: str | None = None) -> None:
-        """``fn()`` runs through the gate when ``handle`` is clicked (buttons) or changed (inputs)."""
+        """``fn()`` runs through the gate when ``handle`` is clicked (buttons), changed (inputs) or
+        submitted (forms: Enter in one of its text fields)."""
         label = what or getattr(handle, "label", "") or fn.__name__
 
         def cb(event) -> None:
@@ -318,6 +319,8 @@ class ResearcherApp:
 
         if isinstance(handle, viser.GuiUploadButtonHandle):
             handle.on_upload(cb)
+        elif isinstance(handle, viser.GuiFormHandle):
+            handle.on_submit(cb)
         elif isinstance(handle, viser.GuiButtonHandle):
             handle.on_click(cb)
         else:

@@ -68,8 +68,10 @@ class StudiesTab:
         with gui.add_folder("A participant withdrew", expand_by_default=False):
             gui.add_markdown("Their answers are deleted, and nothing more is stored from their browser in this "
                              "study. Type the participant id their first screen showed, or their completion code.")
-            self.withdraw_who = gui.add_text("Participant id or code", "")
-            self.withdraw_find_btn = gui.add_button("Find the participant", icon=viser.Icon.SEARCH)
+            # a form: Enter in the field finds (only finds: deleting takes the button below)
+            with gui.add_form(None) as self.withdraw_form:
+                self.withdraw_who = gui.add_text("Participant id or code", "")
+                self.withdraw_find_btn = gui.add_button("Find the participant", icon=viser.Icon.SEARCH)
             self.withdraw_md = gui.add_markdown("")
             self.withdraw_btn = gui.add_button("Delete their answers", icon=viser.Icon.TRASH, visible=False)
         self.withdrawing: tuple[int, str, str] | None = None
@@ -89,6 +91,7 @@ class StudiesTab:
         app.bind(self.report_btn, self.open_report)
         app.bind(self.csv_btn, self.download_csv)
         app.bind(self.withdraw_find_btn, self.find_withdrawing)
+        app.bind(self.withdraw_form, self.find_withdrawing, "Find the participant")
         app.bind(self.withdraw_btn, self.withdraw)
         app.bind(self.withdraw_who, self._withdraw_text_changed)
         self.refresh("models")

@@ -344,7 +344,7 @@ def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_
                 res.get_by_text(f"Join code: {code}").wait_for(timeout=APPEAR_MS)  # the newest study, chosen
                 res.get_by_text("A participant withdrew", exact=True).click()
                 res.get_by_role("textbox", name="Participant id or code", exact=True).fill(pid)
-                res.get_by_role("button", name="Find the participant").click()
+                res.get_by_role("textbox", name="Participant id or code", exact=True).press("Enter")  # finds
                 res.get_by_text("2 answer(s) stored. Delete them?", exact=False).wait_for(timeout=APPEAR_MS)
                 assert len(srv.store.answers(study.id, pid)) == 2  # the first click deletes nothing
                 res.get_by_role("button", name="Delete their answers").click()
