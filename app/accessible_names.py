@@ -10,6 +10,13 @@ every path's rating, without the path. This script, run once in each page
 the page changes (viser builds and replaces controls as the server sends them).
 Controls viser labels itself (number inputs, dropdowns, checkboxes) are left
 as they are.
+
+It also makes a folder's header a button the keyboard reaches: viser 1.1.1 opens
+and closes a folder on a click of its header (a ``Paper`` holding the label and a
+chevron icon), which Tab never reached, so a volunteer without a mouse could not
+open "Your id" to type an id a researcher gave them. Each header gets
+``tabindex=0``, ``role=button``, ``aria-expanded`` (from its chevron) and Enter or
+Space to toggle it.
 """
 
 from __future__ import annotations
@@ -21,7 +28,24 @@ NAMES_JS = """
   function setName(el, name) {
     if (el.getAttribute('aria-label') !== name) el.setAttribute('aria-label', name);
   }
+  function folderHeaders() {
+    document.querySelectorAll('.mantine-Paper-root > .mantine-Paper-root').forEach(function (header) {
+      const chevron = header.querySelector(':scope > svg.tabler-icon-chevron-down, :scope > svg.tabler-icon-chevron-up');
+      if (!chevron || chevron.style.display === 'none') return;  // not a folder header, or an empty folder
+      if (header.getAttribute('tabindex') !== '0') header.setAttribute('tabindex', '0');
+      if (header.getAttribute('role') !== 'button') header.setAttribute('role', 'button');
+      const open = String(chevron.classList.contains('tabler-icon-chevron-up'));
+      if (header.getAttribute('aria-expanded') !== open) header.setAttribute('aria-expanded', open);
+      if (!header.__ganrrtKeys) {
+        header.__ganrrtKeys = true;
+        header.addEventListener('keydown', function (e) {
+          if (e.key === 'Enter' || e.key === ' ') { e.preventDefault(); header.click(); }
+        });
+      }
+    });
+  }
   function nameAll() {
+    folderHeaders();
     document.querySelectorAll('p > label[for]').forEach(function (label) {
       const own = document.getElementById(label.htmlFor);
       if (own && (own.tagName === 'INPUT' || own.tagName === 'TEXTAREA')) return;  // labelled already

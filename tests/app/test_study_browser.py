@@ -323,7 +323,7 @@ def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_
                 pid = re.search(r"anonymous id (p-[0-9a-f]{12})", part.locator("body").inner_text()).group(1)
                 label = part.get_by_text("Study code", exact=True)
                 label.locator("xpath=ancestor::*[.//input][1]//input").fill(code)
-                part.get_by_role("button", name="Join").click()
+                part.get_by_role("button", name="Join", exact=True).click()
                 part.get_by_role("button", name="I agree to take part").click(timeout=APPEAR_MS)
                 n = len(participant_plan(study, pid))
                 part.get_by_text(f"Question 1 of {n - 1}", exact=True).wait_for(timeout=APPEAR_MS)
@@ -358,7 +358,7 @@ def test_a_participant_withdraws_the_researcher_deletes_their_answers_and_their_
                 part.get_by_text("Study code", exact=True).wait_for(timeout=APPEAR_MS)  # back at the join screen
                 label = part.get_by_text("Study code", exact=True)
                 label.locator("xpath=ancestor::*[.//input][1]//input").fill(code)
-                part.get_by_role("button", name="Join").click()
+                part.get_by_role("button", name="Join", exact=True).click()
                 part.get_by_text("You withdrew from this study:", exact=False).wait_for(timeout=APPEAR_MS)
                 assert part.get_by_role("button", name="I agree to take part").count() == 0
                 assert srv.store.answers(study.id, pid) == []

@@ -253,8 +253,22 @@ def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_
     """Tab to a drive button and press Enter (held: the keyboard repeats it): the robot drives
     (viser sent such a button's holds only for a pointer, so this did nothing). WCAG 2.1.4: with
     the letter keys switched off a letter does nothing, the buttons still drive, and the browser
-    keeps the choice (a reload reads it back: test_teleop_server); switched on, the letter drives."""
+    keeps the choice (a reload reads it back: test_teleop_server); switched on, the letter drives.
+    And a folder opens from the keyboard."""
     s, _ = open_as_volunteer(page, server)
+    # "Your id" opens from the keyboard: Tab never reached a folder's header, so a volunteer
+    # without a mouse could not type an id a researcher gave them (app/accessible_names.py)
+    page.get_by_role("button", name="Reset view").focus()
+    page.keyboard.press("Tab")
+    header = page.get_by_role("button", name="Your id", exact=True)
+    assert header.evaluate("el => el === document.activeElement")
+    assert header.get_attribute("aria-expanded") == "false"
+    assert page.get_by_role("textbox", name="Volunteer id", exact=True).count() == 0 \
+        or not page.get_by_role("textbox", name="Volunteer id", exact=True).is_visible()
+    page.keyboard.press("Enter")
+    page.get_by_role("textbox", name="Volunteer id", exact=True).wait_for(timeout=APPEAR_MS)
+    poll(lambda: header.get_attribute("aria-expanded") == "true", 5, "the header to say it is open")
+
     switch = page.get_by_role("checkbox", name="Letter keys drive the robot")
     switch.uncheck(timeout=APPEAR_MS)
     poll(lambda: not s.gui.letter_keys.value, 10, "the server to see the switch off")
@@ -278,3 +292,4 @@ def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_
     page.evaluate("document.activeElement && document.activeElement.blur()")
     x = s.robot.x
     hold_key_until(page, "i", lambda: s.robot.x > x + 0.2, "the I key to drive the robot 0.2 m")
+
