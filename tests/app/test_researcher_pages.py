@@ -213,7 +213,10 @@ def test_the_map_is_framed_again_when_the_canvas_changes_shape(rserver):
         assert cam.position[2] > wide[2] and half_w >= (xmax - xmin) / 2 * 0.999
         framed = tuple(cam.position)
         c.orbit_camera()  # a drag that missed: the view straight down again, on the whole map
-        assert not camera_tilted(s.client) and np.allclose(s.client.camera.position, framed)
+        # (polled: a camera message of an earlier framing can arrive first and end the client's wait
+        # while the orbit's own is still on its way; a CI run read the tilt in between)
+        poll(lambda: not camera_tilted(s.client) and np.allclose(s.client.camera.position, framed), 5,
+             "the view straight down on the whole map again")
 
 
 def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(rserver):

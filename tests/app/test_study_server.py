@@ -214,7 +214,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         assert "You can replay and answer once all of them have been shown." in c.markdown()  # why greyed out
         assert c.node("/study/map") is not None and c.node(ROBOT) is not None
         c.orbit_camera()  # a drag on the map: the view straight down again
-        assert not camera_tilted(app.sessions()[0].client)
+        poll(lambda: not camera_tilted(app.sessions()[0].client), 5, "the view straight down again")
         first, second = c.element("The first"), c.element("The second")
         assert first.props["disabled"] and second.props["disabled"]  # the pick buttons, greyed out
         s = app.sessions()[0]

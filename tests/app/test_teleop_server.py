@@ -627,8 +627,11 @@ def test_an_orbited_camera_is_put_back_straight_down_and_a_pan_or_zoom_is_kept(s
         assert not any(r.message["type"] == "SetCameraPositionMessage" for r in list(c.log)[n:])
         assert tuple(s.client.camera.position) == (2.0, 1.0, 3.0)
         c.orbit_camera()
-        assert tuple(c.camera["Position"]["position"]) == fitted and tuple(c.camera["LookAt"]["look_at"])[:2] == fitted[:2]
-        assert np.allclose(s.client.camera.position, fitted)  # straight down on the whole map, as fitted
+        # (polled: the orbit's camera messages are more than one, and the client's wait ends at the first)
+        c.wait_for(lambda: tuple(c.camera["Position"]["position"]) == fitted
+                   and tuple(c.camera["LookAt"]["look_at"])[:2] == fitted[:2], 5, "the view set back")
+        poll(lambda: np.allclose(s.client.camera.position, fitted), 5,
+             "straight down on the whole map, as fitted")
 
 
 def test_a_canvas_that_narrowed_without_saying_so_is_framed_again(server):
