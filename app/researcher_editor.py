@@ -134,9 +134,9 @@ def problems_of(draft: Draft, sid: str, store) -> list[tuple[str, str]]:
     elif store.scenario(sid) is not None:
         out.append(("id", f"{sid!r} is already used by a stored scenario; a saved scenario is never changed, "
                           f"choose a new id"))
-    elif (twin := next((i for i in store.scenario_ids() if i.lower() == sid.lower()), None)) is not None:
+    elif (twin := store.scenario_case_twin(sid)) is not None:
         # its file would be the other's on a disk that ignores case (macOS, Windows): an export
-        # (ganrrt export) would write one over the other
+        # (ganrrt export) would write one over the other; the store refuses it on save too
         out.append(("id", f"{sid!r} differs from the stored {twin!r} only in letter case, and their files would be "
                           "one on macOS or Windows; choose a new id"))
     scn = draft.scenario(sid if ID_RE.match(sid) else "draft")

@@ -342,14 +342,24 @@ def _map_sha(gm: GridMap) -> str:
     return h.hexdigest()
 
 
-def _refuse_case_twin(conn, table: str, column: str, key: str, what: str) -> None:
+CASE_TWIN_SQL = {"map": "SELECT name FROM maps WHERE lower(name) = lower(?) AND name != ?",
+                 "scenario": "SELECT id FROM scenarios WHERE lower(id) = lower(?) AND id != ?"}
+"""A stored name differing from the one given only in letter case. (SQLite's lower() folds ASCII,
+which is what scenario ids are made of.)"""
+
+
+def _case_twin(conn, what: str, key: str) -> str | None:
+    row = conn.execute(CASE_TWIN_SQL[what], (key, key)).fetchone()
+    return None if row is None else row[0]
+
+
+def _refuse_case_twin(conn, what: str, key: str) -> None:
     """A new map or scenario whose name differs from a stored one's only in letter case is refused:
     on a disk that ignores case (macOS, Windows) their files are one, and an export would write one
-    over the other. (SQLite's lower() folds ASCII, which is what scenario ids are made of.)"""
-    twin = conn.execute(f"SELECT {column} FROM {table} WHERE lower({column}) = lower(?) AND {column} != ?",
-                        (key, key)).fetchone()
+    over the other."""
+    twin = _case_twin(conn, what, key)
     if twin is not None:
-        raise StoreError(f"{what} {key!r} differs from the stored {twin[0]!r} only in letter case, and their "
+        raise StoreError(f"{what} {key!r} differs from the stored {twin!r} only in letter case, and their "
                          "files would be one on macOS or Windows; give it another name")
 
 
@@ -570,7 +580,7 @@ class Store:
                                  "after its YAML file: rename the file (and the scenarios' \"map\" paths to "
                                  "it) to store it beside the other")
             return False
-        _refuse_case_twin(conn, "maps", "name", gm.name, "map")
+        _refuse_case_twin(conn, "map", gm.name)
         conn.execute(
             "INSERT INTO maps (name, image_png, resolution, origin_x, origin_y, origin_yaw, negate,"
             " occupied_thresh, free_thresh, sha256) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -592,7 +602,7 @@ class Store:
                     f"scenario {scn.id!r} is already stored with different content; save it under a new id"
                 )
             return False
-        _refuse_case_twin(conn, "scenarios", "id", scn.id, "scenario")
+        _refuse_case_twin(conn, "scenario", scn.id)
         conn.execute(
             "INSERT INTO scenarios (id, map, spec, split, origin, created_at) VALUES (?, ?, ?, ?, ?, ?)",
             (scn.id, scn.map.name, spec, scn.split, origin, _now()),
@@ -637,6 +647,12 @@ class Store:
         scn = parse_scenario(json.loads(spec), f"scenario {sid} in {self.path}", lambda _ref: gm)
         self._scenarios[sid] = (spec, scn)
         return scn
+
+    def scenario_case_twin(self, sid: str) -> str | None:
+        """The stored scenario id that differs from ``sid`` only in letter case (None if none): what
+        an import or a save refuses, for the Editor to say before its Save."""
+        with self._in_use():
+            return _case_twin(self._conn(), "scenario", sid)
 
     def scenario_ids(self, split: str | None = None) -> list[str]:
         if split is None:
