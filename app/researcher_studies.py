@@ -129,7 +129,7 @@ class StudiesTab:
         if self.creating:
             self.create_md.content = "A study is being created already; wait for it."
             return
-        from app.studies import StudyError, create_study, demo_source_note, scenario_list, training_split_note
+        from app.studies import StudyError, create_study, creation_notes, scenario_list
 
         name = self.name.value.strip()
         if not name:
@@ -172,8 +172,7 @@ class StudiesTab:
                                       f"{len(study.likert_scenarios)} Likert scenarios, validity scenario "
                                       f"{study.validity_scenario}."
                                       + "".join(f"\n\n**Note:** {note[0].upper()}{note[1:]}."
-                                                for note in (demo_source_note(study.config["demo_source"]),
-                                                             training_split_note(self.app.store, study)) if note))
+                                                for note in creation_notes(self.app.store, study)))
             self.app.data_changed(self.s, "studies")
             label = next((k for k, v in self.study_ids.items() if v == study.id), None)
             if label:

@@ -203,6 +203,11 @@ def training_split_note(store, study: Study) -> str | None:
             "generalise (the defaults draw from the test split)")
 
 
+def creation_notes(store, study: Study) -> list[str]:
+    """What to tell the researcher who just created ``study`` (the Studies tab and ``study create``)."""
+    return [n for n in (demo_source_note(study.config["demo_source"]), training_split_note(store, study)) if n]
+
+
 def load_study(store, ref) -> Study:
     """A study by join code or id; :class:`StudyError` naming ``ref`` if there is none."""
     if isinstance(ref, Study):

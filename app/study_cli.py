@@ -68,7 +68,7 @@ def _study(store, ref: str) -> dict:
 
 def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
-    from app.studies import StudyError, create_study, demo_source_note, scenario_list, training_split_note
+    from app.studies import StudyError, create_study, creation_notes, scenario_list
 
     with open_store(args, write=True) as store:
         def progress(done, total, label):
@@ -84,7 +84,7 @@ def cmd_study_create(args) -> int:
             raise CliError(str(e)) from None
         finally:
             print(file=sys.stderr)
-        split_note = training_split_note(store, study)
+        notes = creation_notes(store, study)
     cfg = study.config
     print(f"study {study.id} {study.name!r}: join code {study.code}")
     print(f"  turing: {', '.join(cfg['turing_scenarios']) or '-'}")
@@ -92,9 +92,8 @@ def cmd_study_create(args) -> int:
     print(f"  validity: {cfg['validity_scenario']}; demonstrations: {cfg['demo_source']}")
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"
     print(f"  models: {models}")
-    for note in (demo_source_note(cfg["demo_source"]), split_note):
-        if note:
-            print(f"note: {note}", file=sys.stderr)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     print(study.code)
     return 0
 
