@@ -259,14 +259,20 @@ class Scenario:
     @cached_property
     def planning_free(self) -> np.ndarray:
         """Cells where the robot may be: robot-inflated free space minus pedestrian discs."""
-        free = self.map.robot_free.copy()
-        if self.pedestrians:
-            centres = self.map.cell_to_world(
-                np.stack(np.meshgrid(np.arange(self.map.width), np.arange(self.map.height)), axis=-1)
-            )
-            for p in self.pedestrians:
-                d2 = (centres[..., 0] - p.x) ** 2 + (centres[..., 1] - p.y) ** 2
-                free &= d2 >= PEDESTRIAN_CLEARANCE**2
+        m = self.map
+        free = m.robot_free.copy()
+        # cell centres as cell_to_world has them; each person only touches the cells round them
+        xs = m.origin[0] + (np.arange(m.width, dtype=np.float64) + 0.5) * m.resolution
+        ys = m.origin[1] + (np.arange(m.height, dtype=np.float64) + 0.5) * m.resolution
+        reach = PEDESTRIAN_CLEARANCE / m.resolution + 2
+        for p in self.pedestrians:
+            cx, cy = (p.x - m.origin[0]) / m.resolution, (p.y - m.origin[1]) / m.resolution
+            i0, i1 = max(0, math.floor(cx - reach)), min(m.width, math.ceil(cx + reach))
+            j0, j1 = max(0, math.floor(cy - reach)), min(m.height, math.ceil(cy + reach))
+            if i0 >= i1 or j0 >= j1:
+                continue  # far off the map
+            d2 = (xs[None, i0:i1] - p.x) ** 2 + (ys[j0:j1, None] - p.y) ** 2
+            free[j0:j1, i0:i1] &= d2 >= PEDESTRIAN_CLEARANCE**2
         free.setflags(write=False)
         return free
 
@@ -321,31 +327,49 @@ class Demonstration:
         return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
 
 
-def segment_hits_obstacle(grid_map: GridMap, a, b, step: float | None = None) -> bool:
-    """Whether the straight segment a->b touches an obstacle pixel (not inflated).
+SAMPLES_PER_CHUNK = 1 << 20
+"""Sample points checked at once by ``polyline_hits_obstacle`` (about 50 MB of arrays at most)."""
 
-    Sampled every third of a cell, so a one-pixel wall cannot be skipped.
+
+def polyline_hits_obstacle(grid_map: GridMap, xy: np.ndarray, chunk: int = SAMPLES_PER_CHUNK) -> int | None:
+    """Index of the first segment of ``xy`` that touches an obstacle pixel (not inflated) or
+    leaves the map, else None.
+
+    Each segment is sampled every third of a cell (its ends included), so a one-pixel wall cannot
+    be skipped. The samples of many segments are looked up at once (a demonstration has a
+    thousand segments, checked one by one in Python they took most of a fresh database's set-up),
+    ``chunk`` samples at a time, so that a long polyline on a fine map stays small in memory.
     """
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    step = step or grid_map.resolution / 3.0
-    n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
-    t = np.linspace(0.0, 1.0, n + 1)[:, None]
-    pts = a + t * (b - a)
-    cells = np.floor(grid_map.world_to_cell(pts) + 0.5).astype(np.int64)
-    ix, iy = cells[:, 0], cells[:, 1]
-    inside = (ix >= 0) & (ix < grid_map.width) & (iy >= 0) & (iy < grid_map.height)
-    if not inside.all():
-        return True
-    return bool(grid_map.occupied[iy, ix].any())
-
-
-def polyline_hits_obstacle(grid_map: GridMap, xy: np.ndarray) -> int | None:
-    """Index of the first segment of ``xy`` that touches an obstacle pixel, else None."""
     xy = np.asarray(xy, dtype=np.float64)
     if len(xy) == 1:
         return 0 if grid_map.is_occupied(xy[0]) else None
-    for k in range(len(xy) - 1):
-        if segment_hits_obstacle(grid_map, xy[k], xy[k + 1]):
-            return k
+    a, b = xy[:-1], xy[1:]
+    step = grid_map.resolution / 3.0
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / step)).astype(np.int64)
+    ends = np.cumsum(n + 1)  # samples up to and including each segment
+    first = 0
+    while first < len(n):
+        done = ends[first - 1] if first else 0
+        last = max(first + 1, int(np.searchsorted(ends, done + chunk, side="right")))
+        k = _first_segment_hit(grid_map, a[first:last], b[first:last], n[first:last])
+        if k is not None:
+            return first + k
+        first = last
     return None
+
+
+def _first_segment_hit(grid_map: GridMap, a: np.ndarray, b: np.ndarray, n: np.ndarray) -> int | None:
+    """The first of the segments a[k] -> b[k], each sampled at n[k] + 1 evenly spaced points,
+    with a sample on an obstacle cell or off the map."""
+    counts = n + 1
+    seg = np.repeat(np.arange(len(n)), counts)
+    i = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    t = np.where(i == n[seg], 1.0, i * (1.0 / n[seg]))  # as np.linspace(0, 1, n + 1) has them
+    pts = a[seg] + t[:, None] * (b[seg] - a[seg])
+    cells = np.floor(grid_map.world_to_cell(pts) + 0.5).astype(np.int64)
+    ix, iy = cells[:, 0], cells[:, 1]
+    inside = (ix >= 0) & (ix < grid_map.width) & (iy >= 0) & (iy < grid_map.height)
+    hit = ~inside
+    hit[inside] = grid_map.occupied[iy[inside], ix[inside]]
+    where = np.flatnonzero(hit)
+    return int(seg[where[0]]) if len(where) else None

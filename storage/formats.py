@@ -13,6 +13,7 @@ import csv
 import datetime as _dt
 import hashlib
 import io
+import itertools
 import json
 import math
 import re
@@ -582,18 +583,20 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
     if source is not None and source not in DEMO_SOURCES:
         f.problem("source", f"must be one of {', '.join(DEMO_SOURCES)}, got {_shown(source)}")
     rows = f.items("poses")
-    poses = np.empty((len(rows), 4), dtype=np.float64)
-    for i, row in enumerate(rows):
-        if not isinstance(row, list) or len(row) != 4:
-            f.problem(f"poses[{i}]", "expected [t, x, y, yaw], got "
-                                     + (_kind(row) if not isinstance(row, list) else f"{len(row)} values"))
-            continue
-        for j, v in enumerate(row):
-            problem = _number_problem(v)
-            if problem:
-                f.problem(f"poses[{i}][{j}]", problem)
-            else:
-                poses[i, j] = v
+    poses = _finite_rows(rows)
+    if poses is None:  # name each bad value
+        poses = np.empty((len(rows), 4), dtype=np.float64)
+        for i, row in enumerate(rows):
+            if not isinstance(row, list) or len(row) != 4:
+                f.problem(f"poses[{i}]", "expected [t, x, y, yaw], got "
+                                         + (_kind(row) if not isinstance(row, list) else f"{len(row)} values"))
+                continue
+            for j, v in enumerate(row):
+                problem = _number_problem(v)
+                if problem:
+                    f.problem(f"poses[{i}][{j}]", problem)
+                else:
+                    poses[i, j] = v
     scn = (f.looked_up(scenario_lookup, sid, "scenario", f"unknown scenario {_shown(sid)}")
            if sid is not None else None)
     f.raise_problems()
@@ -602,6 +605,21 @@ def parse_demo(obj, file, scenario_lookup) -> Demonstration:
     if problems:
         raise FormatError.of_problems(file, problems)
     return demo
+
+
+def _finite_rows(rows: list) -> np.ndarray | None:
+    """``rows`` as an (n, 4) array when every row is four finite numbers, else None (then each
+    value is looked at by itself, to name the bad ones). A demonstration has thousands of
+    values; one numpy conversion reads them about ten times faster."""
+    if not all(type(row) is list and len(row) == 4 for row in rows):
+        return None
+    if not set(map(type, itertools.chain.from_iterable(rows))) <= {int, float}:
+        return None  # strings, bools (numbers to numpy), lists, null
+    try:
+        poses = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    except OverflowError:
+        return None  # an integer beyond a float's range
+    return poses if np.isfinite(poses).all() else None
 
 
 def demo_to_obj(demo: Demonstration) -> dict:

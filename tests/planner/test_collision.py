@@ -154,3 +154,63 @@ def test_rooms_that_touch_only_at_a_cell_corner_are_not_connected():
     assert not plan(scn, "rrt*", seed=0, nodes=3000).ok
     assert not scn.connected()
     assert any(f == "goal" and "not reachable" in m for f, m in check_scenario(scn))
+
+
+def _first_hit_one_segment_at_a_time(gm, xy):
+    """The obstacle check of a demonstration written out segment by segment (as the store
+    checked them before 2026-12-21): samples every third of a cell, ends included."""
+    for k in range(len(xy) - 1):
+        a, b = xy[k], xy[k + 1]
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / (gm.resolution / 3.0))))
+        cells = np.floor(gm.world_to_cell(a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)) + 0.5).astype(int)
+        ix, iy = cells[:, 0], cells[:, 1]
+        if not ((ix >= 0) & (ix < gm.width) & (iy >= 0) & (iy < gm.height)).all() or gm.occupied[iy, ix].any():
+            return k
+    return None
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 1000, None])
+def test_a_polylines_first_segment_through_a_wall_is_found_whatever_the_chunk(chunk):
+    """``polyline_hits_obstacle`` (the store's check of every demonstration) looks up many
+    segments' samples at once, ``chunk`` at a time; it names the same first segment as a check
+    of one segment after another, off the map included."""
+    from planner.scenario import SAMPLES_PER_CHUNK, polyline_hits_obstacle
+
+    occ = np.zeros((60, 100), dtype=bool)
+    occ[:, 50] = True  # a one-cell wall at x = 2.5 m
+    occ[20:24, 20:24] = True  # a pillar
+    gm = grid_map(occ)
+    rng = np.random.default_rng(4)
+    found = set()
+    for _ in range(150):
+        xy = np.cumsum(rng.normal(0.0, 0.4, size=(int(rng.integers(2, 30)), 2)), axis=0) + (1.2, 1.5)
+        want = _first_hit_one_segment_at_a_time(gm, xy)
+        assert polyline_hits_obstacle(gm, xy, chunk or SAMPLES_PER_CHUNK) == want, xy
+        found.add(want is None)
+    assert found == {True, False}  # both answers were asked for
+    assert polyline_hits_obstacle(gm, np.array([[0.5, 2.0], [2.4, 2.0], [2.6, 2.0]]), 1) == 1
+    assert polyline_hits_obstacle(gm, np.array([[0.5, 2.0], [2.4, 2.0], [2.4, 0.3]])) is None
+    assert polyline_hits_obstacle(gm, np.array([[0.5, 2.0], [0.5, 2.5], [0.5, 9.0]])) == 1  # leaves the map
+    assert polyline_hits_obstacle(gm, np.array([[0.5, 2.0]])) is None
+    assert polyline_hits_obstacle(gm, np.array([[2.52, 2.0]])) == 0
+
+
+def test_the_cells_kept_from_people_are_every_cell_centre_within_the_clearance():
+    """``Scenario.planning_free`` looks only at the cells round each person; it equals the
+    robot's free cells minus every cell whose centre lies nearer a person than
+    ``PEDESTRIAN_CLEARANCE``, over the whole map, people at the edge and off the map included."""
+    from planner.scenario import PEDESTRIAN_CLEARANCE
+
+    occ = np.zeros((57, 83), dtype=bool)
+    occ[30, 10:40] = True
+    gm = grid_map(occ, origin=(-1.3, 0.7, 0.0))
+    people = [(0.4, 1.9, 0.0), (-1.3, 0.7, 1.0), (2.83, 3.5, 0.0), (-1.6, 2.0, 0.0), (9.0, 9.0, 0.0),
+              (1.0, 1.0 + 0.45 * 2, 0.0), (0.0, 3.52, 0.0)]
+    scn = scenario(gm, (0.0, 1.2), (2.0, 1.2), people)
+    ix, iy = np.meshgrid(np.arange(gm.width), np.arange(gm.height))
+    centres = gm.cell_to_world(np.stack([ix, iy], axis=-1))
+    want = gm.robot_free.copy()
+    for x, y, _ in people:
+        want &= (centres[..., 0] - x) ** 2 + (centres[..., 1] - y) ** 2 >= PEDESTRIAN_CLEARANCE**2
+    assert (scn.planning_free == want).all()
+    assert (gm.robot_free & ~want).sum() > 2 * np.pi * (0.45 / RES) ** 2  # the people took cells

@@ -96,6 +96,10 @@ CASES = [
     ("yaml integer too large", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 400)), "hall.yaml", "resolution", "too large for a number"),
     ("two map files, one name", _same_map_name_twice, "hall_b.json", "map", "map hall.yaml would be stored as 'hall', the name maps/hall.yaml already has"),
     ("infinity", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.3.1", math.inf)), "hall_a__v1.json", "poses[3][1]", "finite"),
+    # numpy would read these as numbers: true as 1.0, "0.6" as 0.6
+    ("demo boolean", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.3.1", True)), "hall_a__v1.json", "poses[3][1]", "expected a number, got boolean"),
+    ("demo number as text", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.2.2", "0.6")), "hall_a__v1.json", "poses[2][2]", "expected a number, got string"),
+    ("demo pose as text", lambda r: _edit_json(_demo(r), lambda o: _set(o, "poses.2", "1234")), "hall_a__v1.json", "poses[2]", "expected [t, x, y, yaw], got string"),
     ("unknown field", lambda r: _edit_json(_scn(r), lambda o: _set(o, "pedestrain", [])), "hall_a.json", "pedestrain", "unknown field"),
     ("unknown map file", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "../maps/nope.yaml")), "hall_a.json", "map", "not found"),
     ("map path escapes", lambda r: _edit_json(_scn(r), lambda o: _set(o, "map", "../../x.yaml")), "hall_a.json", "map", "leaves the dataset folder"),
