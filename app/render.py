@@ -5,7 +5,7 @@ neighbours so walls stay sharp), an optional RRT tree, a light circle around
 each conversation group, demonstrations, planned paths, the start (robot
 footprint and heading) and the goal (with its tolerance circle), and every
 pedestrian as a 0.25 m body with a nose pointing where the person faces.
-With ``legend`` a strip below the map names what is drawn. The result is a
+With ``legend`` a strip below the map names what is drawn, with a scale bar. The result is a
 BGR ``uint8`` array; :func:`save_png` writes it.
 
 World points go to the picture through ``GridMap.world_to_pixel``, scaled,
@@ -41,7 +41,8 @@ _ONE = 1 << _SHIFT
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: int = 3, legend: bool = True) -> np.ndarray:
+def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: int = 3, legend: bool = True,
+                    missing=()) -> np.ndarray:
     """Draw ``scenario`` and return a BGR uint8 image.
 
     demos: Demonstration objects or arrays of poses (N, 4: t, x, y, yaw) or
@@ -51,8 +52,10 @@ def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: in
     tree: optional (nodes (N, 2), parents (N,) int, -1 for the root), drawn
         as thin light edges under everything else.
     scale: picture pixels per map cell (an integer >= 1).
-    legend: add a strip below the map naming what is drawn. Without it the
-        image is exactly (map height * scale, map width * scale, 3).
+    legend: add a strip below the map naming what is drawn, and a scale bar.
+        Without it the image is exactly (map height * scale, map width * scale, 3).
+    missing: (label, BGR colour) pairs of paths that were asked for and not found,
+        named in the legend as "label: no path" (an absent line reads as never asked).
     """
     scale = int(scale)
     if scale < 1:
@@ -87,13 +90,32 @@ def render_scenario(scenario: Scenario, demos=(), paths=(), tree=None, scale: in
     if demo_list:
         entries.append(("line", f"demonstration ({len(demo_list)})" if len(demo_list) > 1 else "demonstration", DEMO_COLOUR))
     entries += [("line", label, colour) for label, _, colour in path_list]
+    entries += [("none", f"{label}: no path", _colour(c)) for label, c in missing]
     if tree is not None:
         entries.append(("line", "tree", TREE_COLOUR))
+    metres, bar_px = scale_bar(gm.resolution, scale)
+    entries.append(("scale", f"{metres:g} m", TEXT_COLOUR, bar_px))
     title = scenario.id + (f" ({scenario.split})" if scenario.split else "")
     width = max(img.shape[1], _legend_min_width(title, entries))
     if width > img.shape[1]:  # a narrow map: widen the picture so that no label is cut
         img = np.hstack([img, np.full((img.shape[0], width - img.shape[1], 3), LEGEND_BG_COLOUR, np.uint8)])
     return np.vstack([img, _legend(title, entries, width)])
+
+
+def caption_strip(text: str, width: int, font_scale: float = 0.55) -> np.ndarray:
+    """A white strip ``width`` pixels wide with ``text`` in it, wrapped at spaces (a title over a
+    sheet of pictures)."""
+    pad, row_h = 10, int(32 * font_scale) + 6
+    lines: list[str] = []
+    for word in text.split():
+        if lines and cv2.getTextSize(lines[-1] + " " + word, _FONT, font_scale, 1)[0][0] <= width - 2 * pad:
+            lines[-1] += " " + word
+        else:
+            lines.append(word)
+    strip = np.full((2 * pad + row_h * max(1, len(lines)), width, 3), 255, np.uint8)
+    for k, line in enumerate(lines):
+        cv2.putText(strip, line, (pad, pad + row_h * (k + 1) - 6), _FONT, font_scale, TEXT_COLOUR, 1, cv2.LINE_AA)
+    return strip
 
 
 def save_png(img: np.ndarray, path) -> Path:
@@ -220,9 +242,27 @@ def _text_width(text: str) -> int:
     return cv2.getTextSize(text, _FONT, _LEGEND_FONT_SCALE, 1)[0][0]
 
 
+def _swatch_width(entry) -> int:
+    """An entry's drawing left of its label: a scale bar is as long as it says."""
+    return entry[3] if len(entry) > 3 else _LEGEND_SWATCH
+
+
 def _entry_width(entry) -> int:
     """An entry's swatch and label with the gap after it."""
-    return _LEGEND_SWATCH + 6 + _text_width(entry[1]) + 2 * _LEGEND_PAD
+    return _swatch_width(entry) + 6 + _text_width(entry[1]) + 2 * _LEGEND_PAD
+
+
+SCALE_BAR_METRES = (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100)
+SCALE_BAR_MAX_PX = 100
+
+
+def scale_bar(resolution: float, scale: int) -> tuple[float, int]:
+    """(metres, pixels) of the legend's scale bar: the longest round length that fits in
+    ``SCALE_BAR_MAX_PX`` pixels at ``scale`` pixels per cell of ``resolution`` metres."""
+    px_per_m = scale / resolution
+    fitting = [m for m in SCALE_BAR_METRES if m * px_per_m <= SCALE_BAR_MAX_PX] or [SCALE_BAR_METRES[0]]
+    metres = fitting[-1]
+    return metres, max(1, int(round(metres * px_per_m)))
 
 
 def _legend_min_width(title: str, entries) -> int:
@@ -259,7 +299,8 @@ def _legend(title: str, entries, width: int) -> np.ndarray:
     for k, row in enumerate(rows):
         yb = base + k * row_h
         ym = yb - 5
-        for x0, (kind, label, colour) in row:
+        for x0, entry in row:
+            kind, label, colour = entry[:3]
             cx = x0 + sw // 2
             if kind == "ped":
                 cv2.circle(strip, (cx, ym), 6, PED_COLOUR, -1, cv2.LINE_AA)
@@ -275,7 +316,16 @@ def _legend(title: str, entries, width: int) -> np.ndarray:
             elif kind == "goal":
                 cv2.circle(strip, (cx, ym), 7, GOAL_COLOUR, 2, cv2.LINE_AA)
                 cv2.circle(strip, (cx, ym), 2, GOAL_COLOUR, -1, cv2.LINE_AA)
+            elif kind == "none":  # asked for, not found: a broken line
+                for a in range(x0, x0 + sw, 9):
+                    cv2.line(strip, (a, ym), (min(a + 4, x0 + sw), ym), colour, 3, cv2.LINE_AA)
+            elif kind == "scale":  # a bar with end ticks, as long as the label says on the map
+                w = _swatch_width(entry)
+                cv2.line(strip, (x0, ym), (x0 + w, ym), colour, 2, cv2.LINE_AA)
+                for a in (x0, x0 + w):
+                    cv2.line(strip, (a, ym - 4), (a, ym + 4), colour, 2, cv2.LINE_AA)
             else:
                 cv2.line(strip, (x0, ym), (x0 + sw, ym), colour, 3, cv2.LINE_AA)
-            cv2.putText(strip, label, (x0 + sw + 6, yb), _FONT, font_scale, TEXT_COLOUR, 1, cv2.LINE_AA)
+            cv2.putText(strip, label, (x0 + _swatch_width(entry) + 6, yb), _FONT, font_scale, TEXT_COLOUR, 1,
+                        cv2.LINE_AA)
     return strip

@@ -155,7 +155,7 @@ def test_a_narrow_map_is_widened_so_that_its_legend_is_not_cut(monkeypatch):
 
     monkeypatch.setattr(render, "_legend", legend)
     out = render_scenario(scn, scale=3)
-    assert seen["labels"] == ["start", "goal"]  # no "pedestrian" on a map without people
+    assert seen["labels"] == ["start", "goal", "10 m"]  # no "pedestrian" on a map without people
     assert seen["width"] == out.shape[1] > 60
     assert np.array_equal(out[:120, :60], render_scenario(scn, scale=3, legend=False))  # the map as it was
     assert (out[:120, 60:] == render.LEGEND_BG_COLOUR).all()
@@ -168,3 +168,27 @@ def test_a_narrow_map_is_widened_so_that_its_legend_is_not_cut(monkeypatch):
         assert [label for _, label in placed] == seen["labels"]
         for x0, label in placed:
             assert x0 + render._LEGEND_SWATCH + 6 + render._text_width(label) <= seen["width"], (label, seen)
+
+
+def test_the_legend_has_a_scale_bar_and_names_paths_not_found(monkeypatch):
+    """Pictures had no scale though the commands print metres, and a planner that found no path
+    had no line and no word (it read as never run; a QA pass)."""
+    seen = {}
+    real = render._legend
+
+    def legend(title, entries, width):
+        seen["entries"] = entries
+        return real(title, entries, width)
+
+    monkeypatch.setattr(render, "_legend", legend)
+    scn = room()
+    render_scenario(scn, scale=3, paths=[("astar", np.array([[1, 1], [2, 2.0]]), (0, 0, 255))],
+                    missing=[("rrt*", (10, 20, 30))])
+    labels = [e[1] for e in seen["entries"]]
+    assert labels[-3:] == ["astar", "rrt*: no path", "1 m"]
+    bar = seen["entries"][-1]
+    assert bar[0] == "scale" and bar[3] == round(1.0 / scn.map.resolution * 3)  # 1 m on the map, in pixels
+    assert ("none", "rrt*: no path", (10, 20, 30)) in seen["entries"]
+    assert render.scale_bar(0.05, 2) == (2, 80) and render.scale_bar(0.05, 3) == (1, 60)
+    assert render.scale_bar(0.5, 3) == (10, 60) and render.scale_bar(0.01, 4) == (0.2, 80)
+    assert render.scale_bar(0.001, 5) == (0.1, 500)  # none fits: the shortest

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from app.palette import PLANNER_COLOURS, bgr
+from app.wording import count_of
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
 from planner.metrics import dissimilarity, feature_counts, resample, same_homotopy, social_metrics
@@ -308,19 +309,66 @@ def _rgb(p):
     return tuple(v / 255 for v in PLANNER_COLOURS.get(p, (0, 0, 0)))
 
 
+CHART_YLABELS = {
+    "dissimilarity": "dissimilarity (m² per 0.1 m step)",
+    "feature_difference": "F_fd (mean |feature difference|)",
+}
+
+
+def failed_per_run(res: EvalResult) -> dict[str, float]:
+    """Each planner's failed plans per run (a mean over runs) where any failed."""
+    return {p: row["failures"][0] for p, row in res.table.items() if row.get("failures", (0.0,))[0] > 0}
+
+
+def failure_caption(res: EvalResult) -> str:
+    """What a chart says under it about failed plans ("" when none failed)."""
+    failed = failed_per_run(res)
+    if not failed:
+        return ""
+    n = len(res.params.get("scenarios", [])) or 1
+    return "failed plans per run: " + ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
+
+
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
-    """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate. ``stacked``:
-    the two metrics one above the other, for a narrow column (the researcher page's panel), where
-    side by side they were shrunk to an unreadable size."""
+    """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate, written as
+    ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: the two
+    metrics one above the other, for a narrow column (the researcher page's panel), where side by
+    side they were shrunk to an unreadable size."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    files = []
+    for fig, name in ((distance_figure(res, stacked), "dissimilarity_feature_difference.png"),
+                      (homotopy_figure(res), "homotopy_rate.png")):
+        files.append(out_dir / name)
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files
+
+
+def _no_path_marks(ax, bars, planners, which) -> None:
+    """ "no path" on the place of each planner in ``which``, a little above the axis."""
+    from matplotlib.transforms import blended_transform_factory
+
+    at_foot = blended_transform_factory(ax.transData, ax.transAxes)  # x in data, y in the axes
+    for b, p in zip(bars, planners):
+        if p in which:
+            ax.text(b.get_x() + b.get_width() / 2, 0.03, "no path", ha="center", va="bottom", fontsize=8,
+                    rotation=90, transform=at_foot, color="#444444")
+
+
+def distance_figure(res: EvalResult, stacked: bool = False):
+    """Dissimilarity and F_fd per planner (mean ± sd over runs), over the plans that found a
+    path; a planner with none has "no path" in its place."""
+    import matplotlib.pyplot as plt
+
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
-    files = []
-    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 6.8) if stacked else (9, 3.6))
+    n, runs = len(res.params["scenarios"]), int(res.params["runs"])
+    caption = failure_caption(res)
+    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 7.0) if stacked else (9, 3.8))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
@@ -328,36 +376,52 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
         # (NaN bars took their ticks with them: with every plan failed only the first showed)
         bars = ax.bar(ticks, np.nan_to_num(means), yerr=np.nan_to_num(stds), capsize=3,
                       color=[_rgb(p) for p in planners])
-        for b, v in zip(bars, means):
-            if not math.isfinite(v):
-                ax.text(b.get_x() + b.get_width() / 2, 0, "no path", ha="center", va="bottom", fontsize=8,
-                        rotation=90)
+        _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)})
         ax.set_title(METRIC_LABELS[m])
+        ax.set_ylabel(CHART_YLABELS[m])
         ax.tick_params(axis="x", rotation=30)
         ax.grid(axis="y", alpha=0.3)
-    n, runs = len(res.params["scenarios"]), int(res.params["runs"])
-    fig.suptitle(f"{n} scenario{'s' if n != 1 else ''}, {runs} run{'s' if runs != 1 else ''} (mean ± sd over runs)")
-    fig.tight_layout()
-    files.append(out_dir / "dissimilarity_feature_difference.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
+    fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')} (mean ± sd over runs)"
+                 + ("; over the plans that found a path" if caption else ""))
+    if caption:
+        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=8, color="#444444", wrap=True)
+    fig.tight_layout(rect=(0, 0.035 if caption else 0, 1, 1))
+    return fig
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+
+def homotopy_figure(res: EvalResult):
+    """The homotopy rate per planner (mean ± sd over runs), its value above each bar. A planner
+    whose every plan failed has "no path" in its place (its 0% is not a measurement of its
+    paths); where some failed, a line under the chart says how many (a failed plan counts as a
+    miss)."""
+    import matplotlib.pyplot as plt
+
+    planners = list(res.table)
+    ticks = [planner_label(res, p, sep="\n") for p in planners]
+    n, runs = len(res.params["scenarios"]), int(res.params["runs"])
+    none_found = {p for p, f in failed_per_run(res).items() if f >= n}
+    caption = failure_caption(res)
+    fig, ax = plt.subplots(figsize=(5.5, 3.9))
     means = [100 * res.table[p]["homotopy_rate"][0] for p in planners]
     stds = [100 * res.table[p]["homotopy_rate"][1] for p in planners]
-    bars = ax.bar(ticks, means, yerr=stds, capsize=3, color=[_rgb(p) for p in planners])
-    for b, v in zip(bars, means):
-        ax.text(b.get_x() + b.get_width() / 2, v + 1.5, f"{v:.0f}%", ha="center", fontsize=8)
-    ax.set_ylim(0, 108)
+    bars = ax.bar(ticks, [0.0 if p in none_found else v for p, v in zip(planners, means)],
+                  yerr=[0.0 if p in none_found else s for p, s in zip(planners, stds)], capsize=3,
+                  color=[_rgb(p) for p in planners])
+    for b, p, v, s in zip(bars, planners, means, stds):
+        if p not in none_found:  # the label above the error bar, not across it
+            ax.text(b.get_x() + b.get_width() / 2, v + s + 1.5, f"{v:.0f}%", ha="center", va="bottom", fontsize=8)
+    _no_path_marks(ax, bars, planners, none_found)
+    ax.set_ylim(0, max(110.0, max(v + s for v, s in zip(means, stds)) + 9.0))
+    ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("homotopy rate (%)")
-    ax.set_title("same homotopy class as the demonstration")
+    ax.set_title(f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}"
+                 + ("; a failed plan counts as a miss" if caption else ""), fontsize=10)
     ax.tick_params(axis="x", rotation=30)
     ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    files.append(out_dir / "homotopy_rate.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
-    return files
+    if caption:
+        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=8, color="#444444", wrap=True)
+    fig.tight_layout(rect=(0, 0.05 if caption else 0, 1, 1))
+    return fig
 
 
 def overlay_sheet(res: EvalResult, scenarios: list[Scenario], demos: dict, out: Path, columns: int = 3,
@@ -365,13 +429,14 @@ def overlay_sheet(res: EvalResult, scenarios: list[Scenario], demos: dict, out: 
     """Fig. 8-like sheet: each planner's first-run path and the demonstrations on the map."""
     import cv2
 
-    from app.render import render_scenario, save_png
+    from app.render import caption_strip, render_scenario, save_png
 
     tiles = []
     for scn in scenarios[:limit]:
         paths = [(p, res.paths[(p, scn.id, 0)], bgr(p))
                  for p in res.table if (p, scn.id, 0) in res.paths]
-        tiles.append(render_scenario(scn, demos=demos.get(scn.id, []), paths=paths, scale=2))
+        missing = [(p, bgr(p)) for p in res.table if (p, scn.id, 0) not in res.paths]
+        tiles.append(render_scenario(scn, demos=demos.get(scn.id, []), paths=paths, scale=2, missing=missing))
     h = max(t.shape[0] for t in tiles)
     w = max(t.shape[1] for t in tiles)
     tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0], 0, w - t.shape[1], cv2.BORDER_CONSTANT, value=(255, 255, 255))
@@ -379,4 +444,9 @@ def overlay_sheet(res: EvalResult, scenarios: list[Scenario], demos: dict, out: 
     while len(tiles) % columns:
         tiles.append(np.full_like(tiles[0], 255))
     rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
-    return save_png(np.vstack(rows), out)
+    shown, n = min(limit, len(scenarios)), len(scenarios)
+    title = (f"Each planner's path of its first planning run (seed {res.params.get('seed', '?')}, "
+             f"{res.params.get('nodes', '?')} RRT nodes) and the demonstrations; "
+             + (f"the first {shown} of {n} scenarios" if shown < n else count_of(n, "scenario"))
+             + ". A planner that found no path is named in the legend.")
+    return save_png(np.vstack([caption_strip(title, rows[0].shape[1]), *rows]), out)

@@ -231,6 +231,59 @@ def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp
     plot_bars(res, tmp_path)
     assert ticks[0] == [["rrt", "rrt*"], ["rrt", "rrt*"]]  # with every value nan only "rrt" was in view
 
+    # the overlays name the planners that found no path (their absent lines read as never run)
+    import app.render
+    from training.evaluate import overlay_sheet
+
+    asked = []
+    real_render = app.render.render_scenario
+    monkeypatch.setattr(app.render, "render_scenario",
+                        lambda *a, **kw: asked.append(kw.get("missing")) or real_render(*a, **kw))
+    overlay_sheet(res, list(ds.scenarios.values()), demos, tmp_path / "overlays.png")
+    assert [[label for label, _ in m] for m in asked] == [["rrt", "rrt*"]]
+
+
+def _chart_result(failures: dict[str, float], n: int = 3):
+    from training.evaluate import EvalResult
+
+    def row(p, f):
+        ok = f < n
+        return {"homotopy_rate": (0.5 if ok else 0.0, 0.1 if ok else 0.0), "failures": (f, 0.0),
+                "dissimilarity": (0.03 if ok else math.nan, 0.0), "feature_difference": (0.4 if ok else math.nan, 0.0)}
+    return EvalResult({"scenarios": [f"s{k}" for k in range(n)], "runs": 2}, {p: row(p, f) for p, f in failures.items()})
+
+
+def _texts(fig) -> list[str]:
+    return [t.get_text() for ax in fig.axes for t in ax.texts] + [t.get_text() for t in fig.texts]
+
+
+def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_failures():
+    """A planner that failed every plan was drawn as an ordinary "0%" bar (the distance chart
+    beside it said "no path"), and failures short of all were said nowhere on a chart (a QA pass)."""
+    import matplotlib.pyplot as plt
+
+    from training.evaluate import distance_figure, homotopy_figure
+
+    res = _chart_result({"astar": 0.0, "rrt": 3.0, "rrt*": 1.0})
+    fig = homotopy_figure(res)
+    texts = _texts(fig)
+    assert texts.count("no path") == 1 and "0%" not in texts  # rrt's place
+    assert texts.count("50%") == 2  # astar and rrt*, above their error bars
+    assert "failed plans per run: rrt 3 of 3, rrt* 1 of 3" in texts
+    assert "a failed plan counts as a miss" in fig.axes[0].get_title()
+    labels = [t for t in fig.axes[0].texts if t.get_text() == "50%"]
+    assert all(t.get_position()[1] >= 50 + 10 for t in labels)  # 50% + 10 sd: clear of the error bar
+    plt.close(fig)
+    fig = distance_figure(res)
+    assert _texts(fig).count("no path") == 2 and "failed plans per run: rrt 3 of 3, rrt* 1 of 3" in _texts(fig)
+    assert [ax.get_ylabel() for ax in fig.axes] == ["dissimilarity (m² per 0.1 m step)",
+                                                    "F_fd (mean |feature difference|)"]
+    assert "over the plans that found a path" in fig._suptitle.get_text()
+    plt.close(fig)
+    fig = homotopy_figure(_chart_result({"astar": 0.0, "rrt": 0.0}))
+    assert "no path" not in _texts(fig) and not fig.texts and "miss" not in fig.axes[0].get_title()
+    plt.close(fig)
+
 
 def test_a_table_with_many_failed_plans_says_what_its_distances_are_over():
     """With 200 nodes most plans failed, and the few found (short, easy ones) gave a better
