@@ -310,8 +310,8 @@ def _rgb(p):
 
 
 CHART_YLABELS = {
-    "dissimilarity": "dissimilarity (m² per 0.1 m step)",
-    "feature_difference": "F_fd (mean |feature difference|)",
+    "dissimilarity": "m² per 0.1 m step",
+    "feature_difference": "mean |difference| per feature",
 }
 
 
@@ -326,26 +326,42 @@ def failure_caption(res: EvalResult) -> str:
     if not failed:
         return ""
     n = len(res.params.get("scenarios", [])) or 1
-    return "failed plans per run: " + ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
+    return "failed plans per run (each a miss in the homotopy rate): " + ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
 
 
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
     """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate, written as
-    ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: the two
-    metrics one above the other, for a narrow column (the researcher page's panel), where side by
-    side they were shrunk to an unreadable size."""
+    ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: for a narrow
+    column (the researcher page's panel, about 360 px wide): the two metrics one above the other
+    and the text half as large again (shown there, 10-point text came out 6-7 px high)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     files = []
-    for fig, name in ((distance_figure(res, stacked), "dissimilarity_feature_difference.png"),
-                      (homotopy_figure(res), "homotopy_rate.png")):
-        files.append(out_dir / name)
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
+    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if stacked else 10.0}):
+        for make, name in ((lambda: distance_figure(res, stacked), "dissimilarity_feature_difference.png"),
+                           (lambda: homotopy_figure(res), "homotopy_rate.png")):
+            fig = make()
+            files.append(out_dir / name)
+            fig.savefig(files[-1], dpi=110)
+            plt.close(fig)
     return files
+
+
+PANEL_FONT_SIZE = 15.0
+"""Points of the charts' text for the researcher page: shown about 360 px wide, a chart 605 px
+wide at 110 dpi has 15-point labels about 14 px high, its smaller marks 12 px."""
+
+
+def _slanted_ticks(ax) -> None:
+    """The planners' names slanted, each ending under its bar (a model's name under a learned
+    planner's ran into the next one's when centred)."""
+    ax.tick_params(axis="x", rotation=45)
+    for label in ax.get_xticklabels():
+        label.set_horizontalalignment("right")
+        label.set_rotation_mode("anchor")
 
 
 def _no_path_marks(ax, bars, planners, which) -> None:
@@ -355,7 +371,7 @@ def _no_path_marks(ax, bars, planners, which) -> None:
     at_foot = blended_transform_factory(ax.transData, ax.transAxes)  # x in data, y in the axes
     for b, p in zip(bars, planners):
         if p in which:
-            ax.text(b.get_x() + b.get_width() / 2, 0.03, "no path", ha="center", va="bottom", fontsize=8,
+            ax.text(b.get_x() + b.get_width() / 2, 0.03, "no path", ha="center", va="bottom", fontsize="small",
                     rotation=90, transform=at_foot, color="#444444")
 
 
@@ -368,7 +384,7 @@ def distance_figure(res: EvalResult, stacked: bool = False):
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
     caption = failure_caption(res)
-    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 7.0) if stacked else (9, 3.8))
+    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 8.5) if stacked else (9, 3.8))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
@@ -379,12 +395,12 @@ def distance_figure(res: EvalResult, stacked: bool = False):
         _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)})
         ax.set_title(METRIC_LABELS[m])
         ax.set_ylabel(CHART_YLABELS[m])
-        ax.tick_params(axis="x", rotation=30)
+        _slanted_ticks(ax)
         ax.grid(axis="y", alpha=0.3)
     fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')} (mean ± sd over runs)"
-                 + ("; over the plans that found a path" if caption else ""))
+                 + (("\n" if stacked else "; ") + "over the plans that found a path" if caption else ""))
     if caption:
-        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=8, color="#444444", wrap=True)
+        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
     fig.tight_layout(rect=(0, 0.035 if caption else 0, 1, 1))
     return fig
 
@@ -409,17 +425,17 @@ def homotopy_figure(res: EvalResult):
                   color=[_rgb(p) for p in planners])
     for b, p, v, s in zip(bars, planners, means, stds):
         if p not in none_found:  # the label above the error bar, not across it
-            ax.text(b.get_x() + b.get_width() / 2, v + s + 1.5, f"{v:.0f}%", ha="center", va="bottom", fontsize=8)
+            ax.text(b.get_x() + b.get_width() / 2, v + s + 1.5, f"{v:.0f}%", ha="center", va="bottom", fontsize="small")
     _no_path_marks(ax, bars, planners, none_found)
     ax.set_ylim(0, max(110.0, max(v + s for v, s in zip(means, stds)) + 9.0))
     ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("homotopy rate (%)")
-    ax.set_title(f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}"
-                 + ("; a failed plan counts as a miss" if caption else ""), fontsize=10)
-    ax.tick_params(axis="x", rotation=30)
+    ax.set_title(f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}",
+                 fontsize="medium")
+    _slanted_ticks(ax)
     ax.grid(axis="y", alpha=0.3)
     if caption:
-        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize=8, color="#444444", wrap=True)
+        fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
     fig.tight_layout(rect=(0, 0.05 if caption else 0, 1, 1))
     return fig
 

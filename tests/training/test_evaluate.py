@@ -269,19 +269,18 @@ def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_
     texts = _texts(fig)
     assert texts.count("no path") == 1 and "0%" not in texts  # rrt's place
     assert texts.count("50%") == 2  # astar and rrt*, above their error bars
-    assert "failed plans per run: rrt 3 of 3, rrt* 1 of 3" in texts
-    assert "a failed plan counts as a miss" in fig.axes[0].get_title()
+    assert "failed plans per run (each a miss in the homotopy rate): rrt 3 of 3, rrt* 1 of 3" in texts
     labels = [t for t in fig.axes[0].texts if t.get_text() == "50%"]
     assert all(t.get_position()[1] >= 50 + 10 for t in labels)  # 50% + 10 sd: clear of the error bar
     plt.close(fig)
     fig = distance_figure(res)
-    assert _texts(fig).count("no path") == 2 and "failed plans per run: rrt 3 of 3, rrt* 1 of 3" in _texts(fig)
-    assert [ax.get_ylabel() for ax in fig.axes] == ["dissimilarity (m² per 0.1 m step)",
-                                                    "F_fd (mean |feature difference|)"]
+    assert _texts(fig).count("no path") == 2 and any("rrt 3 of 3, rrt* 1 of 3" in x for x in _texts(fig))
+    assert [(ax.get_title(), ax.get_ylabel()) for ax in fig.axes] == [
+        ("dissimilarity", "m² per 0.1 m step"), ("F_fd", "mean |difference| per feature")]
     assert "over the plans that found a path" in fig._suptitle.get_text()
     plt.close(fig)
     fig = homotopy_figure(_chart_result({"astar": 0.0, "rrt": 0.0}))
-    assert "no path" not in _texts(fig) and not fig.texts and "miss" not in fig.axes[0].get_title()
+    assert "no path" not in _texts(fig) and not fig.texts
     plt.close(fig)
 
 
@@ -298,3 +297,25 @@ def test_a_table_with_many_failed_plans_says_what_its_distances_are_over():
     said = failure_warning(result({"rrt": 21.0, "rrt*": 21.0, "astar": 0.0}))
     assert "per run: rrt 21 of 25, rrt* 21 of 25)" in said and "astar" not in said
     assert "over the plans that found a path" in said and "raise the RRT node budget" in said
+
+
+def test_the_researcher_pages_charts_have_text_large_enough_for_its_panel(tmp_path, monkeypatch):
+    """Shown about 360 px wide in the Evaluation tab, the charts' text was 6-7 px high (a QA pass):
+    for the panel (``stacked``) every label is drawn at PANEL_FONT_SIZE points or "small" of it."""
+    import matplotlib.figure
+
+    from training.evaluate import PANEL_FONT_SIZE, plot_bars
+
+    sizes = []
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, *a, **kw):
+        fig.canvas.draw()
+        sizes.append(min(t.get_fontsize() for ax in fig.axes for t in [*ax.get_xticklabels(), *ax.texts]))
+        return real(fig, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    res = _chart_result({"astar": 0.0, "rrt": 3.0, "rrt*": 1.0})
+    plot_bars(res, tmp_path)
+    plot_bars(res, tmp_path, stacked=True)
+    assert max(sizes[:2]) < 10 and min(sizes[2:]) >= 0.8 * PANEL_FONT_SIZE >= 12
