@@ -250,9 +250,10 @@ class TrainingMonitor:
 
     # ------------------------------------------------------------ charts
 
-    def chart(self, run: dict) -> np.ndarray | None:
-        """The run's curves as an RGB image; None while it is being drawn (ask again)."""
-        key = (int(run["id"]), int(run["epoch"]), run["status"], len(run["log"]))
+    def chart(self, run: dict, best_epoch: int | None = None) -> np.ndarray | None:
+        """The run's curves as an RGB image, ``best_epoch`` (its registered model's) marked;
+        None while it is being drawn (ask again)."""
+        key = (int(run["id"]), int(run["epoch"]), run["status"], len(run["log"]), best_epoch)
         with self._lock:
             img = self._charts.get(key)
             if img is not None:
@@ -262,12 +263,12 @@ class TrainingMonitor:
                 return None
             self._pending.add(key)
         if self._render is None:
-            self._store_chart(key, render_curves(run))
+            self._store_chart(key, render_curves(run, best_epoch))
             return self._charts.get(key)
 
         def work():
             try:
-                self._store_chart(key, render_curves(run))
+                self._store_chart(key, render_curves(run, best_epoch))
             finally:
                 with self._lock:
                     self._pending.discard(key)
@@ -289,72 +290,89 @@ CURVE_COLOURS = {"train": "#1f6ec8", "test": "#dc7a1e", "gen": "#7828aa", "disc"
                  "after": "#9ad29a"}
 
 
-def render_curves(run: dict) -> np.ndarray:
-    """Four panels per epoch: losses, D accuracy, homotopy rate, F_fd (RGB uint8)."""
+CURVE_FONT = 8.5
+"""Points of the curves' text: the chart is drawn about as wide as the panel shows it (390 px),
+so this is about 11 px on the screen (four panels side by side in two rows had 6-point
+ticks, 7 px there)."""
+
+
+def render_curves(run: dict, best_epoch: int | None = None) -> np.ndarray:
+    """:func:`curves_figure` as an RGB uint8 image."""
+    fig = curves_figure(run, best_epoch)
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+
+def curves_figure(run: dict, best_epoch: int | None = None):
+    """Panels one above the other, per epoch: losses, D's accuracy (GAN-RTIRL), homotopy rate (%)
+    and F_fd (from 0), with the epoch whose model was registered (``best_epoch``) marked."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     log = run.get("log") or []
     method = run["method"]
-    fig = Figure(figsize=(3.9, 3.5), dpi=100)
+    gan = method == "gan-rtirl"
+    fig = Figure(figsize=(3.9, 7.6 if gan else 5.9), dpi=100)  # D's panel only where there is a D
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2)
+    axes = list(fig.subplots(4 if gan else 3, 1, sharex=True))
+    loss_ax, d_ax, h_ax, fd_ax = axes if gan else (axes[0], None, axes[1], axes[2])
     ep = [r["epoch"] for r in log]
 
-    def series(ax, key, label, colour, style="-o"):
+    def series(ax, key, label, colour, style="-o", factor=1.0):
         ys = [r.get(key) for r in log]
-        pts = [(x, y) for x, y in zip(ep, ys) if isinstance(y, (int, float)) and np.isfinite(y)]
+        pts = [(x, factor * y) for x, y in zip(ep, ys) if isinstance(y, (int, float)) and np.isfinite(y)]
         if pts:
             ax.plot(*zip(*pts), style, color=colour, label=label, markersize=3, linewidth=1.4)
         return bool(pts)
 
-    ax = axes[0, 0]
-    ax.set_title("loss", fontsize=8)
+    ax = loss_ax
+    ax.set_title("loss", fontsize=CURVE_FONT)
     if method == "rtirl":
         series(ax, "loss", "|F_demo - F_plan| / 5", CURVE_COLOURS["loss"])
     else:
         series(ax, "gen/loss", "G" if method == "gan-rtirl" else "net", CURVE_COLOURS["gen"])
         series(ax, "disc/loss", "D", CURVE_COLOURS["disc"])
 
-    ax = axes[0, 1]
-    ax.set_title("D accuracy", fontsize=8)
-    if method == "gan-rtirl":
-        series(ax, "disc/acc", "fresh nodes", CURVE_COLOURS["disc"])
-        series(ax, "disc/acc_after", "after update", CURVE_COLOURS["after"], "--o")
-        ax.axhline(0.5, color="#999999", linewidth=0.8, linestyle=":")
-        ax.set_ylim(0.0, 1.02)
-    else:
-        ax.text(0.5, 0.5, f"no discriminator\nin {METHOD_LABELS.get(method, method)}", ha="center",
-                va="center", fontsize=7, color="#777777", transform=ax.transAxes)
+    if d_ax is not None:
+        d_ax.set_title("D accuracy (%)", fontsize=CURVE_FONT)
+        series(d_ax, "disc/acc", "fresh nodes", CURVE_COLOURS["disc"], factor=100.0)
+        series(d_ax, "disc/acc_after", "after update", CURVE_COLOURS["after"], "--o", factor=100.0)
+        d_ax.axhline(50.0, color="#999999", linewidth=0.8, linestyle=":")
+        d_ax.set_ylim(0.0, 102.0)
 
-    ax = axes[1, 0]
-    ax.set_title("homotopy rate", fontsize=8)
-    series(ax, "train_homotopy", "train", CURVE_COLOURS["train"])
-    series(ax, "test_homotopy", "test", CURVE_COLOURS["test"])
-    ax.set_ylim(-0.02, 1.02)
+    ax = h_ax
+    ax.set_title("homotopy rate (%)", fontsize=CURVE_FONT)
+    series(ax, "train_homotopy", "train", CURVE_COLOURS["train"], factor=100.0)
+    series(ax, "test_homotopy", "test", CURVE_COLOURS["test"], factor=100.0)
+    ax.set_ylim(-2.0, 102.0)
 
-    ax = axes[1, 1]
-    ax.set_title("F_fd", fontsize=8)
-    series(ax, "train_fd", "train", CURVE_COLOURS["train"])
-    series(ax, "test_fd", "test", CURVE_COLOURS["test"])
+    ax = fd_ax
+    ax.set_title("F_fd (from 0)", fontsize=CURVE_FONT)
+    if series(ax, "train_fd", "train", CURVE_COLOURS["train"]) | series(ax, "test_fd", "test", CURVE_COLOURS["test"]):
+        ax.set_ylim(bottom=0.0)  # a change of 0.04 filled the panel from top to bottom
+    ax.set_xlabel("epoch", fontsize=CURVE_FONT)
 
-    from matplotlib.ticker import MaxNLocator
-
-    for a in axes.ravel():
-        a.tick_params(labelsize=6)
+    for a in axes:
+        a.tick_params(labelsize=CURVE_FONT - 0.5)
         a.xaxis.set_major_locator(MaxNLocator(integer=True))
         if ep:
             a.set_xlim(0.5, max(max(ep), int(run.get("epochs") or 1)) + 0.5)
+        if best_epoch is not None:
+            a.axvline(best_epoch, color="#444444", linewidth=1.0, linestyle="--",
+                      label="registered" if a is h_ax else None)
         handles, _ = a.get_legend_handles_labels()
         if handles:
-            a.legend(fontsize=5.5, loc="best", frameon=False)
+            a.legend(fontsize=CURVE_FONT - 1, loc="best", frameon=False)
     if not log:
-        fig.text(0.5, 0.5, "waiting for the first epoch", ha="center", va="center", fontsize=9, color="#555555")
-    fig.suptitle(f"run {run['id']}: {METHOD_LABELS.get(method, method)}, epoch {run['epoch']} of {run['epochs']}",
-                 fontsize=8)
+        fig.text(0.5, 0.5, "waiting for the first epoch", ha="center", va="center", fontsize=CURVE_FONT + 1,
+                 color="#555555")
+    title = f"run {run['id']}: {METHOD_LABELS.get(method, method)}, epoch {run['epoch']} of {run['epochs']}"
+    if best_epoch is not None:
+        title += f"\nits model is epoch {best_epoch}'s (dashed)"
+    fig.suptitle(title, fontsize=CURVE_FONT + 0.5)
     fig.tight_layout(pad=0.6)
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    return fig
 
 
 # ------------------------------------------------------------ the tab
@@ -570,8 +588,9 @@ class TrainingTab:
             self._show_run(run, snapshot)
             if run["status"] == "finished" and not was_finished:
                 self.app.data_changed(self.s, "models")
-        img = self.monitor.chart(run)
-        ckey = (run["id"], run["epoch"], run["status"])
+        best = self._registered_epoch(run)
+        img = self.monitor.chart(run, best)
+        ckey = (run["id"], run["epoch"], run["status"], best)
         if img is not None and ckey != self.chart_key:
             self.chart_key = ckey
             self.chart.image = img
@@ -633,6 +652,14 @@ class TrainingTab:
             self._show_result(run)
         else:
             self.result_folder.visible = False
+
+    def _registered_epoch(self, run: dict) -> int | None:
+        """The epoch whose model a finished run registered (None before it finished)."""
+        if run["status"] != "finished" or not run.get("model_id"):
+            return None
+        m = self.app.store.model(int(run["model_id"]))
+        best = (m or {}).get("metrics", {}).get("best_epoch")
+        return int(best) if isinstance(best, (int, float)) else None
 
     def _show_result(self, run: dict) -> None:
         m = self.app.store.model(int(run["model_id"])) if run.get("model_id") else None

@@ -155,3 +155,28 @@ def test_the_training_process_the_page_starts_reports_errors_without_a_traceback
                            "--resume", "7"], cwd=root, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == "ganrrt train: --resume: no training run 7 (see `ganrrt runs`)"
+
+
+def test_the_curves_are_readable_in_the_panel_in_percent_and_mark_the_registered_epoch():
+    """The curves were four panels in 390 x 350 px with 6-point ticks, homotopy on 0-1 where
+    everything else says %, F_fd's axis spanned 0.55-0.59, no axis said "epoch" and nothing
+    marked the epoch whose model was registered (a QA pass)."""
+    from app.researcher_training import CURVE_FONT, curves_figure
+
+    log = [{"epoch": e, "gen/loss": 0.7 - 0.1 * e, "disc/loss": 0.6, "disc/acc": 0.5 + 0.1 * e,
+            "train_homotopy": 0.25 * e, "test_homotopy": 0.2 * e, "train_fd": 0.55 + 0.01 * e} for e in (1, 2, 3)]
+    run = {"id": 7, "method": "gan-rtirl", "epoch": 3, "epochs": 5, "log": log}
+    fig = curves_figure(run, best_epoch=2)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == ["loss", "D accuracy (%)", "homotopy rate (%)", "F_fd (from 0)"]
+    h = fig.axes[2]
+    assert [list(line.get_ydata()) for line in h.lines[:2]] == [pytest.approx([25, 50, 75]), pytest.approx([20, 40, 60])]
+    assert fig.axes[3].get_ylim()[0] == 0.0 and fig.axes[3].get_xlabel() == "epoch"
+    marks = [ln for ax in fig.axes for ln in ax.lines if ln.get_linestyle() == "--" and ln.get_xdata()[0] == 2]
+    assert len(marks) == 4 and "epoch 2's" in fig._suptitle.get_text()
+    assert min(t.get_fontsize() for ax in fig.axes for t in ax.get_yticklabels()) >= CURVE_FONT - 0.5 >= 8
+    assert fig.get_size_inches()[0] * fig.dpi <= 400  # about as wide as the panel shows it: no shrinking
+
+    nn = curves_figure({"id": 8, "method": "nn-rtirl", "epoch": 3, "epochs": 3, "log": log})
+    assert [ax.get_title() for ax in nn.axes] == ["loss", "homotopy rate (%)", "F_fd (from 0)"]  # no D, no panel
+    assert not [ln for ax in nn.axes for ln in ax.lines if ln.get_linestyle() == "--"]  # nothing registered yet
