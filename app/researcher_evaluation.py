@@ -190,8 +190,17 @@ def eval_label(row: dict) -> str:
     p = row["params"]
     planners = list(p.get("planners", ALL_PLANNERS))
     which = "" if sorted(planners) == sorted(ALL_PLANNERS) else f", {'/'.join(planners)} only"
-    return (f"evaluation {row['id']}: {p.get('split', '?')}, {count_of(int(p.get('runs', 0)), 'run')}, "
-            f"{p.get('nodes', '?')} nodes{which}, {when(row['created_at'])}")
+    return (f"evaluation {row['id']}: {p.get('split', '?')}{_of_folder(p, short=True)}, "
+            f"{count_of(int(p.get('runs', 0)), 'run')}, {p.get('nodes', '?')} nodes{which}, {when(row['created_at'])}")
+
+
+def _of_folder(p: dict, short: bool = False) -> str:
+    """" of the folder X" for an evaluation of a dataset folder (``ganrrt eval --data``), whose
+    scenarios are not the stored ones; "" for the stored."""
+    data = p.get("data")
+    if not data or data == "store":
+        return ""
+    return f" of {Path(data).name}/" if short else f" of the folder `{data}`, not the stored scenarios"
 
 
 def describe(row: dict) -> str:
@@ -204,7 +213,8 @@ def describe(row: dict) -> str:
     runs = int(p.get("runs", 0))
     left_out = p.get("left_out", [])
     head = (f"### Evaluation {row['id']} ({when(row['created_at'])})\n\n"
-            f"{count_of(len(p.get('scenarios', [])), 'scenario')} ({SPLIT_LABELS.get(p.get('split'), p.get('split'))}), "
+            f"{count_of(len(p.get('scenarios', [])), 'scenario')} ({SPLIT_LABELS.get(p.get('split'), p.get('split'))}"
+            f"{_of_folder(p)}), "
             f"{p.get('demos', '?')} demonstrations, {count_of(runs, 'planning run')} "
             f"(seed {p.get('seed', '?')}), {p.get('nodes', '?')} RRT nodes; models: {models}. "
             + ("Mean ± sd over the runs." if runs != 1 else "One planning run: no spread is measured (the ± 0 "

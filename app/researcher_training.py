@@ -608,6 +608,8 @@ class TrainingTab:
         else:
             status_text = status
         src = p.get("source", "all") + (f", volunteer {p['volunteer']}" if p.get("volunteer") else "")
+        if p.get("data_dir"):  # `ganrrt train --data`: not the stored demonstrations
+            src += f" demos of the folder `{p['data_dir']}`, not the stored"
         log = run["log"]
         pre = ""
         if run["method"] == "gan-rtirl":

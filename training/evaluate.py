@@ -251,6 +251,11 @@ def failure_warning(res: EvalResult, share: float = FAILURE_WARN_SHARE) -> str |
             "look better than with every path found: raise the RRT node budget.")
 
 
+NO_VALUE = "-"
+"""A table cell with no value: every plan of the planner failed (no path to measure), or, for the
+closest approach, no scenario had people."""
+
+
 def format_table(res: EvalResult, metrics=METRICS) -> str:
     """A Markdown table: one row per planner (and its model), mean ± std over runs."""
     head = "| planner | " + " | ".join(METRIC_LABELS[m] for m in metrics) + " |"
@@ -264,6 +269,8 @@ def format_table(res: EvalResult, metrics=METRICS) -> str:
                 cells.append(f"{round(mean, 1):g} of {len(res.params['scenarios'])}")
             elif m == "time_s":
                 cells.append(f"{mean * 1000:.1f} ms")
+            elif not math.isfinite(mean):
+                cells.append(NO_VALUE)
             elif m in PERCENT_METRICS:
                 cells.append(f"{100 * mean:.1f}% ± {100 * std:.1f}")
             else:

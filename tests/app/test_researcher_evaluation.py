@@ -180,3 +180,24 @@ def test_the_tab_says_when_plans_failed_a_run_was_alone_or_scenarios_were_left_o
     assert "**Warning:** Many plans failed (per run: rrt 21 of 25)" in md
     md = describe(row(5, 0.0))
     assert "Mean ± sd over the runs." in md and "Warning" not in md and "Left out" not in md
+
+
+def test_an_evaluation_of_a_folder_says_so_and_a_planner_without_paths_has_no_nan_cells():
+    """`ganrrt eval --data ds1` showed as "1 scenario (test split)" like the stored data's, and
+    every plan failing read "nan ± nan" (a QA pass of the pictures)."""
+    import math
+
+    from app.researcher_evaluation import describe, eval_label
+    from training.evaluate import EvalResult
+
+    res = EvalResult({"scenarios": ["office_03_c"], "runs": 2, "split": "test", "seed": 0, "nodes": 800, "demos": 3,
+                      "data": "/home/r/ds1", "planners": ["rrt"]},
+                     {"rrt": {"homotopy_rate": (0.0, 0.0), "dissimilarity": (math.nan, math.nan),
+                              "feature_difference": (math.nan, math.nan), "failures": (1.0, 0.0)}})
+    row = {"id": 4, "created_at": 1766303222.0, "params": res.params, "results": res.to_json()}
+    md = describe(row)
+    assert "1 scenario (test split of the folder `/home/r/ds1`, not the stored scenarios)" in md
+    assert "nan" not in md and "| rrt | 0.0% ± 0.0 | - | - | 1 of 1 |" in md
+    assert eval_label(row).startswith("evaluation 4: test of ds1/, 2 runs, 800 nodes, rrt only")
+    stored = {**row, "params": {**res.params, "data": "store"}}
+    assert eval_label(stored).startswith("evaluation 4: test, 2 runs")

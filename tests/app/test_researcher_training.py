@@ -219,3 +219,16 @@ def test_a_gan_rtirl_runs_line_says_how_long_g_is_pre_trained(rserver, params, f
         sign_in(c)
         c.wait_markdown(f"**Run {rid}: GAN-RTIRL**, interrupted: epoch 1 of 3", timeout=20)
         c.wait_markdown(words, timeout=10)
+
+
+def test_a_run_trained_on_a_folder_says_so(rserver):
+    """A `ganrrt train --data DIR` run read "all demos", as if it had learnt from the stored ones."""
+    store = rserver.store
+    params = {"method": "nn-rtirl", "epochs": 3, "seed": 0, "runs": 1, "nodes": 1000, "source": "all",
+              "data_dir": "/home/r/lab_demos"}
+    rid = store.create_run("nn-rtirl", params, epochs=3)
+    store.update_run(rid, status="interrupted", epoch=1, log=[{"epoch": 1, "train_homotopy": 0.5}])
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_markdown(f"**Run {rid}: NN-RTIRL**, interrupted: epoch 1 of 3 (seed 0, all demos of the folder "
+                        "`/home/r/lab_demos`, not the stored demos, R = 1", timeout=20)
