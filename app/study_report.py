@@ -249,37 +249,43 @@ def _plt():
 
 
 def plot_likert(st: StudyStats, out: Path) -> Path:
-    """Fig. 12-like grouped bars: mean rating per scenario and planner.
+    """Fig. 12-like grouped bars: mean rating per scenario (its number in the table and its id)
+    and planner, standing on the scale's 1.
 
-    Error bars are one standard error: over the participants who rated the
-    scenario for a scenario, over the per-participant means for the average.
-    """
+    Error bars are one standard error: over the participants who rated the scenario for a
+    scenario, over the per-participant means for the average; where fewer than two rated there is
+    no spread to show, and the title says so rather than drawing a bar of nothing."""
     import numpy as np
 
     plt = _plt()
     lt = st.likert
-    groups = [f"Scenario {i + 1}" for i in range(len(lt.scenarios))] + ["Average"]
+    groups = [f"{i + 1}: {s}" for i, s in enumerate(lt.scenarios)] + ["Average"]
     x = np.arange(len(groups))
     width = 0.8 / len(lt.planners)
-    fig, ax = plt.subplots(figsize=(1.4 * len(groups) + 2, 3.8))
+    fig, ax = plt.subplots(figsize=(1.5 * len(groups) + 2, 4.2))
+    spread_shown = False
     for j, p in enumerate(lt.planners):
         means = [lt.means[s][p] for s in lt.scenarios] + [lt.overall[p]]
         per_participant = st.likert_blocks[:, j]
         ns = [lt.counts[s] for s in lt.scenarios] + [len(per_participant)]
         sds = [lt.sds[s][p] for s in lt.scenarios] + [
             float(np.std(per_participant, ddof=1)) if len(per_participant) > 1 else math.nan]
-        se = [sd / math.sqrt(n) if n > 1 and not math.isnan(sd) else 0.0 for sd, n in zip(sds, ns)]
-        bars = ax.bar(x + (j - (len(lt.planners) - 1) / 2) * width, means, width, yerr=se, capsize=2,
+        se = [sd / math.sqrt(n) if n > 1 and not math.isnan(sd) else math.nan for sd, n in zip(sds, ns)]
+        spread_shown |= any(math.isfinite(v) for v in se)
+        bars = ax.bar(x + (j - (len(lt.planners) - 1) / 2) * width, [m - 1.0 for m in means], width, bottom=1.0,
+                      yerr=[v if math.isfinite(v) else 0.0 for v in se], capsize=2 if spread_shown else 0,
                       color=hex_colour(p), label=PLANNER_LABELS[p])
         for b, m in zip(bars, means):
             if not math.isnan(m):
-                label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90)
-    ax.set_xticks(x, groups)
-    ax.set_ylim(0, 6.3)  # above 5 (and the error bars): room for the legend, off the bars
-    ax.set_yticks(range(0, 6))
+                label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90, base=1.0)
+    ax.set_xticks(x, groups, fontsize=8)
+    ax.set_ylim(1.0, 5.45)  # the scale is 1-5: bars stand on 1
+    ax.set_yticks(range(1, 6))
     ax.set_ylabel("mean rating (1-5)")
-    ax.set_title(f"Likert ratings, {lt.n_participants} valid participant(s) (± 1 s.e.)")
-    ax.legend(loc="upper left", fontsize=8, ncol=len(lt.planners))
+    n = lt.n_participants
+    ax.set_title(f"Likert ratings, {n} valid participant{'s' if n != 1 else ''}"
+                 + (" (± 1 s.e.)" if spread_shown else "\n(one rating each: no spread to show)"))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=8, ncol=len(lt.planners), frameon=False)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
@@ -287,11 +293,12 @@ def plot_likert(st: StudyStats, out: Path) -> Path:
     return out
 
 
-def label_bar(ax, bar, text: str, *, inside_from: float, pad: float, **kw):
+def label_bar(ax, bar, text: str, *, inside_from: float, pad: float, base: float = 0.0, **kw):
     """The bar's value written in white inside it, at its foot, or in black just above it when
-    the bar is lower than ``inside_from`` (a 0% bar's white label stood on the white page)."""
+    the bar is lower than ``inside_from`` (a 0% bar's white label stood on the white page).
+    ``base``: where the bar stands."""
     inside = bar.get_height() >= inside_from
-    y = pad if inside else bar.get_height() + pad
+    y = base + (pad if inside else bar.get_height() + pad)
     return ax.text(bar.get_x() + bar.get_width() / 2, y, text, ha="center", va="bottom",
                    color="white" if inside else "black", **kw)
 
@@ -310,7 +317,8 @@ def plot_turing(st: StudyStats, out: Path) -> Path:
     for b, s in zip(bars, shares):
         label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize=8)
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 106)  # a 100% bar's error cap stood on the frame
+    ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("picked as driven by a person (%)")
     ax.set_title(f"Turing-like test: {tur.trials} trial(s), {len(tur.participants)} valid participant(s)")
     ax.legend(loc="upper right", fontsize=8)

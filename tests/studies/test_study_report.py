@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,3 +180,44 @@ def test_a_study_name_reads_as_typed_in_the_report(study_store):
     assert md.splitlines()[0] == rf"# Study {study.code}: \_\_pilot\_\_ \*2\* &amp; <b>"
     assert _sections(named, study_stats([]), 0, 0, markdown=False).startswith(
         f"Study {study.code}: __pilot__ *2* & <b>\n")
+
+
+def _likert_figure(store, study, tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    seen = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):
+        if "likert" in Path(path).name:
+            fig.canvas.draw()
+            ax = fig.axes[0]
+            seen.update(title=ax.get_title(), ylim=ax.get_ylim(), ticks=[t.get_text() for t in ax.get_xticklabels()],
+                        bottoms={round(b.get_y(), 6) for b in ax.patches},
+                        tops=sorted({round(b.get_y() + b.get_height(), 6) for b in ax.patches}),
+                        caps=sum(len(c.lines[1]) for c in ax.containers if hasattr(c, "lines") and c.lines[1]))
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    study_report(store, study, out_dir=tmp_path / "report")
+    return seen
+
+
+def test_the_likert_chart_stands_on_the_scales_1_names_its_scenarios_and_shows_no_spread_of_one(
+        study_store, tmp_path, monkeypatch):
+    """With one valid participant the chart said "± 1 s.e." and drew caps of nothing; its axis
+    began at 0 on a 1-5 scale, and its scenarios were "Scenario 1", named only in the report
+    (a QA pass of the pictures)."""
+    store, study = study_store
+    run_participant(store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
+                    ratings=lambda sid: {"rrt*": 2, "nn-rrt*": 4, "gan-rrt*": 5})
+    seen = _likert_figure(store, study, tmp_path, monkeypatch)
+    assert "no spread to show" in seen["title"] and "s.e." not in seen["title"]
+    assert seen["caps"] == 0
+    assert seen["ylim"][0] == 1.0 and seen["bottoms"] == {1.0} and seen["tops"] == [2.0, 4.0, 5.0]
+    assert seen["ticks"] == [f"{i + 1}: {s}" for i, s in enumerate(study.likert_scenarios)] + ["Average"]
+
+    run_participant(store, study, "v02", q2="2b", q4="demo", complete=True, turing=lambda sid: "demo",
+                    ratings=lambda sid: {"rrt*": 3, "nn-rrt*": 3, "gan-rrt*": 4})
+    seen = _likert_figure(store, study, tmp_path, monkeypatch)
+    assert seen["title"].endswith("2 valid participants (± 1 s.e.)") and seen["caps"] > 0
