@@ -31,7 +31,7 @@ def report_contents(store, study_id: int) -> tuple[str, list[tuple[str, np.ndarr
     from app.study_report import study_report
 
     with tempfile.TemporaryDirectory(prefix="ganrrt-report-") as tmp:
-        rep = study_report(store, study_id, out_dir=tmp)
+        rep = study_report(store, study_id, out_dir=tmp, panel=True)  # shown about 360 px wide
         charts = []
         for f in rep.files:
             if Path(f).suffix == ".png":

@@ -30,6 +30,7 @@ from app.markdown_guard import text as markdown_text
 from app.palette import hex_colour
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
+from app.wording import count_of
 
 CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "question", "scenario", "shown_order",
                "position", "answer", "picked_planner", "rating_planner", "shown_at", "answered_at", "seconds",
@@ -248,47 +249,71 @@ def _plt():
     return plt
 
 
-def plot_likert(st: StudyStats, out: Path) -> Path:
+PANEL_FONT_SIZE = 15.0
+"""Points of the charts' text on the researcher page's Studies tab, which shows them about 360 px
+wide (drawn for a page, a five-scenario Likert chart's text came out 3 px high there)."""
+
+
+def plot_likert(st: StudyStats, out: Path, panel: bool = False) -> Path:
     """Fig. 12-like grouped bars: mean rating per scenario (its number in the table and its id)
-    and planner, standing on the scale's 1.
+    and planner, standing on the scale's 1. ``panel``: for the researcher page's narrow panel,
+    the bars across (the scenarios one under the other) and the text larger.
 
     Error bars are one standard error: over the participants who rated the scenario for a
     scenario, over the per-participant means for the average; where fewer than two rated there is
     no spread to show, and the title says so rather than drawing a bar of nothing."""
+    import matplotlib
     import numpy as np
 
     plt = _plt()
     lt = st.likert
     groups = [f"{i + 1}: {s}" for i, s in enumerate(lt.scenarios)] + ["Average"]
-    x = np.arange(len(groups))
-    width = 0.8 / len(lt.planners)
-    fig, ax = plt.subplots(figsize=(1.5 * len(groups) + 2, 4.2))
-    spread_shown = False
+    series = []  # (planner, means, standard errors) over the groups
     for j, p in enumerate(lt.planners):
         means = [lt.means[s][p] for s in lt.scenarios] + [lt.overall[p]]
         per_participant = st.likert_blocks[:, j]
         ns = [lt.counts[s] for s in lt.scenarios] + [len(per_participant)]
         sds = [lt.sds[s][p] for s in lt.scenarios] + [
             float(np.std(per_participant, ddof=1)) if len(per_participant) > 1 else math.nan]
-        se = [sd / math.sqrt(n) if n > 1 and not math.isnan(sd) else math.nan for sd, n in zip(sds, ns)]
-        spread_shown |= any(math.isfinite(v) for v in se)
-        bars = ax.bar(x + (j - (len(lt.planners) - 1) / 2) * width, [m - 1.0 for m in means], width, bottom=1.0,
-                      yerr=[v if math.isfinite(v) else 0.0 for v in se], capsize=2 if spread_shown else 0,
-                      color=hex_colour(p), label=PLANNER_LABELS[p])
-        for b, m in zip(bars, means):
-            if not math.isnan(m):
-                label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90, base=1.0)
-    ax.set_xticks(x, groups, fontsize=8)
-    ax.set_ylim(1.0, 5.45)  # the scale is 1-5: bars stand on 1
-    ax.set_yticks(range(1, 6))
-    ax.set_ylabel("mean rating (1-5)")
-    n = lt.n_participants
-    ax.set_title(f"Likert ratings, {n} valid participant{'s' if n != 1 else ''}"
-                 + (" (± 1 s.e.)" if spread_shown else "\n(one rating each: no spread to show)"))
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=8, ncol=len(lt.planners), frameon=False)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
+        series.append((p, means, [sd / math.sqrt(n) if n > 1 and not math.isnan(sd) else math.nan
+                                  for sd, n in zip(sds, ns)]))
+    spread_shown = any(math.isfinite(v) for _, _, se in series for v in se)
+    width = 0.8 / len(lt.planners)
+    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if panel else 10.0}):
+        if panel:
+            fig, ax = plt.subplots(figsize=(5.5, 0.95 * len(groups) + 2.2))
+            at = np.arange(len(groups))[::-1]  # the first scenario on top
+        else:
+            fig, ax = plt.subplots(figsize=(1.5 * len(groups) + 2, 4.2))
+            at = np.arange(len(groups))
+        for j, (p, means, se) in enumerate(series):
+            offset = (j - (len(series) - 1) / 2) * width
+            errors = [v if math.isfinite(v) else 0.0 for v in se]
+            kw = dict(color=hex_colour(p), label=PLANNER_LABELS[p], capsize=2 if spread_shown else 0)
+            if panel:
+                bars = ax.barh(at - offset, [m - 1.0 for m in means], width, left=1.0, xerr=errors, **kw)
+                for b, m in zip(bars, means):
+                    if not math.isnan(m):
+                        ax.text(m + 0.06, b.get_y() + b.get_height() / 2, f"{m:.2f}", va="center", fontsize="small")
+            else:
+                bars = ax.bar(at + offset, [m - 1.0 for m in means], width, bottom=1.0, yerr=errors, **kw)
+                for b, m in zip(bars, means):
+                    if not math.isnan(m):
+                        label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90, base=1.0)
+        scale_axis = ax.xaxis if panel else ax.yaxis
+        (ax.set_yticks if panel else ax.set_xticks)(at, groups, fontsize="small" if panel else 8)
+        (ax.set_xlim if panel else ax.set_ylim)(1.0, 5.75 if panel else 5.45)  # the scale is 1-5: bars stand on 1
+        scale_axis.set_ticks(range(1, 6))
+        scale_axis.set_label_text("mean rating (1-5)")
+        n = lt.n_participants
+        ax.set_title(f"Likert ratings, {n} valid participant{'s' if n != 1 else ''}"
+                     + (" (± 1 s.e.)" if spread_shown else "\n(one rating each: no spread to show)"),
+                     fontsize="medium")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.25 if panel else -0.14), fontsize="small",
+                  ncol=len(lt.planners), frameon=False)
+        ax.grid(axis="x" if panel else "y", alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out, dpi=110, bbox_inches="tight" if panel else None)  # the legend under the axis label
     plt.close(fig)
     return out
 
@@ -303,8 +328,16 @@ def label_bar(ax, bar, text: str, *, inside_from: float, pad: float, base: float
                    color="white" if inside else "black", **kw)
 
 
-def plot_turing(st: StudyStats, out: Path) -> Path:
-    """Share of Turing trials in which each path was picked as human-driven, exact 95% CIs, chance line."""
+def plot_turing(st: StudyStats, out: Path, panel: bool = False) -> Path:
+    """Share of Turing trials in which each path was picked as human-driven, exact 95% CIs, chance
+    line. ``panel``: larger text, for the researcher page's narrow panel."""
+    import matplotlib
+
+    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if panel else 10.0}):
+        return _plot_turing(st, out, panel)
+
+
+def _plot_turing(st: StudyStats, out: Path, panel: bool) -> Path:
     plt = _plt()
     tur = st.turing
     roles = ["gan-rrt*", "demo", "rrt"]
@@ -314,14 +347,20 @@ def plot_turing(st: StudyStats, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     bars = ax.bar([PLANNER_LABELS[r] for r in roles], shares, yerr=[lo, hi], capsize=4,
                   color=[hex_colour(r) for r in roles])
+    if panel:  # "Demonstration" ran into its neighbours at this size
+        ax.tick_params(axis="x", rotation=20)
+        for label in ax.get_xticklabels():
+            label.set_horizontalalignment("right")
+            label.set_rotation_mode("anchor")
     for b, s in zip(bars, shares):
-        label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize=8)
+        label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize="small")
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")
     ax.set_ylim(0, 106)  # a 100% bar's error cap stood on the frame
     ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("picked as driven by a person (%)")
-    ax.set_title(f"Turing-like test: {tur.trials} trial(s), {len(tur.participants)} valid participant(s)")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"Turing-like test: {count_of(tur.trials, 'trial')},\n"
+                 f"{count_of(len(tur.participants), 'valid participant')}", fontsize="medium")
+    ax.legend(loc="upper right", fontsize="small")
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
@@ -332,8 +371,9 @@ def plot_turing(st: StudyStats, out: Path) -> Path:
 # ------------------------------------------------------------------ the report
 
 
-def study_report(store, study, out_dir=None) -> Report:
-    """The study's results; with ``out_dir``, also writes report.md, answers.csv and the charts there."""
+def study_report(store, study, out_dir=None, panel: bool = False) -> Report:
+    """The study's results; with ``out_dir``, also writes report.md, answers.csv and the charts there
+    (``panel``: drawn for the researcher page's narrow panel)."""
     study = load_study(store, study)
     answers = store.answers(study.id)
     parts = store.study_participants(study.id)
@@ -355,7 +395,7 @@ def study_report(store, study, out_dir=None) -> Report:
         (out / "answers.csv").write_text(rep.csv_text(), encoding="utf-8")
         rep.files += [out / "report.md", out / "answers.csv"]
         if st.likert.n_participants:
-            rep.files.append(plot_likert(st, out / "likert_by_scenario.png"))
+            rep.files.append(plot_likert(st, out / "likert_by_scenario.png", panel))
         if st.turing.trials:
-            rep.files.append(plot_turing(st, out / "turing_picks.png"))
+            rep.files.append(plot_turing(st, out / "turing_picks.png", panel))
     return rep

@@ -182,7 +182,7 @@ def test_a_study_name_reads_as_typed_in_the_report(study_store):
         f"Study {study.code}: __pilot__ *2* & <b>\n")
 
 
-def _likert_figure(store, study, tmp_path, monkeypatch):
+def _likert_figure(store, study, tmp_path, monkeypatch, panel=False):
     import matplotlib.figure
 
     seen = {}
@@ -193,13 +193,17 @@ def _likert_figure(store, study, tmp_path, monkeypatch):
             fig.canvas.draw()
             ax = fig.axes[0]
             seen.update(title=ax.get_title(), ylim=ax.get_ylim(), ticks=[t.get_text() for t in ax.get_xticklabels()],
+                        xlim=ax.get_xlim(), yticks=[t.get_text() for t in ax.get_yticklabels()],
+                        ytick_at=list(ax.get_yticks()),
+                        lefts={round(b.get_x(), 6) for b in ax.patches},
+                        font=min(t.get_fontsize() for t in [*ax.get_yticklabels(), *ax.texts]),
                         bottoms={round(b.get_y(), 6) for b in ax.patches},
                         tops=sorted({round(b.get_y() + b.get_height(), 6) for b in ax.patches}),
                         caps=sum(len(c.lines[1]) for c in ax.containers if hasattr(c, "lines") and c.lines[1]))
         return real(fig, path, *a, **kw)
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
-    study_report(store, study, out_dir=tmp_path / "report")
+    study_report(store, study, out_dir=tmp_path / "report", panel=panel)
     return seen
 
 
@@ -221,3 +225,12 @@ def test_the_likert_chart_stands_on_the_scales_1_names_its_scenarios_and_shows_n
                     ratings=lambda sid: {"rrt*": 3, "nn-rrt*": 3, "gan-rrt*": 4})
     seen = _likert_figure(store, study, tmp_path, monkeypatch)
     assert seen["title"].endswith("2 valid participants (± 1 s.e.)") and seen["caps"] > 0
+
+    # the Studies tab shows it about 360 px wide: the bars across, one scenario under the other, larger text
+    from app.study_report import PANEL_FONT_SIZE
+
+    seen = _likert_figure(store, study, tmp_path, monkeypatch, panel=True)
+    assert seen["xlim"][0] == 1.0 and seen["lefts"] == {1.0}
+    assert seen["yticks"] == [f"{i + 1}: {s}" for i, s in enumerate(study.likert_scenarios)] + ["Average"]
+    assert seen["ytick_at"] == sorted(seen["ytick_at"], reverse=True)  # the first on top, "Average" at the foot
+    assert seen["font"] >= 0.8 * PANEL_FONT_SIZE >= 12
