@@ -26,6 +26,15 @@ COLOUR_NAMES = {"demo": "blue", "rrt": "grey", "astar": "orange", "rrt*": "red",
 """What the Compare tab's toggles call each colour."""
 
 
+PERSON_COLOUR = (90, 40, 10)
+"""The people's bodies in every picture (RGB; a dark brown): no planner's colour comes within 20
+of it (CIE76, typical and dichromat vision), nor the walls'. The oranges before were 2.1 from
+A*'s orange (the command-line pictures) and 3.9 from RRT*'s red (the app) for colour-blind eyes,
+so a path through a crowd vanished into it."""
+PERSON_HEAD_COLOUR = (235, 205, 170)
+"""A person's head, light on the dark body (the app; the pictures draw a body and a nose)."""
+
+
 BRAND_COLOUR = (20, 80, 185)
 """The page's primary colour, which viser's buttons are filled with (a shade of it: (37, 108, 231)
 for this one): white labels on it reach 4.8:1, WCAG AA's 4.5:1 for text; the (30, 100, 230) before

@@ -19,13 +19,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from app.palette import PERSON_COLOUR, PERSON_HEAD_COLOUR
 from planner.scenario import PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, GroupCircle, Scenario
 
 FREE_COLOUR = (255, 255, 255)
 UNKNOWN_COLOUR = (215, 215, 215)
 OBSTACLE_COLOUR = (60, 60, 60)
-PED_COLOUR = (0, 140, 255)
-PED_EDGE_COLOUR = (0, 60, 130)
+PED_COLOUR = PERSON_COLOUR[::-1]  # BGR
+PED_EDGE_COLOUR = (5, 15, 35)
+PED_HEAD_COLOUR = PERSON_HEAD_COLOUR[::-1]
+PED_HEAD_RADIUS = 0.09
 GROUP_COLOUR = (235, 200, 225)
 GROUP_EDGE_COLOUR = (150, 70, 135)
 START_COLOUR = (40, 170, 40)
@@ -217,6 +220,7 @@ def _draw_pedestrian(img, px: _Transform, x, y, yaw) -> None:
     c, r = px.point(x, y), px.length(PEDESTRIAN_RADIUS)
     cv2.circle(img, c, r, PED_COLOUR, -1, cv2.LINE_AA, _SHIFT)
     cv2.circle(img, c, r, PED_EDGE_COLOUR, 1, cv2.LINE_AA, _SHIFT)
+    cv2.circle(img, c, px.length(PED_HEAD_RADIUS), PED_HEAD_COLOUR, -1, cv2.LINE_AA, _SHIFT)  # not a pillar
 
 
 def _draw_start(img, px: _Transform, x, y, yaw, thick: int) -> None:
@@ -305,6 +309,7 @@ def _legend(title: str, entries, width: int) -> np.ndarray:
             if kind == "ped":
                 cv2.circle(strip, (cx, ym), 6, PED_COLOUR, -1, cv2.LINE_AA)
                 cv2.circle(strip, (cx, ym), 6, PED_EDGE_COLOUR, 1, cv2.LINE_AA)
+                cv2.circle(strip, (cx, ym), 2, PED_HEAD_COLOUR, -1, cv2.LINE_AA)
                 cv2.fillPoly(strip, [np.array([[cx + 11, ym], [cx + 4, ym - 5], [cx + 4, ym + 5]], np.int32)],
                              PED_EDGE_COLOUR, cv2.LINE_AA)
             elif kind == "group":

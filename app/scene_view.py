@@ -20,6 +20,7 @@ import numpy as np
 import viser
 
 from app.browser_ids import client_gone
+from app.palette import PERSON_COLOUR, PERSON_HEAD_COLOUR
 from planner.scenario import PEDESTRIAN_CLEARANCE, PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, Scenario
 
 CAMERA_FOV = math.radians(20.0)
@@ -44,8 +45,8 @@ COLORS = {
     "robot": (30, 100, 230),
     "robot_blocked": (230, 30, 30),
     "robot_nose": (255, 255, 255),
-    "person": (225, 105, 0),
-    "person_head": (110, 55, 15),
+    "person": PERSON_COLOUR,  # dark brown: the orange before was 3.9 from RRT*'s red to colour-blind eyes
+    "person_head": PERSON_HEAD_COLOUR,
     "keep_out": (200, 60, 60),  # 4.7:1 on the floor (was (235, 120, 120): 2.6:1, under WCAG's 3:1 for graphics)
     "start": (110, 110, 110),
     "goal": (40, 170, 70),  # the disc, at GOAL_OPACITY: 1.7:1 on the floor as drawn, so its rim says where it ends
@@ -147,11 +148,16 @@ def draw_map(scene: viser.SceneApi, gm: GridMap, name: str) -> None:
 
 
 def _person_meshes() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """A person seen from above, facing +x: shoulders (an ellipse across the facing
-    direction); a head with a nose wedge pointing where they look."""
-    body = fan_mesh(ellipse_rim(0.6 * PEDESTRIAN_RADIUS, PEDESTRIAN_RADIUS), Z_PERSON)
-    head_v, head_f = fan_mesh(ellipse_rim(0.09, 0.09), Z_PERSON + 0.01)
-    nose_v, nose_f = fan_mesh(np.array([[0.27, 0.0], [0.05, 0.08], [0.05, -0.08]]), Z_PERSON + 0.012)
+    """A person seen from above, facing +x: shoulders (a dark ellipse across the facing
+    direction) whose front comes to a point where they look; a light head with a wedge the same
+    way, ending at the body's edge (light on the dark body; beyond it, on the light floor, a light
+    wedge would not be seen, so the body's own point goes on)."""
+    body_v, body_f = fan_mesh(ellipse_rim(0.6 * PEDESTRIAN_RADIUS, PEDESTRIAN_RADIUS), Z_PERSON)
+    tip_v, tip_f = fan_mesh(np.array([[0.27, 0.0], [0.1, 0.08], [0.1, -0.08]]), Z_PERSON)
+    body = np.vstack([body_v, tip_v]), np.vstack([body_f, tip_f + len(body_v)])
+    head_v, head_f = fan_mesh(ellipse_rim(0.08, 0.08), Z_PERSON + 0.01)
+    nose_v, nose_f = fan_mesh(np.array([[0.6 * PEDESTRIAN_RADIUS - 0.01, 0.0], [0.03, 0.075], [0.03, -0.075]]),
+                              Z_PERSON + 0.012)
     return body, (np.vstack([head_v, nose_v]), np.vstack([head_f, nose_f + len(head_v)]))
 
 

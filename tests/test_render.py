@@ -49,12 +49,18 @@ def test_size_without_and_with_legend():
     assert render_scenario(scn, scale=1, legend=False).shape == (80, 120, 3)
 
 
+def _shoulder(p) -> tuple[float, float]:
+    """A point on a person's body beside their head, across where they face (not their nose)."""
+    return p.x - 0.16 * math.sin(p.yaw), p.y + 0.16 * math.cos(p.yaw)
+
+
 def test_people_goal_start_and_map_at_their_pixels():
     scn = room()
     s = 3
     img = render_scenario(scn, scale=s, legend=False)
-    for p in scn.pedestrians:
-        assert colour(img, pixel(scn, p.x, p.y, s)) == render.PED_COLOUR
+    for p in scn.pedestrians:  # a light head on a dark body
+        assert colour(img, pixel(scn, p.x, p.y, s)) == render.PED_HEAD_COLOUR
+        assert colour(img, pixel(scn, *_shoulder(p), s)) == render.PED_COLOUR
     assert colour(img, pixel(scn, scn.goal.x, scn.goal.y, s)) == render.GOAL_COLOUR
     assert colour(img, pixel(scn, scn.start.x, scn.start.y, s)) == render.START_COLOUR
     assert colour(img, pixel(scn, 5.25, 3.25, s)) == render.OBSTACLE_COLOUR  # the pillar
@@ -137,7 +143,8 @@ def test_a_bundled_scenario_renders_people_where_they_stand():
     img = render_scenario(scn, scale=s)
     assert img.shape[:2][1] == 324 * s and img.shape[0] > 257 * s
     for p in scn.pedestrians:
-        assert colour(img, pixel(scn, p.x, p.y, s)) == render.PED_COLOUR
+        assert colour(img, pixel(scn, p.x, p.y, s)) == render.PED_HEAD_COLOUR
+        assert colour(img, pixel(scn, *_shoulder(p), s)) == render.PED_COLOUR
     assert colour(img, pixel(scn, scn.goal.x, scn.goal.y, s)) == render.GOAL_COLOUR
 
 

@@ -42,3 +42,23 @@ def test_every_picture_gets_the_same_colour_in_its_own_form():
     for key, (r, g, b) in PLANNER_COLOURS.items():
         assert bgr(key) == (b, g, r)
         assert hex_colour(key) == f"#{r:02x}{g:02x}{b:02x}"
+
+
+def test_people_look_like_no_planners_path_to_colour_blind_eyes():
+    """The people's orange was 2.1 (CIE76) from A*'s orange in the command-line pictures and 3.9
+    from RRT*'s red in the app, for dichromat vision: a path through a crowd vanished into it (a
+    QA pass of the pictures). Their head is light on the body, so that they are not taken for
+    the round pillars (the walls' grey)."""
+    from app.palette import PERSON_COLOUR, PERSON_HEAD_COLOUR
+    from app.render import OBSTACLE_COLOUR
+    from app.scene_view import COLORS
+
+    def gap(a, b):
+        return min(float(np.linalg.norm(lab_seen(a, v) - lab_seen(b, v))) for v in (None, *DICHROMAT))
+
+    assert COLORS["person"] == PERSON_COLOUR
+    for key, rgb in PLANNER_COLOURS.items():
+        assert gap(PERSON_COLOUR, rgb) >= 20.0, key
+    assert gap(PERSON_COLOUR, COLORS["keep_out"]) >= 15.0 and gap(PERSON_COLOUR, COLORS["wall"]) >= 20.0
+    assert gap(PERSON_COLOUR, OBSTACLE_COLOUR[::-1]) >= 20.0
+    assert gap(PERSON_HEAD_COLOUR, PERSON_COLOUR) >= 50.0
