@@ -58,9 +58,11 @@ def cmd_plan(args) -> int:
         from app.render import render_scenario, save_png
 
         label = name + (f" ({model_ref})" if model_ref else "")
-        paths = [(label, result.path, bgr(name))] if result.ok else []
+        # the picture says what the command prints: the path's length and cost, or that there is none
+        paths = [(f"{label}: {result.length:.2f} m, cost {result.cost:.3f}", result.path, bgr(name))] if result.ok else []
+        missing = [] if result.ok else [(label, bgr(name))]
         tree = (result.tree_xy, result.tree_parent) if args.tree and len(result.tree_xy) else None
-        save_png(render_scenario(scn, demos=demos, paths=paths, tree=tree), out)
+        save_png(render_scenario(scn, demos=demos, paths=paths, tree=tree, missing=missing), out)
     if result.warning:
         print(f"{scn.id}: {name}: {result.warning}", file=sys.stderr)
     if result.ok:

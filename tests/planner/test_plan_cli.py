@@ -39,3 +39,23 @@ def test_plan_errors_are_clear(tmp_path, small_dataset, capsys):
     assert "no gan-rtirl model" in capsys.readouterr().err
     assert main(["--db", str(db), "--bare", "plan", "no_such_id", "--planner", "rrt", "--out", "x.json"]) == 2
     assert "no stored scenario 'no_such_id'" in capsys.readouterr().err
+
+
+def test_the_plans_picture_says_its_length_and_cost_or_that_no_path_was_found(tmp_path, small_dataset, capsys,
+                                                                                monkeypatch):
+    """The picture showed the path but not the length and cost the command printed, and a failed
+    plan's picture had no word of the planner (a QA pass of the pictures)."""
+    import app.render as render
+
+    labels = []
+    real = render._legend
+    monkeypatch.setattr(render, "_legend", lambda title, entries, width: labels.append([e[1] for e in entries])
+                        or real(title, entries, width))
+    db, scn_file = tmp_path / "p.db", str(small_dataset / "scenarios" / "hall_a.json")
+    assert main(["--db", str(db), "--bare", "plan", scn_file, "--planner", "astar", "--out", str(tmp_path / "a.png")]) == 0
+    printed = capsys.readouterr().out
+    length, cost = printed.split("a path of ")[1].split(" m, cost ")
+    assert f"astar: {length} m, cost {cost.split(',')[0]}" in labels[-1]
+    assert main(["--db", str(db), "--bare", "plan", scn_file, "--planner", "rrt", "--nodes", "2",
+                 "--out", str(tmp_path / "b.png")]) == 1
+    assert "rrt: no path" in labels[-1] and (tmp_path / "b.png").is_file()
