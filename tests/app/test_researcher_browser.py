@@ -223,6 +223,27 @@ def test_the_evaluation_tab_runs_the_papers_comparison_and_shows_its_table_and_c
     assert shot.std() > 10
 
 
+def test_both_fields_filled_at_once_and_enter_sign_in(page, rserver):
+    """viser's page sends only the last of the control messages that come within 50 ms of the one
+    before: with both fields filled and Enter pressed at once (a password manager), the submit went
+    out in place of the passphrase, which the server checked as empty: "Wrong passphrase" (seen in
+    CI). Enter now submits once every value has gone out (app/form_enter.py)."""
+    page.goto(rserver.url)
+    page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
+    name, passphrase = text_input(page, "Your name"), text_input(page, "Passphrase")
+    passphrase.wait_for(timeout=APPEAR_MS)
+    page.wait_for_function("() => window.__ganrrtEnter === true", timeout=APPEAR_MS)
+    fill_at_once = """([name, passphrase, values]) => {
+        const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
+        [name, passphrase].forEach((el, k) => { set.call(el, values[k]); el.dispatchEvent(new Event('input', {bubbles: true})); });
+        passphrase.focus();
+    }"""
+    page.evaluate(fill_at_once, [name.element_handle(), passphrase.element_handle(), ["Ada", PASSPHRASE]])
+    page.keyboard.press("Enter")  # within 50 ms of the two fields' values
+    page.get_by_role("tab", name="Editor").wait_for(timeout=APPEAR_MS)
+    assert rserver.store.researcher_attempts(failed_only=True) == []  # no refused attempt logged
+
+
 def test_a_long_unbroken_word_in_a_message_wraps_inside_the_panel(page, rserver):
     """An id typed far longer than the 64 characters allowed is quoted in the Editor's problem:
     one unbroken word, it ran past the panel's edge, the rest of the line out of sight. (Signed
