@@ -80,6 +80,7 @@ QUESTIONS: dict[str, dict] = {
                  "long each took, are stored under a random id, not your name, and are used for research only. "
                  "You may stop at any time, and have your answers deleted later: give the researcher the "
                  "completion code shown at the end, or the anonymous id shown under each question. "
+                 "An answer is final once confirmed: the study does not go back to earlier questions. "
                  "Do you agree to take part?"),
         "options": [["yes", "I agree to take part"]],
     },

@@ -456,8 +456,13 @@ class TeleopApp:
     def _skip(self, s: Session) -> None:
         if s.phase is not Phase.READY or not s.confirm_skip:
             return
-        self._writer.submit(self._write, self.store.skip_assignment, s.volunteer, s.scenario.id).result()
+        skipped = s.scenario.id
+        self._writer.submit(self._write, self.store.skip_assignment, s.volunteer, skipped).result()
         self._load_assignment(s)
+        if s.phase is Phase.READY:  # another one (the last skip ends with the end's own words)
+            s.message = (f"**Skipped {skipped}**: it is not offered to you again. Here is another scenario; "
+                         "start driving whenever you like.")
+            self._update_status(s, force=True)
 
     def _next(self, s: Session) -> None:
         if s.phase is Phase.SUBMITTED:

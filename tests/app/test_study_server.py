@@ -177,6 +177,7 @@ def test_whole_participant_session_from_first_screen_to_completion_code(study_se
         # the id the consent speaks of is under every step (it was on the join screen alone, gone
         # for good once joined: a participant who stopped half-way could not name it)
         assert "the anonymous id shown under each question" in c.markdown()
+        assert "An answer is final once confirmed" in c.markdown()  # there is no going back
         c.wait_markdown(f"Your anonymous id: **{pid}** (to stop and have your answers deleted")
         plan = p.plan
         # The consent is not a question: no progress on it; the questions count from 1 after it.

@@ -687,7 +687,8 @@ def test_skipping_a_scenario_assigns_another(server):
         c.click("Skip this scenario")
         c.click("Yes, skip it")
         c.wait_for(lambda: scenario_of(c) != sid, 5.0, "another scenario")
-        c.wait_markdown("Ready.")
+        # the skip is said (the map just changed before, without a word)
+        c.wait_markdown(f"**Skipped {sid}**: it is not offered to you again. Here is another scenario")
         assert server.store.current_assignment(vid) == scenario_of(c)
         assert c.element("Yes, skip it") is None and c.element("Skip this scenario") is not None
         # Skipping the last one too: the end says so, not "you have driven every scenario"
