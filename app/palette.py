@@ -55,3 +55,10 @@ def bgr(key: str) -> tuple[int, int, int]:
 def hex_colour(key: str) -> str:
     """``#rrggbb`` of ``key``'s colour, for matplotlib."""
     return "#{:02x}{:02x}{:02x}".format(*PLANNER_COLOURS.get(key, (0, 0, 0)))
+
+
+PANEL_CHART_POINTS = 15.0
+"""Not a colour, but the pictures' look too: points of the text of a chart drawn for the researcher
+page's panel (the Evaluation and Studies tabs). A chart 5.5 inches wide at 110 dpi is shown about
+360 px wide there, so its 15-point labels are about 14 px high and its "small" ones 12 px (drawn
+for a page, 10-point text came out 6-7 px, a five-scenario Likert chart's 3 px)."""

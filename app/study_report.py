@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.markdown_guard import text as markdown_text
-from app.palette import hex_colour
+from app.palette import PANEL_CHART_POINTS, hex_colour
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 from app.wording import count_of
@@ -249,11 +249,6 @@ def _plt():
     return plt
 
 
-PANEL_FONT_SIZE = 15.0
-"""Points of the charts' text on the researcher page's Studies tab, which shows them about 360 px
-wide (drawn for a page, a five-scenario Likert chart's text came out 3 px high there)."""
-
-
 def plot_likert(st: StudyStats, out: Path, panel: bool = False) -> Path:
     """Fig. 12-like grouped bars: mean rating per scenario (its number in the table and its id)
     and planner, standing on the scale's 1. ``panel``: for the researcher page's narrow panel,
@@ -279,7 +274,7 @@ def plot_likert(st: StudyStats, out: Path, panel: bool = False) -> Path:
                                   for sd, n in zip(sds, ns)]))
     spread_shown = any(math.isfinite(v) for _, _, se in series for v in se)
     width = 0.8 / len(lt.planners)
-    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if panel else 10.0}):
+    with matplotlib.rc_context({"font.size": PANEL_CHART_POINTS if panel else 10.0}):
         if panel:
             fig, ax = plt.subplots(figsize=(5.5, 0.95 * len(groups) + 2.2))
             at = np.arange(len(groups))[::-1]  # the first scenario on top
@@ -333,7 +328,7 @@ def plot_turing(st: StudyStats, out: Path, panel: bool = False) -> Path:
     line. ``panel``: larger text, for the researcher page's narrow panel."""
     import matplotlib
 
-    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if panel else 10.0}):
+    with matplotlib.rc_context({"font.size": PANEL_CHART_POINTS if panel else 10.0}):
         return _plot_turing(st, out, panel)
 
 

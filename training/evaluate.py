@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.palette import PLANNER_COLOURS, bgr
+from app.palette import PANEL_CHART_POINTS, PLANNER_COLOURS, bgr
 from app.wording import count_of
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
@@ -347,7 +347,7 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
     import matplotlib.pyplot as plt
 
     files = []
-    with matplotlib.rc_context({"font.size": PANEL_FONT_SIZE if stacked else 10.0}):
+    with matplotlib.rc_context({"font.size": PANEL_CHART_POINTS if stacked else 10.0}):
         for make, name in ((lambda: distance_figure(res, stacked), "dissimilarity_feature_difference.png"),
                            (lambda: homotopy_figure(res), "homotopy_rate.png")):
             fig = make()
@@ -356,10 +356,6 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
             plt.close(fig)
     return files
 
-
-PANEL_FONT_SIZE = 15.0
-"""Points of the charts' text for the researcher page: shown about 360 px wide, a chart 605 px
-wide at 110 dpi has 15-point labels about 14 px high, its smaller marks 12 px."""
 
 
 def _slanted_ticks(ax) -> None:

@@ -227,10 +227,10 @@ def test_the_likert_chart_stands_on_the_scales_1_names_its_scenarios_and_shows_n
     assert seen["title"].endswith("2 valid participants (± 1 s.e.)") and seen["caps"] > 0
 
     # the Studies tab shows it about 360 px wide: the bars across, one scenario under the other, larger text
-    from app.study_report import PANEL_FONT_SIZE
+    from app.palette import PANEL_CHART_POINTS
 
     seen = _likert_figure(store, study, tmp_path, monkeypatch, panel=True)
     assert seen["xlim"][0] == 1.0 and seen["lefts"] == {1.0}
     assert seen["yticks"] == [f"{i + 1}: {s}" for i, s in enumerate(study.likert_scenarios)] + ["Average"]
     assert seen["ytick_at"] == sorted(seen["ytick_at"], reverse=True)  # the first on top, "Average" at the foot
-    assert seen["font"] >= 0.8 * PANEL_FONT_SIZE >= 12
+    assert seen["font"] >= 0.8 * PANEL_CHART_POINTS >= 12

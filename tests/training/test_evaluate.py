@@ -301,10 +301,11 @@ def test_a_table_with_many_failed_plans_says_what_its_distances_are_over():
 
 def test_the_researcher_pages_charts_have_text_large_enough_for_its_panel(tmp_path, monkeypatch):
     """Shown about 360 px wide in the Evaluation tab, the charts' text was 6-7 px high (a QA pass):
-    for the panel (``stacked``) every label is drawn at PANEL_FONT_SIZE points or "small" of it."""
+    for the panel (``stacked``) every label is drawn at PANEL_CHART_POINTS points or "small" of it."""
     import matplotlib.figure
 
-    from training.evaluate import PANEL_FONT_SIZE, plot_bars
+    from app.palette import PANEL_CHART_POINTS
+    from training.evaluate import plot_bars
 
     sizes = []
     real = matplotlib.figure.Figure.savefig
@@ -318,4 +319,4 @@ def test_the_researcher_pages_charts_have_text_large_enough_for_its_panel(tmp_pa
     res = _chart_result({"astar": 0.0, "rrt": 3.0, "rrt*": 1.0})
     plot_bars(res, tmp_path)
     plot_bars(res, tmp_path, stacked=True)
-    assert max(sizes[:2]) < 10 and min(sizes[2:]) >= 0.8 * PANEL_FONT_SIZE >= 12
+    assert max(sizes[:2]) < 10 and min(sizes[2:]) >= 0.8 * PANEL_CHART_POINTS >= 12
