@@ -161,7 +161,7 @@ def test_the_curves_are_readable_in_the_panel_in_percent_and_mark_the_registered
     """The curves were four panels in 390 x 350 px with 6-point ticks, homotopy on 0-1 where
     everything else says %, F_fd's axis spanned 0.55-0.59, no axis said "epoch" and nothing
     marked the epoch whose model was registered (a QA pass)."""
-    from app.researcher_training import CURVE_FONT, curves_figure
+    from training.curves import CURVE_FONT, curves_figure
 
     log = [{"epoch": e, "gen/loss": 0.7 - 0.1 * e, "disc/loss": 0.6, "disc/acc": 0.5 + 0.1 * e,
             "train_homotopy": 0.25 * e, "test_homotopy": 0.2 * e, "train_fd": 0.55 + 0.01 * e} for e in (1, 2, 3)]

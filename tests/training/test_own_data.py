@@ -273,3 +273,17 @@ def test_train_takes_g_s_pretraining_for_gan_rtirl_and_refuses_it_for_the_others
     assert run(db, "train", "--method", "gan-rtirl", "--epochs", "1", "--runs", "1", "--nodes", "300",
                "--workers", "1", "--data", str(two_volunteers)) == 0
     assert "note: G's pre-training by NN-RTIRL (10 epochs) takes the whole run of 1" in capsys.readouterr().err
+
+
+def test_train_writes_its_curves_as_a_png_beside_the_database(tmp_path, small_dataset, capsys):
+    """The curves were drawn only on the Retraining tab: a terminal's training left no picture of
+    itself (a QA pass of the pictures)."""
+    import cv2
+
+    db = tmp_path / "lab" / "g.db"
+    db.parent.mkdir()
+    assert run(db, "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 0
+    png = tmp_path / "lab" / "g-training" / "run-1-curves.png"
+    assert f"curves: {png}" in capsys.readouterr().out
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] >= 300 and img.std() > 10  # a chart, not an empty page
