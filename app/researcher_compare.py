@@ -23,6 +23,7 @@ from app.researcher_scene import (
     PLANNER_LABELS,
     Animation,
     ScenarioView,
+    heat_legend,
     heat_map,
     timed_path,
 )
@@ -153,6 +154,8 @@ class CompareTab:
         with gui.add_folder("Learned cost"):
             self.heat = gui.add_dropdown("Heat map", ("off",))
             self.heat_md = gui.add_markdown("")
+            self.heat_bar = gui.add_image(np.full((44, 360, 3), 255, np.uint8), label="Cost colours", format="png",
+                                          visible=False)
         with gui.add_folder("Robot"):
             self.follow = gui.add_dropdown("Follow", ("-",))
             self.animate_btn = gui.add_button("Animate the robot", icon=viser.Icon.ROBOT)
@@ -322,10 +325,12 @@ class CompareTab:
             self.view.set_heat(None)
             self.shown_heat = None
             self.heat_md.content = ""
+            self.heat_bar.visible = False
             return
         scn = self.view.scenario
         view = self.view
         self.heat_md.content = "Computing the learned cost..."
+        self.heat_bar.visible = False  # the last scale is not this one's
 
         def done(res):
             rec, heat = res
@@ -334,6 +339,8 @@ class CompareTab:
             view.set_heat(heat)
             self.heat_md.content = (f"Cost of **{rec['ref']}** where the robot can go from the start: dark purple is cheap "
                                     f"({heat.low:.4g}), yellow is costly ({heat.high:.4g} and above).")
+            self.heat_bar.image = heat_legend(heat)
+            self.heat_bar.visible = True
             self.shown_heat = heat
 
         self.app.background(self.s, lambda: heat_for(self.app.store, scn, mid), done,

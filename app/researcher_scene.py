@@ -96,6 +96,23 @@ def heat_map(values: np.ndarray, free: np.ndarray, alpha: float = HEAT_ALPHA) ->
     return HeatMap(rgba, lo, hi)
 
 
+def heat_legend(heat: HeatMap, width: int = 360, height: int = 44) -> np.ndarray:
+    """The heat map's colour bar (RGB uint8): the colours from cheap to costly, the cost at each
+    end under it (the top one "and above": colours stop at the 98th percentile)."""
+    import cv2
+
+    bar_h, pad = 16, 6
+    img = np.full((height, width, 3), 255, np.uint8)
+    img[2:2 + bar_h, pad:width - pad] = heat_colours(np.linspace(0.0, 1.0, width - 2 * pad))[None, :, :]
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.45
+    low, high = f"{heat.low:.4g} (cheap)", f"{heat.high:.4g} and above (costly)"
+    y = 2 + bar_h + 18
+    cv2.putText(img, low, (pad, y), font, scale, (30, 30, 30), 1, cv2.LINE_AA)
+    w = cv2.getTextSize(high, font, scale, 1)[0][0]
+    cv2.putText(img, high, (width - pad - w, y), font, scale, (30, 30, 30), 1, cv2.LINE_AA)
+    return img
+
+
 # --------------------------------------------------------------------------- animation
 
 

@@ -363,6 +363,13 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
         tab = rserver.apps["researcher"].sessions()[0].tab("compare")
         poll(lambda: tab.shown_heat is not None, 5, "the server to note the heat map shown")  # set after its line
         assert np.array_equal(cv2.cvtColor(heat, cv2.COLOR_BGRA2RGBA), tab.shown_heat.rgba)
+        # its colour bar under it: the words had the range, nothing showed which colour is which
+        from app.researcher_scene import heat_colours, heat_legend
+
+        c.wait_for(lambda: c.element("Cost colours") is not None, what="the colour bar on the page")
+        bar = heat_legend(tab.shown_heat)
+        assert np.array_equal(tab.heat_bar.image, bar)
+        assert (bar[10, 6] == heat_colours(0.0)).all() and (bar[10, -7] == heat_colours(1.0)).all()
         # above the map (the node and its position are two messages)
         c.wait_for(lambda: c.node("/researcher/compare/heat").position[2] > 0, what="the heat map above the map")
 
