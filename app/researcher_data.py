@@ -100,6 +100,8 @@ class DataTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
         self.shortest: dict[str, float | None] = {}
+        self.shown: tuple[str, int | None] | None = None
+        """(scenario, demonstration id or None) the map draws, for its line above the tabs."""
         gui = s.client.gui
         self.summary_md = gui.add_markdown("")
         with gui.add_folder("Per scenario", expand_by_default=False):
@@ -155,6 +157,11 @@ class DataTab:
                 back = next((k for k, v in labels.items() if counts.get(v)), self.scenario.options[0])
             self.scenario.value = back
             self._scenario_changed()
+            if self.s.scene_owner == "data" and self.shown is not None and self.view is not None:
+                # the map stays, its line follows: a demo excluded on another page read as included here
+                sid, did = self.shown
+                d = next((x for x in self.info if x["id"] == did), None) if did is not None else None
+                self.app.take_scene(self.s, "data", _map_caption(sid, d))
         elif what == "studies":
             self.study_ids = {f"{st['code']}: {st['name']}": st["id"] for st in store.studies()}
             self.study.options = tuple(self.study_ids) or ("-",)
@@ -246,9 +253,8 @@ class DataTab:
         scn = store.scenario(sid) if sid else None
         if scn is None:
             return
-        self.app.take_scene(self.s, "data", f"scenario **{scn.id}**" + (
-            f", demonstration **{demo_label(d, markdown=True)}** highlighted" if demo is not None
-            else ", no demonstration"))
+        self.shown = (scn.id, d["id"] if demo is not None else None)
+        self.app.take_scene(self.s, "data", _map_caption(scn.id, d if demo is not None else None))
         self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()
@@ -338,3 +344,9 @@ class DataTab:
 
         self.app.background(self.s, lambda: study_csv(self.app.store, sid), done,
                             lambda e: setattr(self.download_md, "content", f"**No CSV:** {e}"))
+
+
+def _map_caption(sid: str, d: dict | None) -> str:
+    """The line above the tabs for the Data tab's map: the scenario and the demonstration drawn."""
+    return f"scenario **{sid}**" + (f", demonstration **{demo_label(d, markdown=True)}** highlighted" if d is not None
+                                    else ", no demonstration")

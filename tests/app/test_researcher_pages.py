@@ -254,6 +254,22 @@ def test_another_researchers_change_refreshes_the_lists_but_leaves_the_map_alone
         assert "**Map** (Compare tab): scenario **corridor_b**" in a.markdown()
 
 
+def test_a_demo_excluded_on_another_page_is_said_excluded_in_the_line_over_this_pages_map(rserver):
+    """Both on the Data tab with the same demo on the map: when B excluded it, A's lists said
+    "excluded", the line above A's tabs still named it as included (a QA pass with two researchers)."""
+    with open_researcher(rserver) as a, open_researcher(rserver) as b:
+        sign_in(a, name="Ada")
+        sign_in(b, name="Bob")
+        a.wait_markdown("**Map** (Data tab): scenario")
+        line = next(m for m in a.markdown().splitlines() if m.startswith("**Map** (Data tab)"))
+        assert "highlighted" in line and "excluded" not in line
+        b.tab_set("Data", "Reason", "a test")
+        b.tab_click("Data", "Exclude this demo")
+        b.wait_tab_markdown("Data", "**Excluded** by Bob on")
+        a.wait_tab_markdown("Data", "**Excluded** by Bob on")
+        a.wait_markdown(line.replace(")** highlighted", "), excluded** highlighted"))
+
+
 def test_what_other_processes_store_reaches_the_lists_without_a_reload(rserver):
     """A volunteer's drive, a terminal's training or import: the Data tab's counts, the model
     lists and the scenario lists follow within seconds; the map stays as it is."""
