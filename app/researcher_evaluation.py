@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
 from app.researcher_data import when
 from app.researcher_training import PROJECT_ROOT, start_logged
@@ -75,6 +76,8 @@ class EvalJob:
     """running, finished, failed or cancelled."""
     done: int = 0
     total: int = 0
+    by: str | None = None
+    """The researcher who started it (every signed-in page shows it, and its Cancel)."""
     eval_id: int | None = None
     error: str = ""
 
@@ -95,7 +98,7 @@ class EvaluationMonitor:
         db = Path(self.store.path).resolve()
         return db.with_name(f"{db.stem}-evaluations")
 
-    def start(self, *, split: str, runs: int, nodes: int, seed: int) -> EvalJob:
+    def start(self, *, split: str, runs: int, nodes: int, seed: int, by: str | None = None) -> EvalJob:
         if split not in SPLIT_LABELS:
             raise EvaluationRefused(f"Scenarios: one of {', '.join(SPLIT_LABELS)}, not {split!r}.")
         for name, value, lowest in (("Planning runs", runs, 1), ("RRT node budget", nodes, 2),
@@ -120,7 +123,7 @@ class EvaluationMonitor:
             proc = start_logged(cmd, log, self.cwd)
             self._job = EvalJob(number=self._count, params=dict(split=split, runs=int(runs), nodes=int(nodes),
                                                                 seed=int(seed)),
-                                proc=proc, log=log, out=out)
+                                proc=proc, log=log, out=out, by=by)
             return self._job
 
     def cancel(self) -> None:
@@ -180,7 +183,7 @@ def _read_tail(path: Path, size: int = 16_384) -> str:
 def describe_job(job: EvalJob) -> str:
     p = job.params
     return (f"{SPLIT_LABELS[p['split']]}, {count_of(p['runs'], 'planning run')}, {p['nodes']} nodes, "
-            f"seed {p['seed']}")
+            f"seed {p['seed']}" + (f", started by {markdown_text(job.by)}" if job.by else ""))
 
 
 def eval_label(row: dict) -> str:
@@ -349,7 +352,7 @@ class EvaluationTab:
     def start(self) -> None:
         try:
             job = self.monitor.start(split=SPLITS[self.split.value], runs=int(self.runs.value),
-                                     nodes=int(self.nodes.value), seed=int(self.seed.value))
+                                     nodes=int(self.nodes.value), seed=int(self.seed.value), by=self.s.researcher)
         except EvaluationRunning as e:
             # (not "Not started", which read as if the run just started had failed: a double click)
             self.message_md.content = (f"**Already running** ({describe_job(e.job)}): one evaluation at a time; "

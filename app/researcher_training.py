@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
 from app.wording import count_of
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
@@ -86,6 +87,8 @@ class TrainingMonitor:
         self._render = render
         self._lock = threading.Lock()
         self._procs: dict[int, tuple[subprocess.Popen, float]] = {}
+        self._by: dict[int, str | None] = {}
+        """Who started (or resumed) each run this server launched."""
         self._charts: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._pending: set[tuple] = set()
 
@@ -101,11 +104,12 @@ class TrainingMonitor:
         db = Path(self.store.path).resolve()
         return runs_folder(db) / f"run-{int(run_id)}.log"
 
-    def _launch(self, run_id: int) -> None:
+    def _launch(self, run_id: int, by: str | None = None) -> None:
         cmd = [self.python, "-m", "app.cli", "--db", str(Path(self.store.path).resolve()), "train",
                "--resume", str(int(run_id))]
         proc = start_logged(cmd, self.log_path(run_id), self.cwd)
         self._procs[int(run_id)] = (proc, time.monotonic())
+        self._by[int(run_id)] = by
         # the run's owner from now on (the process claims it under the same pid
         # once it has started): other pages and servers see it as starting. A
         # resumed run is 'queued' again until then: left 'interrupted' (or
@@ -115,6 +119,12 @@ class TrainingMonitor:
             self.store.update_run(run_id, pid=proc.pid, status="queued")
         else:
             self.store.update_run(run_id, pid=proc.pid)
+
+    def started_by(self, run_id: int) -> str | None:
+        """The researcher who started or resumed ``run_id`` from a page of this server (None for a
+        run of a terminal or another server, or one this server did not launch)."""
+        with self._lock:
+            return self._by.get(int(run_id))
 
     def _is_active(self, run: dict) -> bool:
         """Whether a process trains (or is starting) ``run`` now: one this server
@@ -146,7 +156,7 @@ class TrainingMonitor:
 
     def start(self, *, method: str, epochs: int, seed: int, source: str = RUN_DEFAULTS["source"],
               volunteer: str | None = None, runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
-              early_stop: bool = True, pretrain_epochs: int | None = None) -> int:
+              early_stop: bool = True, pretrain_epochs: int | None = None, by: str | None = None) -> int:
         """Create a run and start its process; returns the run id.
 
         Raises :class:`TrainingRefused` while another training is running,
@@ -161,10 +171,10 @@ class TrainingMonitor:
                                 nodes=int(nodes), source=source, volunteer=volunteer,
                                 patience=3 if early_stop else None, activate=False, workers=self.workers,
                                 pretrain_epochs=pretrain_epochs)
-            self._launch(run_id)
+            self._launch(run_id, by)
         return run_id
 
-    def resume(self, run_id: int) -> None:
+    def resume(self, run_id: int, by: str | None = None) -> None:
         with self._lock:
             run = self.store.run_progress(run_id)
             if run is None:
@@ -175,7 +185,7 @@ class TrainingMonitor:
             if run["status"] in ACTIVE and self._is_active(run):
                 raise TrainingRefused(f"Run {run_id} is training already.")
             self._refuse_if_busy()
-            self._launch(run_id)
+            self._launch(run_id, by)
 
     def cancel(self, run_id: int) -> str:
         with self._lock:
@@ -419,7 +429,7 @@ class TrainingTab:
             self.start_btn.disabled = False
             self.message_md.content = f"**Not started:** {e}"
 
-        self.app.background(self.s, lambda: self.monitor.start(**params), done, failed)
+        self.app.background(self.s, lambda: self.monitor.start(**params, by=self.s.researcher), done, failed)
 
     def _shown_id(self) -> int | None:
         return self.shown_run["id"] if self.shown_run else None
@@ -438,7 +448,7 @@ class TrainingTab:
         if rid is None:
             return
         try:
-            self.monitor.resume(rid)
+            self.monitor.resume(rid, by=self.s.researcher)
         except TrainingRefused as e:
             self.message_md.content = f"**Not resumed:** {e}"
             return
@@ -531,6 +541,11 @@ class TrainingTab:
                 pre += ", under way"
         lines = [f"**Run {run['id']}: {label}**, {status_text}: epoch {run['epoch']} of {run['epochs']} "
                  f"(seed {p.get('seed')}, {src} demos, R = {p.get('runs')}, {p.get('nodes')} nodes{pre})."]
+        if active:  # whose it is, before anyone cancels it; and why Start is greyed out
+            by = self.monitor.started_by(run["id"])
+            lines.append((f"Started by **{markdown_text(by)}** from the researcher page" if by else
+                          "Started outside this server (a terminal's `ganrrt train`, or another server)")
+                         + ". One training at a time: *Start training* waits until it ends.")
         if log:
             last = log[-1]
             t = _seconds_per_epoch(log)

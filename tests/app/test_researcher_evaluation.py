@@ -58,16 +58,16 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         poll(lambda: (tab.split.value, tab.runs.value, tab.nodes.value) == ("all scenarios", 1, 1000), 5,
              "the choices to arrive")
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0)")
+        c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0, started by Ada)")
         # a second start while it runs is refused, with the reason (the process takes seconds to start)
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**Already running** (all scenarios, 1 planning run, 1000 nodes, seed 0): one "
+        c.wait_tab_markdown(TAB, "**Already running** (all scenarios, 1 planning run, 1000 nodes, seed 0, started by Ada): one "
                                  "evaluation at a time")
         job = app.evaluation.poll()
         # the command line's own evaluation, in a process of its own, on this test's database
         assert job.proc.pid != os.getpid() and "eval" in job.proc.args
         assert job.proc.args[job.proc.args.index("--db") + 1] == str(store.path.resolve())
-        c.wait_tab_markdown(TAB, "**Finished** (all scenarios, 1 planning run, 1000 nodes, seed 0): stored as "
+        c.wait_tab_markdown(TAB, "**Finished** (all scenarios, 1 planning run, 1000 nodes, seed 0, started by Ada): stored as "
                                  "evaluation 1 (shown below)", timeout=120)
 
         # the stored evaluation, its table and both charts, in the tab
@@ -136,7 +136,7 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
                 == ["all scenarios", 50, 20000]
         c.tab_click(TAB, "Cancel the evaluation")
         c.wait_tab_markdown(TAB, "**The evaluation was cancelled** (all scenarios, 50 planning runs, 20000 nodes, "
-                                 "seed 0); nothing of it was stored.", timeout=40)
+                                 "seed 0, started by Ada); nothing of it was stored.", timeout=40)
         assert c.tab_markdown(TAB).count("cancelled") == 1  # said once
         assert job.proc.poll() is not None and rserver.store.eval_runs() == []
         c.wait_for(lambda: c.in_tab(TAB, "Run the evaluation").props.get("disabled") is False, 10,
@@ -155,7 +155,7 @@ def test_an_evaluation_that_cannot_run_says_why(rserver):
         tab = app.sessions()[0].tab("evaluation")
         poll(lambda: tab.split.value == "test split", 5, "the choice to arrive")
         c.tab_click(TAB, "Run the evaluation")
-        c.wait_tab_markdown(TAB, "**The evaluation failed** (test split, 1 planning run, 1000 nodes, seed 0): "
+        c.wait_tab_markdown(TAB, "**The evaluation failed** (test split, 1 planning run, 1000 nodes, seed 0, started by Ada): "
                                  "ganrrt eval: no test scenario has a demonstration", timeout=60)
     assert store.eval_runs() == []
 

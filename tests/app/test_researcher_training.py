@@ -83,6 +83,9 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
 
         # Progress: the status line, the progress bar and the curves, while it runs.
         c.wait_markdown("running: epoch", timeout=60)
+        # whose run it is, and why Start is greyed out (another researcher saw neither)
+        c.wait_markdown("Started by **Ada** from the researcher page. One training at a time: *Start training* "
+                        "waits until it ends.")
         c.wait_for(lambda: (img := c.image(uuid=chart_uuid(c))) is not None and img.shape[0] > 100,
                    timeout=20, what="the curves")
         first_chart = c.image(uuid=chart_uuid(c))
