@@ -171,10 +171,15 @@ def cmd_train(args) -> int:
             for bar in bars:
                 bar.close()
         m = next(x for x in store.models(store.model(model_id)["kind"]) if x["id"] == model_id)
-        curves = write_curves_png(store.run_progress(run_id), m["metrics"].get("best_epoch"),
-                                  runs_folder(Path(store.path).resolve()) / f"run-{run_id}-curves.png")
+        try:
+            curves = write_curves_png(store.run_progress(run_id), m["metrics"].get("best_epoch"),
+                                      runs_folder(Path(store.path).resolve()) / f"run-{run_id}-curves.png")
+        except OSError as e:  # the model is stored: a picture that cannot be written is not an error
+            curves = None
+            print(f"warning: the curves were not written: {e}", file=sys.stderr)
     _print_model(m, header=True)
-    print(f"curves: {curves}")
+    if curves is not None:
+        print(f"curves: {curves}")
     if m["metrics"].get("best_epoch") == 1 and m["metrics"].get("epochs", 1) > 1:
         print("warning: the model registered is the one training started from (epoch 1 plans with the weights "
               "before any update, and no later epoch planned more of the demonstrations' classes on the training "

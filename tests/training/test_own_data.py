@@ -287,3 +287,13 @@ def test_train_writes_its_curves_as_a_png_beside_the_database(tmp_path, small_da
     assert f"curves: {png}" in capsys.readouterr().out
     img = cv2.imread(str(png))
     assert img is not None and img.shape[1] >= 300 and img.std() > 10  # a chart, not an empty page
+
+
+def test_curves_that_cannot_be_written_leave_the_training_done(tmp_path, small_dataset, capsys):
+    db = tmp_path / "g.db"
+    (tmp_path / "g-training").write_text("a file where the folder would go")
+    assert run(db, "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 0
+    captured = capsys.readouterr()
+    assert "warning: the curves were not written:" in captured.err and "curves:" not in captured.out
+    with Store(db) as s:
+        assert s.run(1)["status"] == "finished"
