@@ -79,7 +79,7 @@ def curves_figure(run: dict, best_epoch: int | None = None):
     ax = fd_ax
     ax.set_title("F_fd (from 0)", fontsize=CURVE_FONT)
     if series(ax, "train_fd", "train", CURVE_COLOURS["train"]) | series(ax, "test_fd", "test", CURVE_COLOURS["test"]):
-        ax.set_ylim(bottom=0.0)  # a change of 0.04 filled the panel from top to bottom
+        ax.set_ylim(0.0, 1.1 * ax.get_ylim()[1])  # from 0 (a change of 0.04 filled the panel), room on top
     ax.set_xlabel("epoch", fontsize=CURVE_FONT)
 
     for a in axes:
