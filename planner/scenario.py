@@ -327,8 +327,9 @@ class Demonstration:
         return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
 
 
-SAMPLES_PER_CHUNK = 1 << 20
-"""Sample points checked at once by ``polyline_hits_obstacle`` (about 50 MB of arrays at most)."""
+SAMPLES_PER_CHUNK = 1 << 18
+"""Sample points checked at once by ``polyline_hits_obstacle`` (about 100 bytes of arrays each, so
+about 25 MB at most; a bundled demonstration has about 1,000)."""
 
 
 def polyline_hits_obstacle(grid_map: GridMap, xy: np.ndarray, chunk: int = SAMPLES_PER_CHUNK) -> int | None:
