@@ -153,6 +153,10 @@ class TeleopGui:
 
     scenario_md: viser.GuiMarkdownHandle
     status_md: viser.GuiMarkdownHandle
+    """The status line while the Drive controls are hidden (arrived, saved, a draft offered...)."""
+    drive_status_md: viser.GuiMarkdownHandle
+    """The status line while driving, under the drive buttons: above them, a line that grew from
+    "Recording" to "Blocked" moved them down under a held pointer."""
     draft_folder: viser.GuiFolderHandle
     draft_md: viser.GuiMarkdownHandle
     drive_folder: viser.GuiFolderHandle
@@ -687,6 +691,7 @@ class TeleopApp:
             return
         g.draft_folder.visible = p is Phase.OFFER_DRAFT
         g.drive_folder.visible = p in DRIVING
+        g.status_md.visible = p not in DRIVING  # (the drive folder has its own, under its buttons)
         g.restart_btn.visible = p is Phase.RECORDING
         g.skip_btn.visible = p is Phase.READY and not s.confirm_skip
         g.skip_confirm.visible = p is Phase.READY and s.confirm_skip
@@ -741,8 +746,13 @@ class TeleopApp:
             return
         now = self.clock()
         text = self._status(s, now)
-        if text != s.status_text and (force or now - s.status_sent >= STATUS_EVERY):
-            s.gui.status_md.content = text
+        shown, other = ((s.gui.drive_status_md, s.gui.status_md) if s.phase in DRIVING
+                        else (s.gui.status_md, s.gui.drive_status_md))
+        moved = shown.content != s.status_text  # the same words, now in the other line
+        if (text != s.status_text or moved) and (force or now - s.status_sent >= STATUS_EVERY):
+            shown.content = text
+            if other.content:
+                other.content = ""
             s.status_text = text
             s.status_sent = now
 
@@ -817,7 +827,8 @@ class TeleopApp:
         top += [draft_folder, drive[0], result[0], next_btn, reset_view, id_folder, leave]
 
         g = TeleopGui(
-            scenario_md=scenario_md, status_md=status_md, draft_folder=draft_folder, draft_md=draft_md,
+            scenario_md=scenario_md, status_md=status_md, drive_status_md=drive[7], draft_folder=draft_folder,
+            draft_md=draft_md,
             drive_folder=drive[0], hold_buttons=drive[1], stop_btn=drive[2], restart_btn=drive[3],
             skip_btn=drive[4], skip_confirm=drive[5][0], result_folder=result[0], replay_btn=result[1], redo_btn=result[2],
             submit_btn=result[3], next_btn=next_btn, reset_view_btn=reset_view, id_folder=id_folder,
@@ -868,6 +879,7 @@ class TeleopApp:
         with gui.add_folder("Drive", visible=False) as folder:
             holds = [gui.add_button(label, icon=icon, hint="Press and hold") for label, icon, _, _ in HOLD_BUTTONS]
             stop = gui.add_button("Stop", icon=viser.Icon.HAND_STOP, color=DANGER_COLOUR)
+            status = gui.add_markdown("")
             # where it is seen without scrolling, above the help that names the keys
             letters = gui.add_checkbox("Letter keys drive the robot", letter_keys,
                                        hint=f"Off: {', '.join(sorted([*KEYS, STOP_KEY]))} do nothing here")
@@ -880,7 +892,7 @@ class TeleopApp:
                 # the safe answer first, where it is in view without scrolling
                 no = gui.add_button("No, keep it", icon=viser.Icon.X)
                 yes = gui.add_button("Yes, skip it", icon=viser.Icon.PLAYER_SKIP_FORWARD, color=DANGER_COLOUR)
-        return folder, holds, stop, restart, skip, (confirm, yes, no), letters
+        return folder, holds, stop, restart, skip, (confirm, yes, no), letters, status
 
     @staticmethod
     def _build_result_controls(gui):

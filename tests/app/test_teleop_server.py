@@ -346,6 +346,13 @@ def test_a_drag_held_into_a_wall_stays_blocked_and_says_so_until_released(server
         c.wait_markdown("Blocked:", timeout=5.0)
         time.sleep(2.0)  # the pointer held still, well past the 0.6 s a bump shows for
         assert "Blocked:** a wall is in the way" in c.markdown()
+        # the line is under the drive buttons: above them, growing from "Recording" to "Blocked" it
+        # moved them down under a held pointer (a QA pass)
+        with c.cond:
+            line = next(el for el in c.gui.values() if el.type == "GuiMarkdownMessage"
+                        and "Blocked:" in el.props.get("_markdown", "") and c.shown(el))
+        stop = c.element("Stop")
+        assert line.container == stop.container and line.props["order"] > stop.props["order"]
         y_held = robot_xy(c)[1]
         assert 1.6 < y_held < 1.9 - ROBOT_RADIUS + 0.01  # against the wall, not through it
         app = server.apps["volunteer"]
