@@ -104,6 +104,8 @@ WITHDRAWN_TEXT = ("**You withdrew from this study:** your answers were deleted, 
 JOIN_TEXT = ("### Take part in a study\n\n"
              "Type the **study code** you were given (six letters and digits), then press *Join*.")
 
+WELCOME_BACK = "**Welcome back.** You continue where you stopped; your earlier answers are kept."
+
 
 # ====================================================================== sessions
 
@@ -377,7 +379,7 @@ class StudyApp:
             return
         self._show_step(s, step)
         if step.index > 0:
-            self._say(s, "**Welcome back.** You continue where you stopped; your earlier answers are kept.")
+            self._say(s, WELCOME_BACK)
 
     def _leave_study(self, s: Session, message: str = "") -> None:
         """Back to the join screen, saying ``message``; a reload does not enter the study again."""
@@ -428,6 +430,7 @@ class StudyApp:
             self._mark_row(s.step_gui, slot, s.chosen.get(slot))
         self._remember(s)
         self._show_choice(s)
+        self._welcomed(s)
 
     def _pick(self, s: Session, index: int, k: int) -> None:
         """A pick button tapped: that path is the answer (until another is tapped)."""
@@ -439,6 +442,12 @@ class StudyApp:
         self._mark_pick(s.step_gui, k)
         self._remember(s)
         self._show_choice(s)
+        self._welcomed(s)
+
+    def _welcomed(self, s: Session) -> None:
+        """The welcome back goes with the first answer given after it (it stayed the whole step)."""
+        if s.gui is not None and s.gui.message_md.content == WELCOME_BACK:
+            self._say(s, "")
 
     @staticmethod
     def _mark_pick(g: StepGui, k: int) -> None:

@@ -392,6 +392,9 @@ def test_a_dropped_session_resumes_at_the_next_unanswered_step(study_server):
         s = poll(lambda: app.sessions() and app.sessions()[0], 5, "the resumed session")
         with s.lock:
             assert s.step == plan[6]
+        again.watched()  # the welcome back goes with the first answer given (it stayed the whole step)
+        again.c.click(f"The {plan[6].labels[0]}")
+        again.c.wait_for(lambda: "Welcome back" not in again.c.markdown(), 5.0, "the welcome back to go")
         again.answer(plan[6])
         again.answer(plan[7])
         again.completion_code()
