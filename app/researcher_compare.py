@@ -29,6 +29,11 @@ from app.researcher_scene import (
 )
 
 PLANNER_ORDER = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
+LINE_STYLES = {"demo": (0.09, 0.020), "rrt": (0.05, 0.022), "astar": (0.05, 0.022), "rrt*": (0.05, 0.022),
+               "rtirl": (0.05, 0.022), "nn-rrt*": (0.09, 0.024), "gan-rrt*": (0.05, 0.026)}
+"""(width m, height m) of each path on the map: the demonstrations wide and lowest, GAN-RRT* on top
+of a wider NN-RRT*, so that where the two plan the same path (the ablation: they often do)
+the green shows round the pink instead of lying under it; all under the people (0.03 m)."""
 KIND_LABELS = {"rtirl": "RTIRL", "nn-rtirl": "NN-RTIRL", "gan-rtirl": "GAN-RTIRL"}
 
 
@@ -256,7 +261,8 @@ class CompareTab:
             self.view = ScenarioView(self.s.client, "compare", scn)
             self.app.fit(self.s, scn.map.bounds)
         self.demos = store.demos(scenario=scn.id)
-        self.view.set_layer("demo", [d.xy for d in self.demos], PLANNER_COLOURS["demo"], thickness=0.05,
+        width, z = LINE_STYLES["demo"]
+        self.view.set_layer("demo", [d.xy for d in self.demos], PLANNER_COLOURS["demo"], thickness=width, z=z,
                             visible=self.toggles["demo"].value)
         for key in PLANNER_ORDER:
             self.view.remove_layer(key)
@@ -291,7 +297,8 @@ class CompareTab:
             self.planned, table = res
             for key, p in self.planned.items():
                 if p.ok:
-                    self.view.set_layer(key, [p.path], PLANNER_COLOURS[key], thickness=0.05,
+                    width, z = LINE_STYLES[key]
+                    self.view.set_layer(key, [p.path], PLANNER_COLOURS[key], thickness=width, z=z,
                                         visible=self.toggles[key].value)
             notes = [f"{PLANNER_LABELS[k]}: {p.note}" for k, p in self.planned.items() if not p.ok]
             self.status_md.content = (f"**{scn.id}**: {len(self.demos)} demonstration(s), "

@@ -356,6 +356,14 @@ def test_compare_planners_toggles_heat_map_robot_and_metrics(rserver):
             if layer != "demo":
                 assert math.dist(pts[0, :2], scn.start.xy) < 1e-3
                 assert math.dist(pts[-1, :2], scn.goal.xy) <= scn.goal_tolerance + 1e-6
+        # where NN-RRT* and GAN-RRT* plan the same path, the green shows round the pink (it lay under it):
+        # GAN-RRT* narrower and above, both under the people
+        from app.scene_view import Z_PERSON
+
+        nn, gan = (c.node(f"/researcher/compare/layers/{k}") for k in ("nn-rrt_", "gan-rrt_"))
+        assert gan.props["thickness"] < nn.props["thickness"]
+        z_nn, z_gan = (float(node_points(c, f"/researcher/compare/layers/{k}")[0, 2]) for k in ("nn-rrt_", "gan-rrt_"))
+        assert z_nn < z_gan < Z_PERSON
         # The metrics table: each planner against the two demos (sent after the status line).
         table = c.wait_tab_markdown("Compare", "| demo #")
         for label in ("RRT", "A*", "RRT*", "RTIRL (rtirl:1)", "NN-RRT* (nn-rtirl:1)", "GAN-RRT* (gan-rtirl:1)"):
