@@ -153,7 +153,7 @@ def _person_meshes() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, n
     way, ending at the body's edge (light on the dark body; beyond it, on the light floor, a light
     wedge would not be seen, so the body's own point goes on)."""
     body_v, body_f = fan_mesh(ellipse_rim(0.6 * PEDESTRIAN_RADIUS, PEDESTRIAN_RADIUS), Z_PERSON)
-    tip_v, tip_f = fan_mesh(np.array([[0.27, 0.0], [0.1, 0.08], [0.1, -0.08]]), Z_PERSON)
+    tip_v, tip_f = fan_mesh(np.array([[0.33, 0.0], [0.08, 0.1], [0.08, -0.1]]), Z_PERSON)  # 18 cm beyond the body
     body = np.vstack([body_v, tip_v]), np.vstack([body_f, tip_f + len(body_v)])
     head_v, head_f = fan_mesh(ellipse_rim(0.08, 0.08), Z_PERSON + 0.01)
     nose_v, nose_f = fan_mesh(np.array([[0.6 * PEDESTRIAN_RADIUS - 0.01, 0.0], [0.03, 0.075], [0.03, -0.075]]),

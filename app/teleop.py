@@ -116,7 +116,7 @@ HOLD_BUTTONS: list[tuple[str, str, float, float]] = [
 INSTRUCTIONS = (
     "**Your task:** drive the blue robot from **Start** to the green **Goal**, "
     "the way you would walk there yourself among these people.\n\n"
-    "Brown figures are people standing still; the light wedge shows where each one looks. "
+    "Brown figures are people standing still, each pointed where it looks. "
     "A shaded patch joins people who are talking to each other. "
     f"The robot cannot come closer than {PEDESTRIAN_CLEARANCE:g} m to anyone (the thin red ring).\n\n"
     "Recording starts by itself when the robot first moves and stops when it reaches the goal."

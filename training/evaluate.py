@@ -460,6 +460,7 @@ def overlay_sheet(res: EvalResult, scenarios: list[Scenario], demos: dict, out: 
     w = max(t.shape[1] for t in tiles)
     tiles = [cv2.copyMakeBorder(t, 0, h - t.shape[0], 0, w - t.shape[1], cv2.BORDER_CONSTANT, value=(255, 255, 255))
              for t in tiles]
+    columns = max(1, min(columns, len(tiles)))  # two scenarios: two columns, not a blank third
     while len(tiles) % columns:
         tiles.append(np.full_like(tiles[0], 255))
     rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]

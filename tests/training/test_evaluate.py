@@ -235,12 +235,20 @@ def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp
     import app.render
     from training.evaluate import overlay_sheet
 
-    asked = []
+    asked, tiles = [], []
     real_render = app.render.render_scenario
-    monkeypatch.setattr(app.render, "render_scenario",
-                        lambda *a, **kw: asked.append(kw.get("missing")) or real_render(*a, **kw))
-    overlay_sheet(res, list(ds.scenarios.values()), demos, tmp_path / "overlays.png")
+
+    def render(*a, **kw):
+        asked.append(kw.get("missing"))
+        tiles.append(real_render(*a, **kw))
+        return tiles[-1]
+
+    monkeypatch.setattr(app.render, "render_scenario", render)
+    sheet = overlay_sheet(res, list(ds.scenarios.values()), demos, tmp_path / "overlays.png")
     assert [[label for label, _ in m] for m in asked] == [["rrt", "rrt*"]]
+    import cv2
+
+    assert cv2.imread(str(sheet)).shape[1] == tiles[0].shape[1]  # one scenario, one column (not two blank ones)
 
 
 def _chart_result(failures: dict[str, float], n: int = 3):
