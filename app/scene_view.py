@@ -53,7 +53,12 @@ COLORS = {
     "goal_rim": (20, 120, 50),  # 5.3:1 on the floor (WCAG's 3:1 for the graphics a picture needs)
     "path": (150, 50, 200),
 }
-GROUP_COLORS = [(250, 190, 0), (60, 170, 250), (170, 120, 250), (80, 200, 120), (250, 110, 170)]
+GROUP_COLOR = (220, 205, 170)
+"""Every group's patch (sand, drawn at GROUP_OPACITY): five colours before, of which the purple left
+RTIRL's sky blue 12 (CIE76, dichromat vision) from it and the yellow made A*'s orange hard to see;
+on this one every planner's path stays 31 or more from it (35 from the floor), and the patch 9 from the
+floor."""
+GROUP_OPACITY = 0.5
 
 # Heights above the map, so that what matters most is drawn on top in a
 # view straight down.
@@ -200,13 +205,12 @@ def draw_people(scene: viser.SceneApi, people, name: str) -> None:
 
 def draw_groups(scene: viser.SceneApi, scn: Scenario, root: str) -> None:
     """A shaded patch under each group of people talking to each other."""
-    # colours by position among all groups, lone members included, so they stay put
-    for k, g in enumerate(scn.group_circles(min_members=1)):
+    for g in scn.group_circles(min_members=1):
         if g.members < 2:
             continue
         r = g.radius + PEDESTRIAN_RADIUS + 0.15
         v, f = fan_mesh(ellipse_rim(r, r, 48, (g.x, g.y)), Z_GROUP)
-        scene.add_mesh_simple(f"{root}/{g.group}", v, f, color=GROUP_COLORS[k % len(GROUP_COLORS)], opacity=0.4,
+        scene.add_mesh_simple(f"{root}/{g.group}", v, f, color=GROUP_COLOR, opacity=GROUP_OPACITY,
                               side="double", material=MESH_MATERIAL, cast_shadow=False, receive_shadow=False)
 
 

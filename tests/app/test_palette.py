@@ -62,3 +62,19 @@ def test_people_look_like_no_planners_path_to_colour_blind_eyes():
     assert gap(PERSON_COLOUR, COLORS["keep_out"]) >= 15.0 and gap(PERSON_COLOUR, COLORS["wall"]) >= 20.0
     assert gap(PERSON_COLOUR, OBSTACLE_COLOUR[::-1]) >= 20.0
     assert gap(PERSON_HEAD_COLOUR, PERSON_COLOUR) >= 50.0
+
+
+def test_every_path_stays_apart_from_a_groups_patch_as_from_the_floor():
+    """The app's group patches came in five colours: on the purple one RTIRL's sky blue was 12 (CIE76)
+    from it for dichromat eyes, and A*'s orange hard to see on the yellow (a QA pass)."""
+    from app.scene_view import COLORS, GROUP_COLOR, GROUP_OPACITY
+
+    floor = np.asarray(COLORS["free"], dtype=float)
+    patch = np.round((1 - GROUP_OPACITY) * floor + GROUP_OPACITY * np.asarray(GROUP_COLOR))
+
+    def gap(a, b):
+        return min(float(np.linalg.norm(lab_seen(a, v) - lab_seen(b, v))) for v in (None, *DICHROMAT))
+
+    for key, rgb in PLANNER_COLOURS.items():
+        assert gap(rgb, patch) >= 30.0, key
+    assert gap(patch, floor) >= 8.0  # the patch itself is seen
