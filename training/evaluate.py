@@ -380,13 +380,15 @@ def _no_path_marks(ax, bars, planners, which) -> None:
 
 def distance_figure(res: EvalResult, stacked: bool = False):
     """Dissimilarity and F_fd per planner (mean ± sd over runs), over the plans that found a
-    path; a planner with none has "no path" in its place."""
+    path; a planner with none has "no path" in its place, and the bar of one whose plans failed in
+    part is hatched with how many found a path on it ("1 of 25": it looked like a bar of 25)."""
     import matplotlib.pyplot as plt
 
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
     caption = failure_caption(res)
+    partly = {p: f for p, f in failed_per_run(res).items() if f < n}
     fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 8.5) if stacked else (9, 3.8))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
@@ -396,6 +398,12 @@ def distance_figure(res: EvalResult, stacked: bool = False):
         bars = ax.bar(ticks, np.nan_to_num(means), yerr=np.nan_to_num(stds), capsize=3,
                       color=[_rgb(p) for p in planners])
         _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)})
+        for b, p, v, s in zip(bars, planners, means, stds):
+            if p in partly and math.isfinite(v):
+                b.set_hatch("//")
+                b.set_edgecolor("white")
+                ax.text(b.get_x() + b.get_width() / 2, v + (s if math.isfinite(s) else 0.0), f"{round(n - partly[p], 1):g} of {n}",
+                        ha="center", va="bottom", fontsize="small", color="#444444")
         ax.set_title(METRIC_LABELS[m])
         ax.set_ylabel(CHART_YLABELS[m])
         _slanted_ticks(ax)

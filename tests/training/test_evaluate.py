@@ -328,3 +328,18 @@ def test_the_researcher_pages_charts_have_text_large_enough_for_its_panel(tmp_pa
     plot_bars(res, tmp_path)
     plot_bars(res, tmp_path, stacked=True)
     assert max(sizes[:2]) < 10 and min(sizes[2:]) >= 0.8 * PANEL_CHART_POINTS >= 12
+
+
+def test_a_distance_bar_over_few_plans_is_hatched_and_says_how_many():
+    """With 24 of 25 plans failed the dissimilarity and F_fd bars were one plan's and looked like
+    A*'s, made of 25 (a QA pass): such a bar is hatched and says "1 of 25"."""
+    import matplotlib.pyplot as plt
+
+    from training.evaluate import distance_figure
+
+    fig = distance_figure(_chart_result({"astar": 0.0, "rrt": 24.0, "gan-rrt*": 25.0}, n=25))
+    for ax in fig.axes:
+        hatched = [b.get_hatch() for b in ax.patches]
+        assert hatched == [None, "//", None]  # astar found all, rrt one, gan-rrt* none ("no path")
+        assert [t.get_text() for t in ax.texts] == ["no path", "1 of 25"]
+    plt.close(fig)
