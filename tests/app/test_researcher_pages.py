@@ -73,6 +73,10 @@ def test_data_overview_replay_and_dataset_download(rserver):
                    and (r := c.node("/researcher/data/robot")) is not None
                    and np.allclose(r.position[:2], demo.xy[0], atol=1e-4),
                    what="the picked demo drawn, the robot at its start")
+        # (both of the scenario's demos start there: wait for the server to have drawn this one, or the
+        # pick's redraw, run on viser's thread pool, can come after the Replay click's and stop it)
+        data_tab = poll(lambda: rserver.apps["researcher"].sessions()[0].tab("data"), 5, "the Data tab")
+        poll(lambda: data_tab.shown == ("corridor_b", demo.db_id), 10, "the picked demo drawn on the server")
         assert len(node_points(c, "/researcher/data/layers/others")) > 0  # the scenario's other demo, in grey
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")
