@@ -21,6 +21,8 @@ Space to toggle it.
 
 from __future__ import annotations
 
+from app.page_style import run_page_script
+
 NAMES_JS = """
 (function () {
   if (window.__ganrrtNames) return;
@@ -72,10 +74,6 @@ NAMES_JS = """
 
 
 def install(client) -> None:
-    """Run the naming script in ``client``'s page (once per page load: a reload is a new client)."""
-    try:
-        from viser import _messages  # private: pinned viser==1.1.1
-
-        client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=NAMES_JS))  # noqa: SLF001
-    except Exception:
-        pass  # the controls keep viser's names; nothing else depends on this
+    """Run the naming script in ``client``'s page; where it cannot be sent the controls keep
+    viser's names (nothing else depends on this)."""
+    run_page_script(client, NAMES_JS)

@@ -16,6 +16,8 @@ viser turns into its submit message.
 
 from __future__ import annotations
 
+from app.page_style import run_page_script
+
 SETTLE_MS = 150
 """Wait after a form's last change before its submit: three times the sender's 50 ms."""
 
@@ -50,10 +52,6 @@ ENTER_JS = """
 
 
 def install(client) -> None:
-    """Run the script in ``client``'s page (once per page load: a reload is a new client)."""
-    try:
-        from viser import _messages  # private: pinned viser==1.1.1
-
-        client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=ENTER_JS))  # noqa: SLF001
-    except Exception:
-        pass  # Enter submits at once, as viser's page does
+    """Run the script in ``client``'s page; where it cannot be sent, Enter submits at once, as
+    viser's page does."""
+    run_page_script(client, ENTER_JS)

@@ -56,3 +56,16 @@ def add_page_style(gui: viser.GuiApi) -> viser.GuiHtmlHandle:
     """The style sheet, as an (empty-looking) element at the end of the panel; it lasts
     while the page is open, whichever role the page takes."""
     return gui.add_html(PAGE_CSS, order=1e9)
+
+
+def run_page_script(client, source: str) -> bool:
+    """Run the JavaScript ``source`` in ``client``'s page (once per page load: a reload is a new
+    client), through viser's private message (pinned viser==1.1.1); False where it could not be
+    sent, and the page works as viser made it (the scripts only add to it)."""
+    try:
+        from viser import _messages
+
+        client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=source))  # noqa: SLF001
+        return True
+    except Exception:
+        return False
