@@ -62,3 +62,12 @@ PANEL_CHART_POINTS = 15.0
 page's panel (the Evaluation and Studies tabs). A chart 5.5 inches wide at 110 dpi is shown about
 360 px wide there, so its 15-point labels are about 14 px high and its "small" ones 12 px (drawn
 for a page, 10-point text came out 6-7 px, a five-scenario Likert chart's 3 px)."""
+
+
+def slant_tick_labels(ax, degrees: float) -> None:
+    """A matplotlib chart's x tick labels slanted by ``degrees``, each ending under its bar
+    (centred, long names ran into their neighbours')."""
+    ax.tick_params(axis="x", rotation=degrees)
+    for label in ax.get_xticklabels():
+        label.set_horizontalalignment("right")
+        label.set_rotation_mode("anchor")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.markdown_guard import text as markdown_text
-from app.palette import PANEL_CHART_POINTS, hex_colour
+from app.palette import PANEL_CHART_POINTS, hex_colour, slant_tick_labels
 from app.studies import TURING_ROLES, Study, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 from app.wording import count_of
@@ -343,10 +343,7 @@ def _plot_turing(st: StudyStats, out: Path, panel: bool) -> Path:
     bars = ax.bar([PLANNER_LABELS[r] for r in roles], shares, yerr=[lo, hi], capsize=4,
                   color=[hex_colour(r) for r in roles])
     if panel:  # "Demonstration" ran into its neighbours at this size
-        ax.tick_params(axis="x", rotation=20)
-        for label in ax.get_xticklabels():
-            label.set_horizontalalignment("right")
-            label.set_rotation_mode("anchor")
+        slant_tick_labels(ax, 20)
     for b, s in zip(bars, shares):
         label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize="small")
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")

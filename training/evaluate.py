@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.palette import PANEL_CHART_POINTS, PLANNER_COLOURS, bgr
+from app.palette import PANEL_CHART_POINTS, PLANNER_COLOURS, bgr, slant_tick_labels
 from app.wording import count_of
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
@@ -242,11 +242,10 @@ def failure_warning(res: EvalResult, share: float = FAILURE_WARN_SHARE) -> str |
     a budget too small to find most paths can look better than one that finds them all; None if
     none did."""
     n = len(res.params.get("scenarios", [])) or 1
-    bad = [(p, row["failures"][0]) for p, row in res.table.items() if row["failures"][0] > share * n]
+    bad = {p: row["failures"][0] for p, row in res.table.items() if row["failures"][0] > share * n}
     if not bad:
         return None
-    which = ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in bad)
-    return (f"Many plans failed (per run: {which}). A failed plan counts as a miss in the homotopy rate, but "
+    return (f"Many plans failed (per run: {_per_run_counts(bad, n)}). A failed plan counts as a miss in the homotopy rate, but "
             "the distances (dissimilarity, F_fd and the rest) are over the plans that found a path, so they can "
             "look better than with every path found: raise the RRT node budget.")
 
@@ -333,7 +332,12 @@ def failure_caption(res: EvalResult) -> str:
     if not failed:
         return ""
     n = len(res.params.get("scenarios", [])) or 1
-    return "failed plans per run (each a miss in the homotopy rate): " + ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
+    return "failed plans per run (each a miss in the homotopy rate): " + _per_run_counts(failed, n)
+
+
+def _per_run_counts(failed: dict[str, float], n: int) -> str:
+    """"rrt 21 of 25, rrt* 2 of 25": failed plans per run of ``n`` scenarios, as the table counts them."""
+    return ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
 
 
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
@@ -356,15 +360,6 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
             plt.close(fig)
     return files
 
-
-
-def _slanted_ticks(ax) -> None:
-    """The planners' names slanted, each ending under its bar (a model's name under a learned
-    planner's ran into the next one's when centred)."""
-    ax.tick_params(axis="x", rotation=45)
-    for label in ax.get_xticklabels():
-        label.set_horizontalalignment("right")
-        label.set_rotation_mode("anchor")
 
 
 def _no_path_marks(ax, bars, planners, which) -> None:
@@ -406,7 +401,7 @@ def distance_figure(res: EvalResult, stacked: bool = False):
                         ha="center", va="bottom", fontsize="small", color="#444444")
         ax.set_title(METRIC_LABELS[m])
         ax.set_ylabel(CHART_YLABELS[m])
-        _slanted_ticks(ax)
+        slant_tick_labels(ax, 45)  # a model's name under a learned planner's
         ax.grid(axis="y", alpha=0.3)
     fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')} (mean ± sd over runs)"
                  + (("\n" if stacked else "; ") + "over the plans that found a path" if caption else ""))
@@ -443,7 +438,7 @@ def homotopy_figure(res: EvalResult):
     ax.set_ylabel("homotopy rate (%)")
     ax.set_title(f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}",
                  fontsize="medium")
-    _slanted_ticks(ax)
+    slant_tick_labels(ax, 45)  # a model's name under a learned planner's
     ax.grid(axis="y", alpha=0.3)
     if caption:
         fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
