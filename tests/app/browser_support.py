@@ -8,6 +8,10 @@ Imported by the browser tests; not a conftest (see teleop_fixtures.py).
 from __future__ import annotations
 
 import math
+import sys
+import threading
+import traceback
+from pathlib import Path
 from urllib.parse import urlsplit
 
 import cv2
@@ -62,6 +66,32 @@ def page_at_failure(pg, path) -> str:
         return f"the page could not be read: {e}"
     text = " | ".join(line.strip() for line in text.splitlines() if line.strip())
     return f"{pg.url}; screenshot {path}\n{text[:3000]}"
+
+
+def server_at_failure(funcargs: dict) -> str:
+    """What the server side was doing when a browser test failed: each role app's sessions
+    (step, playback, whether a tick failed, whether its lock is held) and every thread's
+    innermost frames. A page that stopped changing says nothing of why; this tells a
+    stalled animation thread or a held lock from updates that never reached the browser."""
+    lines = []
+    for name, value in funcargs.items():
+        srv = value[0] if isinstance(value, tuple) and value else value
+        for role, app in getattr(srv, "apps", {}).items():
+            for s in app.sessions() if hasattr(app, "sessions") else []:
+                held = not s.lock.acquire(blocking=False)
+                if not held:
+                    s.lock.release()
+                fields = {f: getattr(s, f, None) for f in ("closed", "tick_failed", "play", "watched", "phase")}
+                lines.append(f"{name}: {role}: {s!r} lock held={held} {fields}")
+    frames = sys._current_frames()
+    for th in threading.enumerate():
+        frame = frames.get(th.ident)
+        if frame is None or th is threading.current_thread():
+            continue
+        stack = traceback.extract_stack(frame)[-4:]
+        lines.append(f"thread {th.name}: " + " <- ".join(f"{Path(f.filename).name}:{f.lineno} {f.name}"
+                                                       for f in reversed(stack)))
+    return "\n".join(lines)[:6000]
 
 
 class Projector:
