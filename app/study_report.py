@@ -249,6 +249,10 @@ def _plt():
     return plt
 
 
+MEAN_MARK_PT = 3.0
+"""Line width (points) of the mark a Likert chart draws across each bar at its mean."""
+
+
 def plot_likert(st: StudyStats, out: Path, panel: bool = False) -> Path:
     """Fig. 12-like grouped bars: mean rating per scenario (its number in the table and its id)
     and planner, standing on the scale's 1. ``panel``: for the researcher page's narrow panel,
@@ -285,15 +289,23 @@ def plot_likert(st: StudyStats, out: Path, panel: bool = False) -> Path:
             offset = (j - (len(series) - 1) / 2) * width
             errors = [v if math.isfinite(v) else 0.0 for v in se]
             kw = dict(color=hex_colour(p), label=PLANNER_LABELS[p], capsize=2 if spread_shown else 0)
+            # Each mean is also a thick mark across its bar, centred on it and drawn over the axis'
+            # line: a mean of 1 is a bar of no height on the scale's 1, which showed nothing but its label.
             if panel:
                 bars = ax.barh(at - offset, [m - 1.0 for m in means], width, left=1.0, xerr=errors, **kw)
-                for b, m in zip(bars, means):
+                for b, m, e in zip(bars, means, errors):
                     if not math.isnan(m):
-                        ax.text(m + 0.06, b.get_y() + b.get_height() / 2, f"{m:.2f}", va="center", fontsize="small")
+                        ax.vlines(m, b.get_y(), b.get_y() + b.get_height(), colors=kw["color"], linewidth=MEAN_MARK_PT,
+                                  clip_on=False, zorder=3)
+                        # beyond the error bar's whisker, which ran through the number
+                        ax.text(m + e + 0.06, b.get_y() + b.get_height() / 2, f"{m:.2f}", va="center",
+                                fontsize="small")
             else:
                 bars = ax.bar(at + offset, [m - 1.0 for m in means], width, bottom=1.0, yerr=errors, **kw)
                 for b, m in zip(bars, means):
                     if not math.isnan(m):
+                        ax.hlines(m, b.get_x(), b.get_x() + b.get_width(), colors=kw["color"], linewidth=MEAN_MARK_PT,
+                                  clip_on=False, zorder=3)
                         label_bar(ax, b, f"{m:.2f}", inside_from=0.9, pad=0.08, fontsize=7, rotation=90, base=1.0)
         scale_axis = ax.xaxis if panel else ax.yaxis
         (ax.set_yticks if panel else ax.set_xticks)(at, groups, fontsize="small" if panel else 8)

@@ -195,6 +195,7 @@ def _likert_figure(store, study, tmp_path, monkeypatch, panel=False):
             seen.update(title=ax.get_title(), ylim=ax.get_ylim(), ticks=[t.get_text() for t in ax.get_xticklabels()],
                         xlim=ax.get_xlim(), yticks=[t.get_text() for t in ax.get_yticklabels()],
                         ytick_at=list(ax.get_yticks()),
+                        text_x=sorted(t.get_position()[0] for t in ax.texts),
                         lefts={round(b.get_x(), 6) for b in ax.patches},
                         font=min(t.get_fontsize() for t in [*ax.get_yticklabels(), *ax.texts]),
                         bottoms={round(b.get_y(), 6) for b in ax.patches},
@@ -234,3 +235,44 @@ def test_the_likert_chart_stands_on_the_scales_1_names_its_scenarios_and_shows_n
     assert seen["yticks"] == [f"{i + 1}: {s}" for i, s in enumerate(study.likert_scenarios)] + ["Average"]
     assert seen["ytick_at"] == sorted(seen["ytick_at"], reverse=True)  # the first on top, "Average" at the foot
     assert seen["font"] >= 0.8 * PANEL_CHART_POINTS >= 12
+    # each mean's number stands beyond its whisker (RRT*: mean 2.5, one s.e. 0.5), not on it
+    assert seen["text_x"][0] > 3.0
+
+
+def test_a_likert_mean_of_1_shows_as_a_mark_on_the_scales_1(study_store, tmp_path, monkeypatch):
+    """A mean of 1 was a bar of no height standing on the scale's 1: nothing drawn but its label
+    (the pictures' QA pass). Every mean is a mark across its bar in the planner's colour."""
+    import cv2
+    import matplotlib.figure
+
+    from app.palette import PLANNER_COLOURS
+
+    store, study = study_store
+    run_participant(store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
+                    ratings=lambda sid: {"rrt*": 1, "nn-rrt*": 4, "gan-rrt*": 5})
+    marks = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):
+        if "likert" in Path(path).name:
+            fig.canvas.draw()
+            ax = fig.axes[0]
+            zoom = kw.get("dpi", fig.dpi) / fig.dpi
+            height = fig.get_size_inches()[1] * kw.get("dpi", fig.dpi)
+            # the rrt* bars: each bar of the planner's colour, its centre at the scale's 1
+            rrt = np.array(PLANNER_COLOURS["rrt*"]) / 255.0
+            for b in ax.patches:
+                if np.allclose(b.get_facecolor()[:3], rrt, atol=0.01):
+                    x, y = ax.transData.transform((b.get_x() + b.get_width() / 2, 1.0))
+                    marks.setdefault(Path(path), []).append((int(round(x * zoom)), int(round(height - y * zoom))))
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    study_report(store, study, out_dir=tmp_path / "report")
+    (path, at), = marks.items()
+    assert len(at) == len(study.likert_scenarios) + 1  # every scenario and the average
+    rgb = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB).astype(int)
+    for u, v in at:
+        window = rgb[v - 3:v + 1, u - 2:u + 3].reshape(-1, 3)  # just above the axis' line at 1
+        near = np.abs(window - np.array(PLANNER_COLOURS["rrt*"])).sum(axis=1) < 60
+        assert near.any(), f"no mark of RRT*'s colour at ({u}, {v}): {window.tolist()}"
