@@ -335,6 +335,13 @@ def failure_caption(res: EvalResult) -> str:
     return "failed plans per run (each a miss in the homotopy rate): " + _per_run_counts(failed, n)
 
 
+def _panel_caption(caption: str) -> str:
+    """``caption`` for a narrow chart: the counts on a line of their own, each kept whole
+    (wrapped at any space, "rrt 2" ended a line and "of 25" began the next)."""
+    head, sep, counts = caption.partition(": ")
+    return head + ":\n" + ", ".join(c.replace(" ", "\u00a0") for c in counts.split(", ")) if sep else caption
+
+
 def _per_run_counts(failed: dict[str, float], n: int) -> str:
     """"rrt 21 of 25, rrt* 2 of 25": failed plans per run of ``n`` scenarios, as the table counts them."""
     return ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
@@ -343,8 +350,10 @@ def _per_run_counts(failed: dict[str, float], n: int) -> str:
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
     """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate, written as
     ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: for a narrow
-    column (the researcher page's panel, about 360 px wide): the two metrics one above the other
-    and the text half as large again (shown there, 10-point text came out 6-7 px high)."""
+    column (the researcher page's panel, about 360 px wide): the two metrics one above the other,
+    the bars across (the planners' names beside them: slanted under the bars they ran into each
+    other and left the homotopy rate's plot 85 px high) and the text half as large again (shown
+    there, 10-point text came out 6-7 px high)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -353,7 +362,7 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
     files = []
     with matplotlib.rc_context({"font.size": PANEL_CHART_POINTS if stacked else 10.0}):
         for make, name in ((lambda: distance_figure(res, stacked), "dissimilarity_feature_difference.png"),
-                           (lambda: homotopy_figure(res), "homotopy_rate.png")):
+                           (lambda: homotopy_figure(res, stacked), "homotopy_rate.png")):
             fig = make()
             files.append(out_dir / name)
             fig.savefig(files[-1], dpi=110)
@@ -362,87 +371,124 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
 
 
 
-def _no_path_marks(ax, bars, planners, which) -> None:
-    """ "no path" on the place of each planner in ``which``, a little above the axis."""
+def _no_path_marks(ax, bars, planners, which, across: bool = False) -> None:
+    """ "no path" on the place of each planner in ``which``, a little off the axis (``across``:
+    bars drawn across, the planners one under the other)."""
     from matplotlib.transforms import blended_transform_factory
 
-    at_foot = blended_transform_factory(ax.transData, ax.transAxes)  # x in data, y in the axes
     for b, p in zip(bars, planners):
-        if p in which:
+        if p not in which:
+            continue
+        if across:  # x in the axes, y in data
+            ax.text(0.03, b.get_y() + b.get_height() / 2, "no path", ha="left", va="center", fontsize="small",
+                    transform=blended_transform_factory(ax.transAxes, ax.transData), color="#444444")
+        else:  # x in data, y in the axes
             ax.text(b.get_x() + b.get_width() / 2, 0.03, "no path", ha="center", va="bottom", fontsize="small",
-                    rotation=90, transform=at_foot, color="#444444")
+                    rotation=90, transform=blended_transform_factory(ax.transData, ax.transAxes), color="#444444")
+
+
+def _bars(ax, planners, labels, values, errors, across: bool):
+    """One bar per planner in its colour, with its error bar: up from the axis, or (``across``)
+    from the left, the first planner on top and its label beside it, where a long label (a
+    learned planner's model) needs no slant."""
+    colours = [_rgb(p) for p in planners]
+    if across:
+        at = np.arange(len(planners))[::-1]
+        bars = ax.barh(at, values, xerr=errors, capsize=3, color=colours)
+        ax.set_yticks(at, labels)
+        return bars
+    bars = ax.bar(labels, values, yerr=errors, capsize=3, color=colours)
+    slant_tick_labels(ax, 45)  # a model's name under a learned planner's
+    return bars
+
+
+def _beside(ax, b, value: float, text: str, across: bool, **kw) -> None:
+    """``text`` just past the end of bar ``b`` (at ``value``: its error bar's end)."""
+    if across:
+        pad = 0.015 * ax.get_xlim()[1]
+        ax.text(value + pad, b.get_y() + b.get_height() / 2, text, ha="left", va="center", **kw)
+    else:
+        pad = 0.015 * ax.get_ylim()[1]
+        ax.text(b.get_x() + b.get_width() / 2, value + pad, text, ha="center", va="bottom", **kw)
 
 
 def distance_figure(res: EvalResult, stacked: bool = False):
     """Dissimilarity and F_fd per planner (mean ± sd over runs), over the plans that found a
     path; a planner with none has "no path" in its place, and the bar of one whose plans failed in
-    part is hatched with how many found a path on it ("1 of 25": it looked like a bar of 25)."""
+    part is hatched with how many found a path on it ("1 of 25": it looked like a bar of 25).
+    ``stacked``: for the researcher page's narrow panel, the two charts one above the other and
+    their bars across."""
     import matplotlib.pyplot as plt
 
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
-    caption = failure_caption(res)
+    caption = _panel_caption(failure_caption(res)) if stacked else failure_caption(res)
     partly = {p: f for p, f in failed_per_run(res).items() if f < n}
-    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)), figsize=(5.5, 8.5) if stacked else (9, 3.8))
+    fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)),
+                             figsize=(5.5, 2 * (0.62 * len(planners) + 1.3) + 1.6) if stacked else (9, 3.8))
     for ax, m in zip(axes, ("dissimilarity", "feature_difference")):
         means = [res.table[p][m][0] for p in planners]
         stds = [res.table[p][m][1] for p in planners]
         # a planner with no path has no value: drawn as an empty place with its tick, and said
         # (NaN bars took their ticks with them: with every plan failed only the first showed)
-        bars = ax.bar(ticks, np.nan_to_num(means), yerr=np.nan_to_num(stds), capsize=3,
-                      color=[_rgb(p) for p in planners])
-        _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)})
+        bars = _bars(ax, planners, ticks, np.nan_to_num(means), np.nan_to_num(stds), stacked)
+        _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)}, stacked)
+        ends = [v + (s if math.isfinite(s) else 0.0) for v, s in zip(means, stds) if math.isfinite(v)]
+        if ends:  # room past the longest error bar for its "1 of 25"
+            (ax.set_xlim if stacked else ax.set_ylim)(0.0, max(ends) * (1.3 if stacked else 1.12) or 1.0)
         for b, p, v, s in zip(bars, planners, means, stds):
             if p in partly and math.isfinite(v):
                 b.set_hatch("//")
                 b.set_edgecolor("white")
-                ax.text(b.get_x() + b.get_width() / 2, v + (s if math.isfinite(s) else 0.0), f"{round(n - partly[p], 1):g} of {n}",
-                        ha="center", va="bottom", fontsize="small", color="#444444")
+                _beside(ax, b, v + (s if math.isfinite(s) else 0.0), f"{round(n - partly[p], 1):g} of {n}", stacked,
+                        fontsize="small", color="#444444")
         ax.set_title(METRIC_LABELS[m])
-        ax.set_ylabel(CHART_YLABELS[m])
-        slant_tick_labels(ax, 45)  # a model's name under a learned planner's
-        ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')} (mean ± sd over runs)"
+        (ax.set_xlabel if stacked else ax.set_ylabel)(CHART_YLABELS[m])
+        ax.grid(axis="x" if stacked else "y", alpha=0.3)
+    fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')}" + ("\n" if stacked else " ")
+                 + "(mean ± sd over runs)"
                  + (("\n" if stacked else "; ") + "over the plans that found a path" if caption else ""))
     if caption:
         fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
-    fig.tight_layout(rect=(0, 0.035 if caption else 0, 1, 1))
+    fig.tight_layout(rect=(0, (0.05 if stacked else 0.035) if caption else 0, 1, 1))
     return fig
 
 
-def homotopy_figure(res: EvalResult):
-    """The homotopy rate per planner (mean ± sd over runs), its value above each bar. A planner
+def homotopy_figure(res: EvalResult, stacked: bool = False):
+    """The homotopy rate per planner (mean ± sd over runs), its value past each bar. A planner
     whose every plan failed has "no path" in its place (its 0% is not a measurement of its
     paths); where some failed, a line under the chart says how many (a failed plan counts as a
-    miss)."""
+    miss). ``stacked``: for the researcher page's narrow panel, the bars across."""
     import matplotlib.pyplot as plt
 
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
     none_found = {p for p, f in failed_per_run(res).items() if f >= n}
-    caption = failure_caption(res)
-    fig, ax = plt.subplots(figsize=(5.5, 3.9))
+    caption = _panel_caption(failure_caption(res)) if stacked else failure_caption(res)
+    fig, ax = plt.subplots(figsize=(5.5, 0.62 * len(planners) + 2.8) if stacked else (5.5, 3.9))
     means = [100 * res.table[p]["homotopy_rate"][0] for p in planners]
     stds = [100 * res.table[p]["homotopy_rate"][1] for p in planners]
-    bars = ax.bar(ticks, [0.0 if p in none_found else v for p, v in zip(planners, means)],
-                  yerr=[0.0 if p in none_found else s for p, s in zip(planners, stds)], capsize=3,
-                  color=[_rgb(p) for p in planners])
+    bars = _bars(ax, planners, ticks, [0.0 if p in none_found else v for p, v in zip(planners, means)],
+                 [0.0 if p in none_found else s for p, s in zip(planners, stds)], stacked)
+    (ax.set_xlim if stacked else ax.set_ylim)(0, max(110.0, max(v + s for v, s in zip(means, stds)) + 9.0)
+                                              + (14.0 if stacked else 0.0))  # across: room for "100%"
     for b, p, v, s in zip(bars, planners, means, stds):
-        if p not in none_found:  # the label above the error bar, not across it
-            ax.text(b.get_x() + b.get_width() / 2, v + s + 1.5, f"{v:.0f}%", ha="center", va="bottom", fontsize="small")
-    _no_path_marks(ax, bars, planners, none_found)
-    ax.set_ylim(0, max(110.0, max(v + s for v, s in zip(means, stds)) + 9.0))
-    ax.set_yticks(range(0, 101, 20))
-    ax.set_ylabel("homotopy rate (%)")
-    ax.set_title(f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}",
-                 fontsize="medium")
-    slant_tick_labels(ax, 45)  # a model's name under a learned planner's
-    ax.grid(axis="y", alpha=0.3)
+        if p not in none_found:  # the label past the error bar, not across it
+            _beside(ax, b, v + s, f"{v:.0f}%", stacked, fontsize="small")
+    _no_path_marks(ax, bars, planners, none_found, stacked)
+    (ax.set_xticks if stacked else ax.set_yticks)(range(0, 101, 20))
+    (ax.set_xlabel if stacked else ax.set_ylabel)("homotopy rate (%)")
+    title = f"same homotopy class as the demonstration\n{count_of(n, 'scenario')}, {count_of(runs, 'run')}"
+    if stacked:  # over the whole width, the labels' too: over the axes alone it ran off the picture
+        fig.suptitle(title, fontsize="medium")
+    else:
+        ax.set_title(title, fontsize="medium")
+    ax.grid(axis="x" if stacked else "y", alpha=0.3)
     if caption:
         fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
-    fig.tight_layout(rect=(0, 0.05 if caption else 0, 1, 1))
+    fig.tight_layout(rect=(0, (0.1 if stacked else 0.05) if caption else 0, 1, 1))
     return fig
 
 
