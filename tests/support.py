@@ -112,3 +112,32 @@ def png_declaring(width: int, height: int) -> bytes:
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
     chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
     return b"\x89PNG\r\n\x1a\n" + chunk
+
+
+def chart_word_problems(fig, *, inside: bool = True, overlap: bool = True) -> list[str]:
+    """What is wrong with the words of a matplotlib figure as drawn: (``inside``) any text
+    (titles, tick and axis labels, value labels, legends, captions) that runs off the picture
+    (not for a figure saved with ``bbox_inches="tight"``, which grows to hold them), and
+    (``overlap``) any two upright ones that lie on each other (a slanted label's box is a poor
+    outline of it)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    texts = [*fig.texts]  # the suptitle among them
+    for ax in fig.axes:
+        (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+        texts += [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label, *ax.texts,
+                  *(t for t in ax.get_xticklabels() if x0 <= t.get_position()[0] <= x1),  # the ones drawn
+                  *(t for t in ax.get_yticklabels() if y0 <= t.get_position()[1] <= y1)]
+        legend = ax.get_legend()
+        if legend is not None:
+            texts += legend.get_texts()
+    boxes = [(t.get_text(), t.get_rotation() % 180 == 0, t.get_window_extent(renderer))
+             for t in texts if t.get_visible() and t.get_text().strip()]
+    whole = fig.bbox
+    problems = [f"{text!r} runs off the picture" for text, _, b in boxes if inside and (
+                b.x0 < whole.x0 - 0.5 or b.x1 > whole.x1 + 0.5 or b.y0 < whole.y0 - 0.5 or b.y1 > whole.y1 + 0.5)]
+    if overlap:
+        upright = [(text, b) for text, flat, b in boxes if flat]
+        problems += [f"{a!r} lies on {c!r}" for i, (a, ba) in enumerate(upright)
+                     for c, bc in upright[i + 1:] if ba.overlaps(bc)]
+    return problems

@@ -276,3 +276,30 @@ def test_a_likert_mean_of_1_shows_as_a_mark_on_the_scales_1(study_store, tmp_pat
         window = rgb[v - 3:v + 1, u - 2:u + 3].reshape(-1, 3)  # just above the axis' line at 1
         near = np.abs(window - np.array(PLANNER_COLOURS["rrt*"])).sum(axis=1) < 60
         assert near.any(), f"no mark of RRT*'s colour at ({u}, {v}): {window.tolist()}"
+
+
+def test_the_study_charts_show_every_word_whole_and_apart(study_store, tmp_path, monkeypatch):
+    """The report's charts and the Studies tab's (``panel``): no title, name, number or legend
+    entry off the picture or on another (the panel's are saved tight, growing to hold them)."""
+    import os
+
+    import matplotlib.figure
+    from support import chart_word_problems
+
+    store, study = study_store
+    for pid, rating in (("v01", 2), ("v02", 4)):
+        run_participant(store, study, pid, q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
+                        ratings=lambda sid, r=rating: {"rrt*": r, "nn-rrt*": 3, "gan-rrt*": 5})
+    seen = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):
+        fig.set_dpi(kw.get("dpi", fig.dpi))
+        seen[os.path.basename(path)] = chart_word_problems(fig, inside=kw.get("bbox_inches") != "tight")
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    for panel in (False, True):
+        seen.clear()
+        study_report(store, study, out_dir=tmp_path / f"report-{panel}", panel=panel)
+        assert seen == {"likert_by_scenario.png": [], "turing_picks.png": []}, f"panel={panel}"

@@ -345,43 +345,32 @@ def test_a_distance_bar_over_few_plans_is_hatched_and_says_how_many():
     plt.close(fig)
 
 
-def _text_boxes(fig):
-    """Every piece of text drawn on ``fig`` (titles, tick and axis labels, value labels,
-    captions) with its box in pixels."""
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    texts = [*fig.texts]  # the suptitle among them
-    for ax in fig.axes:
-        (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
-        texts += [ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts,
-                  *(t for t in ax.get_xticklabels() if x0 <= t.get_position()[0] <= x1),  # the ones drawn
-                  *(t for t in ax.get_yticklabels() if y0 <= t.get_position()[1] <= y1)]
-    return [(t.get_text(), t.get_window_extent(renderer)) for t in texts if t.get_visible() and t.get_text().strip()]
-
-
-def test_the_researcher_pages_charts_show_every_word_whole_and_apart():
+def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, monkeypatch):
     """In the Evaluation tab (about 360 px wide) the homotopy chart's plot was 85 px high under
     slanted names that ran into each other, the distance chart's title ran off both sides and
     the homotopy title off the right (a QA pass): for the panel the bars go across, each
     planner's name beside its bar. Every word is inside the picture, none on another."""
-    import matplotlib.pyplot as plt
+    import matplotlib.figure
+    from support import chart_word_problems
 
-    from training.evaluate import distance_figure, homotopy_figure
+    from training.evaluate import plot_bars
 
     res = _chart_result({"rrt": 2.0, "astar": 0.0, "rrt*": 0.0, "rtirl": 0.0, "nn-rrt*": 0.0, "gan-rrt*": 25.0}, n=25)
     res.params["models"] = {"rtirl": "rtirl v2", "nn-rrt*": "nn-rtirl v3", "gan-rrt*": "gan-rtirl v4"}
-    for make in (distance_figure, homotopy_figure):
-        fig = make(res, stacked=True)
-        whole = fig.bbox
-        boxes = _text_boxes(fig)
-        for text, box in boxes:
-            assert (box.x0 >= whole.x0 - 0.5 and box.x1 <= whole.x1 + 0.5 and box.y0 >= whole.y0 - 0.5
-                    and box.y1 <= whole.y1 + 0.5), f"{make.__name__}: {text!r} runs off the picture"
-        for i, (a, box_a) in enumerate(boxes):
-            for b, box_b in boxes[i + 1:]:
-                assert not box_a.overlaps(box_b), f"{make.__name__}: {a!r} lies on {b!r}"
+    seen = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):  # as drawn for the panel: plot_bars sets its text size
+        fig.set_dpi(kw["dpi"])  # laid out as saved: text does not scale exactly with the dpi
+        seen[os.path.basename(path)] = problems = chart_word_problems(fig)
         for ax in fig.axes:  # bars across, planners top to bottom, each with room
             names = [t.get_text() for t in sorted(ax.get_yticklabels(), key=lambda t: -t.get_position()[1])]
-            assert names[:2] == ["rrt", "astar"] and names[-1] == "gan-rrt*\n(gan-rtirl v4)"
-            assert ax.bbox.height * 110 / fig.dpi >= 45 * len(res.table), f"{make.__name__}: plot cramped"
-        plt.close(fig)
+            if names[:2] != ["rrt", "astar"] or names[-1] != "gan-rrt*\n(gan-rtirl v4)":
+                problems.append(f"planners not top to bottom: {names}")
+            if ax.bbox.height < 45 * len(res.table):
+                problems.append(f"plot {ax.bbox.height:.0f} px high")
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    plot_bars(res, tmp_path, stacked=True)
+    assert seen == {"dissimilarity_feature_difference.png": [], "homotopy_rate.png": []}
