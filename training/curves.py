@@ -94,8 +94,9 @@ def curves_figure(run: dict, best_epoch: int | None = None):
         if handles:
             a.legend(fontsize=CURVE_FONT - 1, loc="best", frameon=False)
     if not log:
-        fig.text(0.5, 0.5, "waiting for the first epoch", ha="center", va="center", fontsize=CURVE_FONT + 1,
-                 color="#555555")
+        # in the first panel: across the figure's middle it lay on a panel's title
+        loss_ax.text(0.5, 0.5, "waiting for the first epoch", ha="center", va="center", fontsize=CURVE_FONT + 1,
+                     color="#555555", transform=loss_ax.transAxes)
     title = f"run {run['id']}: {METHOD_LABELS.get(method, method)}, epoch {run['epoch']} of {run['epochs']}"
     if best_epoch is not None:
         title += f"\nits model is epoch {best_epoch}'s (dashed)"

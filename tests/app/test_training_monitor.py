@@ -180,3 +180,19 @@ def test_the_curves_are_readable_in_the_panel_in_percent_and_mark_the_registered
     nn = curves_figure({"id": 8, "method": "nn-rtirl", "epoch": 3, "epochs": 3, "log": log})
     assert [ax.get_title() for ax in nn.axes] == ["loss", "homotopy rate (%)", "F_fd (from 0)"]  # no D, no panel
     assert not [ln for ax in nn.axes for ln in ax.lines if ln.get_linestyle() == "--"]  # nothing registered yet
+
+
+def test_the_curves_words_are_whole_and_apart_before_and_after_the_first_epoch():
+    """Before its first epoch a GAN-RTIRL run's "waiting for the first epoch" lay on the
+    homotopy panel's title, across the figure's middle; it is in the first panel now."""
+    from support import chart_word_problems
+
+    from training.curves import curves_figure
+
+    log = [{"epoch": e, "gen/loss": 0.7 - 0.01 * e, "disc/loss": 1.3 - 0.02 * e, "disc/acc": 0.5 + 0.01 * e,
+            "disc/acc_after": 0.6, "train_homotopy": 0.7, "test_homotopy": 0.68, "train_fd": 0.4, "test_fd": 0.42}
+           for e in range(1, 31)]
+    for method in ("gan-rtirl", "nn-rtirl", "rtirl"):
+        for entries, best in (([], None), (log, None), (log, 17)):
+            fig = curves_figure({"id": 12, "method": method, "epoch": len(entries), "epochs": 30, "log": entries}, best)
+            assert chart_word_problems(fig) == [], (method, len(entries), best)
