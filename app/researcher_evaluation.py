@@ -277,7 +277,8 @@ class EvaluationTab:
         self.shown_id: int | None = None
         self.newest: int | None = None
         """The newest stored evaluation this tab has listed: a newer one (this tab's, another
-        researcher's or ``ganrrt eval``'s) is listed and shown when it appears."""
+        researcher's or ``ganrrt eval``'s) is listed when it appears, and shown if the tab showed
+        the newest; an older one chosen to be read stays."""
         self.job_key = None
 
         app.bind(self.start_btn, self.start)
@@ -299,7 +300,13 @@ class EvaluationTab:
         self.show.options = tuple(self.labels) or ("-",)
         if self.labels:
             if newest != self.newest:
-                chosen = newest  # a new evaluation: shown
+                if self.shown_id in (None, self.newest):
+                    chosen = newest  # a new evaluation, and this page showed the newest: shown
+                else:
+                    # One chosen to be read stays: it followed any newer one, stored by another
+                    # researcher or a terminal, away from what was being read (a QA pass).
+                    self.message_md.content = (f"Evaluation {newest} was stored; it is under *Show evaluation*. "
+                                               f"This page still shows evaluation {self.shown_id}.")
             back = next((k for k, v in self.labels.items() if v == chosen), None)
             self.show.value = back or next(iter(self.labels))
         self.newest = newest
@@ -398,7 +405,8 @@ class EvaluationTab:
             else:
                 self.status_md.content = f"**Evaluating** ({what}): starting (loading the scenarios and models)."
         elif job.status == "finished":
-            self.status_md.content = (f"**Finished** ({what}): stored as evaluation {job.eval_id} (shown below); "
+            where = "shown below" if self.shown_id == job.eval_id else "under *Show evaluation*"
+            self.status_md.content = (f"**Finished** ({what}): stored as evaluation {job.eval_id} ({where}); "
                                       f"its files are in `{job.out}`.")
         elif job.status == "failed":
             self.status_md.content = f"**The evaluation failed** ({what}): {job.error}"

@@ -113,6 +113,23 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.tab_set(TAB, "Show evaluation", first)
         c.wait_tab_markdown(TAB, "### Evaluation 1 (")
         c.wait_for(lambda: len(chart_images(c)) == 2, 30, "evaluation 1's charts again")
+
+        # one chosen to be read stays when another is stored (it followed the newer one away),
+        # and the page says where the new one is; a page showing the newest follows it
+        def terminal_eval(k):
+            assert main(["--db", str(store.path), "eval", "--split", "test", "--runs", "1", "--nodes", "800",
+                         "--planners", "rrt", "--workers", "1", "--out", str(tmp_path / f"cli-eval-{k}")]) == 0
+
+        terminal_eval(3)
+        c.wait_tab_markdown(TAB, "Evaluation 3 was stored; it is under *Show evaluation*. This page still shows "
+                                 "evaluation 1.", timeout=20)
+        assert "### Evaluation 1 (" in c.tab_markdown(TAB)
+        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 1:")
+        third = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 3:"))
+        c.tab_set(TAB, "Show evaluation", third)
+        c.wait_tab_markdown(TAB, "### Evaluation 3 (")
+        terminal_eval(4)
+        c.wait_tab_markdown(TAB, "### Evaluation 4 (", timeout=20)
     wait_no_process(app)
 
 
