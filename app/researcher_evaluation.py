@@ -95,8 +95,9 @@ class EvaluationMonitor:
 
     def folder(self) -> Path:
         """Where evaluations started here write their files and logs: beside the database."""
-        db = Path(self.store.path).resolve()
-        return db.with_name(f"{db.stem}-evaluations")
+        from training.evaluate import evaluations_folder
+
+        return evaluations_folder(self.store.path)
 
     def start(self, *, split: str, runs: int, nodes: int, seed: int, by: str | None = None) -> EvalJob:
         if split not in SPLIT_LABELS:

@@ -39,7 +39,9 @@ def register(sub) -> None:
     s.add_argument("--model", action="append", default=[], metavar="PLANNER=REF",
                    help="model for a learned planner, e.g. gan-rrt*=gan-rtirl:2 (default: the active one)")
     s.add_argument("--workers", type=int_at_least(1), default=None, help="planning processes (default: all cores)")
-    s.add_argument("--out", default=None, help="output folder (default: out/eval-<id>)")
+    s.add_argument("--out", default=None,
+                   help="output folder (default: eval-<id> in <db>-evaluations/ beside the database, where the "
+                        "Evaluation tab writes too)")
     s.add_argument("--overlays", type=int_at_least(0), default=9,
                    help="scenarios on the overlay sheet (default 9; 0: no sheet)")
     s.set_defaults(func=cmd_eval)
@@ -409,7 +411,7 @@ def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[i
     from training import evaluate as ev
 
     final = Path(args.out) if args.out else None
-    parent = final.parent if final else Path("out")
+    parent = final.parent if final else ev.evaluations_folder(args.db)
     parent.mkdir(parents=True, exist_ok=True)
     if final:
         final.mkdir(exist_ok=True)  # before the store: its failure must not leave a stored evaluation

@@ -347,6 +347,14 @@ def _per_run_counts(failed: dict[str, float], n: int) -> str:
     return ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
 
 
+def evaluations_folder(db) -> Path:
+    """Where a database's evaluations keep their files: ``<db>-evaluations/`` beside it
+    (``ganrrt eval``'s ``eval-<id>`` folders, the Evaluation tab's runs and logs), as its
+    training runs keep theirs in ``<db>-training/``."""
+    db = Path(db).resolve()
+    return db.with_name(f"{db.stem}-evaluations")
+
+
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
     """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate, written as
     ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: for a narrow

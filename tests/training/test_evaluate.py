@@ -121,11 +121,13 @@ def test_the_outputs_name_the_model_each_learned_planner_used(tmp_path, capsys):
 def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, capsys, monkeypatch):
     """The stored evaluation and its files come together or not at all: a chart
     that cannot be written (a full disk) leaves neither a stored run nor a
-    partial folder; the default folder is named after the stored run's id."""
+    partial folder; the default folder is named after the stored run's id, in ``<db>-evaluations/``
+    beside the database (where the Evaluation tab writes; it was ``out/`` under the current folder)."""
     from training import evaluate as ev
 
     root = write_small_dataset(tmp_path / "ds")
     db = tmp_path / "e.db"
+    folder = tmp_path / "e-evaluations"
     argv = ["--db", str(db), "--bare", "eval", "--data", str(root), "--split", "train", "--planners", "rrt",
             "--runs", "1", "--nodes", "500", "--workers", "1"]
     monkeypatch.chdir(tmp_path)
@@ -140,27 +142,28 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
     assert "No space left on device" in capsys.readouterr().err
     with Store(db) as s:
         assert s.eval_runs() == []
-    assert list((tmp_path / "out").iterdir()) == []  # the staging folder is gone too
+    assert list(folder.iterdir()) == []  # the staging folder is gone too
 
     # A staging folder an evaluation killed before moving its files left an hour ago is
     # removed by the next one; one that young may be another evaluation's, kept.
-    stale, young = tmp_path / "out" / ".eval-staging-killed", tmp_path / "out" / ".eval-staging-writing"
+    stale, young = folder / ".eval-staging-killed", folder / ".eval-staging-writing"
     for d in (stale, young):
         d.mkdir()
         (d / "table.csv").write_text("x")
     os.utime(stale, (time.time() - 3700, time.time() - 3700))
     monkeypatch.setattr(ev, "plot_bars", real_plot)
     assert main(argv) == 0
-    assert "stored as evaluation 1; wrote out/eval-1/table.csv" in capsys.readouterr().out
+    assert f"stored as evaluation 1; wrote {folder}/eval-1/table.csv" in capsys.readouterr().out
     assert not stale.exists() and (young / "table.csv").is_file()
     shutil.rmtree(young)
-    assert sorted(f.name for f in (tmp_path / "out").iterdir()) == ["eval-1"]
-    assert sorted(f.name for f in (tmp_path / "out" / "eval-1").iterdir()) == [
+    assert sorted(f.name for f in folder.iterdir()) == ["eval-1"]
+    assert sorted(f.name for f in (folder / "eval-1").iterdir()) == [
         "dissimilarity_feature_difference.png", "homotopy_rate.png", "overlays.png", "per_scenario.csv",
         "table.csv", "table.md"]
     # again into that folder without overlays: the first one's sheet does not stay beside the new table
-    assert main([*argv, "--out", str(tmp_path / "out" / "eval-1"), "--overlays", "0"]) == 0
-    assert not (tmp_path / "out" / "eval-1" / "overlays.png").exists()
+    assert main([*argv, "--out", str(folder / "eval-1"), "--overlays", "0"]) == 0
+    assert not (folder / "eval-1" / "overlays.png").exists()
+
 
 def test_misses_are_split_into_search_misses_and_cost_misses(tmp_path):
     """A plan in the other class than a demonstration is the search's fault
