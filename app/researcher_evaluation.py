@@ -99,9 +99,29 @@ class EvaluationMonitor:
 
         return evaluations_folder(self.store.path)
 
-    def start(self, *, split: str, runs: int, nodes: int, seed: int, by: str | None = None) -> EvalJob:
+    def start(self, *, split: str, runs: int, nodes: int, seed: int, by: str | None = None,
+              planners: tuple[str, ...] | None = None) -> EvalJob:
+        """``planners``: the ones to compare, in ``ALL_PLANNERS``' order (None: all six)."""
+        from training.evaluate import ALL_PLANNERS
+
         if split not in SPLIT_LABELS:
             raise EvaluationRefused(f"Scenarios: one of {', '.join(SPLIT_LABELS)}, not {split!r}.")
+        chosen = ALL_PLANNERS if planners is None else tuple(p for p in ALL_PLANNERS if p in planners)
+        unknown = sorted(set(planners or ()) - set(ALL_PLANNERS))
+        if unknown or not chosen:
+            raise EvaluationRefused("Planners: choose at least one of " + ", ".join(ALL_PLANNERS)
+                                    + (f" (not {', '.join(unknown)})." if unknown else "."))
+        if chosen != ALL_PLANNERS:
+            # named, a learned planner without a model stops ganrrt eval (all six leave it out, with a
+            # note): said here, before a process starts only to fail
+            from training.registry import KIND_FOR_PLANNER
+
+            lacking = [p for p in chosen if p in KIND_FOR_PLANNER and self.store.active_model(KIND_FOR_PLANNER[p]) is None]
+            if lacking:
+                raise EvaluationRefused(
+                    "Planners: " + ", ".join(f"{p} has no model yet (train {KIND_FOR_PLANNER[p]} on the Retraining tab)"
+                                             for p in lacking)
+                    + ("; untick it or train one first." if len(lacking) == 1 else "; untick them or train them first."))
         for name, value, lowest in (("Planning runs", runs, 1), ("RRT node budget", nodes, 2),
                                     ("Planning seed", seed, 0)):
             if int(value) != value or value < lowest:
@@ -119,11 +139,13 @@ class EvaluationMonitor:
             cmd = [self.python, "-m", "app.cli", "--db", str(Path(self.store.path).resolve()), "eval",
                    "--split", split, "--runs", str(int(runs)), "--nodes", str(int(nodes)), "--seed", str(int(seed)),
                    "--out", str(out)]
+            if chosen != ALL_PLANNERS:
+                cmd += ["--planners", ",".join(chosen)]
             if self.workers:
                 cmd += ["--workers", str(int(self.workers))]
             proc = start_logged(cmd, log, self.cwd)
             self._job = EvalJob(number=self._count, params=dict(split=split, runs=int(runs), nodes=int(nodes),
-                                                                seed=int(seed)),
+                                                                seed=int(seed), planners=chosen),
                                 proc=proc, log=log, out=out, by=by)
             return self._job
 
@@ -184,18 +206,33 @@ def _read_tail(path: Path, size: int = 16_384) -> str:
 def describe_job(job: EvalJob) -> str:
     p = job.params
     return (f"{SPLIT_LABELS[p['split']]}, {count_of(p['runs'], 'planning run')}, {p['nodes']} nodes, "
-            f"seed {p['seed']}" + (f", started by {markdown_text(job.by)}" if job.by else ""))
+            f"seed {p['seed']}{_only(p.get('planners'))}" + (f", started by {markdown_text(job.by)}" if job.by else ""))
+
+
+def _only(planners) -> str:
+    """", rrt/astar only" where an evaluation compares fewer than all six planners."""
+    from training.evaluate import ALL_PLANNERS
+
+    planners = list(planners or ALL_PLANNERS)
+    return "" if sorted(planners) == sorted(ALL_PLANNERS) else f", {'/'.join(planners)} only"
+
+
+def planners_title(chosen) -> str:
+    """The Planners folder's title: what the next evaluation compares, seen with the folder closed."""
+    from training.evaluate import ALL_PLANNERS
+
+    names = [p for p in ALL_PLANNERS if p in set(chosen)]
+    if len(names) == len(ALL_PLANNERS):
+        return "Planners: all six"
+    return "Planners: " + (", ".join(names) if names else "none chosen")
 
 
 def eval_label(row: dict) -> str:
     """A stored evaluation in the list: what it planned, and with which planners when not all."""
-    from training.evaluate import ALL_PLANNERS
-
     p = row["params"]
-    planners = list(p.get("planners", ALL_PLANNERS))
-    which = "" if sorted(planners) == sorted(ALL_PLANNERS) else f", {'/'.join(planners)} only"
     return (f"evaluation {row['id']}: {p.get('split', '?')}{_of_folder(p, short=True)}, "
-            f"{count_of(int(p.get('runs', 0)), 'run')}, {p.get('nodes', '?')} nodes{which}, {when(row['created_at'])}")
+            f"{count_of(int(p.get('runs', 0)), 'run')}, {p.get('nodes', '?')} nodes{_only(p.get('planners'))}, "
+            f"{when(row['created_at'])}")
 
 
 def _of_folder(p: dict, short: bool = False) -> str:
@@ -247,7 +284,8 @@ class EvaluationTab:
         self.app, self.s = app, s
         self.monitor: EvaluationMonitor = app.evaluation
         gui = s.client.gui
-        gui.add_markdown("Plan with every planner on the scenarios of a split and compare the paths with the "
+        gui.add_markdown("Plan with every planner (or those ticked under *Planners*) on the scenarios of a split and "
+                         "compare the paths with the "
                          "demonstrations: the paper's metrics (homotopy rate, dissimilarity, feature difference). "
                          "The learned planners use the app's models. Runs as a process of its own, as "
                          "`ganrrt eval` does, and goes on if you close this page.")
@@ -261,6 +299,14 @@ class EvaluationTab:
                                    hint="Plans per scenario and planner, each with its own seed (A* plans once)")
         self.nodes = gui.add_number("RRT node budget", p["nodes"], min=200, max=50000, step=100)
         self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=2**31 - 1, step=1)
+        # which planners to compare (ganrrt eval's --planners): the ablation alone, or the baselines,
+        # take a fraction of the time all six do
+        from training.evaluate import ALL_PLANNERS
+
+        chosen = set(p.get("planners") or ALL_PLANNERS)
+        self.planners_folder = gui.add_folder(planners_title(chosen), expand_by_default=False)
+        with self.planners_folder:
+            self.planner_boxes = {name: gui.add_checkbox(name, initial_value=name in chosen) for name in ALL_PLANNERS}
         self.start_btn = gui.add_button("Run the evaluation", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.message_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("")
@@ -282,6 +328,8 @@ class EvaluationTab:
         the newest; an older one chosen to be read stays."""
         self.job_key = None
 
+        for box in self.planner_boxes.values():
+            app.bind(box, self._planners_changed, "Planners")
         app.bind(self.start_btn, self.start)
         app.bind(self.cancel_btn, self.cancel)
         app.bind(self.show, self._show_chosen, "Show evaluation")
@@ -357,10 +405,17 @@ class EvaluationTab:
 
     # ------------------------------------------------------------ running one
 
+    def _chosen_planners(self) -> tuple[str, ...]:
+        return tuple(name for name, box in self.planner_boxes.items() if box.value)
+
+    def _planners_changed(self) -> None:
+        self.planners_folder.label = planners_title(self._chosen_planners())
+
     def start(self) -> None:
         try:
             job = self.monitor.start(split=SPLITS[self.split.value], runs=int(self.runs.value),
-                                     nodes=int(self.nodes.value), seed=int(self.seed.value), by=self.s.researcher)
+                                     nodes=int(self.nodes.value), seed=int(self.seed.value), by=self.s.researcher,
+                                     planners=self._chosen_planners())
         except EvaluationRunning as e:
             # (not "Not started", which read as if the run just started had failed: a double click)
             self.message_md.content = (f"**Already running** ({describe_job(e.job)}): one evaluation at a time; "

@@ -133,6 +133,43 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
     wait_no_process(app)
 
 
+def test_the_planners_ticked_are_the_ones_evaluated(rserver):
+    """The tab planned all six planners every time (``ganrrt eval --planners`` chose, the page
+    could not): the ablation alone, or the baselines, take a fraction of the time."""
+    store = rserver.store
+    register_models(store)
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_tab_markdown(TAB, "No evaluation is stored yet.")
+        set_small(c)
+        c.in_tab(TAB, "Planners: all six")  # the folder says what is chosen while it is closed
+        for name in ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*"):
+            c.tab_set(TAB, name, False)
+        c.in_tab(TAB, "Planners: none chosen")
+        tab = app.sessions()[0].tab("evaluation")
+        poll(lambda: tab.nodes.value == 1000 and not any(b.value for b in tab.planner_boxes.values()), 5,
+             "the choices to arrive")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Not started:** Planners: choose at least one of rrt, astar, rrt*, rtirl, "
+                                 "nn-rrt*, gan-rrt*.")
+        for name in ("astar", "rrt"):
+            c.tab_set(TAB, name, True)
+        c.in_tab(TAB, "Planners: rrt, astar")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Evaluation started** (all scenarios, 1 planning run, 1000 nodes, seed 0, "
+                                 "rrt/astar only, started by Ada)")
+        job = app.evaluation.poll()
+        assert job.proc.args[job.proc.args.index("--planners") + 1] == "rrt,astar"
+        c.wait_tab_markdown(TAB, "stored as evaluation 1 (shown below)", timeout=120)
+        (row,) = store.eval_runs()
+        assert row["params"]["planners"] == ["rrt", "astar"] and set(row["results"]["table"]) == {"rrt", "astar"}
+        md = c.wait_tab_markdown(TAB, "### Evaluation 1 (")
+        assert "| rrt |" in md and "| astar |" in md and "| rrt* |" not in md
+        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 1: all, 1 run, 1000 nodes, rrt/astar only")
+    wait_no_process(app)
+
+
 def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
     app = rserver.apps["researcher"]
     with open_researcher(rserver) as c:
@@ -140,7 +177,18 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
         set_small(c, runs=50, nodes=20000)  # minutes of planning
         s = app.sessions()[0]
         tab = s.tab("evaluation")
-        poll(lambda: (tab.runs.value, tab.nodes.value) == (50, 20000), 5, "the choices to arrive")
+        # this database has no models: a learned planner named without one is refused before a
+        # process starts (ganrrt eval would stop at once); unticked, the rest run
+        c.tab_set(TAB, "rtirl", False)
+        poll(lambda: (tab.runs.value, tab.nodes.value, tab.planner_boxes["rtirl"].value) == (50, 20000, False), 5,
+             "the choices to arrive")
+        c.tab_click(TAB, "Run the evaluation")
+        c.wait_tab_markdown(TAB, "**Not started:** Planners: nn-rrt* has no model yet (train nn-rtirl on the Retraining "
+                                 "tab), gan-rrt* has no model yet (train gan-rtirl on the Retraining tab); untick them or "
+                                 "train them first.")
+        for name in ("nn-rrt*", "gan-rrt*"):
+            c.tab_set(TAB, name, False)
+        poll(lambda: not tab.planner_boxes["gan-rrt*"].value, 5, "the choices to arrive")
         c.tab_click(TAB, "Run the evaluation")
         c.wait_tab_markdown(TAB, "planning,", timeout=60)  # the progress line: "planning, 3 of 450 plans"
         assert c.in_tab(TAB, "Cancel the evaluation").props["visible"] is True
@@ -151,9 +199,11 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
             again.wait_tab_markdown(TAB, "planning,", timeout=20)
             assert [again.in_tab(TAB, label).value for label in ("Scenarios", "Planning runs", "RRT node budget")] \
                 == ["all scenarios", 50, 20000]
+            again.in_tab(TAB, "Planners: rrt, astar, rrt*")
         c.tab_click(TAB, "Cancel the evaluation")
         c.wait_tab_markdown(TAB, "**The evaluation was cancelled** (all scenarios, 50 planning runs, 20000 nodes, "
-                                 "seed 0, started by Ada); nothing of it was stored.", timeout=40)
+                                 "seed 0, rrt/astar/rrt* only, started by Ada); nothing of it was stored.",
+                            timeout=40)
         assert c.tab_markdown(TAB).count("cancelled") == 1  # said once
         assert job.proc.poll() is not None and rserver.store.eval_runs() == []
         c.wait_for(lambda: c.in_tab(TAB, "Run the evaluation").props.get("disabled") is False, 10,
