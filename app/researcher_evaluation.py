@@ -47,7 +47,7 @@ RUNS_DEFAULT = 5
 """Planning runs per scenario, as ``ganrrt eval`` and docs/results.md."""
 
 _BAR = re.compile(r"planning:\s+\d+%\|[^|\r\n]*\|\s*(\d+)/(\d+)")
-_STORED = re.compile(r"stored as evaluation (\d+)")
+_STORED = re.compile(r"stored as evaluation (\d+); wrote (.*)/table\.csv")
 
 
 class EvaluationRefused(RuntimeError):
@@ -70,7 +70,10 @@ class EvalJob:
     params: dict
     proc: subprocess.Popen
     log: Path
-    out: Path
+    folder: Path
+    """Where its folder goes (eval-<id> once stored) and its log."""
+    out: Path | None = None
+    """Its files' folder, once it is stored."""
     started_at: float = field(default_factory=time.monotonic)
     status: str = "running"
     """running, finished, failed or cancelled."""
@@ -134,11 +137,12 @@ class EvaluationMonitor:
             folder = self.folder()
             folder.mkdir(parents=True, exist_ok=True)
             stamp = time.strftime("%Y%m%d-%H%M%S")
-            out = folder / f"eval-{stamp}-{self._count}"
             log = folder / f"eval-{stamp}-{self._count}.log"
+            # no --out: ganrrt eval names the folder after the stored evaluation (eval-<id>, in this
+            # same folder), as it does in a terminal; the page's were named after the time and
+            # this server's count, which was not the evaluation's number (a QA pass)
             cmd = [self.python, "-m", "app.cli", "--db", str(Path(self.store.path).resolve()), "eval",
-                   "--split", split, "--runs", str(int(runs)), "--nodes", str(int(nodes)), "--seed", str(int(seed)),
-                   "--out", str(out)]
+                   "--split", split, "--runs", str(int(runs)), "--nodes", str(int(nodes)), "--seed", str(int(seed))]
             if chosen != ALL_PLANNERS:
                 cmd += ["--planners", ",".join(chosen)]
             if self.workers:
@@ -146,7 +150,7 @@ class EvaluationMonitor:
             proc = start_logged(cmd, log, self.cwd)
             self._job = EvalJob(number=self._count, params=dict(split=split, runs=int(runs), nodes=int(nodes),
                                                                 seed=int(seed), planners=chosen),
-                                proc=proc, log=log, out=out, by=by)
+                                proc=proc, log=log, folder=folder, by=by)
             return self._job
 
     def cancel(self) -> None:
@@ -181,7 +185,7 @@ class EvaluationMonitor:
             return
         stored = _STORED.findall(text)
         if code == 0 and stored:
-            job.status, job.eval_id = "finished", int(stored[-1])
+            job.status, job.eval_id, job.out = "finished", int(stored[-1][0]), Path(stored[-1][1])
             job.done = job.total
         else:
             job.status = "failed"
@@ -327,6 +331,8 @@ class EvaluationTab:
         researcher's or ``ganrrt eval``'s) is listed when it appears, and shown if the tab showed
         the newest; an older one chosen to be read stays."""
         self.job_key = None
+        self._notice = ""
+        """The 'a newer evaluation was stored' line, while it is shown."""
 
         for box in self.planner_boxes.values():
             app.bind(box, self._planners_changed, "Planners")
@@ -354,8 +360,9 @@ class EvaluationTab:
                 else:
                     # One chosen to be read stays: it followed any newer one, stored by another
                     # researcher or a terminal, away from what was being read (a QA pass).
-                    self.message_md.content = (f"Evaluation {newest} was stored; it is under *Show evaluation*. "
-                                               f"This page still shows evaluation {self.shown_id}.")
+                    self._notice = (f"Evaluation {newest} was stored; it is under *Show evaluation*. "
+                                    f"This page still shows evaluation {self.shown_id}.")
+                    self.message_md.content = self._notice
             back = next((k for k, v in self.labels.items() if v == chosen), None)
             self.show.value = back or next(iter(self.labels))
         self.newest = newest
@@ -369,6 +376,9 @@ class EvaluationTab:
         if row is None:
             return
         self.shown_id = eval_id
+        if self._notice and self.message_md.content == self._notice:
+            self.message_md.content = ""  # it named the one shown before (a QA pass: it stayed)
+        self._notice = ""
         self.result_md.content = describe(row)
         self.download_btn.visible = self.per_scenario_btn.visible = True
         for img in self.chart_imgs:
@@ -424,7 +434,8 @@ class EvaluationTab:
         except EvaluationRefused as e:
             self.message_md.content = f"**Not started:** {e}"
             return
-        self.message_md.content = f"**Evaluation started** ({describe_job(job)}). Its files go to `{job.out}`."
+        self.message_md.content = (f"**Evaluation started** ({describe_job(job)}). Its files go to "
+                                   f"`{job.folder}`, in a folder named after it once stored.")
         self.tick(time.monotonic(), None)
 
     def cancel(self) -> None:
@@ -439,7 +450,8 @@ class EvaluationTab:
         if self.app.store.newest_eval_id() != self.newest:
             self.refresh("evaluations")
         job = self.monitor.poll()
-        key = None if job is None else (job.number, job.status, job.done, job.total)
+        # (the evaluation shown is in it: "shown below" stayed when another was chosen, a QA pass)
+        key = None if job is None else (job.number, job.status, job.done, job.total, self.shown_id)
         if key == self.job_key or job is None:  # (a message only when something changed)
             return
         self.job_key = key

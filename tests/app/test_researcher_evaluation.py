@@ -70,6 +70,10 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "**Finished** (all scenarios, 1 planning run, 1000 nodes, seed 0, started by Ada): stored as "
                                  "evaluation 1 (shown below)", timeout=120)
 
+        # its files in a folder named after it, where ganrrt eval in a terminal puts its own (the
+        # page's were named after the time and a count of this server's runs, not the evaluation)
+        assert job.out == store.path.resolve().with_name(f"{store.path.stem}-evaluations") / "eval-1"
+        c.wait_tab_markdown(TAB, f"its files are in `{job.out}`.")
         # the stored evaluation, its table and both charts, in the tab
         (row,) = store.eval_runs()
         assert row["params"]["split"] == "all" and row["params"]["runs"] == 1 and row["params"]["nodes"] == 1000
@@ -105,6 +109,7 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         assert main(["--db", str(store.path), "eval", "--split", "test", "--runs", "1", "--nodes", "800",
                      "--planners", "rrt,astar", "--workers", "1", "--out", str(tmp_path / "cli-eval")]) == 0
         c.wait_tab_markdown(TAB, "### Evaluation 2 (", timeout=20)
+        c.wait_tab_markdown(TAB, "stored as evaluation 1 (under *Show evaluation*)")  # it said "shown below"
         md = c.tab_markdown(TAB)
         assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
         assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, rrt/astar only")
@@ -120,6 +125,8 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
             assert main(["--db", str(store.path), "eval", "--split", "test", "--runs", "1", "--nodes", "800",
                          "--planners", "rrt", "--workers", "1", "--out", str(tmp_path / f"cli-eval-{k}")]) == 0
 
+        # the page's own finished line said "(shown below)" of evaluation 1 while 2 was shown
+        c.wait_tab_markdown(TAB, "stored as evaluation 1 (shown below)")
         terminal_eval(3)
         c.wait_tab_markdown(TAB, "Evaluation 3 was stored; it is under *Show evaluation*. This page still shows "
                                  "evaluation 1.", timeout=20)
@@ -128,6 +135,10 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         third = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 3:"))
         c.tab_set(TAB, "Show evaluation", third)
         c.wait_tab_markdown(TAB, "### Evaluation 3 (")
+        # the notice named the one shown before: gone once another is chosen; the finished line
+        # no longer says evaluation 1 is shown below
+        c.wait_for(lambda: "This page still shows" not in c.tab_markdown(TAB), 10, "the notice to go")
+        c.wait_tab_markdown(TAB, "stored as evaluation 1 (under *Show evaluation*)")
         terminal_eval(4)
         c.wait_tab_markdown(TAB, "### Evaluation 4 (", timeout=20)
     wait_no_process(app)
