@@ -235,8 +235,8 @@ def eval_label(row: dict) -> str:
     """A stored evaluation in the list: what it planned, and with which planners when not all."""
     p = row["params"]
     return (f"evaluation {row['id']}: {p.get('split', '?')}{_of_folder(p, short=True)}, "
-            f"{count_of(int(p.get('runs', 0)), 'run')}, {p.get('nodes', '?')} nodes{_only(p.get('planners'))}, "
-            f"{when(row['created_at'])}")
+            f"{count_of(int(p.get('runs', 0)), 'run')}, {p.get('nodes', '?')} nodes, seed {p.get('seed', '?')}"
+            f"{_only(p.get('planners'))}, {when(row['created_at'])}")
 
 
 def _of_folder(p: dict, short: bool = False) -> str:

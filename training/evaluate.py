@@ -335,16 +335,22 @@ def failure_caption(res: EvalResult) -> str:
     return "failed plans per run (each a miss in the homotopy rate): " + _per_run_counts(failed, n)
 
 
-def _panel_caption(caption: str) -> str:
-    """``caption`` for a narrow chart: the counts on a line of their own, each kept whole
-    (wrapped at any space, "rrt 2" ended a line and "of 25" began the next)."""
+def _chart_caption(caption: str, narrow: bool) -> str:
+    """``caption`` as a chart wraps it: each count kept whole (wrapped at any space, "rrt 2" ended
+    a line and "of 25" began the next), and for a ``narrow`` chart the counts on a line of their own."""
     head, sep, counts = caption.partition(": ")
-    return head + ":\n" + ", ".join(c.replace(" ", "\u00a0") for c in counts.split(", ")) if sep else caption
+    if not sep:
+        return caption
+    return head + (":\n" if narrow else ": ") + ", ".join(c.replace(" ", "\u00a0") for c in counts.split(", "))
 
 
 def _per_run_counts(failed: dict[str, float], n: int) -> str:
     """"rrt 21 of 25, rrt* 2 of 25": failed plans per run of ``n`` scenarios, as the table counts them."""
     return ", ".join(f"{p} {round(f, 1):g} of {n}" for p, f in failed.items())
+
+
+PRINT_DPI = 200
+"""Resolution of ganrrt eval's charts (figures for a paper; the panel's are drawn at 110)."""
 
 
 def evaluations_folder(db) -> Path:
@@ -373,7 +379,8 @@ def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Pat
                            (lambda: homotopy_figure(res, stacked), "homotopy_rate.png")):
             fig = make()
             files.append(out_dir / name)
-            fig.savefig(files[-1], dpi=110)
+            # the panel's at the size it is shown; ganrrt eval's sharp enough for print
+            fig.savefig(files[-1], dpi=110 if stacked else PRINT_DPI)
             plt.close(fig)
     return files
 
@@ -395,17 +402,19 @@ def _no_path_marks(ax, bars, planners, which, across: bool = False) -> None:
                     rotation=90, transform=blended_transform_factory(ax.transData, ax.transAxes), color="#444444")
 
 
-def _bars(ax, planners, labels, values, errors, across: bool):
+def _bars(ax, planners, labels, values, errors, across: bool, caps: bool = True):
     """One bar per planner in its colour, with its error bar: up from the axis, or (``across``)
     from the left, the first planner on top and its label beside it, where a long label (a
-    learned planner's model) needs no slant."""
+    learned planner's model) needs no slant. ``caps``: error bars' caps (none where one run
+    measured no spread: they were drawn as ticks of nothing)."""
     colours = [_rgb(p) for p in planners]
+    capsize = 3 if caps else 0
     if across:
         at = np.arange(len(planners))[::-1]
-        bars = ax.barh(at, values, xerr=errors, capsize=3, color=colours)
+        bars = ax.barh(at, values, xerr=errors, capsize=capsize, color=colours)
         ax.set_yticks(at, labels)
         return bars
-    bars = ax.bar(labels, values, yerr=errors, capsize=3, color=colours)
+    bars = ax.bar(labels, values, yerr=errors, capsize=capsize, color=colours)
     slant_tick_labels(ax, 45)  # a model's name under a learned planner's
     return bars
 
@@ -431,7 +440,7 @@ def distance_figure(res: EvalResult, stacked: bool = False):
     planners = list(res.table)
     ticks = [planner_label(res, p, sep="\n") for p in planners]  # a learned planner's model under its name
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
-    caption = _panel_caption(failure_caption(res)) if stacked else failure_caption(res)
+    caption = _chart_caption(failure_caption(res), stacked)
     partly = {p: f for p, f in failed_per_run(res).items() if f < n}
     fig, axes = plt.subplots(*((2, 1) if stacked else (1, 2)),
                              figsize=(5.5, 2 * (0.62 * len(planners) + 1.3) + 1.6) if stacked else (9, 3.8))
@@ -440,22 +449,26 @@ def distance_figure(res: EvalResult, stacked: bool = False):
         stds = [res.table[p][m][1] for p in planners]
         # a planner with no path has no value: drawn as an empty place with its tick, and said
         # (NaN bars took their ticks with them: with every plan failed only the first showed)
-        bars = _bars(ax, planners, ticks, np.nan_to_num(means), np.nan_to_num(stds), stacked)
+        bars = _bars(ax, planners, ticks, np.nan_to_num(means), np.nan_to_num(stds), stacked, caps=runs > 1)
         _no_path_marks(ax, bars, planners, {p for p, v in zip(planners, means) if not math.isfinite(v)}, stacked)
         ends = [v + (s if math.isfinite(s) else 0.0) for v, s in zip(means, stds) if math.isfinite(v)]
-        if ends:  # room past the longest error bar for its "1 of 25"
-            (ax.set_xlim if stacked else ax.set_ylim)(0.0, max(ends) * (1.3 if stacked else 1.12) or 1.0)
+        if ends:  # room past the longest error bar for its value (and "1 of 25")
+            (ax.set_xlim if stacked else ax.set_ylim)(0.0, max(ends) * (1.55 if stacked else 1.25) or 1.0)
         for b, p, v, s in zip(bars, planners, means, stds):
-            if p in partly and math.isfinite(v):
+            if not math.isfinite(v):
+                continue
+            # each bar's value past it (only the "1 of 25" was written, the values nowhere)
+            label = f"{v:.3g}"
+            if p in partly:
                 b.set_hatch("//")
                 b.set_edgecolor("white")
-                _beside(ax, b, v + (s if math.isfinite(s) else 0.0), f"{round(n - partly[p], 1):g} of {n}", stacked,
-                        fontsize="small", color="#444444")
+                label += f"\n({round(n - partly[p], 1):g} of {n})"
+            _beside(ax, b, v + (s if math.isfinite(s) else 0.0), label, stacked, fontsize="small")
         ax.set_title(METRIC_LABELS[m])
         (ax.set_xlabel if stacked else ax.set_ylabel)(CHART_YLABELS[m])
         ax.grid(axis="x" if stacked else "y", alpha=0.3)
     fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')}" + ("\n" if stacked else " ")
-                 + "(mean ± sd over runs)"
+                 + ("(one run: no spread)" if runs == 1 else "(mean ± sd over runs)")
                  + (("\n" if stacked else "; ") + "over the plans that found a path" if caption else ""))
     if caption:
         fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
@@ -474,12 +487,12 @@ def homotopy_figure(res: EvalResult, stacked: bool = False):
     ticks = [planner_label(res, p, sep="\n") for p in planners]
     n, runs = len(res.params["scenarios"]), int(res.params["runs"])
     none_found = {p for p, f in failed_per_run(res).items() if f >= n}
-    caption = _panel_caption(failure_caption(res)) if stacked else failure_caption(res)
+    caption = _chart_caption(failure_caption(res), stacked)
     fig, ax = plt.subplots(figsize=(5.5, 0.62 * len(planners) + 2.8) if stacked else (5.5, 3.9))
     means = [100 * res.table[p]["homotopy_rate"][0] for p in planners]
     stds = [100 * res.table[p]["homotopy_rate"][1] for p in planners]
     bars = _bars(ax, planners, ticks, [0.0 if p in none_found else v for p, v in zip(planners, means)],
-                 [0.0 if p in none_found else s for p, s in zip(planners, stds)], stacked)
+                 [0.0 if p in none_found else s for p, s in zip(planners, stds)], stacked, caps=runs > 1)
     (ax.set_xlim if stacked else ax.set_ylim)(0, max(110.0, max(v + s for v, s in zip(means, stds)) + 9.0)
                                               + (14.0 if stacked else 0.0))  # across: room for "100%"
     for b, p, v, s in zip(bars, planners, means, stds):

@@ -112,7 +112,7 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "stored as evaluation 1 (under *Show evaluation*)")  # it said "shown below"
         md = c.tab_markdown(TAB)
         assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
-        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, rrt/astar only")
+        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, seed 0, rrt/astar only")
         # and the first chosen again
         first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))
         c.tab_set(TAB, "Show evaluation", first)
@@ -177,7 +177,7 @@ def test_the_planners_ticked_are_the_ones_evaluated(rserver):
         assert row["params"]["planners"] == ["rrt", "astar"] and set(row["results"]["table"]) == {"rrt", "astar"}
         md = c.wait_tab_markdown(TAB, "### Evaluation 1 (")
         assert "| rrt |" in md and "| astar |" in md and "| rrt* |" not in md
-        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 1: all, 1 run, 1000 nodes, rrt/astar only")
+        assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 1: all, 1 run, 1000 nodes, seed 0, rrt/astar only")
     wait_no_process(app)
 
 
@@ -276,6 +276,6 @@ def test_an_evaluation_of_a_folder_says_so_and_a_planner_without_paths_has_no_na
     md = describe(row)
     assert "1 scenario (test split of the folder `/home/r/ds1`, not the stored scenarios)" in md
     assert "nan" not in md and "| rrt | 0.0% ± 0.0 | - | - | 1 of 1 |" in md
-    assert eval_label(row).startswith("evaluation 4: test of ds1/, 2 runs, 800 nodes, rrt only")
+    assert eval_label(row).startswith("evaluation 4: test of ds1/, 2 runs, 800 nodes, seed 0, rrt only")
     stored = {**row, "params": {**res.params, "data": "store"}}
     assert eval_label(stored).startswith("evaluation 4: test, 2 runs")

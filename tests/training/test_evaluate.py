@@ -265,7 +265,9 @@ def _chart_result(failures: dict[str, float], n: int = 3):
 
 
 def _texts(fig) -> list[str]:
-    return [t.get_text() for ax in fig.axes for t in ax.texts] + [t.get_text() for t in fig.texts]
+    """Every text of ``fig``, no-break spaces (which keep a count whole) read as spaces."""
+    return [t.get_text().replace("\u00a0", " ") for ax in fig.axes for t in ax.texts] + [
+        t.get_text().replace("\u00a0", " ") for t in fig.texts]
 
 
 def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_failures():
@@ -344,7 +346,9 @@ def test_a_distance_bar_over_few_plans_is_hatched_and_says_how_many():
     for ax in fig.axes:
         hatched = [b.get_hatch() for b in ax.patches]
         assert hatched == [None, "//", None]  # astar found all, rrt one, gan-rrt* none ("no path")
-        assert [t.get_text() for t in ax.texts] == ["no path", "1 of 25"]
+        # every found value beside its bar (they were written nowhere), the count with the hatched one's
+        v = "0.03" if ax is fig.axes[0] else "0.4"
+        assert [t.get_text() for t in ax.texts] == ["no path", v, f"{v}\n(1 of 25)"]
     plt.close(fig)
 
 
@@ -358,8 +362,11 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
 
     from training.evaluate import plot_bars
 
-    res = _chart_result({"rrt": 2.0, "astar": 0.0, "rrt*": 0.0, "rtirl": 0.0, "nn-rrt*": 0.0, "gan-rrt*": 25.0}, n=25)
+    res = _chart_result({"rrt": 2.0, "astar": 0.0, "rrt*": 0.0, "rtirl": 18.5, "nn-rrt*": 0.0, "gan-rrt*": 25.0}, n=25)
     res.params["models"] = {"rtirl": "rtirl v2", "nn-rrt*": "nn-rtirl v3", "gan-rrt*": "gan-rtirl v4"}
+    for p, row in res.table.items():  # values with as many digits as measured ones have
+        if p != "gan-rrt*":
+            row.update(dissimilarity=(0.0312, 0.0101), feature_difference=(0.412, 0.05))
     seen = {}
     real = matplotlib.figure.Figure.savefig
 
