@@ -384,3 +384,24 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
     plot_bars(res, tmp_path, stacked=True)
     assert seen == {"dissimilarity_feature_difference.png": [], "homotopy_rate.png": []}
+
+
+def test_a_chart_of_one_run_says_it_has_no_spread():
+    """With one planning run the charts said "mean ± sd over runs" and drew error-bar caps of
+    nothing (a QA pass); the table beside them said no spread is measured."""
+    import matplotlib.pyplot as plt
+
+    from training.evaluate import distance_figure, homotopy_figure
+
+    res = _chart_result({"astar": 0.0, "rrt": 1.0})
+    res.params["runs"] = 1
+    fig = distance_figure(res)
+    assert "(one run: no spread)" in fig._suptitle.get_text() and "sd" not in fig._suptitle.get_text()
+    for f in (fig, homotopy_figure(res)):
+        caps = [ln for ax in f.axes for c in ax.containers if hasattr(c, "lines") and c.lines[1] for ln in c.lines[1]]
+        assert caps == []
+        plt.close(f)
+    res.params["runs"] = 2
+    fig = homotopy_figure(res)
+    assert any(c.lines[1] for ax in fig.axes for c in ax.containers if hasattr(c, "lines"))  # two runs: caps
+    plt.close(fig)
