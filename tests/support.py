@@ -141,3 +141,17 @@ def chart_word_problems(fig, *, inside: bool = True, overlap: bool = True) -> li
         problems += [f"{a!r} lies on {c!r}" for i, (a, ba) in enumerate(upright)
                      for c, bc in upright[i + 1:] if ba.overlaps(bc)]
     return problems
+
+
+def on_savefig(monkeypatch, look) -> None:
+    """Have ``look(fig, path, kwargs)`` see every matplotlib figure just before it is saved (the
+    figure as the code under test drew it, which its PNG alone does not tell)."""
+    import matplotlib.figure
+
+    real = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):
+        look(fig, path, kw)
+        return real(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)

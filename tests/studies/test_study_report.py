@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from study_fixtures import run_participant
+from support import on_savefig
 
 from app.study_report import CSV_COLUMNS, study_report
 
@@ -183,12 +184,9 @@ def test_a_study_name_reads_as_typed_in_the_report(study_store):
 
 
 def _likert_figure(store, study, tmp_path, monkeypatch, panel=False):
-    import matplotlib.figure
-
     seen = {}
-    real = matplotlib.figure.Figure.savefig
 
-    def savefig(fig, path, *a, **kw):
+    def look(fig, path, kw):
         if "likert" in Path(path).name:
             fig.canvas.draw()
             ax = fig.axes[0]
@@ -201,9 +199,8 @@ def _likert_figure(store, study, tmp_path, monkeypatch, panel=False):
                         bottoms={round(b.get_y(), 6) for b in ax.patches},
                         tops=sorted({round(b.get_y() + b.get_height(), 6) for b in ax.patches}),
                         caps=sum(len(c.lines[1]) for c in ax.containers if hasattr(c, "lines") and c.lines[1]))
-        return real(fig, path, *a, **kw)
 
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    on_savefig(monkeypatch, look)
     study_report(store, study, out_dir=tmp_path / "report", panel=panel)
     return seen
 
@@ -243,7 +240,6 @@ def test_a_likert_mean_of_1_shows_as_a_mark_on_the_scales_1(study_store, tmp_pat
     """A mean of 1 was a bar of no height standing on the scale's 1: nothing drawn but its label
     (the pictures' QA pass). Every mean is a mark across its bar in the planner's colour."""
     import cv2
-    import matplotlib.figure
 
     from app.palette import PLANNER_COLOURS
 
@@ -251,9 +247,8 @@ def test_a_likert_mean_of_1_shows_as_a_mark_on_the_scales_1(study_store, tmp_pat
     run_participant(store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
                     ratings=lambda sid: {"rrt*": 1, "nn-rrt*": 4, "gan-rrt*": 5})
     marks = {}
-    real = matplotlib.figure.Figure.savefig
 
-    def savefig(fig, path, *a, **kw):
+    def look(fig, path, kw):
         if "likert" in Path(path).name:
             fig.canvas.draw()
             ax = fig.axes[0]
@@ -265,9 +260,8 @@ def test_a_likert_mean_of_1_shows_as_a_mark_on_the_scales_1(study_store, tmp_pat
                 if np.allclose(b.get_facecolor()[:3], rrt, atol=0.01):
                     x, y = ax.transData.transform((b.get_x() + b.get_width() / 2, 1.0))
                     marks.setdefault(Path(path), []).append((int(round(x * zoom)), int(round(height - y * zoom))))
-        return real(fig, path, *a, **kw)
 
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    on_savefig(monkeypatch, look)
     study_report(store, study, out_dir=tmp_path / "report")
     (path, at), = marks.items()
     assert len(at) == len(study.likert_scenarios) + 1  # every scenario and the average
@@ -283,7 +277,6 @@ def test_the_study_charts_show_every_word_whole_and_apart(study_store, tmp_path,
     entry off the picture or on another (the panel's are saved tight, growing to hold them)."""
     import os
 
-    import matplotlib.figure
     from support import chart_word_problems
 
     store, study = study_store
@@ -291,14 +284,12 @@ def test_the_study_charts_show_every_word_whole_and_apart(study_store, tmp_path,
         run_participant(store, study, pid, q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
                         ratings=lambda sid, r=rating: {"rrt*": r, "nn-rrt*": 3, "gan-rrt*": 5})
     seen = {}
-    real = matplotlib.figure.Figure.savefig
 
-    def savefig(fig, path, *a, **kw):
+    def look(fig, path, kw):
         fig.set_dpi(kw.get("dpi", fig.dpi))
         seen[os.path.basename(path)] = chart_word_problems(fig, inside=kw.get("bbox_inches") != "tight")
-        return real(fig, path, *a, **kw)
 
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    on_savefig(monkeypatch, look)
     for panel in (False, True):
         seen.clear()
         study_report(store, study, out_dir=tmp_path / f"report-{panel}", panel=panel)

@@ -357,8 +357,7 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
     slanted names that ran into each other, the distance chart's title ran off both sides and
     the homotopy title off the right (a QA pass): for the panel the bars go across, each
     planner's name beside its bar. Every word is inside the picture, none on another."""
-    import matplotlib.figure
-    from support import chart_word_problems
+    from support import chart_word_problems, on_savefig
 
     from training.evaluate import plot_bars
 
@@ -368,9 +367,8 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
         if p != "gan-rrt*":
             row.update(dissimilarity=(0.0312, 0.0101), feature_difference=(0.412, 0.05))
     seen = {}
-    real = matplotlib.figure.Figure.savefig
 
-    def savefig(fig, path, *a, **kw):  # as drawn for the panel: plot_bars sets its text size
+    def look(fig, path, kw):  # as drawn for the panel: plot_bars sets its text size
         fig.set_dpi(kw["dpi"])  # laid out as saved: text does not scale exactly with the dpi
         seen[os.path.basename(path)] = problems = chart_word_problems(fig)
         for ax in fig.axes:  # bars across, planners top to bottom, each with room
@@ -379,9 +377,8 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
                 problems.append(f"planners not top to bottom: {names}")
             if ax.bbox.height < 45 * len(res.table):
                 problems.append(f"plot {ax.bbox.height:.0f} px high")
-        return real(fig, path, *a, **kw)
 
-    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    on_savefig(monkeypatch, look)
     plot_bars(res, tmp_path, stacked=True)
     assert seen == {"dissimilarity_feature_difference.png": [], "homotopy_rate.png": []}
 
