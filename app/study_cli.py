@@ -52,7 +52,8 @@ def register(sub) -> None:
 
     s = sub.add_parser("study-report", help="a study's results: tables, charts (PNG) and a CSV of every answer")
     s.add_argument("study", metavar="STUDY", help="join code or id")
-    s.add_argument("--out", default=None, help="output folder (default: out/study-<code>)")
+    s.add_argument("--out", default=None,
+                   help="output folder (default: study-<code> in <db>-studies/ beside the database)")
     s.set_defaults(func=cmd_study_report)
 
 
@@ -154,7 +155,10 @@ def cmd_study_report(args) -> int:
 
     with open_store(args) as store:
         rec = _study(store, args.study)
-        out = Path(args.out) if args.out else Path("out") / f"study-{rec['code']}"
+        # beside the database by default, as ganrrt eval's and ganrrt train's files: under whatever
+        # folder the command ran from, two reports of one study could lie anywhere
+        db = Path(args.db).resolve()
+        out = Path(args.out) if args.out else db.with_name(f"{db.stem}-studies") / f"study-{rec['code']}"
         try:
             rep = study_report(store, args.study, out_dir=out)
         except StudyError as e:

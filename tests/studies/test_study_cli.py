@@ -49,8 +49,12 @@ def test_create_list_report(study_template, tmp_path, capsys):
         with pytest.raises(StudyClosedError):
             run_participant(s, study, "p3", until="q1")
         assert s.study_participant(study.id, "p3") is None
-    assert main(["--db", str(db), "study-report", code, "--out", str(tmp_path / "rep2")]) == 0
-    assert "Closed to new participants since 20" in capsys.readouterr().out
+    # without --out: beside the database (it was out/ under whatever folder the command ran from)
+    assert main(["--db", str(db), "study-report", code]) == 0
+    out = capsys.readouterr().out
+    assert "Closed to new participants since 20" in out
+    beside = db.resolve().with_name(f"{db.stem}-studies") / f"study-{code}"
+    assert f"wrote {beside / 'answers.csv'}" in out and (beside / "likert_by_scenario.png").is_file()
     assert main(["--db", str(db), "study", "reopen", code.lower()]) == 0
     assert "open to new participants" in capsys.readouterr().out
     with Store(db) as s:
