@@ -46,6 +46,8 @@ TABLE_METRICS = ("homotopy_rate", "dissimilarity", "feature_difference", "failur
 RUNS_DEFAULT = 5
 """Planning runs per scenario, as ``ganrrt eval`` and docs/results.md."""
 
+EVAL_LOG_NAME = "ganrrt-eval.log"
+"""A page-started evaluation's output, moved into its folder once it is stored."""
 _BAR = re.compile(r"planning:\s+\d+%\|[^|\r\n]*\|\s*(\d+)/(\d+)")
 _STORED = re.compile(r"stored as evaluation (\d+); wrote (.*)/table\.csv")
 
@@ -187,6 +189,11 @@ class EvaluationMonitor:
         if code == 0 and stored:
             job.status, job.eval_id, job.out = "finished", int(stored[-1][0]), Path(stored[-1][1])
             job.done = job.total
+            try:  # its log with its files: one folder per evaluation (it lay beside, under the start time)
+                os.replace(job.log, job.out / EVAL_LOG_NAME)
+                job.log = job.out / EVAL_LOG_NAME
+            except OSError:
+                pass  # (the folder's files are what matter; the log stays where it was)
         else:
             job.status = "failed"
             lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]

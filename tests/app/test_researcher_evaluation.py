@@ -73,6 +73,8 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         # its files in a folder named after it, where ganrrt eval in a terminal puts its own (the
         # page's were named after the time and a count of this server's runs, not the evaluation)
         assert job.out == store.path.resolve().with_name(f"{store.path.stem}-evaluations") / "eval-1"
+        assert job.log == job.out / "ganrrt-eval.log" and "stored as evaluation 1" in job.log.read_text()
+        assert not list(job.out.parent.glob("*.log"))  # nothing left beside the folders
         c.wait_tab_markdown(TAB, f"its files are in `{job.out}`.")
         # the stored evaluation, its table and both charts, in the tab
         (row,) = store.eval_runs()
