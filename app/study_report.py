@@ -249,7 +249,7 @@ def _plt():
     return plt
 
 
-MEAN_MARK_PT = 3.0
+MEAN_MARK_PT = 5.0
 """Line width (points) of the mark a Likert chart draws across each bar at its mean."""
 
 
@@ -356,18 +356,21 @@ def _plot_turing(st: StudyStats, out: Path, panel: bool) -> Path:
                   color=[hex_colour(r) for r in roles])
     if panel:  # "Demonstration" ran into its neighbours at this size
         slant_tick_labels(ax, 20)
-    for b, s in zip(bars, shares):
-        label_bar(ax, b, f"{s:.1f}%", inside_from=8.0, pad=1.5, fontsize="small")
+    for b, s, h in zip(bars, shares, hi):
+        # above the interval's top, as the evaluation's homotopy chart: at the bar's foot a wide
+        # interval's whisker ran through the number (few participants, a QA pass)
+        ax.text(b.get_x() + b.get_width() / 2, s + h + 1.5, f"{s:.1f}%", ha="center", va="bottom", fontsize="small")
     ax.axhline(100 * CHANCE, color="black", linestyle="--", linewidth=1, label="chance (1/3)")
-    ax.set_ylim(0, 106)  # a 100% bar's error cap stood on the frame
+    ax.set_ylim(0, max(106.0, max(s + h for s, h in zip(shares, hi)) + 16.0))  # room for the top's number
     ax.set_yticks(range(0, 101, 20))
     ax.set_ylabel("picked as driven by a person (%)")
     ax.set_title(f"Turing-like test: {count_of(tur.trials, 'trial')},\n"
                  f"{count_of(len(tur.participants), 'valid participant')}", fontsize="medium")
-    ax.legend(loc="upper right", fontsize="small")
+    # under the axis, not in the plot: a wide interval's whisker ran up through it (few participants)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.3 if panel else -0.22), fontsize="small", frameon=False)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")  # the legend under the tick labels
     plt.close(fig)
     return out
 

@@ -294,3 +294,33 @@ def test_the_study_charts_show_every_word_whole_and_apart(study_store, tmp_path,
         seen.clear()
         study_report(store, study, out_dir=tmp_path / f"report-{panel}", panel=panel)
         assert seen == {"likert_by_scenario.png": [], "turing_picks.png": []}, f"panel={panel}"
+
+
+def test_the_turing_charts_numbers_and_legend_keep_off_the_intervals(study_store, tmp_path, monkeypatch):
+    """With one participant the intervals are wide: a whisker ran through each number (written at
+    the bar's foot) and up through the "chance" legend in the plot's corner (a QA pass). The
+    numbers stand above their interval, the legend under the axis."""
+    store, study = study_store
+    run_participant(store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "demo")
+    seen = {}
+
+    def look(fig, path, kw):
+        if "turing" in Path(path).name:
+            fig.canvas.draw()
+            ax = fig.axes[0]
+            renderer = fig.canvas.get_renderer()
+            (bars,) = [c for c in ax.containers if hasattr(c, "lines")]
+            upper = np.max([line.get_ydata() for line in bars.lines[1]], axis=0)  # each interval's top cap
+            seen[kw.get("bbox_inches")] = dict(
+                numbers=[(t.get_text(), t.get_position()[1]) for t in ax.texts],
+                caps_top=list(upper),
+                legend_in_plot=ax.get_legend().get_window_extent(renderer).overlaps(ax.get_window_extent(renderer)))
+
+    on_savefig(monkeypatch, look)
+    for panel in (False, True):
+        study_report(store, study, out_dir=tmp_path / f"report-{panel}", panel=panel)
+        (got,) = seen.values()
+        seen.clear()
+        assert not got["legend_in_plot"], f"panel={panel}"
+        assert [text[-1] for text, _ in got["numbers"]] == ["%"] * 3
+        assert all(y > top for (_, y), top in zip(got["numbers"], got["caps_top"])), got  # each above its interval
