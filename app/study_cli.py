@@ -53,7 +53,7 @@ def register(sub) -> None:
     s = sub.add_parser("study-report", help="a study's results: tables, charts (PNG) and a CSV of every answer")
     s.add_argument("study", metavar="STUDY", help="join code or id")
     s.add_argument("--out", default=None,
-                   help="output folder (default: study-<code> in <db>-studies/ beside the database)")
+                   help="output folder (default: study-<code> in NAME-studies/ beside the database NAME.db)")
     s.set_defaults(func=cmd_study_report)
 
 

@@ -40,8 +40,8 @@ def register(sub) -> None:
                    help="model for a learned planner, e.g. gan-rrt*=gan-rtirl:2 (default: the active one)")
     s.add_argument("--workers", type=int_at_least(1), default=None, help="planning processes (default: all cores)")
     s.add_argument("--out", default=None,
-                   help="output folder (default: eval-<id> in <db>-evaluations/ beside the database, where the "
-                        "Evaluation tab writes too)")
+                   help="output folder (default: eval-<id> in NAME-evaluations/ beside the database NAME.db, "
+                        "where the Evaluation tab writes too)")
     s.add_argument("--overlays", type=int_at_least(0), default=9,
                    help="scenarios on the overlay sheet (default 9; 0: no sheet)")
     s.set_defaults(func=cmd_eval)
