@@ -398,11 +398,15 @@ def study_report(store, study, out_dir=None, panel: bool = False) -> Report:
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "report.md").write_text(rep.markdown, encoding="utf-8")
-        (out / "answers.csv").write_text(rep.csv_text(), encoding="utf-8")
-        rep.files += [out / "report.md", out / "answers.csv"]
+        charts = []
         if st.likert.n_participants:
-            rep.files.append(plot_likert(st, out / "likert_by_scenario.png", panel))
+            charts.append(("Likert ratings by scenario", plot_likert(st, out / "likert_by_scenario.png", panel)))
         if st.turing.trials:
-            rep.files.append(plot_turing(st, out / "turing_picks.png", panel))
+            charts.append(("Turing-like test: picked as driven by a person", plot_turing(st, out / "turing_picks.png",
+                                                                                           panel)))
+        # the report's file shows its charts (they lay beside it, named nowhere in it: a QA pass)
+        shown = "".join(f"\n\n![{title}]({path.name})" for title, path in charts)
+        (out / "report.md").write_text(rep.markdown + (f"\n\n## Charts{shown}\n" if charts else ""), encoding="utf-8")
+        (out / "answers.csv").write_text(rep.csv_text(), encoding="utf-8")
+        rep.files += [out / "report.md", out / "answers.csv", *(path for _, path in charts)]
     return rep

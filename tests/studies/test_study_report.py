@@ -114,6 +114,12 @@ def test_charts_and_long_csv(table3_study, tmp_path):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = matplotlib.image.imread(out / png)
         assert img.shape[0] > 200 and img.shape[1] > 300 and img.std() > 0.05
+    # the report's file shows its charts (they lay beside it, named nowhere in it); the page's text stays as it was
+    md = (out / "report.md").read_text()
+    assert md.startswith(rep.markdown) and md.endswith(
+        "## Charts\n\n![Likert ratings by scenario](likert_by_scenario.png)\n\n"
+        "![Turing-like test: picked as driven by a person](turing_picks.png)\n")
+    assert "## Charts" not in rep.markdown
 
     rows = list(csv.DictReader(io.StringIO((out / "answers.csv").read_text())))
     assert list(rows[0]) == CSV_COLUMNS
