@@ -152,13 +152,14 @@ def cmd_study_report(args) -> int:
     from app.cli import CliError, open_store
     from app.studies import StudyError
     from app.study_report import study_report
+    from storage.store import folder_beside
 
     with open_store(args) as store:
         rec = _study(store, args.study)
         # beside the database by default, as ganrrt eval's and ganrrt train's files: under whatever
         # folder the command ran from, two reports of one study could lie anywhere
-        db = Path(args.db).resolve()
-        out = Path(args.out) if args.out else db.with_name(f"{db.stem}-studies") / f"study-{rec['code']}"
+        out = (Path(args.out) if args.out
+               else folder_beside(Path(args.db).resolve(), "studies") / f"study-{rec['code']}")
         try:
             rep = study_report(store, args.study, out_dir=out)
         except StudyError as e:

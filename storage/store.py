@@ -305,6 +305,13 @@ class ImportReport:
         return "; ".join(parts)
 
 
+def folder_beside(db, kind: str) -> Path:
+    """``<stem>-<kind>/`` beside the database file ``db`` (``ganrrt-training/`` beside ``ganrrt.db``):
+    where the files a database's trainings, evaluations and study reports write go."""
+    db = Path(db)
+    return db.with_name(f"{db.stem}-{kind}")
+
+
 def pid_alive(pid) -> bool:
     """Whether process ``pid`` is running on this machine (a training run's owner); not a zombie."""
     if not pid:

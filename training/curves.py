@@ -108,8 +108,9 @@ def curves_figure(run: dict, best_epoch: int | None = None):
 def runs_folder(db) -> Path:
     """Where a database's training runs keep their files: ``<db>-training/`` beside it (the
     Retraining tab's process logs, the curves)."""
-    db = Path(db)
-    return db.with_name(f"{db.stem}-training")
+    from storage.store import folder_beside
+
+    return folder_beside(db, "training")
 
 
 def write_curves_png(run: dict, best_epoch: int | None, path) -> Path:

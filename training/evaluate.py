@@ -357,8 +357,9 @@ def evaluations_folder(db) -> Path:
     """Where a database's evaluations keep their files: ``<db>-evaluations/`` beside it
     (``ganrrt eval``'s ``eval-<id>`` folders, the Evaluation tab's runs and logs), as its
     training runs keep theirs in ``<db>-training/``."""
-    db = Path(db).resolve()
-    return db.with_name(f"{db.stem}-evaluations")
+    from storage.store import folder_beside
+
+    return folder_beside(Path(db).resolve(), "evaluations")
 
 
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
