@@ -6,6 +6,7 @@ On the tiny corridor dataset of researcher_fixtures (3 scenarios), 1 run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -45,14 +46,23 @@ def wait_no_process(app) -> None:
         poll(lambda: job.proc.poll() is not None, 60, "the evaluation process to exit")
 
 
-def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts(rserver, tmp_path):
-    store = rserver.store
-    register_models(store)
-    app = rserver.apps["researcher"]
+@contextlib.contextmanager
+def small_evaluation_tab(rserver):
+    """A signed-in page on the Evaluation tab of a store with models and no evaluation yet, the
+    small settings chosen; afterwards, the evaluation process it started has exited."""
+    register_models(rserver.store)
     with open_researcher(rserver) as c:
         sign_in(c)
         c.wait_tab_markdown(TAB, "No evaluation is stored yet.")
         set_small(c)
+        yield c
+    wait_no_process(rserver.apps["researcher"])
+
+
+def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts(rserver, tmp_path):
+    store = rserver.store
+    app = rserver.apps["researcher"]
+    with small_evaluation_tab(rserver) as c:
         s = app.sessions()[0]
         tab = s.tab("evaluation")
         poll(lambda: (tab.split.value, tab.runs.value, tab.nodes.value) == ("all scenarios", 1, 1000), 5,
@@ -143,19 +153,14 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.wait_tab_markdown(TAB, "stored as evaluation 1 (under *Show evaluation*)")
         terminal_eval(4)
         c.wait_tab_markdown(TAB, "### Evaluation 4 (", timeout=20)
-    wait_no_process(app)
 
 
 def test_the_planners_ticked_are_the_ones_evaluated(rserver):
     """The tab planned all six planners every time (``ganrrt eval --planners`` chose, the page
     could not): the ablation alone, or the baselines, take a fraction of the time."""
     store = rserver.store
-    register_models(store)
     app = rserver.apps["researcher"]
-    with open_researcher(rserver) as c:
-        sign_in(c)
-        c.wait_tab_markdown(TAB, "No evaluation is stored yet.")
-        set_small(c)
+    with small_evaluation_tab(rserver) as c:
         c.in_tab(TAB, "Planners: all six")  # the folder says what is chosen while it is closed
         for name in ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*"):
             c.tab_set(TAB, name, False)
@@ -180,7 +185,6 @@ def test_the_planners_ticked_are_the_ones_evaluated(rserver):
         md = c.wait_tab_markdown(TAB, "### Evaluation 1 (")
         assert "| rrt |" in md and "| astar |" in md and "| rrt* |" not in md
         assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 1: all, 1 run, 1000 nodes, seed 0, rrt/astar only")
-    wait_no_process(app)
 
 
 def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
