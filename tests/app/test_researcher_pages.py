@@ -77,7 +77,10 @@ def test_data_overview_replay_and_dataset_download(rserver):
         # pick's redraw, run on viser's thread pool, can come after the Replay click's and stop it)
         data_tab = poll(lambda: rserver.apps["researcher"].sessions()[0].tab("data"), 5, "the Data tab")
         poll(lambda: data_tab.shown == ("corridor_b", demo.db_id), 10, "the picked demo drawn on the server")
-        assert len(node_points(c, "/researcher/data/layers/others")) > 0  # the scenario's other demo, in grey
+        # the scenario's other demo, in grey (waited for: a redraw still under way, a pick's or a
+        # refresh's, replaces the layer, and once in a fresh-clone CI run it was between the two)
+        c.wait_for(lambda: (o := c.node("/researcher/data/layers/others")) is not None
+                   and len(node_points(c, o.name)) > 0, what="the other demo drawn in grey")
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")
         drawn = node_points(c, "/researcher/data/layers/demo")
