@@ -261,7 +261,8 @@ def describe(row: dict) -> str:
 
     res = EvalResult.from_json(row["results"])
     p = res.params
-    models = ", ".join(f"{k} = {v}" for k, v in sorted(p.get("models", {}).items())) or "none"
+    # a baselines-only evaluation has no models: "models: none" read as if the learned ones were missing
+    models = ", ".join(f"{k} = {v}" for k, v in sorted(p.get("models", {}).items())) or "none (no learned planner)"
     runs = int(p.get("runs", 0))
     left_out = p.get("left_out", [])
     head = (f"### Evaluation {row['id']} ({when(row['created_at'])})\n\n"

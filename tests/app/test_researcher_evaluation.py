@@ -282,6 +282,7 @@ def test_an_evaluation_of_a_folder_says_so_and_a_planner_without_paths_has_no_na
     md = describe(row)
     assert "1 scenario (test split of the folder `/home/r/ds1`, not the stored scenarios)" in md
     assert "nan" not in md and "| rrt | 0.0% ± 0.0 | - | - | 1 of 1 |" in md
+    assert "models: none (no learned planner)." in md  # rrt only: "models: none" read as missing ones
     assert eval_label(row).startswith("evaluation 4: test of ds1/, 2 runs, 800 nodes, seed 0, rrt only")
     stored = {**row, "params": {**res.params, "data": "store"}}
     assert eval_label(stored).startswith("evaluation 4: test, 2 runs")
