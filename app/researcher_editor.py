@@ -130,7 +130,8 @@ def problems_of(draft: Draft, sid: str, store) -> list[tuple[str, str]]:
     if draft.goal is None:
         out.append(("goal", "not set: choose 'sets the goal' and click the map"))
     if not ID_RE.match(sid):
-        out.append(("id", f"{sid!r} must be 1-64 letters, digits, '_' or '-'"))
+        # "ASCII": 'ümlaut' was told it must be letters (a QA pass)
+        out.append(("id", f"{sid!r} must be 1-64 ASCII letters (a-z, A-Z), digits, '_' or '-'"))
     elif store.scenario(sid) is not None:
         out.append(("id", f"{sid!r} is already used by a stored scenario; a saved scenario is never changed, "
                           f"choose a new id"))
@@ -142,12 +143,45 @@ def problems_of(draft: Draft, sid: str, store) -> list[tuple[str, str]]:
     scn = draft.scenario(sid if ID_RE.match(sid) else "draft")
     if scn is not None:
         out += check_scenario(scn)
-    elif draft.pedestrians:
-        # Without a start and goal the connectivity check cannot run; the rest can.
-        far = Pose(-1e6, -1e6)
-        probe = Scenario(id="draft", map=draft.map, start=far, goal=far, pedestrians=tuple(draft.pedestrians))
-        out += [(f, m) for f, m in check_scenario(probe) if f.startswith("pedestrians[") and "from the" not in m]
+        if (base := _unchanged_copy(draft, store)) is not None:
+            # an unchanged copy stored a second scene under a new id, in its original's split: a
+            # test scene twice in the comparison, and offered to volunteers twice (a QA pass)
+            out.append(("scene", f"the same as the stored {base} (map, start, goal and people): change "
+                                 f"something, or use {base} itself"))
+        return out
+    # Without both a start and a goal the connectivity check cannot run; the rest can, at once
+    # (a start placed in a wall was named only once a goal was set: a QA pass). The end not set
+    # yet stands far off the map, and what is said about it is left out.
+    far = Pose(-1e6, -1e6)
+    missing = {name for name, pose in (("start", draft.start), ("goal", draft.goal)) if pose is None}
+    probe = Scenario(id="draft", map=draft.map, start=draft.start or far, goal=draft.goal or far,
+                     pedestrians=tuple(draft.pedestrians))
+    out += [(f, m) for f, m in check_scenario(probe)
+            if f not in missing and not any(f"from the {name}" in m for name in missing)]
     return out
+
+
+def lone_group_notes(people: list[Pedestrian]) -> list[str]:
+    """A note for each group with one member: valid (a file may say so), but a group is people
+    talking to each other, drawn and kept clear from two members on, and a lone member was
+    accepted without a word (a QA pass)."""
+    members: dict[int, list[int]] = {}
+    for i, p in enumerate(people):
+        if p.group is not None and p.group > 0:
+            members.setdefault(p.group, []).append(i)
+    return [f"Note: person {m[0] + 1} is alone in group {g}; a group is two or more people talking to each other "
+            "(its patch is drawn, and kept clear, from two members on)"
+            for g, m in sorted(members.items()) if len(m) == 1]
+
+
+def _unchanged_copy(draft: Draft, store) -> str | None:
+    """The id of the stored scenario a copied draft still equals, the split aside, or None."""
+    base = store.scenario(draft.base_id) if draft.base_id else None
+    if base is None:
+        return None
+    same = (base.map.name == draft.map.name and base.start == draft.start and base.goal == draft.goal
+            and tuple(base.pedestrians) == tuple(draft.pedestrians) and base.goal_tolerance == draft.goal_tolerance)
+    return base.id if same else None
 
 
 def map_name_for(stem: str, gm: GridMap, store) -> str:
@@ -579,6 +613,8 @@ class EditorTab:
         if not keep_message:
             self.message = ""
         self.problems = problems_of(self.draft, self.new_id.value.strip(), self.app.store)
+        if self._unchanged_since_saved():  # the copy of what was just saved: the panel says "Saved as" instead
+            self.problems = [(f, m) for f, m in self.problems if f != "scene"]
         self._draw()
         self._update_panel()
         self._keep()
@@ -615,7 +651,7 @@ class EditorTab:
             people.append(f"**Person {i + 1}** at ({at[0]:g}, {at[1]:g}): {in_editor_words(m, at)}")
         head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; "
                 + (f"person {self.selected + 1} selected." if self.selected is not None else "none selected."))
-        self.person_md.content = head + ("\n\n" + "\n\n".join(people) if people else "")
+        self.person_md.content = head + "".join(f"\n\n{line}" for line in people + lone_group_notes(d.pedestrians))
         marks = [f"**{f.capitalize()}:** {m}" for f, m in self.problems if f in ("start", "goal", "goal_tolerance")]
         pos = []
         if d.start is not None:

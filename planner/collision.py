@@ -91,7 +91,7 @@ class Workspace:
                 raise ValueError(f"{name}: ({x:g}, {y:g}) is {d[k]:.2f} m from pedestrian {k}; "
                                  f"the robot must keep {self.pedestrian_clearance} m")
         if not self.point_free((x, y)):
-            raise ValueError(f"{name}: ({x:g}, {y:g}) is in collision: the {ROBOT_RADIUS} m robot "
+            raise ValueError(f"{name}: ({x:g}, {y:g}) is in collision: the robot (radius {ROBOT_RADIUS} m) "
                              f"does not fit there (its cell's clearance is below {self.robot_clearance:.2f} m)")
 
 

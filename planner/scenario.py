@@ -182,6 +182,17 @@ class GridMap:
         c = self.nearest_cell(xy)
         return 0.0 if c is None else float(self.clearance[c[1], c[0]])
 
+    def is_unknown(self, xy) -> bool:
+        """Whether ``xy`` lies in a cell map_server's trinary reading calls unknown (between
+        free_thresh and occupied_thresh: the grey outside what was mapped). Planning counts such
+        cells as free, as map_server's users do; this only lets a message say where a point is."""
+        c = self.nearest_cell(xy)
+        if c is None:
+            return False
+        v = float(self.image[self.height - 1 - c[1], c[0]])  # the image's rows run top down
+        p = v / 255.0 if self.negate else (255.0 - v) / 255.0
+        return self.free_thresh <= p <= self.occupied_thresh
+
 
 @dataclass(frozen=True)
 class Pose:

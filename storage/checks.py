@@ -16,6 +16,8 @@ from planner.scenario import (
     PEDESTRIAN_CLEARANCE,
     ROBOT_RADIUS,
     Demonstration,
+    GridMap,
+    Pose,
     Scenario,
     polyline_hits_obstacle,
 )
@@ -29,24 +31,40 @@ PERSON_MIN_SPACING = 0.3
 closer than this two people would stand inside each other whichever way they face."""
 
 
+def pose_problems(m: GridMap, name: str, pose: Pose) -> list[Problem]:
+    """What is wrong with the start or the goal (``name``) on its own: off the map, in an
+    obstacle, or too near one for the robot."""
+    if not m.contains(pose.xy):
+        x0, y0, x1, y1 = m.bounds
+        return [(name, f"({pose.x:g}, {pose.y:g}) lies outside the map ({x0:g} to {x1:g}, {y0:g} to {y1:g})")]
+    if m.is_occupied(pose.xy):
+        return [(name, f"({pose.x:g}, {pose.y:g}) lies in an obstacle")]
+    if m.clearance_at(pose.xy) < (need := m.required_clearance()):
+        coarse = "" if need == ROBOT_RADIUS else (
+            f" (on this map's {m.resolution:g} m cells a cell needs {need:.2f} m: the robot "
+            "may stand anywhere in it)")
+        # "radius": "the 0.2 m robot" read as the robot's size (a QA pass)
+        return [(name, f"({pose.x:g}, {pose.y:g}) is {m.clearance_at(pose.xy):.2f} m from an obstacle; "
+                       f"the robot, of radius {ROBOT_RADIUS} m, does not fit there{coarse}")]
+    return []
+
+
+def _unknown_note(scn: Scenario) -> str:
+    """Where the start or goal stands in the map's unknown grey (free for planning, as for
+    map_server's users, but usually outside the building), words saying so: without them an
+    unreachable goal read as the goal's fault when the start was outside (a QA pass)."""
+    ends = [name for name, pose in (("start", scn.start), ("goal", scn.goal)) if scn.map.is_unknown(pose.xy)]
+    if not ends:
+        return ""
+    return (f"; the {' and the '.join(ends)} {'lie' if len(ends) > 1 else 'lies'} in the map's unknown (grey) "
+            "area, outside what was mapped")
+
+
 def check_scenario(scn: Scenario) -> list[Problem]:
     problems: list[Problem] = []
     m = scn.map
     for name, pose in (("start", scn.start), ("goal", scn.goal)):
-        if not m.contains(pose.xy):
-            x0, y0, x1, y1 = m.bounds
-            problems.append((name, f"({pose.x:g}, {pose.y:g}) lies outside the map ({x0:g} to {x1:g}, "
-                                   f"{y0:g} to {y1:g})"))
-        elif m.is_occupied(pose.xy):
-            problems.append((name, f"({pose.x:g}, {pose.y:g}) lies in an obstacle"))
-        elif m.clearance_at(pose.xy) < (need := m.required_clearance()):
-            coarse = "" if need == ROBOT_RADIUS else (
-                f" (on this map's {m.resolution:g} m cells a cell needs {need:.2f} m: the robot "
-                "may stand anywhere in it)")
-            problems.append(
-                (name, f"({pose.x:g}, {pose.y:g}) is {m.clearance_at(pose.xy):.2f} m from an obstacle; "
-                       f"the {ROBOT_RADIUS} m robot does not fit there{coarse}")
-            )
+        problems += pose_problems(m, name, pose)
     for i, p in enumerate(scn.pedestrians):
         f = f"pedestrians[{i}]"
         if not m.contains(p.xy):
@@ -69,8 +87,8 @@ def check_scenario(scn: Scenario) -> list[Problem]:
                                  "a drive would arrive before it set off"))
     if not problems and not scn.connected():
         problems.append(
-            ("goal", f"not reachable from the start for a {ROBOT_RADIUS} m robot keeping "
-                     f"{PEDESTRIAN_CLEARANCE} m from every pedestrian")
+            ("goal", f"not reachable from the start for the robot (radius {ROBOT_RADIUS} m) keeping "
+                     f"{PEDESTRIAN_CLEARANCE} m from every pedestrian{_unknown_note(scn)}")
         )
     if scn.split not in (None, "train", "test"):
         problems.append(("split", f"must be 'train' or 'test', got {scn.split!r}"))

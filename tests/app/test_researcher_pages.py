@@ -693,7 +693,7 @@ def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
         click_mode(c, "sets the start")
         c.click_map(1.0, 0.2)
         md = c.wait_tab_markdown("Editor", "**Start:** (1, 0.2) is 0.1")
-        assert "m from an obstacle; the 0.2 m robot does not fit there" in md
+        assert "m from an obstacle; the robot, of radius 0.2 m, does not fit there" in md
         c.click_map(1.0, 1.0)
         c.wait_tab_markdown("Editor", "Valid: passes")
         c.tab_click("Editor", "Save as a new scenario")
