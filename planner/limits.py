@@ -1,5 +1,6 @@
-"""The largest node budget and seed any command, page or API call takes (no heavy imports: the
-command lines read them for their options).
+"""The largest node budget and seed any command, page or API call takes, and the bounds of a
+training run's epochs and node budget (no heavy imports: the command lines read them for their
+options, the researcher page for its number fields, ``training.runner.create_run`` checks them).
 
 A node budget is memory allocated up front (``planner/rrt.py``'s tree, neighbour buckets and
 scratch arrays: 85 bytes a node): ``--nodes 99999999999`` asked for 8.5 TB and ended in numpy's
@@ -9,3 +10,14 @@ must fit its 64 bits; a seed of 2^64 failed a run at its first epoch)."""
 
 MAX_NODES = 1_000_000
 MAX_SEED = 2**32 - 1
+
+MAX_EPOCHS = 500
+"""The most epochs a training run (and GAN-RTIRL's pre-training of G) takes. An epoch takes about
+6 s on the bundled data (README, "Speed"), so 500 are most of an hour, 17 times the default 30;
+``--epochs 99999999999`` was taken, showed an ETA of 15 000 years, and its stored run's progress
+bar and curves were drawn against that many epochs."""
+
+MIN_TRAIN_NODES = 200
+"""The smallest RRT* budget of the plans made while training, the researcher page's minimum, which
+``ganrrt train`` now shares (it took ``--nodes 2``). Fewer nodes rarely reach a goal: on the tests'
+small 6 m hall 200 did, 50 failed every plan, and an epoch whose plans all fail fails the run."""

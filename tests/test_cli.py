@@ -110,6 +110,11 @@ BAD_OPTIONS = [
      "argument --nodes: must be at most 1000000"),
     (["plan", "hall_a", "--planner", "rrt", "--out", "x.json", "--seed", str(2**32)],
      "argument --seed: must be at most 4294967295"),
+    # a training's bounds are the researcher page's (planner/limits.py): these started, with an ETA of
+    # 15 000 years, or planned with a budget the page refuses
+    (["train", "--method", "nn-rtirl", "--epochs", "99999999999"], "argument --epochs: must be at most 500, got 99999999999"),
+    (["train", "--method", "nn-rtirl", "--nodes", "2"], "argument --nodes: must be at least 200, got 2"),
+    (["train", "--method", "gan-rtirl", "--pretrain-epochs", "501"], "argument --pretrain-epochs: must be at most 500"),
 ]
 
 
@@ -332,13 +337,20 @@ def test_training_on_scenarios_without_a_split_says_why_nothing_is_learnt(tmp_pa
            'no split (hall_a): only scenarios with "split": "train" are trained on' in err, err
 
 
-def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_path, small_dataset, capsys):
+def test_a_training_whose_plans_all_fail_says_why_and_is_stored_as_failed(tmp_path, small_dataset, capsys,
+                                                                          monkeypatch):
+    import training.trainer
+
+    # the smallest training budget reaches this small hall's goal: every plan is made with 2 nodes
+    # instead (one planning process: in this one)
+    real = training.trainer.plan
+    monkeypatch.setattr(training.trainer, "plan", lambda *a, **k: real(*a, **{**k, "nodes": 2}))
     db = tmp_path / "g.db"
-    rc = run(db, "train", "--method", "nn-rtirl", "--epochs", "2", "--runs", "1", "--nodes", "2",
+    rc = run(db, "train", "--method", "nn-rtirl", "--epochs", "2", "--runs", "1", "--nodes", "200",
              "--workers", "1", "--data", str(small_dataset))
     assert rc == 2
     err = capsys.readouterr().err
-    assert "ganrrt train: run 1 failed: every plan of epoch 1 failed to reach its goal with 2 RRT* nodes" in err
+    assert "ganrrt train: run 1 failed: every plan of epoch 1 failed to reach its goal with 200 RRT* nodes" in err
     assert "give more --nodes" in err and "Traceback" not in err
     with Store(db) as s:
         assert s.run(1)["status"] == "failed" and "give more --nodes" in s.run(1)["error"]

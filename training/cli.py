@@ -12,7 +12,7 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of
-from planner.limits import MAX_NODES
+from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
@@ -53,11 +53,11 @@ def register_training(sub) -> None:
     # The options that make a run (None here: given or not, a --resume refuses them) ...
     s.add_argument("--method", choices=["rtirl", "nn-rtirl", "gan-rtirl"])
     d = RUN_DEFAULTS
-    s.add_argument("--epochs", type=int_at_least(1), default=None, help=f"at most this many epochs (default {d['epochs']})")
+    s.add_argument("--epochs", type=int_at_least(1, MAX_EPOCHS), default=None, help=f"at most this many epochs (default {d['epochs']})")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=None, help=f"(default {d['seed']})")
     s.add_argument("--runs", type=int_at_least(1), default=None,
                    help=f"plans per training scenario per epoch (R, default {d['runs']})")
-    s.add_argument("--nodes", type=int_at_least(2, MAX_NODES), default=None,
+    s.add_argument("--nodes", type=int_at_least(MIN_TRAIN_NODES, MAX_NODES), default=None,
                    help=f"RRT* node budget while training (default {d['nodes']})")
     s.add_argument("--data", default=None,
                    help="learn from a dataset folder instead of the stored demos (its excluded.csv is honoured)")
@@ -67,7 +67,7 @@ def register_training(sub) -> None:
     s.add_argument("--margin", type=float, default=None,
                    help="loss-augmented planning of the training scenarios: cells away from the demonstrations "
                         "cost up to this share less while training (training/margin.py; default 0, the plain cost)")
-    s.add_argument("--pretrain-epochs", type=int_at_least(0), default=None,
+    s.add_argument("--pretrain-epochs", type=int_at_least(0, MAX_EPOCHS), default=None,
                    help=f"GAN-RTIRL: epochs in which G learns by NN-RTIRL's signal before D's judgement moves it "
                         f"(default {PRETRAIN_GEN_EPOCHS}; 0: from the flat cost, D from the first epoch)")
     s.add_argument("--no-early-stop", action="store_true", help="train every epoch even when paths stop changing")

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
 from storage.formats import DatasetInvalid
 from storage.store import StoreError
 from training.budget import MAX_SEED, RUN_DEFAULTS
@@ -55,11 +56,13 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
     counts as starting, not as abandoned, until it is claimed."""
     if method not in TRAINERS:
         raise RunError(f"--method: unknown method {method!r}; choose one of {', '.join(TRAINERS)}")
-    for name, value, lowest in (("epochs", epochs, 1), ("runs", runs, 1), ("nodes", nodes, 2), ("seed", seed, 0)):
+    # the command line's bounds (planner/limits.py), checked again here for the page and the API
+    for name, value, lowest, highest in (("epochs", epochs, 1, MAX_EPOCHS), ("runs", runs, 1, None),
+                                         ("nodes", nodes, MIN_TRAIN_NODES, MAX_NODES), ("seed", seed, 0, MAX_SEED)):
         if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
             raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")
-    if seed > MAX_SEED:
-        raise RunError(f"--seed: must be at most {MAX_SEED}, got {seed}")
+        if highest is not None and value > highest:
+            raise RunError(f"--{name}: must be at most {highest}, got {value}")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
     if not 0.0 <= margin < 1.0:
@@ -69,6 +72,8 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
             raise RunError(f"--pretrain-epochs: G's pre-training is GAN-RTIRL's, not {method}'s")
         if not isinstance(pretrain_epochs, int) or isinstance(pretrain_epochs, bool) or pretrain_epochs < 0:
             raise RunError(f"--pretrain-epochs: must be an integer of at least 0, got {pretrain_epochs!r}")
+        if pretrain_epochs > MAX_EPOCHS:
+            raise RunError(f"--pretrain-epochs: must be at most {MAX_EPOCHS}, got {pretrain_epochs}")
     if data_dir is not None:
         # as an absolute path: a resume from another working directory reads the same folder
         data_dir = str(Path(data_dir).expanduser().resolve())

@@ -235,3 +235,17 @@ def test_a_run_trained_on_a_folder_says_so(rserver):
         sign_in(c)
         c.wait_markdown(f"**Run {rid}: NN-RTIRL**, interrupted: epoch 1 of 3 (seed 0, all demos of the folder "
                         "`/home/r/lab_demos`, not the stored demos, R = 1", timeout=20)
+
+
+def test_the_pages_number_fields_have_the_command_lines_bounds(rserver):
+    """The page took 1-500 epochs and 200-50000 nodes, `ganrrt train` 1-99999999999 and 2-1000000:
+    one set of bounds (planner/limits.py) for both."""
+    from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_SEED, MIN_TRAIN_NODES
+
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        bounds = {label: (el.props["min"], el.props["max"]) for label in
+                  ("Epochs", "Seed", "RRT* nodes", "G's pre-training epochs")
+                  if (el := c.wait_element(label, shown=None))}
+    assert bounds == {"Epochs": (1, MAX_EPOCHS), "Seed": (0, MAX_SEED), "RRT* nodes": (MIN_TRAIN_NODES, MAX_NODES),
+                      "G's pre-training epochs": (0, MAX_EPOCHS)}

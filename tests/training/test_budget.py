@@ -6,8 +6,11 @@ from __future__ import annotations
 
 import inspect
 
+import pytest
+
 from app.cli import build_parser
 from app.researcher_training import TrainingMonitor
+from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
 from storage.formats import read_dataset, write_dataset
 from storage.store import BUNDLED_DIR, Store
 from training import runner
@@ -42,3 +45,17 @@ def test_a_gan_rtirl_run_whose_pre_training_takes_every_epoch_is_named_as_such()
     assert whole_run_pretraining("gan-rtirl", 11) is None  # one epoch of its own
     assert whole_run_pretraining("gan-rtirl", 2, 1) is None and whole_run_pretraining("gan-rtirl", 1, 0) is None
     assert whole_run_pretraining("nn-rtirl", 2) is None and whole_run_pretraining("rtirl", 2) is None
+
+
+@pytest.mark.parametrize("choice,words", [
+    ({"epochs": MAX_EPOCHS + 1}, f"--epochs: must be at most {MAX_EPOCHS}, got {MAX_EPOCHS + 1}"),
+    ({"nodes": MIN_TRAIN_NODES - 1}, f"--nodes: must be an integer of at least {MIN_TRAIN_NODES}"),
+    ({"nodes": MAX_NODES + 1}, f"--nodes: must be at most {MAX_NODES}"),
+    ({"method": "gan-rtirl", "pretrain_epochs": MAX_EPOCHS + 1}, f"--pretrain-epochs: must be at most {MAX_EPOCHS}"),
+])
+def test_a_run_outside_the_command_lines_bounds_is_refused_however_it_is_created(fresh_store, choice, words):
+    """The page creates runs without the command line's parser (and a page's number field is only
+    bounded in the browser): its runs took 99999999999 epochs or 2 nodes where `ganrrt train` did."""
+    with pytest.raises(runner.RunError, match=words.replace("(", r"\(")):
+        runner.create_run(fresh_store, **{"method": "rtirl", "epochs": 3, **choice})
+    assert fresh_store.runs() == []
