@@ -35,6 +35,24 @@ PERSON_HEAD_COLOUR = (235, 205, 170)
 """A person's head, light on the dark body (the app; the pictures draw a body and a nose)."""
 
 
+START_COLOUR = (110, 110, 110)
+"""The start in every picture (RGB; grey: the robot stands on it in the app)."""
+GOAL_COLOUR = (40, 170, 70)
+"""The goal's disc (the app draws it at GOAL_OPACITY: 1.7:1 on the floor as drawn, so its rim says where it
+ends). The command-line pictures drew a green start and a red goal, so green meant the start in one and the
+goal in the other (a QA pass)."""
+GOAL_RIM_COLOUR = (20, 120, 50)
+"""The goal's rim: 5.3:1 on the floor (WCAG's 3:1 for the graphics a picture needs)."""
+
+GROUP_COLOUR = (220, 205, 170)
+"""Every conversation group's patch (sand, drawn half transparent): five colours before, of which the
+purple left RTIRL's sky blue 12 (CIE76, dichromat vision) from it and the yellow made A*'s orange hard to
+see; on this one every planner's path stays 31 or more from it (35 from the floor), and the patch 9 from the
+floor. The command-line pictures drew lavender ones, under GAN-RRT*'s pink (a QA pass)."""
+GROUP_EDGE_COLOUR = (140, 110, 60)
+"""The pictures' rim round a group's patch (a darker sand)."""
+
+
 BRAND_COLOUR = (20, 80, 185)
 """The page's primary colour, which viser's buttons are filled with (a shade of it: (37, 108, 231)
 for this one): white labels on it reach 4.8:1, WCAG AA's 4.5:1 for text; the (30, 100, 230) before

@@ -19,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from app import palette
 from app.palette import PERSON_COLOUR, PERSON_HEAD_COLOUR
 from planner.scenario import PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, GroupCircle, Scenario
 
@@ -29,11 +30,12 @@ PED_COLOUR = PERSON_COLOUR[::-1]  # BGR
 PED_EDGE_COLOUR = (5, 15, 35)
 PED_HEAD_COLOUR = PERSON_HEAD_COLOUR[::-1]
 PED_HEAD_RADIUS = 0.09
-GROUP_COLOUR = (235, 200, 225)
-GROUP_EDGE_COLOUR = (150, 70, 135)
-START_COLOUR = (40, 170, 40)
-START_EDGE_COLOUR = (10, 90, 10)
-GOAL_COLOUR = (40, 40, 220)
+GROUP_COLOUR = palette.GROUP_COLOUR[::-1]  # the app's sand (BGR here)
+GROUP_EDGE_COLOUR = palette.GROUP_EDGE_COLOUR[::-1]
+START_COLOUR = palette.START_COLOUR[::-1]  # the app's start and goal (BGR here)
+START_EDGE_COLOUR = (40, 40, 40)
+GOAL_COLOUR = palette.GOAL_COLOUR[::-1]
+GOAL_RIM_COLOUR = palette.GOAL_RIM_COLOUR[::-1]
 DEMO_COLOUR = (200, 110, 20)
 TREE_COLOUR = (225, 205, 185)
 TEXT_COLOUR = (30, 30, 30)
@@ -235,7 +237,7 @@ def _draw_start(img, px: _Transform, x, y, yaw, thick: int) -> None:
 
 def _draw_goal(img, px: _Transform, x, y, tolerance: float, thick: int) -> None:
     c = px.point(x, y)
-    cv2.circle(img, c, px.length(tolerance), GOAL_COLOUR, thick, cv2.LINE_AA, _SHIFT)
+    cv2.circle(img, c, px.length(tolerance), GOAL_RIM_COLOUR, thick, cv2.LINE_AA, _SHIFT)
     cv2.circle(img, c, px.length(0.1), GOAL_COLOUR, -1, cv2.LINE_AA, _SHIFT)
 
 
@@ -319,7 +321,7 @@ def _legend(title: str, entries, width: int) -> np.ndarray:
                 cv2.circle(strip, (cx, ym), 6, START_COLOUR, -1, cv2.LINE_AA)
                 cv2.arrowedLine(strip, (cx, ym), (cx + 12, ym), START_EDGE_COLOUR, 2, cv2.LINE_AA, 0, 0.4)
             elif kind == "goal":
-                cv2.circle(strip, (cx, ym), 7, GOAL_COLOUR, 2, cv2.LINE_AA)
+                cv2.circle(strip, (cx, ym), 7, GOAL_RIM_COLOUR, 2, cv2.LINE_AA)
                 cv2.circle(strip, (cx, ym), 2, GOAL_COLOUR, -1, cv2.LINE_AA)
             elif kind == "none":  # asked for, not found: a broken line
                 for a in range(x0, x0 + sw, 9):

@@ -20,7 +20,7 @@ import numpy as np
 import viser
 
 from app.browser_ids import client_gone
-from app.palette import PERSON_COLOUR, PERSON_HEAD_COLOUR
+from app.palette import GOAL_COLOUR, GOAL_RIM_COLOUR, GROUP_COLOUR, PERSON_COLOUR, PERSON_HEAD_COLOUR, START_COLOUR
 from planner.scenario import PEDESTRIAN_CLEARANCE, PEDESTRIAN_RADIUS, ROBOT_RADIUS, GridMap, Scenario
 
 CAMERA_FOV = math.radians(20.0)
@@ -48,16 +48,13 @@ COLORS = {
     "person": PERSON_COLOUR,  # dark brown: the orange before was 3.9 from RRT*'s red to colour-blind eyes
     "person_head": PERSON_HEAD_COLOUR,
     "keep_out": (200, 60, 60),  # 4.7:1 on the floor (was (235, 120, 120): 2.6:1, under WCAG's 3:1 for graphics)
-    "start": (110, 110, 110),
-    "goal": (40, 170, 70),  # the disc, at GOAL_OPACITY: 1.7:1 on the floor as drawn, so its rim says where it ends
-    "goal_rim": (20, 120, 50),  # 5.3:1 on the floor (WCAG's 3:1 for the graphics a picture needs)
+    "start": START_COLOUR,
+    "goal": GOAL_COLOUR,
+    "goal_rim": GOAL_RIM_COLOUR,
     "path": (150, 50, 200),
 }
-GROUP_COLOR = (220, 205, 170)
-"""Every group's patch (sand, drawn at GROUP_OPACITY): five colours before, of which the purple left
-RTIRL's sky blue 12 (CIE76, dichromat vision) from it and the yellow made A*'s orange hard to see;
-on this one every planner's path stays 31 or more from it (35 from the floor), and the patch 9 from the
-floor."""
+GROUP_COLOR = GROUP_COLOUR
+"""Every group's patch (app/palette.py), drawn at GROUP_OPACITY."""
 GROUP_OPACITY = 0.5
 
 # Heights above the map, so that what matters most is drawn on top in a

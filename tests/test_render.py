@@ -85,7 +85,8 @@ def test_group_is_drawn_as_a_light_circle_around_its_members():
     between = colour(img, pixel(scn, 2.025, 3.025, s))  # the middle of the pair
     outside = colour(img, pixel(scn, 2.025, 2.0, s))
     assert between not in (render.FREE_COLOUR, render.PED_COLOUR)
-    assert between[0] > between[1]  # tinted towards GROUP_COLOUR (B > G)
+    # tinted towards the app's sand (app/palette.py GROUP_COLOUR; the pictures' lavender before)
+    assert between[2] > between[1] > between[0]  # BGR: R > G > B
     assert outside == render.FREE_COLOUR
     # the lone person gets no circle
     assert colour(img, pixel(scn, 3.025, 2.025 + 0.5, s)) == render.FREE_COLOUR
@@ -199,3 +200,17 @@ def test_the_legend_has_a_scale_bar_and_names_paths_not_found(monkeypatch):
     assert render.scale_bar(0.05, 2) == (2, 80) and render.scale_bar(0.05, 3) == (1, 60)
     assert render.scale_bar(0.5, 3) == (10, 60) and render.scale_bar(0.01, 4) == (0.2, 80)
     assert render.scale_bar(0.001, 5) == (0.1, 500)  # none fits: the shortest
+
+
+def test_start_and_goal_have_the_apps_colours():
+    """The pictures drew a green start and a red goal where the app draws a grey start and a green
+    goal: green meant the start in one and the goal in the other (a QA pass)."""
+    from app.scene_view import COLORS
+
+    scn = room()
+    s = 3
+    img = render_scenario(scn, scale=s, legend=False)
+    assert colour(img, pixel(scn, scn.start.x, scn.start.y, s))[::-1] == COLORS["start"]
+    assert colour(img, pixel(scn, scn.goal.x, scn.goal.y, s))[::-1] == COLORS["goal"]
+    rim = pixel(scn, scn.goal.x + scn.goal_tolerance, scn.goal.y, s)
+    assert any(colour(img, (rim[0], rim[1] + dx))[::-1] == COLORS["goal_rim"] for dx in (-1, 0, 1))
