@@ -35,7 +35,7 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.wording import count_of
+from app.wording import count_of, run_status
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
@@ -481,7 +481,9 @@ class TrainingTab:
             return
         labels = {"latest": -1}
         for r in reversed(snapshot.runs):
-            labels[f"run {r['id']}: {METHOD_LABELS.get(r['method'], r['method'])}, {r['status']}"] = r["id"]
+            trained_now = snapshot.active is not None and snapshot.active["id"] == r["id"]  # as _show_run tells
+            labels[f"run {r['id']}: {METHOD_LABELS.get(r['method'], r['method'])}, "
+                   f"{run_status(r['status'], trained_now)}"] = r["id"]
         if list(labels) != list(self.show_run.options):
             chosen = self.run_labels.get(self.show_run.value, -1)
             self.run_labels = labels
@@ -520,12 +522,9 @@ class TrainingTab:
         p = run["params"]
         status = run["status"]
         active = snapshot.active is not None and snapshot.active["id"] == run["id"]
-        if status in ACTIVE and not active and status != "queued":
-            status_text = "interrupted (its process is gone)"
-        elif status == "queued" and not active:
-            status_text = "queued, not started"
-        else:
-            status_text = status
+        status_text = run_status(status, active)
+        if status_text != status:  # stored as training, and nothing trains it
+            status_text += " (its process is gone)" if run.get("pid") else " (no process trains it)"
         src = p.get("source", "all") + (f", volunteer {p['volunteer']}" if p.get("volunteer") else "")
         if p.get("data_dir"):  # `ganrrt train --data`: not the stored demonstrations
             src += f" demos of the folder `{p['data_dir']}`, not the stored"
@@ -562,7 +561,7 @@ class TrainingTab:
             lines.append(f"Epoch {last.get('epoch')}: " + ", ".join(parts) + ".")
             if last.get("converged"):
                 lines.append("The planned paths stopped changing class: training stopped early.")
-        if status == "cancelling":
+        if status == "cancelling" and active:
             lines.append(f"Stopping after epoch {run['epoch'] + 1}.")
         if run.get("error"):
             lines.append(f"Error: `{run['error'][:400]}`")

@@ -6,3 +6,14 @@ from __future__ import annotations
 def count_of(n: int, noun: str, plural: str | None = None) -> str:
     """``1 demo``, ``2 demos``; ``plural`` where it is not noun + s (``people``)."""
     return f"{n} {noun if n == 1 else (plural or noun + 's')}"
+
+
+def run_status(status: str, trained_now: bool) -> str:
+    """The word for a training run's status, the same in the page's run list, its run details and
+    ``ganrrt runs``: the stored status, except 'interrupted' for a run stored as training (queued,
+    running, cancelling) that no live process trains (``trained_now`` False): killed (SIGTERM,
+    kill -9, a crash), nothing set its status, and it resumes as an interrupted run does. The list
+    said 'running' of such a run where the details said 'interrupted'."""
+    from storage.store import ACTIVE_RUN_STATUSES
+
+    return "interrupted" if status in ACTIVE_RUN_STATUSES and not trained_now else status

@@ -320,7 +320,9 @@ def test_runs_says_when_a_runs_process_is_gone(tmp_path, capsys):
     assert run(db, "runs") == 0
     rows = capsys.readouterr().out.splitlines()
     assert f"its process {gone.pid} is gone; continue it with `ganrrt train --resume {rid}`" in rows[rid]
-    assert "gone" not in rows[mine]  # a live owner: still running
+    # the word the researcher page says too (app.wording.run_status): it read 'running' here
+    assert rows[rid].split()[2] == "interrupted"
+    assert "gone" not in rows[mine] and rows[mine].split()[2] == "running"  # a live owner: still running
     assert rows[done].split()[3:] == ["3/3", "rtirl:2"]  # the model as `ganrrt models` names it, not its id
 
 

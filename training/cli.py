@@ -247,7 +247,8 @@ def cmd_models(args) -> int:
 
 def cmd_runs(args) -> int:
     from app.cli import open_store
-    from storage.store import ACTIVE_RUN_STATUSES, pid_alive
+    from app.wording import run_status
+    from storage.store import pid_alive
 
     with open_store(args) as store:
         runs = store.runs()
@@ -255,10 +256,11 @@ def cmd_runs(args) -> int:
     print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':<14} error")
     for r in runs:
         note = r["error"] or ""
-        if r["status"] in ACTIVE_RUN_STATUSES and r.get("pid") and not pid_alive(r["pid"]):
-            # killed (kill -9, a crash, a power cut): nothing set its status
-            note = f"its process {r['pid']} is gone; continue it with `ganrrt train --resume {r['id']}`"
-        print(f"{r['id']:>4} {r['method']:<10} {r['status']:<11} {r['epoch']:>4}/{r['epochs']:<4} "
+        status = run_status(r["status"], pid_alive(r.get("pid")))
+        if status != r["status"]:  # killed (SIGTERM, kill -9, a crash, a power cut): nothing set its status
+            gone = f"its process {r['pid']} is gone" if r.get("pid") else "no process trains it"
+            note = f"{gone}; continue it with `ganrrt train --resume {r['id']}`"
+        print(f"{r['id']:>4} {r['method']:<10} {status:<11} {r['epoch']:>4}/{r['epochs']:<4} "
               f"{refs.get(r['model_id'], '-'):<14} {note}".rstrip())
     return 0
 

@@ -249,3 +249,23 @@ def test_the_pages_number_fields_have_the_command_lines_bounds(rserver):
                   if (el := c.wait_element(label, shown=None))}
     assert bounds == {"Epochs": (1, MAX_EPOCHS), "Seed": (0, MAX_SEED), "RRT* nodes": (MIN_TRAIN_NODES, MAX_NODES),
                       "G's pre-training epochs": (0, MAX_EPOCHS)}
+
+
+def test_a_killed_runs_status_reads_the_same_in_the_run_list_and_its_details(rserver):
+    """Killed (SIGTERM), a run stayed 'running' in the store: the page's run list said "run 6:
+    NN-RTIRL, running" where its details said "interrupted (its process is gone)"."""
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    store = rserver.store
+    params = {"method": "nn-rtirl", "epochs": 3, "seed": 0, "runs": 1, "nodes": 1000, "source": "all"}
+    rid = store.create_run("nn-rtirl", params, epochs=3, pid=gone.pid)
+    store.update_run(rid, status="running", epoch=1, log=[{"epoch": 1, "train_homotopy": 0.5}])
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_markdown(f"**Run {rid}: NN-RTIRL**, interrupted (its process is gone): epoch 1 of 3", timeout=20)
+        c.wait_for(lambda: f"run {rid}: NN-RTIRL, interrupted" in c.element("Show run").props["options"],
+                   timeout=10, what="the run list to say interrupted")
+        assert f"run {rid}: NN-RTIRL, running" not in c.element("Show run").props["options"]
