@@ -70,6 +70,12 @@ def plan_all(store, scn, seed: int, nodes: int) -> dict[str, Planned]:
     return out
 
 
+def plan_ms(seconds: float) -> str:
+    """A plan's time in ms, with a decimal under 10 ms: RRT's 0.4 ms read "0" (a QA pass)."""
+    ms = 1000 * seconds
+    return f"{ms:.1f}" if ms < 10 else f"{ms:.0f}"
+
+
 def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
     """Every planned path against the scenario's demonstrations, as markdown."""
     from planner.metrics import dissimilarity, feature_counts, same_homotopy, social_metrics
@@ -106,7 +112,7 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
         else:
             paper.append(f"| {label} | no demos | - | - | - |")
         people.append(f"| {label} | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} | {sm.personal_share:.0%} "
-                      f"| {1000 * p.time_s:.0f} |")
+                      f"| {plan_ms(p.time_s)} |")
     for d in demos:
         sm, dmin = social(d.xy)
         people.append(f"| demo #{d.db_id} ({cell(d.volunteer)}) | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} "

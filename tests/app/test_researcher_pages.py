@@ -444,6 +444,13 @@ def test_the_heat_map_colours_only_where_the_robot_can_go_from_the_start():
     assert heat.high < 3  # the grey's costly cells no longer set the top of the scale
 
 
+def test_a_plan_of_under_a_millisecond_is_not_said_to_take_none():
+    """RRT's 0.4 ms read "0" in Compare's time column (a QA pass)."""
+    from app.researcher_compare import plan_ms
+
+    assert (plan_ms(0.0004), plan_ms(0.0094), plan_ms(0.0316)) == ("0.4", "9.4", "32")
+
+
 def test_compares_choices_are_kept_over_a_reload(rserver):
     """A reload lost the scenario, seed and toggles chosen (the tab's state is per connection)."""
     with open_researcher(rserver) as c:
