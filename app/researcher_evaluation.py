@@ -291,6 +291,31 @@ def charts(row: dict) -> list[np.ndarray]:
         return [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in order]
 
 
+def evaluation_zip(row: dict, folder: Path) -> tuple[str, bytes, bool]:
+    """(file name, ZIP bytes, whether ``folder`` held the overlay sheet or log) of a stored
+    evaluation: the tables and charts made again from its stored result (as ``ganrrt eval`` wrote
+    them), with the overlay sheet and the log from its folder where they are (the planned paths
+    the sheet is drawn from are not stored)."""
+    import io
+    import zipfile
+
+    from training.evaluate import EvalResult, write_tables_and_charts
+
+    res = EvalResult.from_json(row["results"])
+    base = f"evaluation-{row['id']}"
+    buf = io.BytesIO()
+    kept = False
+    with tempfile.TemporaryDirectory(prefix="ganrrt-eval-zip-") as tmp, \
+            zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in write_tables_and_charts(res, Path(tmp)):
+            zf.write(Path(tmp) / name, f"{base}/{name}")
+        for name in ("overlays.png", EVAL_LOG_NAME):
+            if (folder / name).is_file():
+                zf.write(folder / name, f"{base}/{name}")
+                kept = True
+    return f"{base}.zip", buf.getvalue(), kept
+
+
 class EvaluationTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
@@ -330,6 +355,12 @@ class EvaluationTab:
         self.download_btn = gui.add_button("Download the table (CSV)", icon=viser.Icon.DOWNLOAD, visible=False)
         self.per_scenario_btn = gui.add_button("Download per scenario (CSV)", icon=viser.Icon.DOWNLOAD, visible=False,
                                                hint="Every plan's metrics: planner, scenario and planning run")
+        # the charts for print, the overlay sheet and the log were only in the folder beside the
+        # database, out of reach of a researcher whose browser is on another machine
+        self.zip_btn = gui.add_button("Download tables and charts (ZIP)", icon=viser.Icon.FILE_ZIP, visible=False,
+                                      hint="ganrrt eval's files: both tables, table.md, the charts at print "
+                                           "resolution, and the overlay sheet and log where they were kept")
+        self.zip_md = gui.add_markdown("")
         self.chart_imgs = [gui.add_image(np.full((8, 8, 3), 255, np.uint8), format="png", visible=False)
                            for _ in range(2)]
         self.labels: dict[str, int] = {}
@@ -349,6 +380,7 @@ class EvaluationTab:
         app.bind(self.show, self._show_chosen, "Show evaluation")
         app.bind(self.download_btn, self.download)
         app.bind(self.per_scenario_btn, self.download_per_scenario)
+        app.bind(self.zip_btn, self.download_zip)
         self.refresh("evaluations")
 
     # ------------------------------------------------------------ stored evaluations
@@ -388,7 +420,8 @@ class EvaluationTab:
             self.message_md.content = ""  # it named the one shown before (a QA pass: it stayed)
         self._notice = ""
         self.result_md.content = describe(row)
-        self.download_btn.visible = self.per_scenario_btn.visible = True
+        self.download_btn.visible = self.per_scenario_btn.visible = self.zip_btn.visible = True
+        self.zip_md.content = ""
         for img in self.chart_imgs:
             img.visible = False
 
@@ -412,6 +445,24 @@ class EvaluationTab:
         from training.evaluate import per_scenario_csv
 
         self._send(per_scenario_csv, "per-scenario")
+
+    def download_zip(self) -> None:
+        from training.evaluate import evaluations_folder
+
+        row = self.app.store.eval_run(self.shown_id) if self.shown_id is not None else None
+        if row is None:
+            return
+        self.zip_md.content = f"Making evaluation {row['id']}'s files..."
+        folder = evaluations_folder(self.app.store.path) / f"eval-{row['id']}"
+
+        def done(res):
+            name, data, kept = res
+            self.s.client.send_file_download(name, data, save_immediately=True)
+            self.zip_md.content = (f"**{name}** sent" + ("" if kept else ": the overlay sheet and the log were not "
+                                   f"kept in `{folder}` (an evaluation written elsewhere with `--out`, or its "
+                                   "folder removed), the rest is made again from the stored result") + ".")
+
+        self.app.background(self.s, lambda: evaluation_zip(row, folder), done)
 
     def _send(self, as_csv, what: str) -> None:
         from training.evaluate import EvalResult

@@ -362,6 +362,17 @@ def evaluations_folder(db) -> Path:
     return folder_beside(Path(db).resolve(), "evaluations")
 
 
+def write_tables_and_charts(res: EvalResult, folder: Path) -> list[str]:
+    """Write ``ganrrt eval``'s files that the stored result alone makes (the tables and the two
+    charts, for print; the overlay sheet needs the planned paths, which are not stored) into
+    ``folder``; their names. The command writes them so, and the Evaluation tab's download makes
+    them again for an evaluation whose folder is elsewhere or gone."""
+    write_csv(res, folder / "table.csv")
+    write_per_scenario_csv(res, folder / "per_scenario.csv")
+    (folder / "table.md").write_text(format_table(res) + "\n")
+    return ["table.csv", "per_scenario.csv", "table.md", *(c.name for c in plot_bars(res, folder))]
+
+
 def plot_bars(res: EvalResult, out_dir: Path, stacked: bool = False) -> list[Path]:
     """Fig. 7-like bars (dissimilarity, feature difference) and the homotopy rate, written as
     ``dissimilarity_feature_difference.png`` and ``homotopy_rate.png``. ``stacked``: for a narrow

@@ -7,8 +7,11 @@ On the tiny corridor dataset of researcher_fixtures (3 scenarios), 1 run.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
+import zipfile
 
+import cv2
 import numpy as np
 import pytest
 from researcher_fixtures import open_researcher, poll, register_models, sign_in
@@ -116,6 +119,20 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         # the command line's files, where the page said
         assert (job.out / "table.csv").read_text().startswith("planner,model")
         assert (job.out / "homotopy_rate.png").exists()
+        # and all of them, for a browser on another machine: only the two CSVs could be had from
+        # the page, the charts for print, table.md and the log stayed beside the database
+        c.tab_click(TAB, "Download tables and charts (ZIP)")
+        name, data = c.wait_for(lambda: len(c.downloads) == 3 and c.downloads[-1], 60, "the ZIP")
+        assert name == "evaluation-1.zip"
+        zf = zipfile.ZipFile(io.BytesIO(data))
+        assert sorted(zf.namelist()) == sorted(f"evaluation-1/{f}" for f in (
+            "table.csv", "per_scenario.csv", "table.md", "homotopy_rate.png", "dissimilarity_feature_difference.png",
+            "overlays.png", "ganrrt-eval.log"))
+        for f in ("table.csv", "per_scenario.csv", "table.md"):  # made again from the stored result: the same
+            assert zf.read(f"evaluation-1/{f}") == (job.out / f).read_bytes(), f
+        chart = cv2.imdecode(np.frombuffer(zf.read("evaluation-1/homotopy_rate.png"), np.uint8), cv2.IMREAD_COLOR)
+        assert chart.shape == cv2.imread(str(job.out / "homotopy_rate.png")).shape  # for print, as the command's
+        c.wait_tab_markdown(TAB, "**evaluation-1.zip** sent.")
 
         # an evaluation run in a terminal on the same database is listed and shown
         assert main(["--db", str(store.path), "eval", "--split", "test", "--runs", "1", "--nodes", "800",
@@ -125,6 +142,11 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         md = c.tab_markdown(TAB)
         assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
         assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, seed 0, rrt/astar only")
+        # its files went elsewhere (--out): the ZIP has what the stored result makes, and says so
+        c.tab_click(TAB, "Download tables and charts (ZIP)")
+        name, data = c.wait_for(lambda: len(c.downloads) == 4 and c.downloads[-1], 60, "the second ZIP")
+        assert name == "evaluation-2.zip" and len(zipfile.ZipFile(io.BytesIO(data)).namelist()) == 5
+        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent: the overlay sheet and the log were not kept in")
         # and the first chosen again
         first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))
         c.tab_set(TAB, "Show evaluation", first)
