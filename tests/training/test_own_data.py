@@ -192,12 +192,18 @@ def test_a_ctrl_c_inside_a_compiled_planner_interrupts_the_run(tmp_path, small_d
         assert store.run(rid)["status"] == "interrupted" and store.run(rid)["error"] is None
 
 
-def test_rtirl_whose_every_plan_fails_registers_no_model(tmp_path, small_dataset, capsys):
+def test_rtirl_whose_every_plan_fails_registers_no_model(tmp_path, small_dataset, capsys, monkeypatch):
     """It registered a model of NaN weights (and made it active); the networks' trainers refused."""
+    import training.trainer
+
+    # the smallest training budget reaches this small hall's goal: every plan is made with 2 nodes
+    # instead (one planning process: in this one)
+    real = training.trainer.plan
+    monkeypatch.setattr(training.trainer, "plan", lambda *a, **k: real(*a, **{**k, "nodes": 2}))
     db = tmp_path / "g.db"
-    assert run(db, "train", "--method", "rtirl", "--epochs", "2", "--runs", "1", "--nodes", "2", "--workers", "1",
+    assert run(db, "train", "--method", "rtirl", "--epochs", "2", "--runs", "1", "--nodes", "200", "--workers", "1",
                "--data", str(small_dataset)) == 2
-    assert "run 1 failed: every plan of epoch 1 failed to reach its goal with 2 RRT* nodes" in capsys.readouterr().err
+    assert "run 1 failed: every plan of epoch 1 failed to reach its goal with 200 RRT* nodes" in capsys.readouterr().err
     with Store(db) as s:
         assert s.models() == [] and s.run(1)["status"] == "failed"
 
