@@ -41,6 +41,23 @@ def report_contents(store, study_id: int) -> tuple[str, list[tuple[str, np.ndarr
     return rep.markdown, charts
 
 
+def report_zip(store, study_id: int) -> tuple[str, bytes]:
+    """(file name, ZIP bytes) of ``ganrrt study-report``'s files: report.md, answers.csv and the
+    charts for print, in a folder study-<code>/."""
+    import io
+    import zipfile
+
+    from app.study_report import study_report
+
+    buf = io.BytesIO()
+    with tempfile.TemporaryDirectory(prefix="ganrrt-report-zip-") as tmp, \
+            zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        rep = study_report(store, study_id, out_dir=tmp)
+        for f in rep.files:
+            zf.write(f, f"study-{rep.study.code}/{Path(f).name}")
+    return f"study-{rep.study.code}-report.zip", buf.getvalue()
+
+
 class StudiesTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
@@ -65,6 +82,10 @@ class StudiesTab:
                                         hint="Those who started may still finish; you can reopen it")
         self.report_btn = gui.add_button("Open the report", icon=viser.Icon.REPORT)
         self.csv_btn = gui.add_button("Download answers (CSV)", icon=viser.Icon.DOWNLOAD)
+        # the report's files for print (its charts, report.md) were had only from ganrrt study-report
+        # on the server's machine
+        self.zip_btn = gui.add_button("Download the report (ZIP)", icon=viser.Icon.FILE_ZIP,
+                                      hint="ganrrt study-report's files: report.md, answers.csv and the charts")
         with gui.add_folder("A participant withdrew", expand_by_default=False):
             gui.add_markdown("Their answers are deleted, and nothing more is stored from their browser in this "
                              "study. Type the participant id their first screen showed, or their completion code.")
@@ -90,6 +111,7 @@ class StudiesTab:
         app.bind(self.close_btn, self.toggle_closed)
         app.bind(self.report_btn, self.open_report)
         app.bind(self.csv_btn, self.download_csv)
+        app.bind(self.zip_btn, self.download_report)
         app.bind(self.withdraw_find_btn, self.find_withdrawing)
         app.bind(self.withdraw_form, self.find_withdrawing, "Find the participant")
         app.bind(self.withdraw_btn, self.withdraw)
@@ -198,7 +220,7 @@ class StudiesTab:
 
     def _show_info(self, studies=None) -> None:
         st = self._current(studies if isinstance(studies, list) else None)
-        self.report_btn.disabled = self.csv_btn.disabled = self.close_btn.disabled = st is None
+        self.report_btn.disabled = self.csv_btn.disabled = self.zip_btn.disabled = self.close_btn.disabled = st is None
         if self.report_study is not None and (st is None or st["id"] != self.report_study):
             self._hide_report()  # another study chosen: its report is not that one's
         if self.withdrawing is not None and (st is None or st["id"] != self.withdrawing[0]):
@@ -325,6 +347,13 @@ class StudiesTab:
             self.info_md.content += f"\n\n**No report:** {e}"
 
         self.app.background(self.s, lambda: report_contents(self.app.store, sid), done, failed)
+
+    def download_report(self) -> None:
+        sid = self.study_ids.get(self.study.value)
+        if sid is None:
+            return
+        self.app.background(self.s, lambda: report_zip(self.app.store, sid),
+                            lambda res: self.s.client.send_file_download(res[0], res[1], save_immediately=True))
 
     def download_csv(self) -> None:
         sid = self.study_ids.get(self.study.value)

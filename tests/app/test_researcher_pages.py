@@ -782,6 +782,15 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         name, data = c.wait_download()
         assert name == f"study-{code}-answers.csv" and data.decode().startswith("study,participant,valid")
         assert "p-1" in data.decode()
+        answers = data
+        # the report's files, as ganrrt study-report writes them (had only on the server's machine)
+        c.tab_click("Studies", "Download the report (ZIP)")
+        name, data = c.wait_for(lambda: len(c.downloads) == 2 and c.downloads[-1], 30, "the report's ZIP")
+        assert name == f"study-{code}-report.zip"
+        zf = zipfile.ZipFile(io.BytesIO(data))
+        assert sorted(zf.namelist()) == [f"study-{code}/answers.csv", f"study-{code}/report.md"]  # no rating yet: no chart
+        assert zf.read(f"study-{code}/answers.csv") == answers
+        assert zf.read(f"study-{code}/report.md").decode().startswith(f"# Study {code}: Pilot")
 
         # Closed: no one new starts, who started goes on; reopened: new participants again.
         assert "**Open**: participants join with the code" in c.tab_markdown("Studies")
