@@ -175,17 +175,38 @@ class TrainingMonitor:
             self._launch(run_id, by)
         return run_id
 
+    def _refuse_resume(self, run_id: int) -> None:
+        run = self.store.run_progress(run_id)
+        if run is None:
+            raise TrainingRefused(f"There is no training run {run_id}.")
+        if run["status"] == "finished":
+            raise TrainingRefused(f"Run {run_id} has finished already "
+                                  f"(model {self.store.model_ref(run['model_id'])}).")
+        if run["status"] in ACTIVE and self._is_active(run):
+            raise TrainingRefused(f"Run {run_id} is training already.")
+        self._refuse_if_busy()
+
     def resume(self, run_id: int, by: str | None = None) -> None:
+        """Start the process that resumes ``run_id``, once the checks its process makes first
+        have passed here (``runner.check_resume``): a resume on data changed since was refused
+        only by the process, seconds after the page said the run resumed, and left it
+        'interrupted' (it is 'queued' meanwhile). Raises :class:`TrainingRefused`, why."""
+        from storage.formats import DatasetInvalid
+        from training.data import NoTrainingData
+        from training.runner import DataChanged, check_resume
+
         with self._lock:
-            run = self.store.run_progress(run_id)
-            if run is None:
-                raise TrainingRefused(f"There is no training run {run_id}.")
-            if run["status"] == "finished":
-                raise TrainingRefused(f"Run {run_id} has finished already "
-                                      f"(model {self.store.model_ref(run['model_id'])}).")
-            if run["status"] in ACTIVE and self._is_active(run):
-                raise TrainingRefused(f"Run {run_id} is training already.")
-            self._refuse_if_busy()
+            self._refuse_resume(run_id)
+        run = self.store.run(run_id)  # (outside the lock: it reads every demonstration)
+        try:
+            check_resume(self.store, run)
+        except DataChanged as e:
+            raise TrainingRefused(f"Run {run_id} cannot resume: {e.reason}. Put the data back, or start a new "
+                                  "run.") from None
+        except (NoTrainingData, DatasetInvalid) as e:
+            raise TrainingRefused(f"Run {run_id} cannot resume: {e}") from None
+        with self._lock:
+            self._refuse_resume(run_id)  # again: another page may have started or resumed one meanwhile
             self._launch(run_id, by)
 
     def cancel(self, run_id: int) -> str:
@@ -373,6 +394,8 @@ class TrainingTab:
         self.shown_run: dict | None = None
         self.models: list[dict] = []
         self.run_labels: dict[str, int] = {}
+        self.resumed: tuple[int, float] | None = None
+        """The run this page resumed and when (store time): its "resumes" line goes once it ends."""
 
         app.bind(self.source, self._source_changed)
         app.bind(self.method, self._method_changed)
@@ -448,13 +471,21 @@ class TrainingTab:
         rid = self._shown_id()
         if rid is None:
             return
-        try:
-            self.monitor.resume(rid, by=self.s.researcher)
-        except TrainingRefused as e:
+        epoch, asked = self.shown_run["epoch"], time.time()
+        self.resume_btn.disabled = True
+        self.message_md.content = f"Checking run {rid}'s data..."
+
+        def done(_):
+            self.resume_btn.disabled = False
+            self.message_md.content = f"**Run {rid} resumes** after epoch {epoch}."
+            self.resumed = (rid, asked)
+            self.shown_key = None
+
+        def failed(e):
+            self.resume_btn.disabled = False
             self.message_md.content = f"**Not resumed:** {e}"
-            return
-        self.message_md.content = f"**Run {rid} resumes** after epoch {self.shown_run['epoch']}."
-        self.shown_key = None
+
+        self.app.background(self.s, lambda: self.monitor.resume(rid, by=self.s.researcher), done, failed)
 
     def activate_result(self) -> None:
         run = self.shown_run
@@ -518,6 +549,11 @@ class TrainingTab:
             self.chart.visible = True
 
     def _show_run(self, run: dict, snapshot: Snapshot) -> None:
+        if (self.resumed and self.resumed[0] == run["id"] and run["status"] not in ACTIVE
+                and run["updated_at"] >= self.resumed[1]):
+            # the resume has an outcome, which the details say: "Run N resumes" stayed above it
+            self.resumed = None
+            self.message_md.content = ""
         label = METHOD_LABELS.get(run["method"], run["method"])
         p = run["params"]
         status = run["status"]

@@ -14,6 +14,8 @@ from planner.planners import features_for
 from planner.scenario import Demonstration, Scenario
 
 DEMO_SOURCES = ("all", "teleop", "synthetic", "import")
+SOURCE_WORDS = {"all": "", "teleop": "teleop ", "synthetic": "synthetic ", "import": "imported "}
+"""Each choice of demonstrations as a sentence names it ("the stored imported demonstrations")."""
 
 
 class NoTrainingData(ValueError):
@@ -27,7 +29,7 @@ class TrainingData:
     demos: dict[str, list[Demonstration]]
     demo_refs: list = field(default_factory=list)
     """Which demonstrations were used (store ids, or file names for a folder)."""
-    source: str = "store"
+    source: str = "the stored demonstrations"
 
     unsplit: list[str] = field(default_factory=list)
     """Scenarios with demonstrations and no split: neither trained nor tested on (said at the start)."""
@@ -128,7 +130,9 @@ class TrainingData:
                 why.append(f"{len(test)} test scenario(s) have some, and the test split is never trained on")
             raise NoTrainingData(f"no training scenario has {what} to learn from"
                                  + "".join(f"; {w}" for w in why) + _unsplit_hint(demos, test))
-        out = cls(train, test, demos, refs, source=f"store ({source} demos{of})" if where == "store" else where)
+        # as a sentence names it ("learning from ...", a refused resume's "the data it trains on, ...")
+        label = f"the stored {SOURCE_WORDS[source]}demonstrations{of}" if where == "store" else f"the folder {where}"
+        out = cls(train, test, demos, refs, source=label)
         out.unsplit = unsplit
         return out
 

@@ -43,7 +43,14 @@ class RunCancelled(RuntimeError):
 
 
 class DataChanged(RunError):
-    """A resume found other data than the run's epochs so far learnt from; the run stays resumable."""
+    """A resume found other data than the run's epochs so far learnt from; the run stays resumable.
+    ``reason``: why, without the run's number or the command line's hint (the page words its own)."""
+
+    def __init__(self, run_id: int, source: str, method: str):
+        self.reason = (f"the data it trains on, {source}, changed since its epochs so far learnt from it "
+                       "(demonstrations or scenarios added, removed, excluded or edited)")
+        super().__init__(f"run {run_id} cannot resume: {self.reason}; put the data back, or start a new run "
+                         f"(`ganrrt train --method {method} ...`)")
 
 
 def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed: int = RUN_DEFAULTS["seed"],
@@ -101,10 +108,31 @@ def _config(params) -> TrainConfig:
                        margin=float(params.get("margin", 0.0)))
 
 
-def build_trainer(store, params, executor=None):
-    data = _load_data(store, params)
+def build_trainer(store, params, executor=None, data: TrainingData | None = None):
+    """The run's trainer on ``data`` (None: read as ``params`` say)."""
+    data = _load_data(store, params) if data is None else data
     options = {} if params.get("pretrain_epochs") is None else {"pretrain_gen_epochs": int(params["pretrain_epochs"])}
     return TRAINERS[params["method"]](data, _config(params), executor, **options), data
+
+
+def check_resume(store, run: dict, params: dict | None = None) -> tuple[TrainingData, str, dict | None]:
+    """The data a resume of ``run`` (a row with its checkpoint, ``Store.run``) trains on, read and
+    checked as ``execute_run`` does before it trains, and the page before it starts a process:
+    (the data, its digest, the checkpoint's trainer state or None). Raises ``DataChanged`` when
+    the checkpoint's epochs learnt from other data, ``NoTrainingData`` or ``DatasetInvalid``
+    when it cannot be read (moved, emptied, invalid). ``params``: the run's, with the resume's
+    choices (default: the run's own)."""
+    params = run["params"] if params is None else params
+    data = _load_data(store, params)
+    digest = data.fingerprint()
+    state = None
+    if run.get("checkpoint") is not None:
+        state = pickle.loads(run["checkpoint"])
+        # the data its epochs so far learnt from (checkpoints of before 2026-12-20: not checked)
+        trained_on = state.pop("data_fingerprint", None)
+        if trained_on is not None and digest != trained_on:
+            raise DataChanged(run["id"], data.source, params["method"])
+    return data, digest, state
 
 
 RESUME_CHOICES = ("activate", "workers")
@@ -126,6 +154,8 @@ def execute_run(store, run_id: int, *, progress=None, executor=None, started=Non
     bad = set(resume_choices) - set(RESUME_CHOICES)
     if bad:
         raise TypeError(f"execute_run: a resume cannot change {sorted(bad)}")
+    # put back as it was if the resume is refused (an id past SQLite's 64 bits: the claim refuses it)
+    before = store.run_progress(run_id) if 0 < int(run_id) < 2**63 else None
     try:
         previous = store.claim_run(run_id, os.getpid())  # also refuses a run that does not exist
     except StoreError as e:
@@ -138,17 +168,9 @@ def execute_run(store, run_id: int, *, progress=None, executor=None, started=Non
     torch.set_num_threads(1)  # planning workers use the other cores; keeps updates deterministic
     trainer = None
     try:
-        trainer, data = build_trainer(store, params, executor)
-        digest = data.fingerprint()
-        if run["checkpoint"] is not None:
-            state = pickle.loads(run["checkpoint"])
-            # the data its epochs so far learnt from (checkpoints of before 2026-12-20: not checked)
-            trained_on = state.pop("data_fingerprint", None)
-            if trained_on is not None and digest != trained_on:
-                raise DataChanged(
-                    f"run {run_id} cannot resume: the data it trains on changed since its epochs so far learnt "
-                    f"from it (demonstrations or scenarios of {data.source} added, removed, excluded or edited); "
-                    f"put the data back, or start a new run (`ganrrt train --method {params['method']} ...`)")
+        data, digest, state = check_resume(store, run, params)
+        trainer, _ = build_trainer(store, params, executor, data=data)
+        if state is not None:
             trainer.load_state_dict(state)
         if started:
             started(run, data)
@@ -174,9 +196,13 @@ def execute_run(store, run_id: int, *, progress=None, executor=None, started=Non
         return register(store, run_id, trainer, data, params)
     except (DataChanged, DatasetInvalid, NoTrainingData) as e:
         # the data cannot be read as the run started on it (changed, moved, emptied): nothing was
-        # trained, so the run stays resumable, and resumes once its data is back
-        keep = previous if previous in ("interrupted", "cancelled", "failed") else "interrupted"
-        store.update_run(run_id, status=keep, pid=None, error=str(e))
+        # trained, so the run stays resumable, and resumes once its data is back. A stopped run is
+        # left as it was, its status and error (a refused resume had made a cancelled run
+        # 'interrupted'); a queued or killed one is 'interrupted', with the reason.
+        if previous in ("interrupted", "cancelled", "failed"):
+            store.update_run(run_id, status=previous, pid=None, error=before["error"] if before else None)
+        else:
+            store.update_run(run_id, status="interrupted", pid=None, error=str(e))
         raise
     except (RunCancelled, KeyboardInterrupt):
         if store.run(run_id)["status"] == "running":

@@ -147,6 +147,9 @@ def test_cancel_then_resume(rserver):
         run = wait_status(c, app, 1, "finished")
         assert run["epoch"] == 60 and [r["epoch"] for r in run["log"]] == list(range(1, 61))
         assert rserver.store.model(run["model_id"])["ref"] == "rtirl:1"
+        # the outcome is in the details: "Run 1 resumes after epoch N." stayed above it
+        c.wait_markdown("finished: epoch 60 of 60", timeout=10)
+        c.wait_for(lambda: "Run 1 resumes" not in c.markdown(), timeout=10, what="the resumes line to go")
 
 
 def test_an_excluded_demo_is_left_out_of_the_next_training(rserver):

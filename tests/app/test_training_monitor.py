@@ -80,9 +80,11 @@ def test_a_run_whose_owner_exited_unreaped_is_resumable(fresh_store):
     finally:
         zombie.wait()
 
-def test_a_resumed_run_counts_as_training_before_its_process_claims_it(fresh_store, tmp_path, gone_pid):
+def test_a_resumed_run_counts_as_training_before_its_process_claims_it(fresh_store, tmp_path, gone_pid,
+                                                                       small_dataset):
     """Resume, then Start at once: the resumed run stayed 'interrupted' until its
     process claimed it, so Start began a second training beside it."""
+    fresh_store.import_folder(small_dataset)  # something to train on: a resume checks it first
     slow = tmp_path / "slow-python"
     slow.write_text("#!/bin/sh\nsleep 60\n")  # a training process that has not claimed its run yet
     slow.chmod(0o755)
@@ -107,6 +109,38 @@ def test_a_resumed_run_counts_as_training_before_its_process_claims_it(fresh_sto
     run = fresh_store.run(run_id)
     assert run["status"] == "failed" and "before it began training" in run["error"] and run["epoch"] == 1
     assert monitor.resumable(fresh_store.run_progress(run_id))
+
+
+def test_a_resume_on_changed_data_is_refused_before_a_process_starts_and_leaves_the_run(fresh_store, tmp_path,
+                                                                                          small_dataset):
+    """The page started the process, said "Run 8 resumes after epoch 5.", and only the process
+    refused, ten seconds later, leaving the cancelled run 'interrupted'."""
+    from support import demo_obj, write_demo
+
+    write_demo(small_dataset / "demos" / "hall_a__v2.json", demo_obj(volunteer="v2"))
+    fresh_store.import_folder(small_dataset)
+    rid = runner.create_run(fresh_store, "rtirl", epochs=3, runs=1, nodes=800, patience=None, workers=1)
+    with pytest.raises(KeyboardInterrupt):
+        runner.execute_run(fresh_store, rid, progress=lambda rec, tr: (_ for _ in ()).throw(KeyboardInterrupt))
+    fresh_store.update_run(rid, status="cancelled")
+    fresh_store.exclude_demo(fresh_store.demos(volunteer="v2")[0].db_id, by="qa")
+    never = tmp_path / "never-python"  # a process started would fail the test below
+    monitor = TrainingMonitor(fresh_store, python=str(never), cwd=tmp_path)
+    with pytest.raises(TrainingRefused, match=f"Run {rid} cannot resume: the data it trains on, the stored "
+                                              r"demonstrations, changed since .*Put the data back, or start a new run"):
+        monitor.resume(rid)
+    run = fresh_store.run(rid)
+    assert (run["status"], run["error"], run["pid"], run["epoch"]) == ("cancelled", None, None, 1)
+    assert monitor.processes == {}
+    fresh_store.include_demo(fresh_store.demos(include_excluded=True, volunteer="v2")[0].db_id)
+    never.write_text("#!/bin/sh\nsleep 60\n")  # the data back: it resumes
+    never.chmod(0o755)
+    monitor.resume(rid)
+    try:
+        assert fresh_store.run(rid)["status"] == "queued" and rid in monitor.processes
+    finally:
+        monitor.processes[rid].kill()
+        monitor.processes[rid].wait()
 
 
 def test_a_run_in_its_last_epoch_is_not_cancelled(fresh_store, other_process):

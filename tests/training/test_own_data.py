@@ -92,7 +92,7 @@ def test_what_is_learnt_from_is_said_at_the_start_with_the_scenarios_left_out(tm
     write_demo(small_dataset / "demos" / "hall_b__v1.json", {**demo_obj(), "scenario": "hall_b"})
     assert run(tmp_path / "g.db", "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 0
     err = capsys.readouterr().err
-    assert "learning from " + str(small_dataset) + ": 1 training scenarios (1 demos), 0 test scenarios" in err
+    assert f"learning from the folder {small_dataset}: 1 training scenarios (1 demos), 0 test scenarios" in err
     assert "1 scenario(s) with demonstrations have no split (hall_b)" in err
 
 
@@ -102,8 +102,8 @@ def test_a_resume_after_the_data_changed_is_refused_and_the_run_waits_for_it(tmp
     kept = (two_volunteers / "demos" / "hall_a__v2.json").read_text()
     (two_volunteers / "demos" / "hall_a__v2.json").unlink()
     assert run(db, "train", "--resume", str(rid)) == 2
-    assert f"run {rid} cannot resume: the data it trains on changed since its epochs so far learnt from it" \
-        in capsys.readouterr().err
+    assert f"run {rid} cannot resume: the data it trains on, the folder {two_volunteers}, changed since its " \
+           "epochs so far learnt from it" in capsys.readouterr().err
     with Store(db) as s:
         assert s.run(rid)["status"] == "interrupted" and s.models() == []
     (two_volunteers / "demos" / "hall_a__v2.json").write_text(kept)  # the data back: it resumes
@@ -119,9 +119,17 @@ def test_a_resume_after_the_stored_demonstrations_changed_is_refused(tmp_path, t
         with pytest.raises(KeyboardInterrupt):
             runner.execute_run(store, rid, progress=lambda rec, tr: (_ for _ in ()).throw(KeyboardInterrupt))
         store.exclude_demo(store.demos(volunteer="v2")[0].db_id, by="qa")
+        store.update_run(rid, status="cancelled")  # as the page's Cancel leaves it
     capsys.readouterr()
     assert run(db, "train", "--resume", str(rid)) == 2
-    assert "changed since its epochs so far learnt from it" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert (f"ganrrt train: run {rid} cannot resume: the data it trains on, the stored demonstrations, changed since "
+            "its epochs so far learnt from it (demonstrations or scenarios added, removed, excluded or edited); put "
+            "the data back, or start a new run (`ganrrt train --method rtirl ...`)") in err, err  # not "of store (all"
+    with Store(db) as s:
+        # refused before anything was trained: left as it was (it was stored with the error)
+        r = s.run(rid)
+        assert (r["status"], r["error"], r["pid"], r["epoch"]) == ("cancelled", None, None, 1)
 
 
 def test_a_relative_data_folder_is_kept_absolute_so_a_resume_elsewhere_reads_it(tmp_path, two_volunteers,
