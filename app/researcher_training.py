@@ -35,7 +35,7 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.wording import count_of, run_status
+from app.wording import count_of, run_status, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
@@ -595,8 +595,8 @@ class TrainingTab:
                 if status == "running" and active and left >= 1:
                     parts.append(f"at most ~{left / 60:.0f} min left" if left > 90 else f"at most ~{left:.0f} s left")
             lines.append(f"Epoch {last.get('epoch')}: " + ", ".join(parts) + ".")
-            if last.get("converged"):
-                lines.append("The planned paths stopped changing class: training stopped early.")
+        if early := stopped_early(run):  # (the run's log never had the flag the trainer sets after its epoch)
+            lines.append(early[0].upper() + early[1:] + ".")
         if status == "cancelling" and active:
             lines.append(f"Stopping after epoch {run['epoch'] + 1}.")
         if run.get("error"):

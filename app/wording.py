@@ -17,3 +17,16 @@ def run_status(status: str, trained_now: bool) -> str:
     from storage.store import ACTIVE_RUN_STATUSES
 
     return "interrupted" if status in ACTIVE_RUN_STATUSES and not trained_now else status
+
+
+def stopped_early(run: dict) -> str | None:
+    """Why a finished run trained fewer epochs than it was given, for the page's run details, ``ganrrt
+    runs`` and ``ganrrt train``'s last line (None for any other run). Only the early stop ends a run
+    before its last epoch (``Trainer.train``: the planned paths changed class in at most 2% of the
+    plans for 3 epochs in a row, after 10; a cancel in the last epoch finishes every epoch), and its
+    stored row says so: finished at an epoch below its epochs. A run that ended "finished: epoch 10
+    of 25" said nothing of why."""
+    if run.get("status") != "finished" or not run["epoch"] < run["epochs"]:
+        return None
+    return (f"stopped early at epoch {run['epoch']} of {run['epochs']}: the planned paths had stopped changing "
+            "homotopy class (train every epoch with --no-early-stop, or Stop early unticked)")

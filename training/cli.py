@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from app.cli import int_at_least
-from app.wording import count_of
+from app.wording import count_of, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
@@ -173,8 +173,9 @@ def cmd_train(args) -> int:
             for bar in bars:
                 bar.close()
         m = next(x for x in store.models(store.model(model_id)["kind"]) if x["id"] == model_id)
+        ended = store.run_progress(run_id)
         try:
-            curves = write_curves_png(store.run_progress(run_id), m["metrics"].get("best_epoch"),
+            curves = write_curves_png(ended, m["metrics"].get("best_epoch"),
                                       runs_folder(Path(store.path).resolve()) / f"run-{run_id}-curves.png")
         except OSError as e:  # the model is stored: a picture that cannot be written is not an error
             curves = None
@@ -182,6 +183,8 @@ def cmd_train(args) -> int:
     _print_model(m, header=True)
     if curves is not None:
         print(f"curves: {curves}")
+    if early := stopped_early(ended):
+        print(f"run {run_id} {early}")
     if m["metrics"].get("best_epoch") == 1 and m["metrics"].get("epochs", 1) > 1:
         print("warning: the model registered is the one training started from (epoch 1 plans with the weights "
               "before any update, and no later epoch planned more of the demonstrations' classes on the training "
@@ -247,7 +250,7 @@ def cmd_models(args) -> int:
 
 def cmd_runs(args) -> int:
     from app.cli import open_store
-    from app.wording import run_status
+    from app.wording import run_status, stopped_early
     from storage.store import pid_alive
 
     with open_store(args) as store:
@@ -255,7 +258,7 @@ def cmd_runs(args) -> int:
         refs = {m["id"]: m["ref"] for m in store.models()}  # as `ganrrt models` names them
     print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':<14} error")
     for r in runs:
-        note = r["error"] or ""
+        note = r["error"] or stopped_early(r) or ""
         status = run_status(r["status"], pid_alive(r.get("pid")))
         if status != r["status"]:  # killed (SIGTERM, kill -9, a crash, a power cut): nothing set its status
             gone = f"its process {r['pid']} is gone" if r.get("pid") else "no process trains it"

@@ -86,7 +86,9 @@ def curves_figure(run: dict, best_epoch: int | None = None):
         a.tick_params(labelsize=CURVE_FONT - 0.5)
         a.xaxis.set_major_locator(MaxNLocator(integer=True))
         if ep:
-            a.set_xlim(0.5, max(max(ep), int(run.get("epochs") or 1)) + 0.5)
+            # a finished run's epochs are those it trained: one stopped early at 10 of 25 was drawn to 25
+            last = max(ep) if run.get("status") == "finished" else max(max(ep), int(run.get("epochs") or 1))
+            a.set_xlim(0.5, last + 0.5)
         if best_epoch is not None:
             a.axvline(best_epoch, color="#444444", linewidth=1.0, linestyle="--",
                       label="registered" if a is h_ax else None)

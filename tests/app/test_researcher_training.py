@@ -272,3 +272,19 @@ def test_a_killed_runs_status_reads_the_same_in_the_run_list_and_its_details(rse
         c.wait_for(lambda: f"run {rid}: NN-RTIRL, interrupted" in c.element("Show run").props["options"],
                    timeout=10, what="the run list to say interrupted")
         assert f"run {rid}: NN-RTIRL, running" not in c.element("Show run").props["options"]
+
+
+def test_a_run_that_stopped_early_says_so_in_its_details(rserver):
+    """"finished: epoch 10 of 25", and nothing said why (the run's log never held the trainer's flag)."""
+    store = rserver.store
+    params = {"method": "nn-rtirl", "epochs": 25, "seed": 0, "runs": 1, "nodes": 1000, "source": "all"}
+    rid = store.create_run("nn-rtirl", params, epochs=25)
+    log = [{"epoch": k, "train_homotopy": 0.5} for k in range(1, 11)]
+    mid, _ = store.save_model("nn-rtirl", {}, b"w", [], log, {"epochs": 10, "best_epoch": 10, "converged": True},
+                              run_id=rid)
+    store.update_run(rid, status="finished", epoch=10, log=log, model_id=mid)
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_markdown(f"**Run {rid}: NN-RTIRL**, finished: epoch 10 of 25", timeout=20)
+        c.wait_markdown("Stopped early at epoch 10 of 25: the planned paths had stopped changing homotopy class",
+                        timeout=10)

@@ -311,3 +311,27 @@ def test_curves_that_cannot_be_written_leave_the_training_done(tmp_path, small_d
     assert "warning: the curves were not written:" in captured.err and "curves:" not in captured.out
     with Store(db) as s:
         assert s.run(1)["status"] == "finished"
+
+
+def test_a_run_that_stopped_early_says_so_and_why(tmp_path, small_dataset, capsys, monkeypatch):
+    """It ended "finished: epoch 10 of 25", its curves drawn to 25, and nothing said that the
+    paths had stopped changing."""
+    from training.curves import curves_figure
+    from training.trainer import IrlTrainer
+
+    # this one scenario's plan flips class now and then: here the paths "stop changing" at epoch 12
+    monkeypatch.setattr(IrlTrainer, "converged", lambda self: self.epoch == 12)
+    db = tmp_path / "g.db"
+    assert run(db, "train", "--method", "rtirl", "--epochs", "25", "--runs", "1", "--nodes", "800", "--workers", "1",
+               "--data", str(small_dataset)) == 0
+    with Store(db) as s:
+        ended = s.run_progress(1)
+    n = ended["epoch"]
+    assert ended["status"] == "finished" and n == 12
+    why = f"stopped early at epoch {n} of 25: the planned paths had stopped changing homotopy class"
+    assert capsys.readouterr().out.splitlines()[-1].startswith(f"run 1 {why}")
+    assert run(db, "runs") == 0
+    assert why in capsys.readouterr().out.splitlines()[1]
+    assert curves_figure(ended).axes[0].get_xlim() == (0.5, n + 0.5)  # the epochs it trained, not 25
+    assert run(db, "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 0  # every epoch: no word
+    assert "stopped early" not in capsys.readouterr().out
