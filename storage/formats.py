@@ -770,13 +770,16 @@ def map_name_for(root: Path, yaml_path: Path) -> str:
 
 
 def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=None,
-                 also_read: tuple[str, ...] = ()) -> Dataset:
+                 also_read: tuple[str, ...] = (), refused: str = "is not imported, even with --partial") -> Dataset:
     """Read and validate a whole dataset folder.
 
     Raises :class:`DatasetInvalid` listing every bad file unless ``partial``,
     in which case bad files go to ``Dataset.rejected`` and the rest is
     returned. ``known_scenarios(id) -> Scenario | None`` lets demos refer to
-    scenarios that are already stored.
+    scenarios that are already stored. ``refused``: what is not done with a
+    dataset whose ``excluded.csv`` cannot be read, in the words of the command
+    that reads it (an import's by default; ``ganrrt train`` said "is not
+    imported, even with --partial").
     """
     root = Path(root)
     if not root.is_dir():
@@ -879,7 +882,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     excluded_path = root / EXCLUDED_FILE
     if excluded_path.is_file():
         try:
-            ds.excluded, bad_rows = _read_exclusions(excluded_path, {d.id for d in ds.demos})
+            ds.excluded, bad_rows = _read_exclusions(excluded_path, {d.id for d in ds.demos}, refused)
         except DatasetInvalid as e:  # unreadable as a whole: with every other problem found
             raise DatasetInvalid([*errors, *e.errors]) from None
         if bad_rows and partial:
@@ -901,7 +904,8 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     return ds
 
 
-def _read_exclusions(path: Path, demo_ids: set[str]) -> tuple[dict[str, Exclusion], list[tuple[str | None, FormatError]]]:
+def _read_exclusions(path: Path, demo_ids: set[str], refused: str = "is not imported, even with --partial",
+                     ) -> tuple[dict[str, Exclusion], list[tuple[str | None, FormatError]]]:
     """``excluded.csv``: one row per excluded demo. Returns the exclusions read and the bad
     rows as (the demo it names, if one of this dataset's, the error naming its line and column).
 
@@ -911,8 +915,8 @@ def _read_exclusions(path: Path, demo_ids: set[str]) -> tuple[dict[str, Exclusio
     """
     def fatal(message: str) -> DatasetInvalid:
         return DatasetInvalid([FormatError(path, None, f"{message}; a dataset whose {EXCLUDED_FILE} cannot be "
-                                                       "read is not imported, even with --partial (which "
-                                                       "demonstrations it excludes cannot be told)")])
+                                                       f"read {refused} (which demonstrations it excludes cannot "
+                                                       "be told)")])
 
     try:
         text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's "CSV UTF-8" starts with a BOM

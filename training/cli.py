@@ -278,7 +278,7 @@ def cmd_synthesize(args) -> int:
 
     root = Path(args.data) if args.data else BUNDLED_DIR
     try:
-        ds = read_dataset(root)
+        ds = read_dataset(root, refused="gets no synthetic demonstrations")
     except DatasetInvalid as e:
         raise CliError(f"--data: {e}") from None
     out = root / "demos"
@@ -305,9 +305,12 @@ def _load_eval_data(args, store):
 
     if args.data:
         try:
-            ds = read_dataset(args.data)
+            ds = read_dataset(args.data, refused="is not evaluated on")
         except DatasetInvalid as e:
             raise CliError(str(e)) from None
+        if not ds.scenarios:  # (named: "no test scenario has a demonstration" did not say which folder)
+            raise CliError(f"--data: the folder {args.data} holds no scenarios to evaluate on (no scenario file in "
+                           "its scenarios/)")
         scenarios = [s for _, s in sorted(ds.scenarios.items())]
         demos = {}
         for d in ds.included_demos:  # as the store's: excluded ones are not measured against

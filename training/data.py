@@ -92,7 +92,14 @@ class TrainingData:
 
         if source not in DEMO_SOURCES:
             raise ValueError(f"source: must be one of {', '.join(DEMO_SOURCES)}, got {source!r}")
-        ds = read_dataset(root)
+        ds = read_dataset(root, refused="is not trained on")
+        # an empty folder said only that no training scenario had a demonstration
+        if not ds.scenarios:
+            raise NoTrainingData(f"the folder {root} holds no scenarios to train on (no scenario file in its "
+                                 "scenarios/)")
+        if not ds.demos:
+            raise NoTrainingData(f"the folder {root} holds no demonstrations to learn from (no demonstration file "
+                                 "in its demos/)")
 
         def chosen(demos):
             return [d for d in demos

@@ -335,3 +335,35 @@ def test_a_run_that_stopped_early_says_so_and_why(tmp_path, small_dataset, capsy
     assert curves_figure(ended).axes[0].get_xlim() == (0.5, n + 0.5)  # the epochs it trained, not 25
     assert run(db, "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 0  # every epoch: no word
     assert "stopped early" not in capsys.readouterr().out
+
+
+def test_an_empty_data_folder_is_named_with_what_it_lacks(tmp_path, small_dataset, capsys):
+    """`ganrrt train --data` on a folder with empty maps/, scenarios/ and demos/ said only "no
+    training scenario has a demonstration to learn from"."""
+    empty = tmp_path / "empty"
+    for sub in ("maps", "scenarios", "demos"):
+        (empty / sub).mkdir(parents=True)
+    assert run(tmp_path / "g.db", "train", "--method", "rtirl", *QUICK, "--data", str(empty)) == 2
+    assert capsys.readouterr().err.strip() == (f"ganrrt train: the folder {empty} holds no scenarios to train on "
+                                               "(no scenario file in its scenarios/)")
+    assert run(tmp_path / "g.db", "eval", "--planners", "rrt", "--data", str(empty)) == 2
+    assert f"--data: the folder {empty} holds no scenarios to evaluate on" in capsys.readouterr().err
+    for p in (small_dataset / "demos").iterdir():
+        p.unlink()
+    assert run(tmp_path / "g.db", "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 2
+    assert capsys.readouterr().err.strip() == (f"ganrrt train: the folder {small_dataset} holds no demonstrations "
+                                               "to learn from (no demonstration file in its demos/)")
+
+
+def test_an_unreadable_excluded_csv_is_refused_in_the_words_of_the_command(tmp_path, small_dataset, capsys):
+    """`ganrrt train --data` said such a dataset "is not imported, even with --partial"."""
+    (small_dataset / "excluded.csv").write_text("who,when\nhall_a__v1,qa\n")
+    assert run(tmp_path / "g.db", "train", "--method", "rtirl", *QUICK, "--data", str(small_dataset)) == 2
+    err = capsys.readouterr().err
+    assert "excluded.csv cannot be read is not trained on (which demonstrations it excludes cannot be told)" in err
+    assert "imported" not in err and "--partial" not in err, err
+    assert run(tmp_path / "g.db", "eval", "--planners", "rrt", "--data", str(small_dataset)) == 2
+    err = capsys.readouterr().err
+    assert "cannot be read is not evaluated on (which" in err and "--partial" not in err, err
+    assert run(tmp_path / "g.db", "import", str(small_dataset)) == 2  # an import's words stay
+    assert "cannot be read is not imported, even with --partial (which" in capsys.readouterr().err
