@@ -32,6 +32,7 @@ import viser
 
 from app import markdown_guard
 from app.accessible_names import install as install_accessible_names
+from app.announcer import install as install_announcer
 from app.browser_ids import ClientGone, client_gone
 from app.form_enter import install as install_form_enter
 from app.page_style import add_page_style
@@ -221,6 +222,7 @@ class GanrrtServer:
             client.gui.main_panel.set_width(PANEL_WIDTH)
             add_page_style(client.gui)  # long words wrapped; finger-sized answer buttons on phones
             install_accessible_names(client)  # text inputs and answer buttons named for screen readers
+            install_announcer(client)  # a live region: what changes (a path starts, the robot is blocked) is told
             install_form_enter(client)  # Enter submits a form once what was typed has gone out
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)

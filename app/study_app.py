@@ -52,6 +52,7 @@ from dataclasses import dataclass, field, replace
 
 import viser
 
+from app.announcer import Announcer
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import stored_id, stored_value
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera, needs_refit
@@ -167,6 +168,7 @@ class AppGui:
     id_md: viser.GuiMarkdownHandle
     """The participant's anonymous id, under every step: what they give the researcher to withdraw
     before the end (the join screen showed it once, before the consent said what it is for)."""
+    announcer: Announcer
     all: list = field(default_factory=list)
 
 
@@ -839,6 +841,21 @@ class StudyApp:
                 text += " You can replay and answer once all of them have been shown."
         if g.status_md.content != text:
             g.status_md.content = text
+        said = self._news(step, p, n)
+        if said:
+            s.gui.announcer.say(said)  # a path starting, answering open: told to a screen reader
+
+    @staticmethod
+    def _news(step: Step, p, n: int) -> str:
+        """What a screen reader is told of the status line (app/announcer.py): a path starts, or
+        all have been shown; not the line's own words, which stay on the page."""
+        count = "both" if n == 2 else f"all {COUNT_WORDS.get(n, n)}"
+        if p is None:
+            return f"{count.capitalize()} shown: watch any again, or answer."
+        label = step.labels[p.current]
+        if p.replay:
+            return f"The {label} again."
+        return f"The {label} of {COUNT_WORDS.get(n, n)} starts." if not p.begun else ""
 
     def _run(self) -> None:
         run_ticks(self._stop, self.clock, self.anim_hz, self.sessions, self._tick, "study")
@@ -906,7 +923,8 @@ class StudyApp:
         leave = gui.add_button("Back to the start screen", icon=viser.Icon.LOGOUT, order=100,
                                hint="Your answers so far are kept; choose the study again to continue")
         g = AppGui(progress_bar=bar, progress_md=progress_md, message_md=message_md, reset_view_btn=reset_view,
-                   leave_btn=leave, id_md=id_md, all=[bar, progress_md, message_md, reset_view, id_md, leave])
+                   leave_btn=leave, id_md=id_md, announcer=Announcer(s.client),
+                   all=[bar, progress_md, message_md, reset_view, id_md, leave])
         self._on(reset_view, self._reset_view)
         self._on(leave, self._leave)
         cid = s.client.client_id

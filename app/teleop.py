@@ -38,6 +38,7 @@ from fnmatch import fnmatchcase
 import numpy as np
 import viser
 
+from app.announcer import Announcer
 from app.browser_ids import stored_id, stored_value
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
@@ -179,6 +180,8 @@ class TeleopGui:
     commands: list[viser.CommandHandle]
     letter_keys: viser.GuiCheckboxHandle
     """Whether the letter keys drive (WCAG 2.1.4: single-character shortcuts can be switched off)."""
+    announcer: Announcer
+    """The status line's news, for a screen reader (app/announcer.py)."""
     all: list = field(default_factory=list)
     """Top-level handles, removed when the volunteer leaves."""
 
@@ -755,6 +758,25 @@ class TeleopApp:
                 other.content = ""
             s.status_text = text
             s.status_sent = now
+        # a screen reader is told what changed (blocked, recording, at the goal), not the clock
+        said = self._news(s, now)
+        if said:
+            s.gui.announcer.say(said)
+
+    def _news(self, s: Session, now: float) -> str:
+        """What a screen reader is told of the status line (app/announcer.py): short words of their
+        own, once per change (the line itself ticks on with the seconds and stays on the page)."""
+        p = s.phase
+        if s.message:
+            return ""  # a message answers what the volunteer just did; it stays on the page
+        if p in DRIVING and now < s.blocked_until:
+            return {FreeSpace.PERSON: "Blocked: too close to a person.", FreeSpace.WALL: "Blocked by a wall.",
+                    FreeSpace.OUTSIDE: "Blocked: the edge of the map."}.get(s.blocked_by, "Blocked.")
+        if p is Phase.ARRIVED:
+            t = s.poses[-1][0] if s.poses else 0.0
+            return f"At the goal, in {t:.0f} seconds."
+        return {Phase.READY: "Ready to drive.", Phase.RECORDING: "Recording.", Phase.REPLAYING: "Replaying your drive.",
+                Phase.SUBMITTED: "Saved.", Phase.ALL_DONE: "Every scenario is driven."}.get(p, "")
 
     # ================================================================ scene
 
@@ -833,6 +855,7 @@ class TeleopApp:
             skip_btn=drive[4], skip_confirm=drive[5][0], result_folder=result[0], replay_btn=result[1], redo_btn=result[2],
             submit_btn=result[3], next_btn=next_btn, reset_view_btn=reset_view, id_folder=id_folder,
             id_md=id_md, id_text=id_text, id_btn=id_btn, commands=self._build_hotkeys(gui), letter_keys=drive[6],
+            announcer=Announcer(s.client),
             all=top)
 
         self._on(cont, self._continue_draft)

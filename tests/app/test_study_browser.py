@@ -215,10 +215,21 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     # the browser's stored ids, under the prefix viser's client gives the server's keys
     page.add_init_script(f"localStorage.setItem('viser-user:ganrrt.participant', '{pid}');"
                          f"localStorage.setItem('viser-user:ganrrt.study', '{code}');")
+    # every text the live region is given, in order (app/announcer.py's window.__liveSay, watched)
+    page.add_init_script("window.__said = []; let say; Object.defineProperty(window, '__liveSay', {configurable: true,"
+                         " get: function () { return say && function (t) { window.__said.push(t); say(t); }; },"
+                         " set: function (f) { say = f; }});")
     page.goto(srv.url)
     page.get_by_role("button", name="Participant: take part in a study").click(timeout=APPEAR_MS)
     turing = plan[-2]
     page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
+    # a screen reader was told each path start and when answering opened (it was told nothing)
+    poll(lambda: page.evaluate("window.__said")[-1:] == ["All three shown: watch any again, or answer."],
+         10, "the live region to say answering is open")
+    said = page.evaluate("window.__said")
+    assert said[-4:] == ["The first of three starts.", "The second of three starts.", "The third of three starts.",
+                         "All three shown: watch any again, or answer."], said
+    assert page.locator("#live-status").text_content() == said[-1]  # what the region holds, to be read
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
     button = page.get_by_role("button", name=picked, exact=True)
     box = button.bounding_box()

@@ -8,6 +8,7 @@ points through the camera the browser reported to the server.
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -256,6 +257,11 @@ def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_
     keeps the choice (a reload reads it back: test_teleop_server); switched on, the letter drives.
     And a folder opens from the keyboard."""
     s, _ = open_as_volunteer(page, server)
+    # what the status line says is told to a screen reader as it changes, through a live region
+    # (viser's markdown has none: the words changed unannounced; app/announcer.py)
+    live = page.get_by_role("status").and_(page.locator("#live-status"))
+    assert live.get_attribute("aria-live") == "polite"
+    poll(lambda: live.text_content() == "Ready to drive.", 10, "the live region to say Ready")
     # "Your id" opens from the keyboard: Tab never reached a folder's header, so a volunteer
     # without a mouse could not type an id a researcher gave them (app/accessible_names.py)
     page.get_by_role("button", name="Reset view").focus()
@@ -286,6 +292,13 @@ def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_
     hold_key_until(page, "Enter", lambda: s.robot is not None and s.robot.x > CORRIDOR_START[0] + 0.2,
                    "Enter on the focused Forward button to drive the robot 0.2 m")
     assert s.phase is Phase.RECORDING
+    # told once: the clock ticking on in the status line is not news
+    poll(lambda: live.text_content() == "Recording.", 10, "the live region to say Recording")
+    page.evaluate("window.__liveSaid = []; const say = window.__liveSay;"
+                  " window.__liveSay = function (t) { window.__liveSaid.push(t); say(t); }; 0")
+    time.sleep(2.5)  # the status line's seconds go on
+    assert page.evaluate("window.__liveSaid") == []
+    assert re.match(r"\*\*Recording:\*\* [1-9]", s.gui.drive_status_md.content)  # while the line's clock went on
 
     switch.check()
     poll(lambda: s.gui.letter_keys.value, 10, "the server to see the switch on")
