@@ -27,6 +27,8 @@ from app.researcher_scene import (
     heat_map,
     timed_path,
 )
+from app.wording import number_hint
+from planner.limits import MAX_NODES, MAX_SEED
 
 PLANNER_ORDER = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 LINE_STYLES = {"demo": (0.09, 0.020), "rrt": (0.05, 0.022), "astar": (0.05, 0.022), "rrt*": (0.05, 0.022),
@@ -155,8 +157,8 @@ class CompareTab:
         self.app, self.s = app, s
         gui = s.client.gui
         self.scenario = gui.add_dropdown("Scenario", ("-",))
-        self.seed = gui.add_number("Seed", 0, min=0, max=2**31 - 1, step=1)
-        self.nodes = gui.add_number("RRT nodes", 5000, min=200, max=50000, step=100)
+        self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+        self.nodes = gui.add_number("RRT nodes", 5000, min=200, max=MAX_NODES, step=100, hint=number_hint(200, MAX_NODES))
         self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE)
         self.status_md = gui.add_markdown("Pick a scenario, then **Show and plan**.")
         with gui.add_folder("Paths shown"):

@@ -42,7 +42,7 @@ from app.scene_view import (
     draw_map,
     draw_people,
 )
-from app.wording import count_of
+from app.wording import count_of, number_hint
 from planner.scenario import GOAL_TOLERANCE, PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, GridMap, Pedestrian, Pose, Scenario
 from storage.checks import check_scenario
 from storage.formats import ID_RE, FormatError, image_size, parse_map_yaml
@@ -278,13 +278,15 @@ class EditorTab:
         with gui.add_folder("People"):
             self.person = gui.add_dropdown("Person", ("-",))
             self.facing = gui.add_slider("Facing (deg)", min=-180, max=180, step=5, initial_value=-90)
-            self.group = gui.add_number("Group", 0, min=0, max=99, step=1, hint="People with the same group number talk to each other (a shaded patch "
-                                        "under them; the synthetic volunteer walks round it); 0: not in a group")
+            self.group = gui.add_number("Group", 0, min=0, max=99, step=1, hint=number_hint(0, 99, (
+                "People with the same group number talk to each other (a shaded patch under them; the synthetic "
+                "volunteer walks round it); 0: not in a group")))
             self.remove_btn = gui.add_button("Remove this person", icon=viser.Icon.TRASH)
             self.person_md = gui.add_markdown("")
         with gui.add_folder("Start and goal"):
             self.start_heading = gui.add_slider("Start heading (deg)", min=-180, max=180, step=5, initial_value=0)
-            self.tolerance = gui.add_number("Goal tolerance (m)", GOAL_TOLERANCE, min=0.05, max=2.0, step=0.05)
+            self.tolerance = gui.add_number("Goal tolerance (m)", GOAL_TOLERANCE, min=0.05, max=2.0, step=0.05,
+                                            hint=number_hint(0.05, 2.0, "How near the goal a drive arrives"))
             self.marks_md = gui.add_markdown("")
         with gui.add_folder("Save"):
             self.new_id = gui.add_text("New scenario id", "")

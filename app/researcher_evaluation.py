@@ -36,7 +36,8 @@ from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
 from app.researcher_data import when
 from app.researcher_training import PROJECT_ROOT, start_logged
-from app.wording import count_of
+from app.wording import count_of, number_hint
+from planner.limits import MAX_NODES, MAX_RUNS, MAX_SEED
 from training.budget import TRAIN_NODES
 
 SPLITS = {"test split": "test", "training split": "train", "all scenarios": "all"}
@@ -332,10 +333,11 @@ class EvaluationTab:
         p = (running.params if running is not None and running.status == "running"
              else {"split": "test", "runs": RUNS_DEFAULT, "nodes": TRAIN_NODES, "seed": 0})
         self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value=SPLIT_LABELS[p["split"]])
-        self.runs = gui.add_number("Planning runs", p["runs"], min=1, max=50, step=1,
-                                   hint="Plans per scenario and planner, each with its own seed (A* plans once)")
-        self.nodes = gui.add_number("RRT node budget", p["nodes"], min=200, max=50000, step=100)
-        self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=2**31 - 1, step=1)
+        self.runs = gui.add_number("Planning runs", p["runs"], min=1, max=MAX_RUNS, step=1, hint=number_hint(
+            1, MAX_RUNS, "Plans per scenario and planner, each with its own seed (A* plans once)"))
+        self.nodes = gui.add_number("RRT node budget", p["nodes"], min=200, max=MAX_NODES, step=100,
+                                    hint=number_hint(200, MAX_NODES))
+        self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
         # which planners to compare (ganrrt eval's --planners): the ablation alone, or the baselines,
         # take a fraction of the time all six do
         from training.evaluate import ALL_PLANNERS

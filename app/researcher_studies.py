@@ -21,6 +21,8 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.researcher_data import study_csv, when
+from app.wording import number_hint
+from planner.limits import MAX_NODES, MAX_SEED
 
 REFRESH_EVERY = 3.0
 KIND_FOR = {"nn-rrt*": "nn-rtirl", "gan-rrt*": "gan-rtirl"}
@@ -71,8 +73,9 @@ class StudiesTab:
             self.demo_source = gui.add_dropdown("Demos shown", ("synthetic", "teleop"), initial_value="synthetic")
             self.nn_model = gui.add_dropdown("NN-RRT* model", ("the app's",))
             self.gan_model = gui.add_dropdown("GAN-RRT* model", ("the app's",))
-            self.seed = gui.add_number("Seed", 0, min=0, max=2**31 - 1, step=1)
-            self.nodes = gui.add_number("RRT nodes", 5000, min=100, max=50000, step=100)
+            self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+            self.nodes = gui.add_number("RRT nodes", 5000, min=100, max=MAX_NODES, step=100,
+                                        hint=number_hint(100, MAX_NODES))
             self.create_btn = gui.add_button("Create the study", icon=viser.Icon.PLUS, color="green")
             self.progress = gui.add_progress_bar(0.0, visible=False)
             self.create_md = gui.add_markdown("")

@@ -35,8 +35,8 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.wording import count_of, run_status, stopped_early
-from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_SEED, MIN_TRAIN_NODES
+from app.wording import count_of, number_hint, run_status, stopped_early
+from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
 from training.curves import METHOD_LABELS, render_curves, runs_folder
@@ -359,20 +359,23 @@ class TrainingTab:
         gui.add_markdown("Learn a cost from the stored demonstrations. Training runs as a process of its own and "
                          "goes on if you close this page.")
         self.method = gui.add_dropdown("Method", tuple(METHODS), initial_value="GAN-RTIRL")
-        self.epochs = gui.add_number("Epochs", RUN_DEFAULTS["epochs"], min=1, max=MAX_EPOCHS, step=1)
-        self.seed = gui.add_number("Seed", RUN_DEFAULTS["seed"], min=0, max=MAX_SEED, step=1)
+        self.epochs = gui.add_number("Epochs", RUN_DEFAULTS["epochs"], min=1, max=MAX_EPOCHS, step=1,
+                                     hint=number_hint(1, MAX_EPOCHS, "At most this many; Stop early may end sooner"))
+        self.seed = gui.add_number("Seed", RUN_DEFAULTS["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
         self.source = gui.add_dropdown("Demonstrations", tuple(SOURCES), initial_value="all",
                                        hint="Which stored demonstrations to learn from (excluded ones never)")
         self.volunteer = gui.add_dropdown("Volunteer", ("-",), visible=False)
         with gui.add_folder("Advanced", expand_by_default=False):
-            self.runs = gui.add_number("Plans per scenario", 3, min=1, max=20, step=1,
-                                       hint="R: RRT* plans per training scenario per epoch")
-            self.nodes = gui.add_number("RRT* nodes", TRAIN_NODES, min=MIN_TRAIN_NODES, max=MAX_NODES, step=100)
+            self.runs = gui.add_number("Plans per scenario", 3, min=1, max=MAX_RUNS, step=1, hint=number_hint(
+                1, MAX_RUNS, "R: RRT* plans per training scenario per epoch"))
+            self.nodes = gui.add_number("RRT* nodes", TRAIN_NODES, min=MIN_TRAIN_NODES, max=MAX_NODES, step=100,
+                                        hint=number_hint(MIN_TRAIN_NODES, MAX_NODES))
             self.early = gui.add_checkbox("Stop early", True,
                                           hint="Stop when the planned paths stop changing class (after 10 epochs)")
             self.pretrain = gui.add_number("G's pre-training epochs", PRETRAIN_GEN_EPOCHS, min=0, max=MAX_EPOCHS, step=1,
-                                           hint="GAN-RTIRL: epochs in which G learns as NN-RTIRL does before D's "
-                                                "judgement moves it (0: D's from the first epoch)")
+                                           hint=number_hint(0, MAX_EPOCHS, (
+                                               "GAN-RTIRL: epochs in which G learns as NN-RTIRL does before D's "
+                                               "judgement moves it (0: D's from the first epoch)")))
         self.start_btn = gui.add_button("Start training", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.message_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("No training has run yet.")

@@ -8,6 +8,16 @@ def count_of(n: int, noun: str, plural: str | None = None) -> str:
     return f"{n} {noun if n == 1 else (plural or noun + 's')}"
 
 
+def number_hint(lowest: float, highest: float, hint: str | None = None) -> str:
+    """A number field's hint with its bounds: the browser sets a value outside them to the nearer
+    one as the field is left, and the pages said nowhere what they were (a QA pass typed 0, -5 and
+    huge values and saw them change)."""
+    def shown(v):
+        return f"{int(v):,}" if float(v).is_integer() else f"{v:g}"
+    bounds = f"From {shown(lowest)} to {shown(highest)}; a value outside becomes the nearer of the two."
+    return f"{hint.rstrip('.')}. {bounds}" if hint else bounds
+
+
 def run_status(status: str, trained_now: bool) -> str:
     """The word for a training run's status, the same in the page's run list, its run details and
     ``ganrrt runs``: the stored status, except 'interrupted' for a run stored as training (queued,

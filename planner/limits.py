@@ -17,6 +17,11 @@ MAX_EPOCHS = 500
 ``--epochs 99999999999`` was taken, showed an ETA of 15 000 years, and its stored run's progress
 bar and curves were drawn against that many epochs."""
 
+MAX_RUNS = 50
+"""The most plans per scenario a training epoch (R) or an evaluation (``--runs``) makes: the pages took
+1-20 and 1-50 while the command lines took any number (an evaluation's time grows with it; the paper's
+comparison uses 5, training 3)."""
+
 MIN_TRAIN_NODES = 200
 """The smallest RRT* budget of the plans made while training, the researcher page's minimum, which
 ``ganrrt train`` now shares (it took ``--nodes 2``). Fewer nodes rarely reach a goal: on the tests'

@@ -115,6 +115,9 @@ BAD_OPTIONS = [
     (["train", "--method", "nn-rtirl", "--epochs", "99999999999"], "argument --epochs: must be at most 500, got 99999999999"),
     (["train", "--method", "nn-rtirl", "--nodes", "2"], "argument --nodes: must be at least 200, got 2"),
     (["train", "--method", "gan-rtirl", "--pretrain-epochs", "501"], "argument --pretrain-epochs: must be at most 500"),
+    # plans per scenario: the pages took 1-20 and 1-50, the command lines any number
+    (["train", "--method", "rtirl", "--runs", "51"], "argument --runs: must be at most 50, got 51"),
+    (["eval", "--runs", "1000"], "argument --runs: must be at most 50, got 1000"),
 ]
 
 

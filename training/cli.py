@@ -12,7 +12,7 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of, stopped_early
-from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
+from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
@@ -23,7 +23,7 @@ RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "v
 def register(sub) -> None:
     s = sub.add_parser("synthesize", help="write synthetic-volunteer demonstrations for a dataset folder")
     s.add_argument("--data", default=None, help="dataset folder (default: the bundled static_scenarios/)")
-    s.add_argument("--seed", type=int_at_least(0), default=0)
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0)
     s.add_argument("--force", action="store_true", help="replace existing synthetic demo files")
     s.set_defaults(func=cmd_synthesize)
 
@@ -32,7 +32,7 @@ def register(sub) -> None:
                    help="comma-separated (default: rrt,astar,rrt*, plus every learned planner with a model)")
     s.add_argument("--split", default="test", choices=["train", "test", "all"],
                    help="which scenarios are planned (default test)")
-    s.add_argument("--runs", type=int_at_least(1), default=5, help="plans per scenario and planner (default 5)")
+    s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=5, help="plans per scenario and planner (default 5)")
     s.add_argument("--nodes", type=int_at_least(2, MAX_NODES), default=5000, help="RRT node budget per plan (default 5000)")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0)
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
@@ -55,7 +55,7 @@ def register_training(sub) -> None:
     d = RUN_DEFAULTS
     s.add_argument("--epochs", type=int_at_least(1, MAX_EPOCHS), default=None, help=f"at most this many epochs (default {d['epochs']})")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=None, help=f"(default {d['seed']})")
-    s.add_argument("--runs", type=int_at_least(1), default=None,
+    s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=None,
                    help=f"plans per training scenario per epoch (R, default {d['runs']})")
     s.add_argument("--nodes", type=int_at_least(MIN_TRAIN_NODES, MAX_NODES), default=None,
                    help=f"RRT* node budget while training (default {d['nodes']})")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from planner.limits import MAX_EPOCHS, MAX_NODES, MIN_TRAIN_NODES
+from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_TRAIN_NODES
 from storage.formats import DatasetInvalid
 from storage.store import StoreError
 from training.budget import MAX_SEED, RUN_DEFAULTS
@@ -64,7 +64,7 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
     if method not in TRAINERS:
         raise RunError(f"--method: unknown method {method!r}; choose one of {', '.join(TRAINERS)}")
     # the command line's bounds (planner/limits.py), checked again here for the page and the API
-    for name, value, lowest, highest in (("epochs", epochs, 1, MAX_EPOCHS), ("runs", runs, 1, None),
+    for name, value, lowest, highest in (("epochs", epochs, 1, MAX_EPOCHS), ("runs", runs, 1, MAX_RUNS),
                                          ("nodes", nodes, MIN_TRAIN_NODES, MAX_NODES), ("seed", seed, 0, MAX_SEED)):
         if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
             raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")

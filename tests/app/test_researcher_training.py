@@ -254,6 +254,26 @@ def test_the_pages_number_fields_have_the_command_lines_bounds(rserver):
                       "G's pre-training epochs": (0, MAX_EPOCHS)}
 
 
+def test_every_number_field_of_the_researcher_page_says_its_bounds(rserver):
+    """The browser sets a value outside a field's bounds to the nearer one as the field is left:
+    0 epochs became 1 and 30 nodes 200, and no page said what the bounds were (a QA pass). Every
+    number field of every tab names its own in its hint."""
+    from app.wording import number_hint
+
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        c.wait_element("Goal tolerance (m)", shown=None)  # the Editor, the last tab built
+        with c.cond:
+            fields = [el for el in c.gui.values() if el.type == "GuiNumberMessage"]
+    assert len(fields) >= 12, [el.label for el in fields]
+    for el in fields:
+        lo, hi = el.props["min"], el.props["max"]
+        assert lo is not None and hi is not None, el.label
+        assert number_hint(lo, hi) in (el.props.get("hint") or ""), (el.label, el.props.get("hint"))
+    assert number_hint(200, 1_000_000) == "From 200 to 1,000,000; a value outside becomes the nearer of the two."
+    assert number_hint(0.05, 2.0, "How near.") == "How near. From 0.05 to 2; a value outside becomes the nearer of the two."
+
+
 def test_a_killed_runs_status_reads_the_same_in_the_run_list_and_its_details(rserver):
     """Killed (SIGTERM), a run stayed 'running' in the store: the page's run list said "run 6:
     NN-RTIRL, running" where its details said "interrupted (its process is gone)"."""
