@@ -381,7 +381,7 @@ def cmd_eval(args) -> int:
             res.params["left_out"] = missing  # without demonstrations: nothing to measure against
         res.params["data"] = str(args.data) if args.data else "store"
         table = ev.format_table(res)
-        eval_id, out, names = _store_eval_with_files(store, res, table, scenarios, demos, args)
+        eval_id, out, names = _store_eval_with_files(store, res, scenarios, demos, args)
     which = (count_of(len(scenarios), "scenario") + " (all splits)" if args.split == "all"
              else count_of(len(scenarios), f"{args.split} scenario"))
     print(f"\n{which}, {res.params['demos']} demonstrations, "
@@ -410,7 +410,7 @@ def _remove_stale_staging(parent: Path) -> None:
             pass  # gone meanwhile, or not ours to read: not this evaluation's business
 
 
-def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[int, Path, list[str]]:
+def _store_eval_with_files(store, res, scenarios, demos, args) -> tuple[int, Path, list[str]]:
     """Store the evaluation and write its files, both or neither: the files are
     written into a staging folder first and moved into place once the evaluation
     is stored, so a full disk or a missing permission leaves no stored evaluation
@@ -426,13 +426,9 @@ def _store_eval_with_files(store, res, table, scenarios, demos, args) -> tuple[i
     _remove_stale_staging(parent)
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=parent))
     try:
-        ev.write_csv(res, staging / "table.csv")
-        ev.write_per_scenario_csv(res, staging / "per_scenario.csv")
-        (staging / "table.md").write_text(table + "\n")
-        charts = ev.plot_bars(res, staging)
+        names = ev.write_tables_and_charts(res, staging)
         if args.overlays:
-            charts.append(ev.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays))
-        names = ["table.csv", "per_scenario.csv", "table.md", *(c.name for c in charts)]
+            names.append(ev.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays).name)
         eval_id = store.save_eval_run(res.params, res.to_json())
         out = final or parent / f"eval-{eval_id}"
         out.mkdir(exist_ok=True)
