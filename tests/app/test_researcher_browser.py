@@ -260,7 +260,7 @@ def test_a_long_unbroken_word_in_a_message_wraps_inside_the_panel(page, rserver)
     long_id = "corridor_" + "x" * 150
     text_input(page, "New scenario id").fill(long_id)
     text_input(page, "New scenario id").press("Tab")
-    problem = page.get_by_text("must be 1-64 letters", exact=False).filter(visible=True).first
+    problem = page.get_by_text("must be 1-64 ASCII letters", exact=False).filter(visible=True).first
     problem.wait_for(timeout=APPEAR_MS)
     panel_right = page.evaluate("""() => Math.max(...[...document.querySelectorAll('input')]
         .filter(i => i.offsetParent !== null).map(i => i.getBoundingClientRect().right))""")

@@ -119,7 +119,8 @@ def _dataset_folder(tmp_path, bundled):
 
 @pytest.mark.parametrize("option,value,words", [
     ("runs", 0, "--runs: must be an integer of at least 1, got 0"),
-    ("nodes", 1, "--nodes: must be an integer of at least 2, got 1"),
+    ("nodes", 1, "--nodes: must be an integer of at least 200, got 1"),  # planner/limits.py MIN_TRAIN_NODES
+    ("runs", 51, "--runs: must be at most 50, got 51"),
     ("seed", -1, "--seed: must be an integer of at least 0, got -1"),
     ("epochs", 2.5, "--epochs: must be an integer of at least 1, got 2.5"),
     ("workers", 0, "--workers: must be at least 1"),
