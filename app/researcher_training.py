@@ -38,7 +38,7 @@ from app.palette import DANGER_COLOUR
 from app.wording import count_of, number_hint, run_status, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
-from training.budget import PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
+from training.budget import FINAL_EVAL_RUNS, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
 from training.curves import METHOD_LABELS, render_curves, runs_folder
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -344,7 +344,14 @@ def model_metrics_table(models: list[dict]) -> str:
                     f"| {_fmt(mt.get('train_homotopy'), '.0%')} | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
                     f"| {_fmt(mt.get('test_feature_difference'), '.3f')} | {_fmt(mt.get('test_dissimilarity'), '.4f')} "
                     f"| {len(m['training_demos'])} |")
-    return "\n".join(rows)
+    return "\n".join(rows) + "\n\n" + TEST_COLUMNS_NOTE
+
+
+TEST_COLUMNS_NOTE = (
+    f"Test columns: the test split planned {FINAL_EVAL_RUNS} times per scenario with the registered weights, when "
+    "the model was stored. A run's curves draw each epoch's own test plans, so their test line at the registered "
+    "epoch differs from these by chance. *Evaluation* gives the paper's comparison.")
+"""Two measurements that read alike: a QA pass saw 38% on the curves and 30% in the table for one model."""
 
 
 def _model_choice(m: dict) -> str:
@@ -637,7 +644,8 @@ class TrainingTab:
                 f"| model | **{m['ref']}** (id {m['id']}) |",
                 f"| epochs (best) | {_fmt(mt.get('epochs'), 'd')} ({_fmt(mt.get('best_epoch'), 'd')}) |",
                 f"| train homotopy (best epoch) | {_fmt(mt.get('train_homotopy'), '.0%')} |",
-                f"| test homotopy rate | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
+                f"| test homotopy rate ({_fmt(mt.get('test_runs', FINAL_EVAL_RUNS), 'd')} plans per scenario, "
+                f"when stored) | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
                 f"(sd {_fmt(mt.get('test_homotopy_rate_std'), '.0%')}) |",
                 f"| test F_fd | {_fmt(mt.get('test_feature_difference'), '.3f')} |",
                 f"| test dissimilarity | {_fmt(mt.get('test_dissimilarity'), '.4f')} |",

@@ -28,3 +28,8 @@ def whole_run_pretraining(method: str, epochs: int, pretrain_epochs: int | None 
     return (f"G's pre-training by NN-RTIRL ({n} epochs) takes the whole run of {epochs}: D never moves G, so "
             f"the model learns as NN-RTIRL's. Give more than {n} epochs, or fewer pre-training epochs, for "
             "GAN-RTIRL's own training.")
+
+
+FINAL_EVAL_RUNS = 3
+"""Plans per test scenario with the registered weights when a training stores its model (the
+registry's test columns: ``ganrrt models``, the Retraining tab)."""

@@ -237,7 +237,7 @@ def cmd_models(args) -> int:
         return 0
     for i, m in enumerate(models):
         _print_model(m, header=i == 0)
-    from training.runner import FINAL_EVAL_RUNS
+    from training.budget import FINAL_EVAL_RUNS
 
     # models registered before test_runs was stored were evaluated by the same runner
     runs = sorted({m["metrics"].get("test_runs", FINAL_EVAL_RUNS) for m in models

@@ -21,7 +21,7 @@ import torch
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_TRAIN_NODES
 from storage.formats import DatasetInvalid
 from storage.store import StoreError
-from training.budget import MAX_SEED, RUN_DEFAULTS
+from training.budget import FINAL_EVAL_RUNS, MAX_SEED, RUN_DEFAULTS
 from training.data import NoTrainingData, TrainingData
 from training.evaluate import evaluate
 from training.gan_rtirl import GanRtirlTrainer, discriminator_learned
@@ -31,7 +31,6 @@ from training.rtirl import RtirlTrainer
 from training.trainer import TrainConfig
 
 TRAINERS = {"rtirl": RtirlTrainer, "nn-rtirl": NnRtirlTrainer, "gan-rtirl": GanRtirlTrainer}
-FINAL_EVAL_RUNS = 3
 
 
 class RunError(RuntimeError):

@@ -104,6 +104,9 @@ def test_a_training_started_from_the_page_finishes_into_a_new_model(rserver):
         c.wait_markdown("| model | **gan-rtirl:1** (id", timeout=10)
         md = c.markdown()
         assert "test homotopy rate" in md and "It is the model the app uses." in md  # the first of its kind
+        # the test columns say how they were measured: the curves' test line reads alike and differs
+        assert "| test homotopy rate (3 plans per scenario, when stored) |" in md
+        assert "Test columns: the test split planned 3 times per scenario with the registered weights" in md
         model = rserver.store.model(run["model_id"])
         assert model["ref"] == "gan-rtirl:1" and model["run_id"] == 1
         assert model["metrics"]["epochs"] == 3 and "test_homotopy_rate" in model["metrics"]
