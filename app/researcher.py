@@ -321,7 +321,7 @@ class ResearcherApp:
             handle.on_upload(cb)
         elif isinstance(handle, viser.GuiFormHandle):
             handle.on_submit(cb)
-        elif isinstance(handle, viser.GuiButtonHandle):
+        elif isinstance(handle, (viser.GuiButtonHandle, viser.GuiButtonGroupHandle)):
             handle.on_click(cb)
         else:
             handle.on_update(cb)

@@ -60,6 +60,15 @@ def report_zip(store, study_id: int) -> tuple[str, bytes]:
     return f"study-{rep.study.code}-report.zip", buf.getvalue()
 
 
+ADD_TO = ("Turing", "Likert", "Validity")
+
+
+def pick_label(row: dict) -> str:
+    """A scenario in the picker: ``corridor_01_a (test; 2 synthetic, 0 teleop)``."""
+    synthetic = row["demos"] - row["human_demos"]
+    return f"{row['id']} ({row['split'] or 'no split'}; {synthetic} synthetic, {row['teleop_demos']} teleop)"
+
+
 class StudiesTab:
     def __init__(self, app, s):
         self.app, self.s = app, s
@@ -70,6 +79,10 @@ class StudiesTab:
                                        hint="Comma-separated ids; empty: 10 drawn from the test split; none: no Turing stage")
             self.likert = gui.add_text("Likert scenarios", "", hint="Comma-separated ids; empty: 5 drawn; none: no Likert stage")
             self.validity = gui.add_text("Validity scenario", "", hint="The stage-2 scenario; empty: drawn")
+            # the ids were typed from memory or from another tab: pick one here and add it
+            self.pick = gui.add_dropdown("Pick a scenario", ("-",),
+                                         hint="Its split and demonstrations (synthetic, teleop) in brackets")
+            self.add_to = gui.add_button_group("Add it to", ADD_TO)
             self.demo_source = gui.add_dropdown("Demos shown", ("synthetic", "teleop"), initial_value="synthetic")
             self.nn_model = gui.add_dropdown("NN-RRT* model", ("the app's",))
             self.gan_model = gui.add_dropdown("GAN-RRT* model", ("the app's",))
@@ -110,6 +123,7 @@ class StudiesTab:
         self.creating = False
 
         app.bind(self.create_btn, self.create)
+        app.bind(self.add_to, self.add_picked, "Add it to")
         app.bind(self.study, self._show_info)
         app.bind(self.close_btn, self.toggle_closed)
         app.bind(self.report_btn, self.open_report)
@@ -119,8 +133,10 @@ class StudiesTab:
         app.bind(self.withdraw_form, self.find_withdrawing, "Find the participant")
         app.bind(self.withdraw_btn, self.withdraw)
         app.bind(self.withdraw_who, self._withdraw_text_changed)
+        self.pick_ids: dict[str, str] = {}
         self.refresh("models")
         self.refresh("studies")
+        self.refresh("scenarios")
 
     def refresh(self, what: str) -> None:
         store = self.app.store
@@ -136,6 +152,14 @@ class StudiesTab:
                 box.options = tuple(refs)
                 if keep in refs:
                     box.value = keep
+        elif what == "scenarios":
+            # the test split first: the study draws from it, and shows its scenarios to no volunteer's model
+            rows = sorted(store.scenario_summaries(), key=lambda r: (r["split"] != "test", r["id"]))
+            self.pick_ids = {pick_label(r): r["id"] for r in rows}
+            keep = self.pick.value
+            self.pick.options = ("-",) + tuple(self.pick_ids)
+            if keep in self.pick_ids:
+                self.pick.value = keep
         elif what == "studies":
             studies = store.studies()
             keep = self.study_ids.get(self.study.value)
@@ -149,6 +173,21 @@ class StudiesTab:
             self._show_info(studies)
 
     # ------------------------------------------------------------ creating
+
+    def add_picked(self) -> None:
+        sid = self.pick_ids.get(self.pick.value)
+        if sid is None:
+            self.create_md.content = "Pick a scenario first, then add it."
+            return
+        field = {"Turing": self.turing, "Likert": self.likert, "Validity": self.validity}[self.add_to.value]
+        if field is self.validity:
+            field.value = sid  # one scenario
+            return
+        from app.studies import scenario_list
+
+        ids = scenario_list(field.value) or []  # ("none", no such stage, becomes this one scenario)
+        if sid not in ids:
+            field.value = ", ".join([*ids, sid])
 
     def create(self) -> None:
         if self.creating:

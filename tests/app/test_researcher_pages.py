@@ -874,6 +874,31 @@ def test_a_participant_who_withdrew_is_found_and_their_answers_deleted_after_a_s
         c.wait_tab_markdown("Studies", "**p-00000000aaa1 withdrew already**")
 
 
+def test_scenarios_are_picked_into_a_new_studys_lists(rserver):
+    """The Turing, Likert and validity scenarios were ids typed from memory or from another tab."""
+    with open_researcher(rserver) as c:
+        sign_in(c)
+        pick = c.wait_element("Pick a scenario", shown=None)
+        options = list(pick.props["options"])
+        # the test split first, each with its split and demonstrations
+        assert options[1] == "corridor_c (test; 2 synthetic, 0 teleop)", options
+        assert "corridor_a (train; 1 synthetic, 1 teleop)" in options
+        c.set_value_uuid(pick.uuid, "corridor_c (test; 2 synthetic, 0 teleop)")
+        add = c.element("Add it to", shown=None)
+        c.set_value_uuid(add.uuid, "Turing")
+        c.wait_for(lambda: c.element("Turing scenarios", shown=None).value == "corridor_c", what="corridor_c added")
+        c.set_value_uuid(add.uuid, "Turing")  # twice: listed once
+        c.set_value_uuid(pick.uuid, "corridor_a (train; 1 synthetic, 1 teleop)")
+        c.set_value_uuid(add.uuid, "Turing")
+        c.wait_for(lambda: c.element("Turing scenarios", shown=None).value == "corridor_c, corridor_a",
+                   what="corridor_a added after it")
+        c.set_value_uuid(add.uuid, "Validity")
+        c.wait_for(lambda: c.element("Validity scenario", shown=None).value == "corridor_a", what="the validity one")
+        c.tab_set("Studies", "Likert scenarios", "none")
+        c.set_value_uuid(add.uuid, "Likert")  # "none" (no Likert stage) becomes the scenario picked
+        c.wait_for(lambda: c.element("Likert scenarios", shown=None).value == "corridor_a", what="Likert's")
+
+
 def test_a_study_that_cannot_be_created_says_why(rserver):
     with open_researcher(rserver) as c:
         sign_in(c)
