@@ -36,7 +36,33 @@ def int_at_least(lowest: int, highest: int | None = None):
         return value
 
     parse.__name__ = f"integer >= {lowest}"
+    parse.bounds = (lowest, highest)  # for --help (HelpWithBounds)
     return parse
+
+
+class HelpWithBounds(argparse.HelpFormatter):
+    """``--help`` says each integer option's bounds and each option's default where its own words
+    do not: the pages' fields said their bounds and the command lines' help did not (``plan --seed``
+    defaults to 1 where the others take 0, and said nothing; a QA pass)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if text == argparse.SUPPRESS:
+            return text
+        extra = []
+        lowest, highest = getattr(action.type, "bounds", (None, None))
+        if lowest is not None:
+            extra.append(f"{lowest:,} to {highest:,}" if highest is not None else f"at least {lowest:,}")
+        if (action.option_strings and "default" not in text
+                and action.default is not None and action.default is not False
+                and action.default != argparse.SUPPRESS and not isinstance(action.default, list)):
+            extra.append(f"default {action.default}")
+        if not extra:
+            return text
+        words = "; ".join(extra).replace("%", "%%")
+        if text.endswith(")") and "(default" in text:  # "... (default 5)" -> "... (default 5; 1 to 50)"
+            return f"{text[:-1]}; {words})"
+        return f"{text} ({words})" if text else words
 
 
 def comma_ids(text: str | None) -> list[str] | None:
@@ -188,20 +214,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_export)
 
     s = sub.add_parser("scenarios", help="list stored scenarios with demo counts")
-    s.add_argument("--split", choices=["train", "test"])
+    s.add_argument("--split", choices=["train", "test"], help="only the scenarios of this split (default: all)")
     s.set_defaults(func=cmd_scenarios)
 
     s = sub.add_parser("render", help="draw a scenario and its demonstrations as a PNG")
     s.add_argument("scenario", help="stored scenario id or a scenario .json file")
     s.add_argument("--out", required=True, help="FILE.png")
     s.add_argument("--scale", type=int_at_least(1), default=3, help="image pixels per map pixel (default 3)")
-    s.add_argument("--no-demos", action="store_true")
+    s.add_argument("--no-demos", action="store_true", help="draw the scenario alone, without its demonstrations")
     s.set_defaults(func=cmd_render)
 
     for register in _plugin_registrars():
         register(sub)
     _accept_db_after_the_command(p)
+    _help_with_bounds(p)
     return p
+
+
+def _help_with_bounds(parser: argparse.ArgumentParser) -> None:
+    """Every parser, nested ones too, formats its help with :class:`HelpWithBounds`."""
+    parser.formatter_class = HelpWithBounds
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _help_with_bounds(child)
 
 
 def _accept_db_after_the_command(parser: argparse.ArgumentParser) -> None:

@@ -28,7 +28,7 @@ from app.researcher_scene import (
     timed_path,
 )
 from app.wording import number_hint
-from planner.limits import MAX_NODES, MAX_SEED
+from planner.limits import MAX_NODES, MAX_SEED, MIN_NODES
 
 PLANNER_ORDER = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 LINE_STYLES = {"demo": (0.09, 0.020), "rrt": (0.05, 0.022), "astar": (0.05, 0.022), "rrt*": (0.05, 0.022),
@@ -158,7 +158,8 @@ class CompareTab:
         gui = s.client.gui
         self.scenario = gui.add_dropdown("Scenario", ("-",))
         self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
-        self.nodes = gui.add_number("RRT nodes", 5000, min=200, max=MAX_NODES, step=100, hint=number_hint(200, MAX_NODES))
+        self.nodes = gui.add_number("RRT nodes", 5000, min=MIN_NODES, max=MAX_NODES, step=100,
+                                    hint=number_hint(MIN_NODES, MAX_NODES))
         self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE)
         self.status_md = gui.add_markdown("Pick a scenario, then **Show and plan**.")
         with gui.add_folder("Paths shown"):

@@ -37,7 +37,7 @@ from app.palette import DANGER_COLOUR
 from app.researcher_data import when
 from app.researcher_training import PROJECT_ROOT, start_logged
 from app.wording import count_of, number_hint
-from planner.limits import MAX_NODES, MAX_RUNS, MAX_SEED
+from planner.limits import MAX_NODES, MAX_RUNS, MAX_SEED, MIN_NODES
 from training.budget import TRAIN_NODES
 
 SPLITS = {"test split": "test", "training split": "train", "all scenarios": "all"}
@@ -258,7 +258,7 @@ def _of_folder(p: dict, short: bool = False) -> str:
 
 def describe(row: dict) -> str:
     """The stored evaluation as the tab shows it: what was planned, then the paper's table."""
-    from training.evaluate import EvalResult, failure_warning, format_table
+    from training.evaluate import EvalResult, failure_warning, format_table, spread_note
 
     res = EvalResult.from_json(row["results"])
     p = res.params
@@ -271,8 +271,7 @@ def describe(row: dict) -> str:
             f"{_of_folder(p)}), "
             f"{p.get('demos', '?')} demonstrations, {count_of(runs, 'planning run')} "
             f"(seed {p.get('seed', '?')}), {p.get('nodes', '?')} RRT nodes; models: {models}. "
-            + ("Mean ± sd over the runs." if runs != 1 else "One planning run: no spread is measured (the ± 0 "
-               "says nothing).")
+            + spread_note(res)
             + (f" Left out, having no demonstration to measure against: {', '.join(left_out)}." if left_out else ""))
     warning = failure_warning(res)
     return head + "\n\n" + format_table(res, TABLE_METRICS) + (f"\n\n**Warning:** {warning}" if warning else "") + (
@@ -335,8 +334,8 @@ class EvaluationTab:
         self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value=SPLIT_LABELS[p["split"]])
         self.runs = gui.add_number("Planning runs", p["runs"], min=1, max=MAX_RUNS, step=1, hint=number_hint(
             1, MAX_RUNS, "Plans per scenario and planner, each with its own seed (A* plans once)"))
-        self.nodes = gui.add_number("RRT node budget", p["nodes"], min=200, max=MAX_NODES, step=100,
-                                    hint=number_hint(200, MAX_NODES))
+        self.nodes = gui.add_number("RRT node budget", p["nodes"], min=MIN_NODES, max=MAX_NODES, step=100,
+                                    hint=number_hint(MIN_NODES, MAX_NODES))
         self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
         # which planners to compare (ganrrt eval's --planners): the ablation alone, or the baselines,
         # take a fraction of the time all six do

@@ -193,7 +193,7 @@ class StudiesTab:
         if self.creating:
             self.create_md.content = "A study is being created already; wait for it."
             return
-        from app.studies import StudyError, create_study, creation_notes, scenario_list
+        from app.studies import CREATE_LABELS, StudyError, create_study, creation_notes, in_words_of, scenario_list
 
         name = self.name.value.strip()
         if not name:
@@ -246,7 +246,8 @@ class StudiesTab:
         def failed(e):
             finish()
             self.progress.visible = False
-            why = str(e) if isinstance(e, (StudyError, ValueError)) else f"{type(e).__name__}: {e}"
+            why = in_words_of(str(e), CREATE_LABELS) if isinstance(e, (StudyError, ValueError)) \
+                else f"{type(e).__name__}: {e}"
             self.create_md.content = f"**Not created:** {why}"
 
         self.app.background(self.s, lambda: create_study(self.app.store, progress=progress, **kwargs), done, failed)

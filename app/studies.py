@@ -123,6 +123,23 @@ class StudyError(ValueError):
     """A study that cannot be created as asked, or an answer that does not fit the step."""
 
 
+CREATE_OPTIONS = {"name": "--name", "turing_scenarios": "--turing", "likert_scenarios": "--likert",
+                  "validity_scenario": "--validity", "demo_source": "--demo-source", "seed": "--seed",
+                  "nodes": "--nodes", "models['nn-rrt*']": "--nn-model", "models['gan-rrt*']": "--gan-model"}
+"""``create_study``'s argument names as ``ganrrt study create`` calls them."""
+CREATE_LABELS = {"name": "Name", "turing_scenarios": "Turing scenarios", "likert_scenarios": "Likert scenarios",
+                 "validity_scenario": "Validity scenario", "demo_source": "Demos shown", "seed": "Seed",
+                 "nodes": "RRT nodes", "models['nn-rrt*']": "NN-RRT* model", "models['gan-rrt*']": "GAN-RRT* model"}
+"""... and as the Studies tab's fields are labelled."""
+
+
+def in_words_of(message: str, names: dict[str, str]) -> str:
+    """A StudyError's message with its leading argument name (``turing_scenarios: ...``) as ``names``
+    call it: the command line's errors named ``create_study``'s arguments, not its options (a QA pass)."""
+    field, sep, rest = message.partition(": ")
+    return f"{names[field]}: {rest}" if sep and field in names else message
+
+
 # ------------------------------------------------------------------ the study record
 
 

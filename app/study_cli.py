@@ -34,7 +34,7 @@ def register(sub) -> None:
     c.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
                    help="seed of the scenario draw, the demos shown and the planners")
     c.add_argument("--nodes", type=int_at_least(100, MAX_NODES), default=5000,
-                   help="RRT node budget per path (default 5000, at least 100)")
+                   help="RRT node budget per path (default 5000)")
     c.set_defaults(func=cmd_study_create)
     for action, helptext in (("close", "take no new participants (those who started may finish)"),
                              ("reopen", "take new participants again")):
@@ -69,7 +69,7 @@ def _study(store, ref: str) -> dict:
 
 def cmd_study_create(args) -> int:
     from app.cli import CliError, open_store
-    from app.studies import StudyError, create_study, creation_notes, scenario_list
+    from app.studies import CREATE_OPTIONS, StudyError, create_study, creation_notes, in_words_of, scenario_list
 
     with open_store(args, write=True) as store:
         def progress(done, total, label):
@@ -82,7 +82,7 @@ def cmd_study_create(args) -> int:
                 validity_scenario=args.validity, models={"nn-rrt*": args.nn_model, "gan-rrt*": args.gan_model},
                 demo_source=args.demo_source, seed=args.seed, nodes=args.nodes, progress=progress)
         except StudyError as e:
-            raise CliError(str(e)) from None
+            raise CliError(in_words_of(str(e), CREATE_OPTIONS)) from None
         finally:
             print(file=sys.stderr)
         notes = creation_notes(store, study)

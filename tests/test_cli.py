@@ -309,6 +309,8 @@ def test_a_database_that_cannot_be_written_is_named_in_one_line(tmp_path, small_
 
 def test_runs_says_when_a_runs_process_is_gone(tmp_path, capsys):
     db = tmp_path / "g.db"
+    assert run(db, "runs") == 0  # none yet: said, not a header alone
+    assert capsys.readouterr().out == "no training runs yet (`ganrrt train --method gan-rtirl` starts one)\n"
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
     with Store(db) as s:
@@ -431,3 +433,19 @@ def test_serve_refuses_a_database_it_cannot_write_and_names_the_file(tmp_path, s
     assert any(p.name == "ro.db-shm" for p in tmp_path.iterdir()), sorted(p.name for p in tmp_path.iterdir())
     stuck = subprocess.run(as_unprivileged(serve), capture_output=True, text=True, cwd=cwd, timeout=120)
     assert stuck.returncode == 2 and "ro.db-shm beside it is read-only" in stuck.stderr, stuck.stderr
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["plan"], "the RRT family's random seed (0 to 4,294,967,295; default 1)"),  # its default is not the others' 0
+    (["plan"], "tree-node budget of the RRT family (2 to 1,000,000; default 5000)"),
+    (["eval"], "plans per scenario and planner (default 5; 1 to 50)"),
+    (["train"], "RRT* node budget while training (default 5000; 200 to 1,000,000)"),
+    (["study", "create"], "(0 to 4,294,967,295; default 0)"),
+    (["render"], "draw the scenario alone, without its demonstrations"),
+])
+def test_help_says_each_options_bounds_and_default(capsys, argv, words):
+    """The pages' number fields said their bounds; `--help` said neither bounds nor most defaults
+    (a QA pass)."""
+    with pytest.raises(SystemExit):
+        main([*argv, "--help"])
+    assert words in " ".join(capsys.readouterr().out.split())

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of, stopped_early
-from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_TRAIN_NODES
+from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_NODES, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
@@ -23,7 +23,7 @@ RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "v
 def register(sub) -> None:
     s = sub.add_parser("synthesize", help="write synthetic-volunteer demonstrations for a dataset folder")
     s.add_argument("--data", default=None, help="dataset folder (default: the bundled static_scenarios/)")
-    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0)
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0, help="the synthetic volunteers' seed")
     s.add_argument("--force", action="store_true", help="replace existing synthetic demo files")
     s.set_defaults(func=cmd_synthesize)
 
@@ -33,8 +33,10 @@ def register(sub) -> None:
     s.add_argument("--split", default="test", choices=["train", "test", "all"],
                    help="which scenarios are planned (default test)")
     s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=5, help="plans per scenario and planner (default 5)")
-    s.add_argument("--nodes", type=int_at_least(2, MAX_NODES), default=5000, help="RRT node budget per plan (default 5000)")
-    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0)
+    s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=5000,
+                   help="RRT node budget per plan (default 5000)")
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
+                   help="planning seed (each scenario and run plans with its own, drawn from it)")
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
     s.add_argument("--model", action="append", default=[], metavar="PLANNER=REF",
                    help="model for a learned planner, e.g. gan-rrt*=gan-rtirl:2 (default: the active one)")
@@ -256,6 +258,9 @@ def cmd_runs(args) -> int:
     with open_store(args) as store:
         runs = store.runs()
         refs = {m["id"]: m["ref"] for m in store.models()}  # as `ganrrt models` names them
+    if not runs:
+        print("no training runs yet (`ganrrt train --method gan-rtirl` starts one)")
+        return 0
     print(f"{'run':>4} {'method':<10} {'status':<11} {'epoch':>9} {'model':<14} error")
     for r in runs:
         note = r["error"] or stopped_early(r) or ""
@@ -388,6 +393,7 @@ def cmd_eval(args) -> int:
           f"{count_of(args.runs, 'run')}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
+    print(f"\n{ev.spread_note(res)}")
     if warning := ev.failure_warning(res):
         print(f"\nwarning: {warning}")
     print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")

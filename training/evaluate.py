@@ -362,6 +362,15 @@ def evaluations_folder(db) -> Path:
     return folder_beside(Path(db).resolve(), "evaluations")
 
 
+ONE_RUN_NOTE = "One planning run: no spread is measured (the ± 0 says nothing)."
+
+
+def spread_note(res: EvalResult) -> str:
+    """What a table's ± means here: ONE_RUN_NOTE for one planning run (the Evaluation tab said so,
+    ``ganrrt eval``'s printed table and table.md did not), else the spread's source."""
+    return ONE_RUN_NOTE if int(res.params.get("runs", 0)) == 1 else "Mean ± sd over the runs."
+
+
 def write_tables_and_charts(res: EvalResult, folder: Path) -> list[str]:
     """Write ``ganrrt eval``'s files that the stored result alone makes (the tables and the two
     charts, for print; the overlay sheet needs the planned paths, which are not stored) into
@@ -369,7 +378,7 @@ def write_tables_and_charts(res: EvalResult, folder: Path) -> list[str]:
     them again for an evaluation whose folder is elsewhere or gone."""
     write_csv(res, folder / "table.csv")
     write_per_scenario_csv(res, folder / "per_scenario.csv")
-    (folder / "table.md").write_text(format_table(res) + "\n")
+    (folder / "table.md").write_text(format_table(res) + "\n\n" + spread_note(res) + "\n")
     return ["table.csv", "per_scenario.csv", "table.md", *(c.name for c in plot_bars(res, folder))]
 
 

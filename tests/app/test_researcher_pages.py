@@ -905,7 +905,7 @@ def test_a_study_that_cannot_be_created_says_why(rserver):
         c.tab_set("Studies", "Name", "Broken")
         c.tab_set("Studies", "Turing scenarios", "corridor_c, corridor_c")
         c.tab_click("Studies", "Create the study")
-        c.wait_tab_markdown("Studies", "**Not created:** turing_scenarios: scenario 'corridor_c' is listed twice")
+        c.wait_tab_markdown("Studies", "**Not created:** Turing scenarios: scenario 'corridor_c' is listed twice")
     assert rserver.store.studies() == []
 
 

@@ -75,10 +75,11 @@ def test_cli_errors_name_the_problem(study_template, tmp_path, capsys):
         before = s.counts()
     assert main(["--db", str(db), "study", "create", "--name", "x", "--turing", "nowhere",
                  "--nodes", str(TEST_NODES)]) == 2
-    assert "unknown scenario 'nowhere'" in capsys.readouterr().err
+    # named by the option given, not create_study's argument ("turing_scenarios: ..."; a QA pass)
+    assert "ganrrt study: --turing: unknown scenario 'nowhere'" in capsys.readouterr().err
     assert main(["--db", str(db), "study", "create", "--name", "x", "--gan-model", "gan-rtirl:9",
                  "--nodes", str(TEST_NODES)]) == 2
-    assert "no stored model 'gan-rtirl:9'" in capsys.readouterr().err
+    assert "--gan-model: no stored model 'gan-rtirl:9'" in capsys.readouterr().err
     assert main(["--db", str(db), "study-report", "NOPE22"]) == 2
     assert "no study 'NOPE22'" in capsys.readouterr().err
     with Store(db) as s:

@@ -116,6 +116,9 @@ def test_the_outputs_name_the_model_each_learned_planner_used(tmp_path, capsys):
     assert f"| rtirl ({ref}) |" in printed and "| rrt |" in printed
     assert f"| rtirl ({ref}) |" in (out / "table.md").read_text()
     assert f"rtirl,{ref}," in (out / "table.csv").read_text()
+    # one run: its "± 0.0" is no spread, said under the printed table and in table.md (only the page said so)
+    assert "One planning run: no spread is measured (the ± 0 says nothing)." in printed
+    assert (out / "table.md").read_text().endswith("One planning run: no spread is measured (the ± 0 says nothing).\n")
 
 
 def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, capsys, monkeypatch):
