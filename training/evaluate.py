@@ -490,7 +490,9 @@ def distance_figure(res: EvalResult, stacked: bool = False):
         ax.grid(axis="x" if stacked else "y", alpha=0.3)
     fig.suptitle(f"{count_of(n, 'scenario')}, {count_of(runs, 'run')}" + ("\n" if stacked else " ")
                  + ("(one run: no spread)" if runs == 1 else "(mean ± sd over runs)")
-                 + (("\n" if stacked else "; ") + "over the plans that found a path" if caption else ""))
+                 # (the hatching was said nowhere: a QA pass)
+                 + (("\n" if stacked else "; ") + "over the plans that found a path" + ("\n" if stacked else " ")
+                    + "(hatched: not every plan did)" if caption else ""))
     if caption:
         fig.text(0.5, 0.005, caption, ha="center", va="bottom", fontsize="small", color="#444444", wrap=True)
     fig.tight_layout(rect=(0, (0.05 if stacked else 0.035) if caption else 0, 1, 1))

@@ -293,7 +293,7 @@ def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_
     assert _texts(fig).count("no path") == 2 and any("rrt 3 of 3, rrt* 1 of 3" in x for x in _texts(fig))
     assert [(ax.get_title(), ax.get_ylabel()) for ax in fig.axes] == [
         ("dissimilarity", "m² per 0.1 m step"), ("F_fd", "mean |difference| per feature")]
-    assert "over the plans that found a path" in fig._suptitle.get_text()
+    assert "over the plans that found a path (hatched: not every plan did)" in fig._suptitle.get_text().replace("\n", " ")
     plt.close(fig)
     fig = homotopy_figure(_chart_result({"astar": 0.0, "rrt": 0.0}))
     assert "no path" not in _texts(fig) and not fig.texts
