@@ -11,6 +11,9 @@ the page changes (viser builds and replaces controls as the server sends them).
 Controls viser labels itself (number inputs, dropdowns, checkboxes) are left
 as they are.
 
+It names viser's icon buttons (its panel's configuration, its command list, a notice's close)
+by their tooltips' words: a screen reader said "button" alone.
+
 It also makes a folder's header a button the keyboard reaches: viser 1.1.1 opens
 and closes a folder on a click of its header (a ``Paper`` holding the label and a
 chevron icon), which Tab never reached, so a volunteer without a mouse could not
@@ -46,8 +49,21 @@ NAMES_JS = """
       }
     });
   }
+  // viser's icon buttons, named by their tooltips' words (read as "button" alone: a QA pass)
+  const ICONS = {'tabler-icon-adjustments': 'Configuration and diagnostics', 'tabler-icon-arrow-back': 'Return to the controls',
+                 'tabler-icon-list-search': 'Commands'};
+  function iconButtons() {
+    document.querySelectorAll('button.mantine-ActionIcon-root, button.mantine-Notification-closeButton').forEach(function (b) {
+      if (b.textContent.trim()) return;
+      if (b.classList.contains('mantine-Notification-closeButton')) { setName(b, 'Close this notice'); return; }
+      const icon = b.querySelector('svg');
+      const cls = icon ? (icon.getAttribute('class') || '') : '';
+      for (const k in ICONS) { if (cls.indexOf(k) >= 0) { setName(b, ICONS[k]); return; } }
+    });
+  }
   function nameAll() {
     folderHeaders();
+    iconButtons();
     document.querySelectorAll('p > label[for]').forEach(function (label) {
       const own = document.getElementById(label.htmlFor);
       if (own && (own.tagName === 'INPUT' || own.tagName === 'TEXTAREA')) return;  // labelled already

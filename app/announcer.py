@@ -16,6 +16,7 @@ read at leisure, the announcement says what just happened; and the same words tw
 from __future__ import annotations
 
 import json
+import re
 
 from app.page_style import run_page_script
 
@@ -42,6 +43,11 @@ ANNOUNCE_JS = """
 def install(client) -> None:
     """Add the live region to ``client``'s page (once per page load)."""
     run_page_script(client, ANNOUNCE_JS)
+
+
+def spoken(markdown: str) -> str:
+    """Words without their markdown marks (``**Blocked:**`` -> ``Blocked:``)."""
+    return re.sub(r"[*_`#]+", "", markdown).strip()
 
 
 class Announcer:

@@ -39,8 +39,20 @@ ROW_BUTTON = ".mantine-Button-root[data-size='compact-xs'][data-variant='outline
 ROW = f".mantine-Flex-root:has(> div > .mantine-Flex-root > {ROW_BUTTON})"
 """A labelled row of answer buttons: viser's label box, then the buttons."""
 
+FOLDER_HEADER = ".mantine-Paper-root > .mantine-Paper-root[role='button']"
+"""A folder's header, which app/accessible_names.py makes a keyboard button: Tab reached it, and
+nothing showed it had the focus (its outline none; a QA pass)."""
+DIMMED = "rgb(73, 80, 87)"
+"""Mantine's "dimmed" grey, in which viser writes every control's label ("Study code", "Your answer",
+"Letter keys drive the robot"): its (134, 142, 150) has 3.3:1 on the white panel, under WCAG AA's 4.5:1
+for text of this size (13 px; a QA pass); Mantine's gray 7, this one, has 8.3:1 (read in chromium)."""
+FOCUS_RING = "rgb(37, 108, 231)"
+"""Mantine's focus ring on viser's buttons, given to the folder headers too."""
+
 PAGE_CSS = f"""<style>
+:root[data-mantine-color-scheme='light'] {{ --mantine-color-dimmed: {DIMMED}; }}
 p, li {{ overflow-wrap: anywhere; }}
+{FOLDER_HEADER}:focus-visible {{ outline: 2px solid {FOCUS_RING}; outline-offset: 1px; }}
 @media (max-width: {PHONE_MAX_WIDTH}) {{
   {ROW_BUTTON} {{
     --button-height: {TOUCH_HEIGHT} !important;

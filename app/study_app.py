@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 
 import viser
 
-from app.announcer import Announcer
+from app.announcer import Announcer, spoken
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import stored_id, stored_value
 from app.scene_view import PathDrawing, RobotMarker, draw_scenario, fit_camera, needs_refit
@@ -101,6 +101,10 @@ CLOSED_TEXT = ("**This study is closed:** it takes no new participants. "
 
 WITHDRAWN_TEXT = ("**You withdrew from this study:** your answers were deleted, and nothing more is stored "
                   "from this browser's anonymous id in it. Thank you; you may close this page.")
+
+LEFT_WORDS = {CLOSED_TEXT: "This study is closed to new participants.",
+              WITHDRAWN_TEXT: "You have withdrawn; your answers are deleted."}
+"""What a screen reader is told on leaving a study with such a message (app/announcer.py)."""
 
 JOIN_TEXT = ("### Take part in a study\n\n"
              "Type the **study code** you were given (six letters and digits), then press *Join*.")
@@ -220,6 +224,8 @@ class Session:
     marker: RobotMarker | None = None
     path: PathDrawing | None = None
     tick_failed: bool = False
+    intro: str = ""
+    """The new step's words for a screen reader, told with its first path's start."""
 
     @property
     def all_watched(self) -> bool:
@@ -326,7 +332,7 @@ class StudyApp:
         norm = Store.normalise_study_code(typed)
         shown = norm[:12]
         if not shown:
-            self._say(s, "**Type the study code first.**")
+            self._say(s, "**Type the study code first.**", "No code was typed.")
             return
         if len(norm) != Store.STUDY_CODE_LENGTH:
             # no code of another length exists, so this is no guess and not counted towards the
@@ -334,12 +340,14 @@ class StudyApp:
             # code (typed or pasted and Enter at once: the server had 'Y' of a 6-letter code)
             self._say(s, f"**A study code has {Store.STUDY_CODE_LENGTH} characters;** {shown!r} has "
                          f"{count_of(len(norm), 'character')}. "
-                         "Check the code you were given and type it again.")
+                         "Check the code you were given and type it again.",
+                      f"That code is {count_of(len(norm), 'character')} long; codes have {Store.STUDY_CODE_LENGTH}.")
             return
         who = self.client_key(s.client)
         wait = self._join_failures.retry_after(who)
         if wait > 0:
-            self._say(s, f"**Too many wrong study codes.** Joining is locked; try again in {wait_in_words(wait)}.")
+            self._say(s, f"**Too many wrong study codes.** Joining is locked; try again in {wait_in_words(wait)}.",
+                      f"Locked after many wrong codes; try again in {wait_in_words(wait)}.")
             return
         study = _study_by_code(self.store, typed)
         if study is None:
@@ -351,7 +359,9 @@ class StudyApp:
                 left = failed.left
                 if left <= 3:
                     advice += f" ({left} more tr{'ies' if left != 1 else 'y'} before joining is locked for a while.)"
-            self._say(s, f"**No study has the code {shown!r}.** {advice}")
+            self._say(s, f"**No study has the code {shown!r}.** {advice}",
+                      "That code was not found; check it and type it again."
+                      + (f" Locked for {wait_in_words(failed.wait)}." if failed.wait > 0 else ""))
             return
         self._enter_study(s, study)
 
@@ -379,16 +389,16 @@ class StudyApp:
         if step is None:  # every step answered, the completion itself never happened
             self._finish(s)
             return
-        self._show_step(s, step)
+        self._show_step(s, step, welcome=step.index > 0)
         if step.index > 0:
-            self._say(s, WELCOME_BACK)
+            self._say(s, WELCOME_BACK)  # (told with the step's words: two announcements, the second cut the first)
 
     def _leave_study(self, s: Session, message: str = "") -> None:
         """Back to the join screen, saying ``message``; a reload does not enter the study again."""
         s.client.local_storage.remove_item(STUDY_KEY)
         self._show_join(s)
         if message:
-            self._say(s, message)
+            self._say(s, message, LEFT_WORDS.get(message, "Back at the start screen."))
 
     def _decline(self, s: Session, index: int) -> None:
         if self._on_step(s, index, "consent"):
@@ -430,6 +440,8 @@ class StudyApp:
                 handle.value = NOT_ANSWERED
         if row:
             self._mark_row(s.step_gui, slot, s.chosen.get(slot))
+            if slot in s.chosen:  # the row's ✓ is all that showed it (read as "check mark")
+                s.gui.announcer.say(f"The {s.step.labels[slot]} rated {s.chosen[slot]}.")
         self._remember(s)
         self._show_choice(s)
         self._welcomed(s)
@@ -442,6 +454,7 @@ class StudyApp:
             return
         s.chosen[0] = s.step_gui.options[0][k]
         self._mark_pick(s.step_gui, k)
+        s.gui.announcer.say(f"Chosen: the {s.step.labels[k]}.")  # its green was all that showed it
         self._remember(s)
         self._show_choice(s)
         self._welcomed(s)
@@ -473,8 +486,9 @@ class StudyApp:
             return
         answer = self._answer_value(s)
         if answer is None:
-            self._say(s, "**Answer the question first.**" if s.step.kind == "choice" or s.all_watched
-                      else "**Watch every way of moving first.**")
+            first = s.step.kind == "choice" or s.all_watched
+            self._say(s, "**Answer the question first.**" if first else "**Watch every way of moving first.**",
+                      "An answer is needed before going on." if first else "Every path must be shown first.")
             return
         self._store_answer(s, answer)
 
@@ -542,9 +556,10 @@ class StudyApp:
             if pending.index != step.index:
                 self._show_step(s, pending)
                 self._say(s, "**That question was answered already** (perhaps in another window); "
-                             "the answer given first stands. Here is the next one.")
+                             "the answer given first stands. Here is the next one.",
+                          "Answered before, in another window; on to the next question.")
             else:
-                self._say(s, f"**Your answer could not be stored:** {e}")
+                self._say(s, f"**Your answer could not be stored:** {e}", "Your answer was not saved.")
             return
         pending = next_step(self.store, s.study, s.participant)
         if pending is None:
@@ -610,18 +625,30 @@ class StudyApp:
             text = ("### Thank you!\n\nYou have completed the study. Your completion code is:\n\n"
                     f"## {code}\n\nWrite it down or copy it now, if you were asked for it. "
                     "You may close this page.")
+        # told, letter by letter (as a word it is read as one), since the page's words change unannounced
+        spelled = " ".join(code)
+        s.gui.announcer.say(f"Already done: this study takes each participant once. The completion code: {spelled}."
+                            if already else f"Study complete. The completion code: {spelled}.")
         with gui.add_folder("Done", order=10) as folder:
             gui.add_markdown(text)
             another = gui.add_button("Join another study", icon=viser.Icon.LOGIN)
         s.step_gui = StepGui(folder=folder)
         self._on(another, self._join_another)
 
-    def _show_step(self, s: Session, step: Step) -> None:
+    def _show_step(self, s: Session, step: Step, welcome: bool = False) -> None:
         self._clear_step(s)
         s.phase = Phase.STEP
         s.step = step
         s.shown_at = time.time()
         self._show_progress(s)
+        # a new question is told with its words (the page's change was silent: a QA pass); a step
+        # with paths tells it with its first path's start (_show_status), one announcement
+        s.intro = ("Welcome back. " if welcome else "") + (
+            "You have joined the study. Please read the consent below." if step.kind == "consent" else
+            f"Next question, {step.index} of {len(s.plan) - 1}: {spoken(step.text)}")
+        if step.kind not in ("pick", "rate"):
+            s.gui.announcer.say(s.intro)
+            s.intro = ""
         if step.kind in ("pick", "rate"):
             self._show_scenario(s, step)
         else:
@@ -770,10 +797,14 @@ class StudyApp:
         if g.next_btn.disabled == ready:
             g.next_btn.disabled = not ready
 
-    def _say(self, s: Session, text: str) -> None:
+    def _say(self, s: Session, text: str, said: str = "") -> None:
+        """Show ``text`` above the step; tell a screen reader ``said`` (short words of its own:
+        app/announcer.py), where it is news to one (a wrong code was shown and not told: a QA pass)."""
         if s.gui is not None:
             s.gui.message_md.content = text
             s.gui.message_md.visible = bool(text)
+            if said:
+                s.gui.announcer.say(said)
 
     # ================================================================ scene and playback
 
@@ -843,7 +874,8 @@ class StudyApp:
             g.status_md.content = text
         said = self._news(step, p, n)
         if said:
-            s.gui.announcer.say(said)  # a path starting, answering open: told to a screen reader
+            s.gui.announcer.say(f"{s.intro} {said}".strip())  # a path starting, answering open: told
+            s.intro = ""
 
     @staticmethod
     def _news(step: Step, p, n: int) -> str:

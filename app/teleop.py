@@ -123,7 +123,7 @@ INSTRUCTIONS = (
     "Recording starts by itself when the robot first moves and stops when it reaches the goal."
 )
 CONTROLS_HELP = (
-    "**Keys** (click the map once first): **I** forward, **M** back, **J** / **L** turn, "
+    "**Keys** (whenever the cursor is in no text field): **I** forward, **M** back, **J** / **L** turn, "
     "**U** / **O** curve left / right, **K** stop. Hold a key to keep driving "
     "(the switch above turns them off, e.g. for a screen reader's own letter keys).\n\n"
     "**Buttons:** press and hold one above (from the keyboard: Tab to it, then hold Enter).\n\n"
@@ -776,7 +776,8 @@ class TeleopApp:
             t = s.poses[-1][0] if s.poses else 0.0
             return f"At the goal, in {t:.0f} seconds."
         return {Phase.READY: "Ready to drive.", Phase.RECORDING: "Recording.", Phase.REPLAYING: "Replaying your drive.",
-                Phase.SUBMITTED: "Saved.", Phase.ALL_DONE: "Every scenario is driven."}.get(p, "")
+                Phase.SUBMITTED: "Saved.", Phase.ALL_DONE: "Every scenario is driven.",
+                Phase.OFFER_DRAFT: "An unfinished drive of yours is here: continue it or discard it."}.get(p, "")
 
     # ================================================================ scene
 

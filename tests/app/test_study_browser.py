@@ -227,7 +227,10 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     poll(lambda: page.evaluate("window.__said")[-1:] == ["All three shown: watch any again, or answer."],
          10, "the live region to say answering is open")
     said = page.evaluate("window.__said")
-    assert said[-4:] == ["The first of three starts.", "The second of three starts.", "The third of three starts.",
+    # the first told with the question it opens (the page's change was silent)
+    assert said[-4].startswith(f"Welcome back. Next question, {turing.index} of {len(plan) - 1}: The robot will cross this room "
+                               "three times.") and said[-4].endswith(" The first of three starts."), said
+    assert said[-3:] == ["The second of three starts.", "The third of three starts.",
                          "All three shown: watch any again, or answer."], said
     assert page.locator("#live-status").text_content() == said[-1]  # what the region holds, to be read
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
@@ -237,6 +240,7 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
     button.click()
     page.get_by_text(f"Your answer: {picked}").wait_for(timeout=APPEAR_MS)
+    assert page.evaluate("window.__said")[-1] == f"Chosen: {picked[0].lower()}{picked[1:]}."  # told, not only green
     screenshot(page, tmp_path / "phone_picked.png")
     page.get_by_role("button", name="Next").click()
     step = plan[-1]
@@ -253,8 +257,11 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
             # a finger's size (viser's row: 18 px high, and 22 px wide beside its label; the label goes above)
             assert box["height"] >= 43 and box["width"] >= 40, box
     screenshot(page, tmp_path / "phone_rated.png")
+    assert page.evaluate("window.__said")[-1] == f"The {step.labels[-1]} rated {ratings[step.shown[-1]]}."
     page.get_by_role("button", name="Finish").click()
     page.get_by_text("Thank you!").wait_for(timeout=APPEAR_MS)
+    poll(lambda: page.evaluate("window.__said")[-1].startswith("Study complete. The completion code: "), 10,
+         "the completion code told")
     rows = srv.store.answers(study.id, pid)
     assert rows[-2]["answer"] == {"position": turing.shown.index("gan-rrt*") + 1}
     assert rows[-1]["answer"] == {"ratings": [int(ratings[r]) for r in step.shown]}

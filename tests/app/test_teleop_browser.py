@@ -247,6 +247,11 @@ def test_the_buttons_labels_are_readable_on_their_colour(page, server):
     for name in ("Forward", "Turn left", "Stop"):
         page.get_by_role("button", name=name).wait_for(timeout=APPEAR_MS)
         ratios[name] = ratio(name)
+    # and a control's label on the panel: viser writes them in Mantine's dimmed grey, 3.3:1 on white
+    label = page.locator("label", has_text="Letter keys drive the robot").first.element_handle()
+    ratios["a control's label"] = contrast_ratio(*(css_rgb(c) for c in page.evaluate(
+        "(el) => { let n = el; while (n && getComputedStyle(n).backgroundColor === 'rgba(0, 0, 0, 0)') n = n.parentElement;"
+        " return [getComputedStyle(el).color, n ? getComputedStyle(n).backgroundColor : 'rgb(255, 255, 255)']; }", label)))
     assert all(r >= 4.5 for r in ratios.values()), ratios
 
 
@@ -268,6 +273,13 @@ def test_the_keyboard_drives_by_the_buttons_and_the_letter_keys_can_be_switched_
     page.keyboard.press("Tab")
     header = page.get_by_role("button", name="Your id", exact=True)
     assert header.evaluate("el => el === document.activeElement")
+    # and shows it has the focus (its outline was none: app/page_style.py)
+    assert header.evaluate("el => getComputedStyle(el).outlineStyle") == "solid"
+    # every button has a name (viser's icon buttons were read as "button" alone: app/accessible_names.py)
+    unnamed = page.evaluate("() => [...document.querySelectorAll('button, [role=button]')].filter(e => !("
+                            "e.getAttribute('aria-label') || e.textContent.trim() || e.getAttribute('title')))"
+                            ".map(e => e.outerHTML.slice(0, 120))")
+    assert unnamed == [], unnamed
     assert header.get_attribute("aria-expanded") == "false"
     assert page.get_by_role("textbox", name="Volunteer id", exact=True).count() == 0 \
         or not page.get_by_role("textbox", name="Volunteer id", exact=True).is_visible()
