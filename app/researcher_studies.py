@@ -392,15 +392,15 @@ class StudiesTab:
         self.app.background(self.s, lambda: report_contents(self.app.store, sid), done, failed)
 
     def download_report(self) -> None:
-        sid = self.study_ids.get(self.study.value)
-        if sid is None:
-            return
-        self.app.background(self.s, lambda: report_zip(self.app.store, sid),
-                            lambda res: self.s.client.send_file_download(res[0], res[1], save_immediately=True))
+        self._send(report_zip)
 
     def download_csv(self) -> None:
+        self._send(study_csv)
+
+    def _send(self, make) -> None:
+        """The chosen study's file, ``make(store, study id) -> (name, bytes)``, made off the session's lock."""
         sid = self.study_ids.get(self.study.value)
         if sid is None:
             return
-        self.app.background(self.s, lambda: study_csv(self.app.store, sid),
+        self.app.background(self.s, lambda: make(self.app.store, sid),
                             lambda res: self.s.client.send_file_download(res[0], res[1], save_immediately=True))
