@@ -81,6 +81,19 @@ def test_data_overview_replay_and_dataset_download(rserver):
         # refresh's, replaces the layer, and once in a fresh-clone CI run it was between the two)
         c.wait_for(lambda: (o := c.node("/researcher/data/layers/others")) is not None
                    and len(node_points(c, o.name)) > 0, what="the other demo drawn in grey")
+        # every animation set, with who set it: in two runs (one a fresh-clone CI's) the replay never
+        # moved the robot, and the server was not animating by then; the next failure says why
+        app = rserver.apps["researcher"]
+        animated, animate = [], app.animate
+
+        def recorded(s, anim):
+            import traceback
+            animated.append((round(time.monotonic(), 2), anim is not None,
+                             " <- ".join(f"{f.name}:{f.lineno}" for f in traceback.extract_stack(limit=6)[-5:-1])))
+            animate(s, anim)
+
+        app.animate = recorded
+        clicked = time.monotonic()
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")
         drawn = node_points(c, "/researcher/data/layers/demo")
@@ -99,7 +112,9 @@ def test_data_overview_replay_and_dataset_download(rserver):
             distinct = np.unique(np.round(np.array(seen), 3), axis=0)
             raise AssertionError(f"{e}: {len(seen)} robot positions read, {len(distinct)} distinct, last "
                                  f"{seen[-1].tolist()}, start {demo.xy[0].tolist()}; server animating: "
-                                 f"{[x.anim is not None for x in rserver.apps['researcher'].sessions()]}") from e
+                                 f"{[x.anim is not None for x in rserver.apps['researcher'].sessions()]}; "
+                                 f"clicked at {clicked:.2f}, animations set: {animated}; the tab shows {data_tab.shown}, "
+                                 f"the scene's owner {rserver.apps['researcher'].sessions()[0].scene_owner}") from e
         assert max(point_to_polyline(np.array(seen), demo.xy)) < 0.05, "along the demo"
         assert c.node("/researcher/data/map").type == "ImageMessage"
 
