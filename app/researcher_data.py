@@ -253,9 +253,14 @@ class DataTab:
         scn = store.scenario(sid) if sid else None
         if scn is None:
             return
+        replaying = (demo is not None and self.s.anim is not None and self.view is not None
+                     and self.view.scenario.id == scn.id and self.s.anim.label == d["name"])
         self.shown = (scn.id, d["id"] if demo is not None else None)
         self.app.take_scene(self.s, "data", _map_caption(scn.id, d if demo is not None else None))
-        self.app.animate(self.s, None)
+        if not replaying:
+            # a replay of the demonstration drawn again goes on: a pick of the same one (or a redraw)
+            # handled after its Replay click stopped it at once, the robot left at its start (a CI run)
+            self.app.animate(self.s, None)
         if self.view is None or self.view.scenario.id != scn.id:
             self.release_scene()
             self.view = ScenarioView(self.s.client, "data", scn)
@@ -266,7 +271,8 @@ class DataTab:
         if demo is None:
             self.view.remove_robot()
             return None
-        self.view.robot_marker(tuple(np.asarray(demo.poses, dtype=np.float64)[0, 1:4]))
+        if not replaying:
+            self.view.robot_marker(tuple(np.asarray(demo.poses, dtype=np.float64)[0, 1:4]))
         return demo
 
     def replay(self) -> None:

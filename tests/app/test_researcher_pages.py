@@ -96,6 +96,15 @@ def test_data_overview_replay_and_dataset_download(rserver):
         clicked = time.monotonic()
         c.tab_click("Data", "Replay on the map")
         c.wait_for(lambda: c.node("/researcher/data/robot") is not None, what="the robot")
+        poll(lambda: animated and animated[-1][1], 10, "the replay to start")
+        # the pick of the same demo handled after the Replay click (viser's thread pool runs a script's
+        # quick messages in either order under the session's lock): it stopped the replay at once, the
+        # robot left at its start (a fresh-clone CI run); the replay goes on
+        session = app.sessions()[0]
+        with session.lock:
+            data_tab._demo_changed()
+            data_tab.show_selected()
+        assert session.anim is not None
         drawn = node_points(c, "/researcher/data/layers/demo")
         assert np.allclose(drawn[0, :2], demo.xy[0], atol=1e-4)
         seen = []
