@@ -66,8 +66,10 @@ def cmd_plan(args) -> int:
     if result.warning:
         print(f"{scn.id}: {name}: {result.warning}", file=sys.stderr)
     if result.ok:
+        # A* has no node budget (its JSON's "nodes" is null): what it counts is the cells it expanded
+        searched = f"{result.nodes} cells expanded" if name == "astar" else f"{result.nodes} nodes"
         print(f"{scn.id}: {name} found a path of {result.length:.2f} m, cost {result.cost:.3f}, "
-              f"{result.nodes} nodes, {1000 * result.time_s:.1f} ms -> {out}")
+              f"{searched}, {1000 * result.time_s:.1f} ms -> {out}")
         return 0
     print(f"{scn.id}: {name} found no path ({result.error}) -> {out}")
     return 1

@@ -27,7 +27,9 @@ def test_plan_a_scenario_file_to_json_and_png(tmp_path, small_dataset, capsys):
                  "--tree"]) == 0
     img = cv2.imread(str(png))
     assert img is not None and img.shape[1] == 120 * 3
-    assert "astar found a path" in capsys.readouterr().out
+    printed = capsys.readouterr().out.splitlines()[-1]
+    # A* counts the cells it expanded: "N nodes" read as a node budget its JSON's null denied (a QA pass)
+    assert "astar found a path" in printed and " cells expanded, " in printed and " nodes" not in printed
 
 
 def test_plan_errors_are_clear(tmp_path, small_dataset, capsys):
