@@ -61,6 +61,7 @@ def report_zip(store, study_id: int) -> tuple[str, bytes]:
 
 
 ADD_TO = ("Turing", "Likert", "Validity")
+PICK_FIRST = "Pick a scenario first, then add it."
 
 
 def pick_label(row: dict) -> str:
@@ -153,7 +154,7 @@ class StudiesTab:
                 if keep in refs:
                     box.value = keep
         elif what == "scenarios":
-            # the test split first: the study draws from it, and shows its scenarios to no volunteer's model
+            # the test split first: a study draws from it by default (no learned model trained on its scenarios)
             rows = sorted(store.scenario_summaries(), key=lambda r: (r["split"] != "test", r["id"]))
             self.pick_ids = {pick_label(r): r["id"] for r in rows}
             keep = self.pick.value
@@ -177,8 +178,10 @@ class StudiesTab:
     def add_picked(self) -> None:
         sid = self.pick_ids.get(self.pick.value)
         if sid is None:
-            self.create_md.content = "Pick a scenario first, then add it."
+            self.create_md.content = PICK_FIRST
             return
+        if self.create_md.content == PICK_FIRST:
+            self.create_md.content = ""  # it stayed under the form after the adds that followed (a QA pass)
         field = {"Turing": self.turing, "Likert": self.likert, "Validity": self.validity}[self.add_to.value]
         if field is self.validity:
             field.value = sid  # one scenario

@@ -907,10 +907,13 @@ def test_scenarios_are_picked_into_a_new_studys_lists(rserver):
         # the test split first, each with its split and demonstrations
         assert options[1] == "corridor_c (test; 2 synthetic, 0 teleop)", options
         assert "corridor_a (train; 1 synthetic, 1 teleop)" in options
-        c.set_value_uuid(pick.uuid, "corridor_c (test; 2 synthetic, 0 teleop)")
         add = c.element("Add it to", shown=None)
+        c.set_value_uuid(add.uuid, "Turing")  # nothing picked yet: said, and gone with the next add
+        c.wait_tab_markdown("Studies", "Pick a scenario first, then add it.")
+        c.set_value_uuid(pick.uuid, "corridor_c (test; 2 synthetic, 0 teleop)")
         c.set_value_uuid(add.uuid, "Turing")
         c.wait_for(lambda: c.element("Turing scenarios", shown=None).value == "corridor_c", what="corridor_c added")
+        c.wait_for(lambda: "Pick a scenario first" not in c.tab_markdown("Studies"), what="the reminder gone")
         c.set_value_uuid(add.uuid, "Turing")  # twice: listed once
         c.set_value_uuid(pick.uuid, "corridor_a (train; 1 synthetic, 1 teleop)")
         c.set_value_uuid(add.uuid, "Turing")
