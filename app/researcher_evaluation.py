@@ -128,7 +128,7 @@ class EvaluationMonitor:
                     "Planners: " + ", ".join(f"{p} has no model yet (train {KIND_FOR_PLANNER[p]} on the Retraining tab)"
                                              for p in lacking)
                     + ("; untick it or train one first." if len(lacking) == 1 else "; untick them or train them first."))
-        for name, value, lowest in (("Planning runs", runs, 1), ("RRT node budget", nodes, 2),
+        for name, value, lowest in (("Planning runs", runs, 1), ("RRT node budget", nodes, MIN_NODES),
                                     ("Planning seed", seed, 0)):
             if int(value) != value or value < lowest:
                 raise EvaluationRefused(f"{name}: a whole number of at least {lowest}, not {value!r}.")
