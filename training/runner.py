@@ -67,7 +67,7 @@ def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed
                                          ("nodes", nodes, MIN_TRAIN_NODES, MAX_NODES), ("seed", seed, 0, MAX_SEED)):
         if not isinstance(value, int) or isinstance(value, bool) or value < lowest:
             raise RunError(f"--{name}: must be an integer of at least {lowest}, got {value!r}")
-        if highest is not None and value > highest:
+        if value > highest:
             raise RunError(f"--{name}: must be at most {highest}, got {value}")
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise RunError(f"--workers: must be at least 1 (or left out: all cores), got {workers!r}")
