@@ -904,7 +904,7 @@ def read_dataset(root: Path | str, *, partial: bool = False, known_scenarios=Non
     return ds
 
 
-def _read_exclusions(path: Path, demo_ids: set[str], refused: str = "is not imported, even with --partial",
+def _read_exclusions(path: Path, demo_ids: set[str], refused: str
                      ) -> tuple[dict[str, Exclusion], list[tuple[str | None, FormatError]]]:
     """``excluded.csv``: one row per excluded demo. Returns the exclusions read and the bad
     rows as (the demo it names, if one of this dataset's, the error naming its line and column).
