@@ -179,9 +179,10 @@ def _unchanged_copy(draft: Draft, store) -> str | None:
     base = store.scenario(draft.base_id) if draft.base_id else None
     if base is None:
         return None
-    same = (base.map.name == draft.map.name and base.start == draft.start and base.goal == draft.goal
-            and tuple(base.pedestrians) == tuple(draft.pedestrians) and base.goal_tolerance == draft.goal_tolerance)
-    return base.id if same else None
+    # what a saved scenario would hold (Draft.content), the draft's own split kept
+    stored = Draft(map=base.map, start=base.start, goal=base.goal, pedestrians=list(base.pedestrians),
+                   split=draft.split, goal_tolerance=base.goal_tolerance)
+    return base.id if stored.content() == draft.content() else None
 
 
 def map_name_for(stem: str, gm: GridMap, store) -> str:
