@@ -199,7 +199,7 @@ def cmd_train(args) -> int:
 
 def _print_model(m, header=False) -> None:
     if header:
-        print(f"{'model':<14} {'active':<6} {'epochs':>6} {'best':>4} {'train hom':>9} {'test hom':>8} "
+        print(f"{'model':<14} {'id':>4} {'active':<6} {'epochs':>6} {'best':>4} {'train hom':>9} {'test hom':>8} "
               f"{'test F_fd':>9} {'test dissim':>11}  demos")
     mt = m["metrics"]
 
@@ -207,7 +207,7 @@ def _print_model(m, header=False) -> None:
         v = mt.get(key)
         return format(v, fmt) if isinstance(v, (int, float)) else "-"
 
-    print(f"{m['ref']:<14} {'yes' if m.get('active') else '':<6} {f('epochs', 'd'):>6} {f('best_epoch', 'd'):>4} "
+    print(f"{m['ref']:<14} {m['id']:>4} {'yes' if m.get('active') else '':<6} {f('epochs', 'd'):>6} {f('best_epoch', 'd'):>4} "
           f"{f('train_homotopy', '.1%'):>9} {f('test_homotopy_rate', '.1%'):>8} {f('test_feature_difference', '.3f'):>9} "
           f"{f('test_dissimilarity', '.4f'):>11}  {len(m['training_demos'])}"
           + ("  (D at chance throughout: the GAN did not learn)" if mt.get("discriminator_learned") is False else ""))

@@ -39,11 +39,11 @@ def test_bundled_models_are_loaded_active_and_plan(tmp_path, capsys):
     # the listing shows each model's stored key metrics, and says what the test columns measured
     assert main(["--db", str(db), "models"]) == 0
     listing = capsys.readouterr().out.splitlines()
-    assert listing[0].split()[:6] == ["model", "active", "epochs", "best", "train", "hom"]
+    assert listing[0].split()[:7] == ["model", "id", "active", "epochs", "best", "train", "hom"]
     rows = {line.split()[0]: line.split() for line in listing[1:4]}
     assert sorted(rows) == ["gan-rtirl:1", "nn-rtirl:1", "rtirl:1"]
     mt = gan["metrics"]
-    assert rows["gan-rtirl:1"][1:6] == ["yes", str(mt["epochs"]), str(mt["best_epoch"]),
+    assert rows["gan-rtirl:1"][1:7] == [str(gan["id"]), "yes", str(mt["epochs"]), str(mt["best_epoch"]),
                                         f"{mt['train_homotopy']:.1%}", f"{mt['test_homotopy_rate']:.1%}"]
     assert rows["gan-rtirl:1"][-1] == str(len(gan["training_demos"]))
     assert "the test split planned 3 times per scenario when the model was registered" in " ".join(listing)
