@@ -14,6 +14,11 @@ as they are.
 It names viser's icon buttons (its panel's configuration, its command list, a notice's close)
 by their tooltips' words: a screen reader said "button" alone.
 
+A toggle's state: the study's Turing pick buttons showed the chosen path by a green colour and a
+check icon, which a screen reader did not say; :func:`set_pressed` gives the page the labels of
+such buttons with their state, kept as ``aria-pressed`` on each button of that label as viser
+redraws them ("The second, toggle button, pressed").
+
 It also makes a folder's header a button the keyboard reaches: viser 1.1.1 opens
 and closes a folder on a click of its header (a ``Paper`` holding the label and a
 chevron icon), which Tab never reached, so a volunteer without a mouse could not
@@ -23,6 +28,8 @@ Space to toggle it.
 """
 
 from __future__ import annotations
+
+import json
 
 from app.page_style import run_page_script
 
@@ -61,8 +68,23 @@ NAMES_JS = """
       for (const k in ICONS) { if (cls.indexOf(k) >= 0) { setName(b, ICONS[k]); return; } }
     });
   }
+  // labels of toggle buttons -> pressed (set_pressed); other buttons carry no aria-pressed
+  let pressed = {};
+  window.__setPressed = function (states) { pressed = states; nameAll(); };
+  function toggles() {
+    document.querySelectorAll('button').forEach(function (b) {
+      const text = b.textContent.trim();
+      if (Object.prototype.hasOwnProperty.call(pressed, text)) {
+        const v = String(pressed[text]);
+        if (b.getAttribute('aria-pressed') !== v) b.setAttribute('aria-pressed', v);
+      } else if (b.hasAttribute('aria-pressed')) {
+        b.removeAttribute('aria-pressed');
+      }
+    });
+  }
   function nameAll() {
     folderHeaders();
+    toggles();
     iconButtons();
     document.querySelectorAll('p > label[for]').forEach(function (label) {
       const own = document.getElementById(label.htmlFor);
@@ -93,3 +115,9 @@ def install(client) -> None:
     """Run the naming script in ``client``'s page; where it cannot be sent the controls keep
     viser's names (nothing else depends on this)."""
     run_page_script(client, NAMES_JS)
+
+
+def set_pressed(client, states: dict[str, bool]) -> None:
+    """Tell ``client``'s page which toggle buttons (by their label) are pressed: ``{}`` where the
+    page shows none. Kept in the page, so buttons built after it get theirs too."""
+    run_page_script(client, f"window.__setPressed && window.__setPressed({json.dumps(states)});")

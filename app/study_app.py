@@ -52,6 +52,7 @@ from dataclasses import dataclass, field, replace
 
 import viser
 
+from app.accessible_names import set_pressed
 from app.announcer import Announcer, spoken
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import stored_id, stored_value
@@ -454,6 +455,7 @@ class StudyApp:
             return
         s.chosen[0] = s.step_gui.options[0][k]
         self._mark_pick(s.step_gui, k)
+        self._tell_pressed(s)
         s.gui.announcer.say(f"Chosen: the {s.step.labels[k]}.")  # its green was all that showed it
         self._remember(s)
         self._show_choice(s)
@@ -463,6 +465,14 @@ class StudyApp:
         """The welcome back goes with the first answer given after it (it stayed the whole step)."""
         if s.gui is not None and s.gui.message_md.content == WELCOME_BACK:
             self._say(s, "")
+
+    @staticmethod
+    def _tell_pressed(s: Session) -> None:
+        """The pick buttons' state for a screen reader (``aria-pressed``; their green and check
+        icon said nothing); none where the step has no pick."""
+        g = s.step_gui
+        options = g.options[0] if g is not None and g.pick_btns else []
+        set_pressed(s.client, {o: s.chosen.get(0) == o for o in options})
 
     @staticmethod
     def _mark_pick(g: StepGui, k: int) -> None:
@@ -691,6 +701,7 @@ class StudyApp:
                     self._mark_row(g, slot, value)
                 else:
                     g.answers[slot].value = value
+        self._tell_pressed(s)
         if step.kind in ("pick", "rate"):
             unseen = [k for k in range(len(s.trajectories)) if k not in s.watched]
             if unseen:
@@ -848,7 +859,8 @@ class StudyApp:
         s.path.clear()
         s.marker.set_pose(s.client, (scn.start.x, scn.start.y, scn.start.yaw))
 
-    def _show_status(self, s: Session) -> None:
+    def _show_status(self, s: Session, ended: int | None = None) -> None:
+        """The status line for the path playing (or none); ``ended``: the replay that just ended."""
         g, step = s.step_gui, s.step
         if g is None or g.status_md is None:
             return
@@ -872,16 +884,18 @@ class StudyApp:
                 text += " You can replay and answer once all of them have been shown."
         if g.status_md.content != text:
             g.status_md.content = text
-        said = self._news(step, p, n)
+        said = self._news(step, p, n, ended)
         if said:
             s.gui.announcer.say(f"{s.intro} {said}".strip())  # a path starting, answering open: told
             s.intro = ""
 
     @staticmethod
-    def _news(step: Step, p, n: int) -> str:
-        """What a screen reader is told of the status line (app/announcer.py): a path starts, or
-        all have been shown; not the line's own words, which stay on the page."""
+    def _news(step: Step, p, n: int, ended: int | None = None) -> str:
+        """What a screen reader is told of the status line (app/announcer.py): a path starts, a
+        replay ends, or all have been shown; not the line's own words, which stay on the page."""
         count = "both" if n == 2 else f"all {COUNT_WORDS.get(n, n)}"
+        if p is None and ended is not None:  # (the words after every replay were the same: not told)
+            return f"The {step.labels[ended]} has ended: watch any again, or answer."
         if p is None:
             return f"{count.capitalize()} shown: watch any again, or answer."
         label = step.labels[p.current]
@@ -922,7 +936,7 @@ class StudyApp:
             else:
                 s.play = None
                 self._show_choice(s)
-            self._show_status(s)
+            self._show_status(s, ended=p.current if p.replay and s.play is None else None)
         else:
             s.path.flush(now)
         s.client.flush()

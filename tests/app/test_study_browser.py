@@ -238,9 +238,25 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     box = button.bounding_box()
     # as wide as the sheet (a row's buttons were about 69 x 18 px), inside the screen
     assert box["width"] >= 200 and box["height"] >= 20 and 0 <= box["x"] and box["x"] + box["width"] <= 390, box
+    others = [page.get_by_role("button", name=f"The {label}", exact=True) for label in turing.labels
+              if f"The {label}" != picked]
+    # a toggle's state said to a screen reader (the green and the check icon were all that showed it)
+    assert [b.get_attribute("aria-pressed") for b in [button, *others]] == ["false"] * 3
     button.click()
     page.get_by_text(f"Your answer: {picked}").wait_for(timeout=APPEAR_MS)
     assert page.evaluate("window.__said")[-1] == f"Chosen: {picked[0].lower()}{picked[1:]}."  # told, not only green
+    poll(lambda: button.get_attribute("aria-pressed") == "true", 5, "the picked button marked pressed")
+    assert [b.get_attribute("aria-pressed") for b in others] == ["false", "false"]
+    others[0].click()  # another pick: the state follows
+    poll(lambda: others[0].get_attribute("aria-pressed") == "true" and button.get_attribute("aria-pressed") == "false",
+         5, "the pressed state to follow the new pick")
+    button.click()
+    poll(lambda: button.get_attribute("aria-pressed") == "true", 5, "the first pick pressed again")
+    page.get_by_text(f"Your answer: {picked}").wait_for(timeout=APPEAR_MS)
+    page.get_by_role("button", name=f"Watch the {turing.labels[0]} again").click()  # a replay: its end told
+    poll(lambda: page.evaluate("window.__said")[-1] == f"The {turing.labels[0]} has ended: watch any again, or answer.",
+         30, "the end of the replay told")
+    assert page.evaluate("window.__said")[-2] == f"The {turing.labels[0]} again."
     screenshot(page, tmp_path / "phone_picked.png")
     page.get_by_role("button", name="Next").click()
     step = plan[-1]
