@@ -157,9 +157,9 @@ class CompareTab:
         self.app, self.s = app, s
         gui = s.client.gui
         self.scenario = gui.add_dropdown("Scenario", ("-",))
-        self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+        self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
         self.nodes = gui.add_number("RRT nodes", 5000, min=MIN_NODES, max=MAX_NODES, step=100,
-                                    hint=number_hint(MIN_NODES, MAX_NODES))
+                                    hint=number_hint(MIN_NODES, MAX_NODES, whole=True))
         self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE)
         self.status_md = gui.add_markdown("Pick a scenario, then **Show and plan**.")
         with gui.add_folder("Paths shown"):

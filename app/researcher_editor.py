@@ -281,7 +281,7 @@ class EditorTab:
             self.facing = gui.add_slider("Facing (deg)", min=-180, max=180, step=5, initial_value=-90)
             self.group = gui.add_number("Group", 0, min=0, max=99, step=1, hint=number_hint(0, 99, (
                 "People with the same group number talk to each other (a shaded patch under them; the synthetic "
-                "volunteer walks round it); 0: not in a group")))
+                "volunteer walks round it); 0: not in a group"), whole=True))
             self.remove_btn = gui.add_button("Remove this person", icon=viser.Icon.TRASH)
             self.person_md = gui.add_markdown("")
         with gui.add_folder("Start and goal"):

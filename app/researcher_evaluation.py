@@ -333,10 +333,10 @@ class EvaluationTab:
              else {"split": "test", "runs": RUNS_DEFAULT, "nodes": TRAIN_NODES, "seed": 0})
         self.split = gui.add_dropdown("Scenarios", tuple(SPLITS), initial_value=SPLIT_LABELS[p["split"]])
         self.runs = gui.add_number("Planning runs", p["runs"], min=1, max=MAX_RUNS, step=1, hint=number_hint(
-            1, MAX_RUNS, "Plans per scenario and planner, each with its own seed (A* plans once)"))
+            1, MAX_RUNS, "Plans per scenario and planner, each with its own seed (A* plans once)", whole=True))
         self.nodes = gui.add_number("RRT node budget", p["nodes"], min=MIN_NODES, max=MAX_NODES, step=100,
-                                    hint=number_hint(MIN_NODES, MAX_NODES))
-        self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+                                    hint=number_hint(MIN_NODES, MAX_NODES, whole=True))
+        self.seed = gui.add_number("Planning seed", p["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
         # which planners to compare (ganrrt eval's --planners): the ablation alone, or the baselines,
         # take a fraction of the time all six do
         from training.evaluate import ALL_PLANNERS

@@ -87,9 +87,9 @@ class StudiesTab:
             self.demo_source = gui.add_dropdown("Demos shown", ("synthetic", "teleop"), initial_value="synthetic")
             self.nn_model = gui.add_dropdown("NN-RRT* model", ("the app's",))
             self.gan_model = gui.add_dropdown("GAN-RRT* model", ("the app's",))
-            self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+            self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
             self.nodes = gui.add_number("RRT nodes", 5000, min=100, max=MAX_NODES, step=100,
-                                        hint=number_hint(100, MAX_NODES))
+                                        hint=number_hint(100, MAX_NODES, whole=True))
             self.create_btn = gui.add_button("Create the study", icon=viser.Icon.PLUS, color="green")
             self.progress = gui.add_progress_bar(0.0, visible=False)
             self.create_md = gui.add_markdown("")

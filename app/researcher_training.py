@@ -367,22 +367,22 @@ class TrainingTab:
                          "goes on if you close this page.")
         self.method = gui.add_dropdown("Method", tuple(METHODS), initial_value="GAN-RTIRL")
         self.epochs = gui.add_number("Epochs", RUN_DEFAULTS["epochs"], min=1, max=MAX_EPOCHS, step=1,
-                                     hint=number_hint(1, MAX_EPOCHS, "At most this many; Stop early may end sooner"))
-        self.seed = gui.add_number("Seed", RUN_DEFAULTS["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED))
+                                     hint=number_hint(1, MAX_EPOCHS, "At most this many; Stop early may end sooner", whole=True))
+        self.seed = gui.add_number("Seed", RUN_DEFAULTS["seed"], min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
         self.source = gui.add_dropdown("Demonstrations", tuple(SOURCES), initial_value="all",
                                        hint="Which stored demonstrations to learn from (excluded ones never)")
         self.volunteer = gui.add_dropdown("Volunteer", ("-",), visible=False)
         with gui.add_folder("Advanced", expand_by_default=False):
             self.runs = gui.add_number("Plans per scenario", 3, min=1, max=MAX_RUNS, step=1, hint=number_hint(
-                1, MAX_RUNS, "R: RRT* plans per training scenario per epoch"))
+                1, MAX_RUNS, "R: RRT* plans per training scenario per epoch", whole=True))
             self.nodes = gui.add_number("RRT* nodes", TRAIN_NODES, min=MIN_TRAIN_NODES, max=MAX_NODES, step=100,
-                                        hint=number_hint(MIN_TRAIN_NODES, MAX_NODES))
+                                        hint=number_hint(MIN_TRAIN_NODES, MAX_NODES, whole=True))
             self.early = gui.add_checkbox("Stop early", True,
                                           hint="Stop when the planned paths stop changing class (after 10 epochs)")
             self.pretrain = gui.add_number("G's pre-training epochs", PRETRAIN_GEN_EPOCHS, min=0, max=MAX_EPOCHS, step=1,
                                            hint=number_hint(0, MAX_EPOCHS, (
                                                "GAN-RTIRL: epochs in which G learns as NN-RTIRL does before D's "
-                                               "judgement moves it (0: D's from the first epoch)")))
+                                               "judgement moves it (0: D's from the first epoch)"), whole=True))
         self.start_btn = gui.add_button("Start training", icon=viser.Icon.PLAYER_PLAY, color="green")
         self.message_md = gui.add_markdown("")
         self.status_md = gui.add_markdown("No training has run yet.")

@@ -8,13 +8,15 @@ def count_of(n: int, noun: str, plural: str | None = None) -> str:
     return f"{n} {noun if n == 1 else (plural or noun + 's')}"
 
 
-def number_hint(lowest: float, highest: float, hint: str | None = None) -> str:
+def number_hint(lowest: float, highest: float, hint: str | None = None, whole: bool = False) -> str:
     """A number field's hint with its bounds: the browser sets a value outside them to the nearer
     one as the field is left, and the pages said nowhere what they were (a QA pass typed 0, -5 and
-    huge values and saw them change)."""
+    huge values and saw them change). ``whole``: a field of whole numbers (step 1), whose input
+    drops a typed decimal point (viser's NumberInput, precision 0: "2.5" became 25)."""
     def shown(v):
         return f"{int(v):,}" if float(v).is_integer() else f"{v:g}"
-    bounds = f"From {shown(lowest)} to {shown(highest)}; a value outside becomes the nearer of the two."
+    bounds = (f"{'A whole number from' if whole else 'From'} {shown(lowest)} to {shown(highest)}; "
+              "a value outside becomes the nearer of the two.")
     return f"{hint.rstrip('.')}. {bounds}" if hint else bounds
 
 

@@ -272,8 +272,11 @@ def test_every_number_field_of_the_researcher_page_says_its_bounds(rserver):
     for el in fields:
         lo, hi = el.props["min"], el.props["max"]
         assert lo is not None and hi is not None, el.label
-        assert number_hint(lo, hi) in (el.props.get("hint") or ""), (el.label, el.props.get("hint"))
+        whole = float(el.props["step"]).is_integer()  # its input drops a typed point ("2.5" became 25): said
+        assert number_hint(lo, hi, whole=whole) in (el.props.get("hint") or ""), (el.label, el.props.get("hint"))
+        assert ("A whole number from" in el.props["hint"]) == whole, (el.label, el.props.get("hint"))
     assert number_hint(200, 1_000_000) == "From 200 to 1,000,000; a value outside becomes the nearer of the two."
+    assert number_hint(0, 5, whole=True) == "A whole number from 0 to 5; a value outside becomes the nearer of the two."
     assert number_hint(0.05, 2.0, "How near.") == "How near. From 0.05 to 2; a value outside becomes the nearer of the two."
 
 
