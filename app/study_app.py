@@ -894,7 +894,7 @@ class StudyApp:
         """What a screen reader is told of the status line (app/announcer.py): a path starts, a
         replay ends, or all have been shown; not the line's own words, which stay on the page."""
         count = "both" if n == 2 else f"all {COUNT_WORDS.get(n, n)}"
-        if p is None and ended is not None:  # (the words after every replay were the same: not told)
+        if p is None and ended is not None:  # (it was told as "all shown" again)
             return f"The {step.labels[ended]} has ended: watch any again, or answer."
         if p is None:
             return f"{count.capitalize()} shown: watch any again, or answer."
