@@ -19,6 +19,10 @@ check icon, which a screen reader did not say; :func:`set_pressed` gives the pag
 such buttons with their state, kept as ``aria-pressed`` on each button of that label as viser
 redraws them ("The second, toggle button, pressed").
 
+:func:`focus_header` moves the focus to a folder's header once it is built: viser removes a
+control with the panel part it stands in, so a participant's Next left the focus on the page and
+the keyboard started from the top of the panel at each new question.
+
 It also makes a folder's header a button the keyboard reaches: viser 1.1.1 opens
 and closes a folder on a click of its header (a ``Paper`` holding the label and a
 chevron icon), which Tab never reached, so a volunteer without a mouse could not
@@ -82,6 +86,22 @@ NAMES_JS = """
       }
     });
   }
+  // focus_header: a replaced panel part left the focus on the page's body (a new question: the
+  // keyboard started again from the top); the new part's header takes it, once it is built
+  window.__focusHeader = function (text) {
+    // (the control focused now, an old Next, is removed only as viser redraws: waited for)
+    const before = document.activeElement;
+    let tries = 0, held = 0;
+    (function look() {
+      const active = document.activeElement;
+      const header = Array.from(document.querySelectorAll('.mantine-Paper-root > .mantine-Paper-root[tabindex="0"]'))
+        .find(function (h) { return h.isConnected && h.textContent.trim() === text; });
+      if (header && active === header) { if (++held >= 3) return; }  // stayed: viser's redraw is over
+      else if (header && (!active || active === document.body)) { header.focus(); held = 0; }
+      else if (active && active !== document.body && active !== before && active !== header) return;  // moved on: left
+      if (++tries < 100) setTimeout(look, 100);  // 10 s: a map step can take seconds to draw
+    })();
+  };
   function nameAll() {
     folderHeaders();
     toggles();
@@ -121,3 +141,9 @@ def set_pressed(client, states: dict[str, bool]) -> None:
     """Tell ``client``'s page which toggle buttons (by their label) are pressed: ``{}`` where the
     page shows none. Kept in the page, so buttons built after it get theirs too."""
     run_page_script(client, f"window.__setPressed && window.__setPressed({json.dumps(states)});")
+
+
+def focus_header(client, title: str) -> None:
+    """Move ``client``'s focus to the folder headed ``title`` as soon as it is built, if the focus
+    is on no control then (a removed button leaves it on the page); a focus elsewhere is left."""
+    run_page_script(client, f"window.__focusHeader && window.__focusHeader({json.dumps(title)});")

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 
 import viser
 
-from app.accessible_names import set_pressed
+from app.accessible_names import focus_header, set_pressed
 from app.announcer import Announcer, spoken
 from app.attempt_limits import FailureWindow, JoinLimits, client_key, wait_in_words
 from app.browser_ids import stored_id, stored_value
@@ -673,7 +673,8 @@ class StudyApp:
                 s.path.set(poses[:, :2])
                 s.marker.set_pose(s.client, poses[-1])
         gui = s.client.gui
-        with gui.add_folder(self._title(s, step), order=10) as folder:
+        title = self._title(s, step)
+        with gui.add_folder(title, order=10) as folder:
             g = StepGui(folder=folder)
             if step.kind == "consent":
                 gui.add_markdown(step.text)
@@ -702,6 +703,7 @@ class StudyApp:
                 else:
                     g.answers[slot].value = value
         self._tell_pressed(s)
+        focus_header(s.client, title)  # the answered step's Next went with it: the keyboard goes on here
         if step.kind in ("pick", "rate"):
             unseen = [k for k in range(len(s.trajectories)) if k not in s.watched]
             if unseen:

@@ -261,6 +261,11 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     page.get_by_role("button", name="Next").click()
     step = plan[-1]
     page.get_by_text("Part 4 of 4").wait_for(timeout=APPEAR_MS)
+    # the focus goes to the new question's header (Next went with the old one: the keyboard started
+    # again from the top of the panel)
+    poll(lambda: page.evaluate("document.activeElement.textContent.trim()").startswith("Part 4 of 4"), 5,
+         "the focus on the new question's header")
+    assert page.evaluate("document.activeElement.getAttribute('role')") == "button"
     page.get_by_text("all three ways of moving").wait_for(timeout=60_000)
     ratings = {"rrt*": "1", "nn-rrt*": "4", "gan-rrt*": "5"}
     for label, role in zip(step.labels, step.shown):
