@@ -221,9 +221,58 @@ def training_split_note(store, study: Study) -> str | None:
             "generalise (the defaults draw from the test split)")
 
 
+ALIKE_M = 0.10
+"""Two planners' paths of one Likert room never further apart than this (m, the larger of the
+two directed Hausdorff distances) look the same when the robot is animated along them: 10 cm
+on a map of rooms metres wide, half the robot's radius."""
+
+
+def alike_pairs(paths: dict[str, np.ndarray], within: float = ALIKE_M) -> list[tuple[str, str, float]]:
+    """The pairs of ``paths`` (planner -> xy) that are nowhere further than ``within`` apart, with
+    that largest distance: (a, b, metres), in the dict's order."""
+    from itertools import combinations
+
+    from planner.metrics import point_to_polyline, resample
+
+    def gap(a, b):  # the farthest a point of a (every 0.1 m) lies from b's polyline, and back
+        return max(float(point_to_polyline(resample(a), b).max()), float(point_to_polyline(resample(b), a).max()))
+
+    pairs = []
+    for a, b in combinations(paths, 2):
+        d = gap(np.asarray(paths[a], float), np.asarray(paths[b], float))
+        if d <= within:
+            pairs.append((a, b, d))
+    return pairs
+
+
+def alike_likert_paths(store, study: Study) -> list[str]:
+    """The study's Likert rooms where two planners' paths look the same, in words ("NN-RRT* and
+    GAN-RRT* in office_03_c (at most 1 cm apart)"); participants rate one path twice there (a QA
+    pass: NN-RRT*'s and GAN-RRT*'s a few millimetres apart; the default study has such a room)."""
+    from app.study_stats import PLANNER_LABELS  # (it imports this module)
+
+    alike = []
+    for sid in study.likert_scenarios:
+        paths = {p: frozen_path(store, study, sid, p)[0] for p in LIKERT_PLANNERS}
+        alike += [f"{PLANNER_LABELS[a]} and {PLANNER_LABELS[b]} in {sid} (at most {max(d, 0.01) * 100:.0f} cm apart)"
+                  for a, b, d in alike_pairs(paths)]
+    return alike
+
+
+def alike_paths_note(store, study: Study) -> str | None:
+    """The creation note of :func:`alike_likert_paths` (None: no such room)."""
+    alike = alike_likert_paths(store, study)
+    if not alike:
+        return None
+    return (f"the Likert stage shows two planners' paths that look the same: {'; '.join(alike)}; participants rate "
+            "one path twice there (the costs agree on it); other Likert scenarios compare the planners where they "
+            "differ")
+
+
 def creation_notes(store, study: Study) -> list[str]:
     """What to tell the researcher who just created ``study`` (the Studies tab and ``study create``)."""
-    return [n for n in (demo_source_note(study.config["demo_source"]), training_split_note(store, study)) if n]
+    return [n for n in (demo_source_note(study.config["demo_source"]), training_split_note(store, study),
+                        alike_paths_note(store, study)) if n]
 
 
 def load_study(store, ref) -> Study:

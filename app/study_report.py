@@ -28,7 +28,7 @@ from pathlib import Path
 
 from app.markdown_guard import text as markdown_text
 from app.palette import PANEL_CHART_POINTS, hex_colour, slant_tick_labels
-from app.studies import TURING_ROLES, Study, load_study
+from app.studies import TURING_ROLES, Study, alike_likert_paths, load_study
 from app.study_stats import CHANCE, PLANNER_LABELS, StudyStats, picked_role, study_stats
 from app.wording import count_of
 
@@ -96,7 +96,8 @@ def _scale_note(study: Study) -> str:
 
 
 def _sections(study: Study, st: StudyStats, started: int, finished: int, markdown: bool,
-              closed_at: float | None = None, withdrawn: int = 0, completed: frozenset[str] = frozenset()) -> str:
+              closed_at: float | None = None, withdrawn: int = 0, completed: frozenset[str] = frozenset(),
+              alike: tuple[str, ...] = ()) -> str:
     h = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     out = []
     title = f"Study {study.code}: {markdown_text(study.name) if markdown else study.name}"
@@ -162,6 +163,9 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
         out.append("Scenarios: " + ", ".join(f"{i + 1} = {s} ({lt.counts[s]} rating(s))"
                                              for i, s in enumerate(lt.scenarios))
                    + f"; {lt.n_participants} valid participant(s). {_scale_note(study)}")
+        if alike:  # a tie there is one path rated twice, not two planners rated alike
+            out.append(f"Paths that look the same: {'; '.join(alike)}. Their ratings there compare one path with "
+                       "itself.")
         fr = st.friedman
         if fr is None:
             out.append("Friedman test: needs at least 2 participants.")
@@ -389,11 +393,12 @@ def study_report(store, study, out_dir=None, panel: bool = False) -> Report:
     started, finished = len(parts), len(completed)
     closed_at = store.study(study.id)["closed_at"]
     withdrawn = store.withdrawals(study.id)
+    alike = tuple(alike_likert_paths(store, study))
     rep = Report(study=study, stats=st, participants_started=started, participants_finished=finished,
                  text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at,
-                                withdrawn=withdrawn, completed=frozenset(completed)),
+                                withdrawn=withdrawn, completed=frozenset(completed), alike=alike),
                  markdown=_sections(study, st, started, finished, markdown=True, closed_at=closed_at,
-                                    withdrawn=withdrawn, completed=frozenset(completed)),
+                                    withdrawn=withdrawn, completed=frozenset(completed), alike=alike),
                  rows=answer_rows(study, answers, st.validity, completed))
     if out_dir is not None:
         out = Path(out_dir)

@@ -253,3 +253,67 @@ def test_no_path_at_all_names_scenario_and_planner(bundled_store, monkeypatch):
     monkeypatch.setattr(planner.planners, "plan", hopeless)
     _refused(bundled_store, f"scenario '{sid}': rrt\\* found no path with {TEST_NODES} nodes \\(seeds 0-4\\): "
              "walled in", turing_scenarios=[], likert_scenarios=[sid])
+
+
+def test_alike_paths_are_those_nowhere_further_apart_than_10_cm():
+    """The farthest either path lies from the other decides: a path that runs beside another
+    for most of the room but bends away once is not the same path."""
+    from app.studies import ALIKE_M, alike_pairs
+
+    line = np.column_stack([np.linspace(0, 8, 81), np.zeros(81)])
+    beside = line + [0, 0.06]
+    bend = line.copy()
+    bend[38:43, 1] = 0.5  # half a metre off for 0.4 m of 8
+    pairs = alike_pairs({"rrt*": line, "nn-rrt*": beside, "gan-rrt*": bend})
+    assert [(a, b) for a, b, _ in pairs] == [("rrt*", "nn-rrt*")] and pairs[0][2] == pytest.approx(0.06)
+    assert alike_pairs({"a": line, "b": line + [0, ALIKE_M + 0.01]}) == []
+    assert alike_pairs({"a": line, "b": line[::-1]})[0][2] == pytest.approx(0)  # drawn the other way: the same
+
+
+def test_a_likert_room_whose_planners_plan_the_same_path_is_named_at_creation_and_in_the_report(
+        bundled_store, monkeypatch, capsys):
+    """Participants rated one path twice where NN-RRT* and GAN-RRT* planned paths millimetres apart
+    (a QA pass; the default study has such a room): the researcher is told which room and planners
+    as the study is created, and the report says it beside the ratings."""
+    import dataclasses
+
+    from study_fixtures import run_participant
+
+    import planner.planners
+    from app.cli import main
+    from app.studies import alike_paths_note, load_study
+    from app.study_report import study_report
+
+    real = planner.planners.plan
+    same, other = bundled_store.scenario_ids("test")[:2]
+
+    def agreeing(scn, asked, **kw):
+        name = asked
+        # the planners' paths 0.3 m apart (straight corridors give alike paths anyway: set here),
+        # except GAN-RRT*'s in one room: NN-RRT*'s, 2 cm aside
+        if name in LIKERT_PLANNERS:
+            name, kw = "rrt*", {k: v for k, v in kw.items() if k != "cost_model"}
+        res = real(scn, name, **kw)
+        aside = {"rrt*": 0.0, "nn-rrt*": 0.3, "gan-rrt*": 0.32 if scn.id == same else 0.6}.get(asked, 0.0)
+        return dataclasses.replace(res, path=res.path + [0.0, aside])
+
+    monkeypatch.setattr(planner.planners, "plan", agreeing)
+    assert main(["--db", str(bundled_store.path), "study", "create", "--name", "alike", "--turing", "none",
+                 "--likert", f"{same},{other}", "--nodes", str(TEST_NODES)]) == 0
+    err = capsys.readouterr().err
+    assert (f"note: the Likert stage shows two planners' paths that look the same: NN-RRT* and GAN-RRT* in {same} "
+            "(at most 2 cm apart); participants rate one path twice there") in err, err
+    assert "(at most 2 cm apart); participants rate" in err  # that pair only
+    study = load_study(bundled_store, bundled_store.studies()[-1]["code"])
+    run_participant(bundled_store, study, "v01", q2="2a", q4="rrt", complete=True, turing=lambda sid: "gan-rrt*",
+                    ratings=lambda sid: {"rrt*": 3, "nn-rrt*": 4, "gan-rrt*": 4})
+    assert (f"Paths that look the same: NN-RRT* and GAN-RRT* in {same} (at most 2 cm apart). Their ratings there "
+            "compare one path with itself.") in study_report(bundled_store, study).text
+    # the template study's rooms, planned as they are: named exactly where the paths are that close
+    template = load_study(bundled_store, bundled_store.studies()[0]["code"])
+    from app.studies import alike_pairs, frozen_path
+
+    expected = [sid for sid in template.likert_scenarios
+                if alike_pairs({p: frozen_path(bundled_store, template, sid, p)[0] for p in LIKERT_PLANNERS})]
+    note = alike_paths_note(bundled_store, template)
+    assert (note is None) == (not expected) and all(sid in note for sid in expected)
