@@ -153,7 +153,12 @@ def cmd_export(args) -> int:
         if out.exists() and any(out.iterdir()) and not args.force:
             raise CliError(f"{out} is not empty; pass --force to write into it")
         n_s, n_d = store.export_folder(out, ids, include_excluded=args.include_excluded)
-    print(f"wrote {n_s} scenario(s) and {n_d} demonstration(s) to {out}")
+        # an export without them said nothing of the excluded demos it left out: a round trip lost them
+        left_out = 0 if args.include_excluded else sum(
+            r["excluded_demos"] for r in store.scenario_summaries() if not ids or r["id"] in ids)
+    print(f"wrote {n_s} scenario(s) and {n_d} demonstration(s) to {out}"
+          + (f"; {left_out} excluded demonstration(s) left out (--include-excluded writes them, with "
+             "excluded.csv)" if left_out else ""))
     return 0
 
 

@@ -33,6 +33,13 @@ def test_import_then_list_then_export(tmp_path, small_dataset, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split()[-1] == "excluded" and lines[1].split()[-3:] == ["0", "0", "1"]
     assert lines[-1] == "1 scenario(s), 0 demonstration(s) in use, 1 excluded (stored, left out of training and evaluation)"
+    # an export leaves it out, and says so (a round trip lost it without a word)
+    assert run(db, "export", str(tmp_path / "plain")) == 0
+    assert capsys.readouterr().out.strip() == (
+        f"wrote 1 scenario(s) and 0 demonstration(s) to {tmp_path / 'plain'}; 1 excluded demonstration(s) left "
+        "out (--include-excluded writes them, with excluded.csv)")
+    assert run(db, "export", str(tmp_path / "all"), "--include-excluded") == 0
+    assert capsys.readouterr().out.strip() == f"wrote 1 scenario(s) and 1 demonstration(s) to {tmp_path / 'all'}"
     with Store(db) as s:
         s.include_demo(s.demos(include_excluded=True)[0].db_id)
     assert run(db, "export", str(tmp_path / "out")) == 0
