@@ -141,7 +141,9 @@ def check_demo(demo: Demonstration, scn: Scenario) -> list[Problem]:
         )
     k = polyline_hits_obstacle(scn.map, xy)
     if k is not None:
-        problems.append((f"poses[{k}]", f"the path from pose {k} to {k + 1} passes through an obstacle"))
+        (x0, y0), (x1, y1) = xy[k], xy[k + 1]
+        problems.append((f"poses[{k}]", f"the path from pose {k} ({x0:.2f}, {y0:.2f}) to {k + 1} ({x1:.2f}, "
+                                        f"{y1:.2f}) passes through an obstacle"))
     return problems
 
 

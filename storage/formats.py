@@ -260,15 +260,45 @@ def _kind(v) -> str:
     return type(v).__name__.replace("dict", "object").replace("list", "list")
 
 
-def _load_json(path: Path, text: str | None = None):
+def read_utf8(path: Path, encoding: str = "utf-8-sig") -> str:
+    """A text file's words; FormatError naming ``path`` if it cannot be read, and saying so of a
+    file saved as UTF-16 (Windows' "Unicode"), which read as 'utf-8' codec errors."""
     try:
-        # utf-8-sig: a byte-order mark (Windows Notepad and PowerShell 5 write one) is no problem
-        text = path.read_text(encoding="utf-8-sig") if text is None else text
-    except (OSError, UnicodeDecodeError) as e:
+        return path.read_text(encoding=encoding)
+    except UnicodeDecodeError as e:
+        head = path.read_bytes()[:2]
+        if head in (b"\xff\xfe", b"\xfe\xff"):
+            raise FormatError(path, None, "the file is UTF-16 text; save it as UTF-8") from None
+        raise FormatError(path, None, f"cannot read: not UTF-8 text ({e})") from None
+    except OSError as e:
         raise FormatError(path, None, f"cannot read: {e}") from None
+
+
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs):
+    """json's object hook: a name twice in one object is refused (json keeps the last one silently,
+    so an edited file's second "id" won over its first unseen)."""
+    obj = {}
+    for k, v in pairs:
+        if k in obj:
+            raise _DuplicateKey(k)
+        obj[k] = v
+    return obj
+
+
+def _load_json(path: Path, text: str | None = None):
+    # utf-8-sig: a byte-order mark (Windows Notepad and PowerShell 5 write one) is no problem
+    text = read_utf8(path) if text is None else text
     try:
         # NaN/Infinity are not JSON; accept them here only to name the field later.
-        return json.loads(text, parse_constant=float)
+        return json.loads(text, parse_constant=float, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as e:
+        raise FormatError(path, e.key, "appears twice in one object; give each field once") from None
     except ValueError as e:  # JSONDecodeError, or an integer of more than 4300 digits
         raise FormatError(path, None, f"not valid JSON: {e}") from None
 
@@ -362,6 +392,9 @@ def decode_map_image(data: bytes, file, field_name: str = "image", image_name: s
         raise too_large(*size)
     buf = np.frombuffer(data, dtype=np.uint8)
     img = _quiet_imdecode(buf) if len(buf) else None
+    if img is None and data[:2] == b"P2":
+        # a plain-text PGM whose last number ends the file: OpenCV wants whitespace after it
+        img = _quiet_imdecode(np.frombuffer(data + b"\n", dtype=np.uint8))
     if img is None:
         raise FormatError(file, field_name, f"cannot decode {image_name or 'the image'}: truncated, damaged or "
                                             "not a PNG or PGM image")
@@ -386,12 +419,23 @@ def _quiet_imdecode(buf: np.ndarray):
         logging.setLogLevel(level)
 
 
+class _MapYamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading numbers as YAML 1.2 and ROS's yaml-cpp do: ``5e-2`` and ``1E3``
+    (no point) are numbers there, strings in PyYAML's YAML 1.1, so "resolution: 5e-2" was refused."""
+
+
+_MapYamlLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_MapYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
 def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None = None) -> tuple[GridMap, str]:
     """Parse map YAML text. ``image_loader(ref) -> (bytes, format, name)`` reads the image
     (``name``: the image file's name as its user knows it, for the messages about it).
     Every problem of the file, its image's among them, is named in the one error raised."""
     try:
-        obj = yaml.safe_load(text)
+        obj = yaml.load(text, Loader=_MapYamlLoader)  # noqa: S506 (a SafeLoader)
     except (yaml.YAMLError, ValueError) as e:  # ValueError: e.g. an integer of more than 4300 digits
         raise FormatError(file, None, f"not valid YAML: {e}") from None
     if obj is None:
@@ -453,10 +497,7 @@ def read_map(yaml_path: Path, root: Path | None = None, name: str | None = None)
             raise FormatError(yaml_path, "image", f"image must be PNG or PGM, got {p.suffix!r}")
         return p.read_bytes(), fmt, p.name
 
-    try:
-        text = yaml_path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise FormatError(yaml_path, None, f"cannot read: {e}") from None
+    text = read_utf8(yaml_path, "utf-8")
     gm, image_ref = parse_map_yaml(text, yaml_path, name or yaml_path.stem, load, root)
     return MapFile(gm, yaml_path, image_ref)
 
@@ -494,10 +535,15 @@ def write_map(gm: GridMap, maps_dir: Path) -> Path:
 SCENARIO_FIELDS = {"id", "map", "start", "goal", "pedestrians", "split", "goal_tolerance"}
 
 
-def _pose(f: _Fields, key: str) -> Pose | None:
+def _pose(f: _Fields, key: str, heading: bool = True) -> Pose | None:
+    """The ``key`` object's x, y and (``heading``) optional yaw. A goal has none (formats.md: {x, y}):
+    a yaw there was read and dropped without a word, so it is refused."""
     s = f.sub(key)
-    s.only({"x", "y", "yaw"})
-    x, y, yaw = s.number("x"), s.number("y"), s.number("yaw", 0.0)
+    if not heading and isinstance(s.obj, dict) and "yaw" in s.obj:
+        s.problem("yaw", "a goal has no heading (a drive ends anywhere within its tolerance, facing any way); "
+                         "give only x and y")
+    s.only({"x", "y", "yaw"})  # (a goal's yaw named above)
+    x, y, yaw = s.number("x"), s.number("y"), s.number("yaw", 0.0) if heading else 0.0
     return None if None in (x, y, yaw) else Pose(x, y, yaw)
 
 
@@ -514,7 +560,7 @@ def parse_scenario(obj, file, map_lookup) -> Scenario:
     if sid is not None and not ID_RE.match(sid):
         f.problem("id", f"{_shown(sid)} must match [A-Za-z0-9_-]{{1,64}}")
     map_ref = f.string("map")
-    start, goal = _pose(f, "start"), _pose(f, "goal")
+    start, goal = _pose(f, "start"), _pose(f, "goal", heading=False)
     peds = []
     for i, p in enumerate(f.items("pedestrians") if f.has("pedestrians") else []):
         pf = f.at(f"pedestrians[{i}]", p)

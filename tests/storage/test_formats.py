@@ -123,7 +123,8 @@ CASES = [
     ("bad id", lambda r: _edit_json(_scn(r), lambda o: _set(o, "id", "a b")), "hall_a.json", "id", "must match"),
     ("duplicate scenario id", _duplicate_scenario, "hall_copy.json", "id", "duplicate scenario id 'hall_a'"),
     ("timestamps not ascending", lambda r: _edit_json(_demo(r), _late_poses), "hall_a__v1.json", "poses[5]", "not ascending"),
-    ("demo through obstacle", lambda r: _edit_json(_demo(r), _through_pillar), "hall_a__v1.json", "poses[", "passes through an obstacle"),
+    ("demo through obstacle", lambda r: _edit_json(_demo(r), _through_pillar), "hall_a__v1.json", "poses[26]",
+     "the path from pose 26 (2.68, 2.00) to 27 (2.76, 2.00) passes through an obstacle"),
     ("demo not at goal", lambda r: _edit_json(_demo(r), _short_demo), "hall_a__v1.json", "poses[", "from the goal"),
     ("demo unknown scenario", lambda r: _edit_json(_demo(r), lambda o: _set(o, "scenario", "nowhere")), "hall_a__v1.json", "scenario", "unknown scenario"),
     ("demo bad source", lambda r: _edit_json(_demo(r), lambda o: _set(o, "source", "human")), "hall_a__v1.json", "source", "must be one of"),
@@ -132,6 +133,16 @@ CASES = [
     ("integer past Python's digit limit", lambda r: _scn(r).write_text(_scn(r).read_text().replace('"x": 0.6', '"x": 1' + "0" * 5000, 1)), "hall_a.json", None, "not valid JSON: Exceeds the limit (4300 digits)"),
     ("yaml integer past the digit limit", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 5000)), "hall.yaml", None, "not valid YAML"),
     ("not JSON", lambda r: _scn(r).write_text("{ nope"), "hall_a.json", None, "not valid JSON"),
+    # json keeps the last of two: an edited file's second "id" won unseen (a QA pass)
+    ("a field twice", lambda r: _scn(r).write_text(_scn(r).read_text().replace("{", '{"id": "hall_z", ', 1)),
+     "hall_a.json", "id", "appears twice in one object; give each field once"),
+    # formats.md: the goal is {x, y}; a yaw was read and dropped without a word
+    ("goal with a heading", lambda r: _edit_json(_scn(r), lambda o: _set(o, "goal.yaw", 1.0)), "hall_a.json",
+     "goal.yaw", "a goal has no heading"),
+    ("demo saved as UTF-16", lambda r: _demo(r).write_text(_demo(r).read_text(), encoding="utf-16"),
+     "hall_a__v1.json", None, "the file is UTF-16 text; save it as UTF-8"),
+    ("demo not UTF-8", lambda r: _demo(r).write_bytes(_demo(r).read_bytes().replace(b'"v1"', b'"v\xe91"')),
+     "hall_a__v1.json", None, "cannot read: not UTF-8 text"),
     ("swapped yaml thresholds", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("occupied_thresh: 0.65", "occupied_thresh: 0.1")), "hall.yaml", "free_thresh", "0.196 is above occupied_thresh 0.1 (swapped?)"),
     ("bad yaml resolution", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "-1")), "hall.yaml", "resolution", "must be positive"),
 ]
@@ -354,6 +365,34 @@ def test_pgm_maps_are_read(tmp_path):
     ds = read_dataset(root)
     assert ds.scenarios["hall_a"].map.image_format == "pgm"
     assert np.array_equal(ds.scenarios["hall_a"].map.image, img)
+
+
+def test_a_plain_text_pgm_without_a_last_newline_is_read(tmp_path):
+    """OpenCV refused a P2 (plain-text) PGM whose last number ends the file as damaged."""
+    root = write_small_dataset(tmp_path / "ds")
+    img = cv2.imread(str(root / "maps" / "hall.png"), cv2.IMREAD_UNCHANGED)
+    rows = "\n".join(" ".join(str(v) for v in row) for row in img)
+    (root / "maps" / "hall.pgm").write_text(f"P2\n{img.shape[1]} {img.shape[0]}\n255\n{rows}")  # no newline at the end
+    (root / "maps" / "hall.png").unlink()
+    y = root / "maps" / "hall.yaml"
+    y.write_text(y.read_text().replace("hall.png", "hall.pgm"))
+    assert np.array_equal(read_dataset(root).scenarios["hall_a"].map.image, img)
+
+
+def test_map_yaml_numbers_read_as_ros_reads_them(tmp_path):
+    """ROS's yaml-cpp reads 5e-2 as a number; PyYAML (YAML 1.1) read it as text and the map was
+    refused ("expected a number, got string '5e-2'")."""
+    root = write_small_dataset(tmp_path / "ds")
+    y = root / "maps" / "hall.yaml"
+    text = y.read_text()
+    assert "resolution: 0.05" in text and "origin: [0.0, 0.0, 0.0]" in text
+    y.write_text(text.replace("resolution: 0.05", "resolution: 5e-2").replace("origin: [0.0, 0.0, 0.0]",
+                                                                                "origin: [0E0, -0.0e+0, 0e-3]"))
+    gm = read_dataset(root).scenarios["hall_a"].map
+    assert gm.resolution == 0.05 and tuple(gm.origin) == (0.0, 0.0, 0.0)
+    y.write_text(text.replace("resolution: 0.05", "resolution: '5e-2'"))  # quoted: text, as before
+    with pytest.raises(DatasetInvalid, match="field 'resolution': expected a number, got string '5e-2'"):
+        read_dataset(root)
 
 
 def test_single_scenario_file_is_read(small_dataset):
