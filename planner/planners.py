@@ -137,12 +137,13 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
 
 def planned_path_obj(result: PlanResult, scenario: Scenario, planner: str, model_ref: str | None,
                      seed: int | None, nodes: int | None) -> dict:
-    """The planned-path object of ``docs/formats.md`` (``nodes`` is null for A*)."""
+    """The planned-path object of ``docs/formats.md`` (``seed`` and ``nodes`` are null for A*, which
+    uses neither: a seed there read as one that mattered)."""
     obj = {
         "scenario": scenario.id,
         "planner": planner,
         "model": model_ref,
-        "seed": None if seed is None else int(seed),
+        "seed": None if planner == "astar" or seed is None else int(seed),
         "nodes": None if planner == "astar" or nodes is None else int(nodes),
         "time_s": round(float(result.time_s), 6),
         "cost": round(float(result.cost), 6) if math.isfinite(result.cost) else None,

@@ -78,7 +78,8 @@ def test_planned_path_json_follows_the_format(office):
     assert obj["cost"] == pytest.approx(r.cost, abs=1e-6)
 
     a = plan(office, "astar")
-    assert json.loads(planned_path_json(a, office, "astar", None, 0, 5000))["nodes"] is None
+    astar_obj = json.loads(planned_path_json(a, office, "astar", None, 0, 5000))
+    assert astar_obj["nodes"] is None and astar_obj["seed"] is None  # A* uses neither
 
 
 def test_planned_path_json_without_a_path_carries_the_error(open_room):
