@@ -419,6 +419,19 @@ def _quiet_imdecode(buf: np.ndarray):
         logging.setLogLevel(level)
 
 
+def _yaml_problem(e: Exception) -> str:
+    """PyYAML's error in one line, with its place in the file (its own text ran over five lines,
+    quoting the line and naming the file "<unicode string>")."""
+    mark = getattr(e, "problem_mark", None)
+    if not isinstance(e, yaml.MarkedYAMLError) or mark is None or not e.problem:
+        return f": {e}"
+    where = f" at line {mark.line + 1}, column {mark.column + 1}: {e.problem}"
+    ctx = e.context_mark
+    if e.context and ctx is not None:
+        where += f" ({e.context} at line {ctx.line + 1}, column {ctx.column + 1})"
+    return where
+
+
 class _MapYamlLoader(yaml.SafeLoader):
     """PyYAML's safe loader, reading numbers as YAML 1.2 and ROS's yaml-cpp do: ``5e-2`` and ``1E3``
     (no point) are numbers there, strings in PyYAML's YAML 1.1, so "resolution: 5e-2" was refused."""
@@ -437,7 +450,7 @@ def parse_map_yaml(text: str, file, name: str, image_loader, root: Path | None =
     try:
         obj = yaml.load(text, Loader=_MapYamlLoader)  # noqa: S506 (a SafeLoader)
     except (yaml.YAMLError, ValueError) as e:  # ValueError: e.g. an integer of more than 4300 digits
-        raise FormatError(file, None, f"not valid YAML: {e}") from None
+        raise FormatError(file, None, f"not valid YAML{_yaml_problem(e)}") from None
     if obj is None:
         raise FormatError(file, None, "the file is empty (a map_server YAML names its image, resolution and origin)")
     f = _Fields(file, obj)

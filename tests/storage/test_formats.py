@@ -133,6 +133,9 @@ CASES = [
     ("integer past Python's digit limit", lambda r: _scn(r).write_text(_scn(r).read_text().replace('"x": 0.6', '"x": 1' + "0" * 5000, 1)), "hall_a.json", None, "not valid JSON: Exceeds the limit (4300 digits)"),
     ("yaml integer past the digit limit", lambda r: (r / "maps" / "hall.yaml").write_text((r / "maps" / "hall.yaml").read_text().replace("0.05", "1" + "0" * 5000)), "hall.yaml", None, "not valid YAML"),
     ("not JSON", lambda r: _scn(r).write_text("{ nope"), "hall_a.json", None, "not valid JSON"),
+    ("not YAML", lambda r: (r / "maps" / "hall.yaml").write_text("image: hall.png\nresolution: [0.05\n"), "hall.yaml",
+     None, "not valid YAML at line 3, column 1: expected ',' or ']', but got '<stream end>' (while parsing a flow "
+     "sequence at line 2, column 13)"),
     # json keeps the last of two: an edited file's second "id" won unseen (a QA pass)
     ("a field twice", lambda r: _scn(r).write_text(_scn(r).read_text().replace("{", '{"id": "hall_z", ', 1)),
      "hall_a.json", "id", "appears twice in one object; give each field once"),
