@@ -35,6 +35,7 @@ from app.accessible_names import install as install_accessible_names
 from app.announcer import install as install_announcer
 from app.browser_ids import ClientGone, client_gone
 from app.form_enter import install as install_form_enter
+from app.number_fields import install as install_number_fields
 from app.page_style import add_page_style
 from app.palette import BRAND_COLOUR
 from storage.formats import DatasetInvalid
@@ -224,6 +225,7 @@ class GanrrtServer:
             install_accessible_names(client)  # text inputs and answer buttons named for screen readers
             install_announcer(client)  # a live region: what changes (a path starts, the robot is blocked) is told
             install_form_enter(client)  # Enter submits a form once what was typed has gone out
+            install_number_fields(client)  # an emptied number field shows again the value the server holds
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)
             except (TimeoutError, RuntimeError):

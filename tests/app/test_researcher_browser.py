@@ -269,3 +269,33 @@ def test_a_long_unbroken_word_in_a_message_wraps_inside_the_panel(page, rserver)
     widest = page.evaluate("""() => Math.max(...[...document.querySelectorAll('p, li')]
         .filter(e => e.offsetParent !== null).map(e => e.scrollWidth - e.clientWidth))""")
     assert widest <= 1, f"a paragraph's text runs {widest} px past its box"
+
+
+def test_a_number_field_emptied_and_left_shows_the_value_the_server_holds(page, rserver):
+    """viser sends nothing for an emptied number field: the field showed nothing while the server
+    kept its last value, and a training started then ran with a number the page did not show (a
+    QA pass). Left empty, the field shows that value again (app/number_fields.py)."""
+    app = rserver.apps["researcher"]
+    page.goto(rserver.url)
+    page.get_by_role("button", name="Researcher").click(timeout=APPEAR_MS)
+    text_input(page, "Your name").fill("Ada")
+    text_input(page, "Passphrase").fill(PASSPHRASE)
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_text("Signed in as").wait_for(timeout=APPEAR_MS)
+    close_notifications(page)
+    page.get_by_role("tab", name="Retraining").click()
+    epochs = shown(page, "Epochs")
+    epochs.fill("7")
+    tab = poll(lambda: app.sessions() and app.sessions()[0], 5, "the session").tab("training")
+    poll(lambda: tab.epochs.value == 7, 5, "7 to reach the server")
+    epochs.fill("")
+    epochs.press("Tab")  # left empty
+    poll(lambda: epochs.input_value() == "7", 5, "the field to show 7 again")
+    assert tab.epochs.value == 7
+    epochs.fill("-")  # no number either
+    shown(page, "Seed").click()
+    poll(lambda: epochs.input_value() == "7", 5, "the field to show 7 again")
+    epochs.fill("12")  # a number is kept as typed
+    epochs.press("Tab")
+    poll(lambda: tab.epochs.value == 12, 5, "12 to reach the server")
+    assert epochs.input_value() == "12"
