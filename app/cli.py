@@ -11,6 +11,7 @@ import argparse
 import os
 import sqlite3
 import sys
+from collections import Counter
 from pathlib import Path
 
 DEFAULT_DB = "ganrrt.db"
@@ -185,10 +186,15 @@ def cmd_render(args) -> int:
         raise CliError(f"--out: {args.out!r} must end in .png")
     with open_store(args) as store:
         scn = resolve_scenario(store, args.scenario)
-        demos = store.demos(scenario=scn.id) if not args.no_demos else []
+        if args.no_demos and args.source:
+            raise CliError("--source chooses which demonstrations to draw; --no-demos draws none: give one of them")
+        demos = [] if args.no_demos else store.demos(scenario=scn.id, source=args.source)
     img = render_scenario(scn, demos=demos, scale=args.scale)
     save_png(img, args.out)
-    print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(demos)} demonstration(s))")
+    # which sources the one colour holds (a volunteer's drive and a synthetic one look alike: a QA pass)
+    by_source = Counter(d.source for d in demos)
+    sources = f": {', '.join(f'{n} {k}' for k, n in sorted(by_source.items()))}" if demos else ""
+    print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(demos)} demonstration(s){sources})")
     return 0
 
 
@@ -227,6 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="FILE.png")
     s.add_argument("--scale", type=int_at_least(1), default=3, help="image pixels per map pixel (default 3)")
     s.add_argument("--no-demos", action="store_true", help="draw the scenario alone, without its demonstrations")
+    # storage.formats.DEMO_SOURCES (a test holds them equal): that module loads OpenCV, the parser stays light
+    s.add_argument("--source", choices=("teleop", "synthetic", "import"),
+                   help="draw only the demonstrations of this source (teleop: the volunteers' drives in the app); "
+                        "all are drawn in one colour")
     s.set_defaults(func=cmd_render)
 
     for register in _plugin_registrars():

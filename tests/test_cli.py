@@ -456,3 +456,39 @@ def test_help_says_each_options_bounds_and_default(capsys, argv, words):
     with pytest.raises(SystemExit):
         main([*argv, "--help"])
     assert words in " ".join(capsys.readouterr().out.split())
+
+
+def test_render_draws_the_demonstrations_of_one_source_and_says_which_it_drew(tmp_path, small_dataset, capsys):
+    """A volunteer's drive and a synthetic or imported one are drawn in one colour: the command says how many of
+    each it drew, and --source draws one kind alone (a QA pass could not tell them apart)."""
+    import cv2
+    import numpy as np
+
+    from planner.scenario import Demonstration
+    from storage.formats import DEMO_SOURCES
+
+    db = tmp_path / "g.db"
+    assert run(db, "import", str(small_dataset)) == 0  # its demo: source "import"
+    with Store(db) as s:
+        o = demo_obj("v-drove")
+        s.save_demo(Demonstration(scenario="hall_a", volunteer="v-drove", source="teleop",
+                                  poses=np.array(o["poses"]) + [0, 0, 0.3, 0]))  # 0.3 m above the other
+        assert {d.source for d in s.demos(scenario="hall_a")} == {"import", "teleop"}
+    capsys.readouterr()
+    both, teleop = tmp_path / "both.png", tmp_path / "teleop.png"
+    assert run(db, "render", "hall_a", "--out", str(both)) == 0
+    assert capsys.readouterr().out.strip().endswith("2 demonstration(s): 1 import, 1 teleop)")
+    assert run(db, "render", "hall_a", "--out", str(teleop), "--source", "teleop") == 0
+    assert capsys.readouterr().out.strip().endswith("1 demonstration(s): 1 teleop)")
+    a, b = cv2.imread(str(both)), cv2.imread(str(teleop))
+    assert a.shape == b.shape and (a != b).any()  # the imported line is gone
+    assert run(db, "render", "hall_a", "--out", str(teleop), "--source", "teleop", "--no-demos") == 2
+    assert "--source chooses which demonstrations to draw; --no-demos draws none" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run(db, "render", "hall_a", "--out", str(teleop), "--source", "human")
+    assert "invalid choice: 'human'" in capsys.readouterr().err
+    # the parser's choices are the format's sources (written out there: storage.formats loads OpenCV)
+    from app.cli import build_parser
+
+    render = build_parser()._subparsers._group_actions[0].choices["render"]
+    assert next(a for a in render._actions if a.dest == "source").choices == DEMO_SOURCES
