@@ -12,7 +12,7 @@ Controls viser labels itself (number inputs, dropdowns, checkboxes) are left
 as they are.
 
 It names viser's icon buttons (its panel's configuration, its command list, a notice's close)
-by their tooltips' words: a screen reader said "button" alone.
+by their tooltips' words: a screen reader said "button" alone; and its progress bars "Progress".
 
 A toggle's state: the study's Turing pick buttons showed the chosen path by a green colour and a
 check icon, which a screen reader did not say; :func:`set_pressed` gives the page the labels of
@@ -106,6 +106,9 @@ NAMES_JS = """
     folderHeaders();
     toggles();
     iconButtons();
+    // viser's progress bar had no name: read as "progress bar, 40%" with nothing saying of what;
+    // the words beside it (the study's "Question 3 of 19") say the rest
+    document.querySelectorAll('[role=progressbar]').forEach(function (bar) { setName(bar, 'Progress'); });
     document.querySelectorAll('p > label[for]').forEach(function (label) {
       const own = document.getElementById(label.htmlFor);
       if (own && (own.tagName === 'INPUT' || own.tagName === 'TEXTAREA')) return;  // labelled already

@@ -233,6 +233,8 @@ def test_on_a_phone_a_path_is_picked_and_each_path_rated_with_one_tap(page, shor
     assert said[-3:] == ["The second of three starts.", "The third of three starts.",
                          "All three shown: watch any again, or answer."], said
     assert page.locator("#live-status").text_content() == said[-1]  # what the region holds, to be read
+    bar = page.get_by_role("progressbar").filter(visible=True)  # viser's bar had no name
+    assert bar.count() == 1 and bar.get_attribute("aria-label") == "Progress", bar.count()
     picked = f"The {turing.labels[turing.shown.index('gan-rrt*')]}"
     button = page.get_by_role("button", name=picked, exact=True)
     box = button.bounding_box()
