@@ -19,6 +19,7 @@ from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR, PLANNER_COLOURS
 from app.researcher_scene import Animation, ScenarioView
 from app.wording import count_of
+from storage.store import StoreError
 
 OTHER_DEMOS = (150, 185, 225)
 DETOUR_FLAG = 2.0
@@ -295,8 +296,12 @@ class DataTab:
         d = self._current()
         if d is None or d["excluded_at"]:
             return
-        self.app.store.exclude_demo(d["id"], by=self.s.researcher, reason=self.reason.value.strip())
-        self.reason.value = ""
+        try:
+            self.app.store.exclude_demo(d["id"], by=self.s.researcher, reason=self.reason.value.strip())
+        except StoreError as e:  # excluded meanwhile (another server on the database): theirs stands
+            self.app.notify(self.s, "Not excluded", f"{e}.", color="yellow")
+        else:
+            self.reason.value = ""
         self.app.data_changed(self.s, "demos")
         self._redraw_if_shown()
 
@@ -304,7 +309,10 @@ class DataTab:
         d = self._current()
         if d is None or not d["excluded_at"]:
             return
-        self.app.store.include_demo(d["id"])
+        try:
+            self.app.store.include_demo(d["id"])
+        except StoreError as e:  # (no such demonstration: the page's list was older than the database)
+            self.app.notify(self.s, "Not included", f"{e}.", color="yellow")
         self.app.data_changed(self.s, "demos")
         self._redraw_if_shown()
 

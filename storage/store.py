@@ -772,18 +772,29 @@ class Store:
         return [dict(r) for r in self._read(sql + " ORDER BY id", params)]
 
     def exclude_demo(self, demo_id: int, by: str, reason: str = "") -> None:
+        """Leave demonstration ``demo_id`` out of training and evaluation, with who and why. One
+        already excluded keeps its exclusion: StoreError says by whom (a second researcher's, or a
+        second server's, exclusion overwrote the first's name, time and reason)."""
         with self._write() as conn:
             cur = conn.execute(
-                "UPDATE demos SET excluded_at = ?, excluded_by = ?, exclude_reason = ? WHERE id = ?",
-                (_now(), by, reason, int(demo_id)),
+                "UPDATE demos SET excluded_at = ?, excluded_by = ?, exclude_reason = ? WHERE id = ?"
+                " AND excluded_at IS NULL", (_now(), by, reason, int(demo_id)),
             )
             if cur.rowcount != 1:
-                raise StoreError(f"no demonstration with id {demo_id}")
+                row = conn.execute("SELECT excluded_by, excluded_at FROM demos WHERE id = ?", (int(demo_id),)).fetchone()
+                if row is None:
+                    raise StoreError(f"no demonstration with id {demo_id}")
+                when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(row["excluded_at"]))
+                raise StoreError(f"demonstration {demo_id} was excluded already, by {row['excluded_by'] or 'someone'} "
+                                 f"on {when}")
 
     def include_demo(self, demo_id: int) -> None:
+        """Use demonstration ``demo_id`` again (one in use already stays so)."""
         with self._write() as conn:
-            conn.execute("UPDATE demos SET excluded_at = NULL, excluded_by = NULL, exclude_reason = NULL"
-                         " WHERE id = ?", (int(demo_id),))
+            cur = conn.execute("UPDATE demos SET excluded_at = NULL, excluded_by = NULL, exclude_reason = NULL"
+                               " WHERE id = ?", (int(demo_id),))
+            if cur.rowcount != 1:
+                raise StoreError(f"no demonstration with id {demo_id}")
 
     def demo_counts(self, sources=None) -> dict[str, int]:
         sql = "SELECT scenario, COUNT(*) AS n FROM demos WHERE excluded_at IS NULL"

@@ -293,6 +293,27 @@ def test_an_idle_session_ends_by_itself(server_with):
         sign_in(c)  # and one can sign in again
 
 
+def test_a_demo_excluded_meanwhile_elsewhere_keeps_that_exclusion(rserver):
+    """Another server on the database (or a terminal) excluded the demo this page still showed in
+    use: the page's exclusion overwrote that one's name, time and reason (a QA pass). Now the first
+    stands, the page says so and shows it."""
+    app = rserver.apps["researcher"]
+    with open_researcher(rserver) as c:
+        sign_in(c, name="Ada")
+        c.wait_element("Exclude this demo")
+        data = app.sessions()[0].tab("data")
+        did = data._current()["id"]
+        rserver.store.exclude_demo(did, by="Zed", reason="theirs")  # this server is not told
+        c.tab_click("Data", "Exclude this demo")
+        note = c.wait_for(lambda: next((r.message for r in c.log if r.message["type"] == "NotificationShowMessage"
+                                        and r.message["props"]["title"] == "Not excluded"), None),
+                          what="the notice")
+        assert f"demonstration {did} was excluded already, by Zed on" in note["props"]["body"], note
+        c.wait_tab_markdown("Data", "**Excluded** by Zed on")  # the page shows the exclusion that stands
+    info = next(d for d in rserver.store.demo_info() if d["id"] == did)
+    assert (info["excluded_by"], info["exclude_reason"]) == ("Zed", "theirs")
+
+
 # ---------------------------------------------------------------- a reload continues the session
 
 

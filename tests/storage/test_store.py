@@ -453,6 +453,17 @@ def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
     assert len(kept) == 1
     info = fresh_store.demo_info()[0]
     assert info["excluded_by"] == "researcher" and info["exclude_reason"] == "drove into a wall"
+    # a second exclusion (another researcher's, another server's) leaves the first's name, time and reason
+    with pytest.raises(StoreError, match=rf"demonstration {d.db_id} was excluded already, by researcher on 20"):
+        fresh_store.exclude_demo(d.db_id, by="Zed", reason="second")
+    assert fresh_store.demo_info()[0] == info
+    with pytest.raises(StoreError, match="no demonstration with id 999"):
+        fresh_store.exclude_demo(999, by="Zed")
+    with pytest.raises(StoreError, match="no demonstration with id 999"):
+        fresh_store.include_demo(999)
+    fresh_store.include_demo(d.db_id)
+    fresh_store.include_demo(d.db_id)  # in use already: stays so
+    assert len(fresh_store.demos()) == 1
 
 
 def test_an_export_with_excluded_demos_says_so_and_its_import_excludes_them_again(tmp_path, fresh_store,
