@@ -427,6 +427,15 @@ class TrainingTab:
             self.model_choice.options = tuple(_model_choice(m) for m in self.models) or ("-",)
         elif what == "demos":
             vols = sorted({d["volunteer"] for d in self.app.store.demo_info() if d["excluded_at"] is None})
+            chosen = self.volunteer.value
+            if chosen not in vols and chosen in self.volunteer.options and chosen != "-":
+                # kept: viser moves a value its options lose to the first one, so another researcher's
+                # exclusions switched this choice to another volunteer unseen and Start trained on them
+                # (a QA pass); Start now refuses a volunteer without demonstrations in use, by name
+                vols.append(chosen)
+                if self.source.value == "one volunteer":
+                    self.message_md.content = (f"**{markdown_text(chosen)} has no demonstration in use now** (excluded "
+                                               "meanwhile): choose another volunteer, or include theirs again.")
             self.volunteer.options = tuple(vols) or ("-",)
 
     def _source_changed(self) -> None:

@@ -314,3 +314,34 @@ def test_a_run_that_stopped_early_says_so_in_its_details(rserver):
         c.wait_markdown(f"**Run {rid}: NN-RTIRL**, finished: epoch 10 of 25", timeout=20)
         c.wait_markdown("Stopped early at epoch 10 of 25: the planned paths had stopped changing homotopy class",
                         timeout=10)
+
+
+def test_a_chosen_volunteer_whose_demos_another_researcher_excludes_stays_chosen_and_start_refuses(rserver):
+    """viser moves a dropdown's value its options lose to the first option: another researcher's
+    exclusion of every demo of the chosen volunteer switched the choice to another volunteer
+    unseen, and Start trained on that one (a QA pass). The choice stays, the page says why it
+    cannot train, and Start refuses it by name."""
+    app = rserver.apps["researcher"]
+    alice = rserver.store.demos(volunteer=ALICE)
+    assert len(alice) == 1
+    with open_researcher(rserver) as ada, open_researcher(rserver) as bob:
+        sign_in(ada, name="Ada")
+        sign_in(bob, name="Bob")
+        ada.set_value("Demonstrations", "one volunteer")
+        ada.set_value("Volunteer", ALICE)
+        tab = next(s for s in app.sessions() if s.researcher == "Ada").tab("training")
+        ada.wait_for(lambda: tab.volunteer.value == ALICE, what="the choice to reach the server")
+        # Bob excludes Alice's only demonstration on his Data tab
+        bob.set_value("Scenario", next(o for o in bob.wait_element("Scenario").props["options"]
+                                       if o.startswith("corridor_a ")))
+        bob.set_value("Demo", f"#{alice[0].db_id} {ALICE} (teleop)")
+        bob.wait_markdown(f"by **{ALICE}**")
+        bob.click("Exclude this demo")
+        bob.wait_markdown("**Excluded** by Bob on")
+        ada.wait_markdown(f"**{ALICE} has no demonstration in use now** (excluded meanwhile)")
+        assert tab.volunteer.value == ALICE and ALICE in tab.volunteer.options  # not switched to another
+        set_training(ada, epochs=1)
+        ada.click("Start training")
+        ada.wait_markdown("**Not started:**", timeout=20)
+        assert ALICE in ada.markdown().split("**Not started:**")[1]
+    assert rserver.store.runs() == []  # nothing trained
