@@ -35,7 +35,7 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.wording import count_of, number_hint, run_status, stopped_early
+from app.wording import count_of, excluded_while_training, number_hint, run_status, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import FINAL_EVAL_RUNS, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
@@ -580,7 +580,8 @@ class TrainingTab:
         status_text = run_status(status, active)
         if status_text != status:  # stored as training, and nothing trains it
             status_text += " (its process is gone)" if run.get("pid") else " (no process trains it)"
-        src = p.get("source", "all") + (f", volunteer {p['volunteer']}" if p.get("volunteer") else "")
+        # "volunteer v07's demos" ("all, volunteer v07 demos" read oddly: a QA pass)
+        src = f"volunteer {p['volunteer']}'s" if p.get("volunteer") else p.get("source", "all")
         if p.get("data_dir"):  # `ganrrt train --data`: not the stored demonstrations
             src += f" demos of the folder `{p['data_dir']}`, not the stored"
         log = run["log"]
@@ -662,6 +663,8 @@ class TrainingTab:
                 f"| training demonstrations | {len(m['training_demos'])} |"]
         if m["kind"] == "gan-rtirl" and mt.get("discriminator_learned") is False:
             rows.append("| warning | the discriminator stayed at chance in every epoch |")
+        if note := excluded_while_training(mt):
+            rows.append(f"| warning | {note[0].upper()}{note[1:]} |")
         note = ("It is the model the app uses." if is_active else
                 f"The app still uses {active['ref'] if active else 'no ' + m['kind'] + ' model'}.")
         self.result_md.content = "\n".join(rows) + "\n\n" + note

@@ -42,3 +42,15 @@ def stopped_early(run: dict) -> str | None:
         return None
     return (f"stopped early at epoch {run['epoch']} of {run['epochs']}: the planned paths had stopped changing "
             "homotopy class (train every epoch with --no-early-stop, or Stop early unticked)")
+
+
+def excluded_while_training(metrics: dict) -> str | None:
+    """What a model's record says when demonstrations it learnt from were excluded while its run
+    trained (``training.runner.register``; None: none were): for ``ganrrt train``, ``ganrrt
+    models`` and the Retraining tab's result."""
+    gone = metrics.get("excluded_while_training") or []
+    if not gone:
+        return None
+    ids = ", ".join(str(i) for i in gone[:10]) + (f" and {len(gone) - 10} more" if len(gone) > 10 else "")
+    return (f"{count_of(len(gone), 'demonstration')} it learnt from {'was' if len(gone) == 1 else 'were'} excluded "
+            f"while it trained (id {ids}): train again to leave {'it' if len(gone) == 1 else 'them'} out")

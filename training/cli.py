@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from app.cli import int_at_least
-from app.wording import count_of, stopped_early
+from app.wording import count_of, excluded_while_training, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_NODES, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
@@ -191,6 +191,8 @@ def cmd_train(args) -> int:
         print("warning: the model registered is the one training started from (epoch 1 plans with the weights "
               "before any update, and no later epoch planned more of the demonstrations' classes on the training "
               "scenarios; ties go to the earlier epoch)", file=sys.stderr)
+    if note := excluded_while_training(m["metrics"]):
+        print(f"warning: {note}", file=sys.stderr)
     if m["kind"] == "gan-rtirl" and not m["metrics"].get("discriminator_learned", True):
         print("warning: the discriminator stayed at chance (accuracy ~50%, loss ~ln 2) in every epoch: "
               "the GAN did not learn", file=sys.stderr)
@@ -210,7 +212,8 @@ def _print_model(m, header=False) -> None:
     print(f"{m['ref']:<14} {m['id']:>4} {'yes' if m.get('active') else '':<6} {f('epochs', 'd'):>6} {f('best_epoch', 'd'):>4} "
           f"{f('train_homotopy', '.1%'):>9} {f('test_homotopy_rate', '.1%'):>8} {f('test_feature_difference', '.3f'):>9} "
           f"{f('test_dissimilarity', '.4f'):>11}  {len(m['training_demos'])}"
-          + ("  (D at chance throughout: the GAN did not learn)" if mt.get("discriminator_learned") is False else ""))
+          + ("  (D at chance throughout: the GAN did not learn)" if mt.get("discriminator_learned") is False else "")
+          + (f"  ({note})" if (note := excluded_while_training(mt)) else ""))
 
 
 def cmd_models(args) -> int:

@@ -258,6 +258,13 @@ def register(store, run_id: int, trainer, data: TrainingData, params: dict) -> i
                                                           "feature_difference")})
         metrics["test_homotopy_rate_std"] = row["homotopy_rate"][1]
         metrics["test_runs"] = FINAL_EVAL_RUNS
+    if not params.get("data_dir"):
+        # read once at the start, the data stays what the run learnt from: a demonstration a
+        # researcher excluded meanwhile was learnt from unsaid (a QA pass); the model says so
+        excluded = {d["id"] for d in store.demo_info() if d["excluded_at"] is not None}
+        gone = sorted(int(r) for r in data.demo_refs if isinstance(r, int) and r in excluded)
+        if gone:
+            metrics["excluded_while_training"] = gone
     log = [{k: (v if not isinstance(v, (np.floating, np.integer)) else v.item()) for k, v in r.items()}
            for r in trainer.log]
     with store.atomic():  # the model, its activation and the run's end: a kill leaves all or none

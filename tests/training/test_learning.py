@@ -530,3 +530,34 @@ def test_the_flat_start_is_computed_once_per_process_and_is_the_one_computed(sma
         other_data = NnRtirlTrainer(fewer, small_config(), ex)
     assert made.count(0.05) == 4
     assert len({first.weights_bytes(), other_seed.weights_bytes(), other_data.weights_bytes()}) == 3
+
+
+def test_a_demonstration_excluded_while_a_run_trains_is_named_with_its_model(tmp_path, bundled, capsys):
+    """The data is read once, at the start: a demonstration a researcher excluded meanwhile was
+    learnt from, and nothing said so (a QA pass). The model's record names it; `ganrrt models`
+    and `ganrrt train` say it."""
+    from app.cli import main
+    from app.wording import excluded_while_training
+
+    root = _dataset_folder(tmp_path, bundled)
+    with Store(tmp_path / "x.db") as store:
+        store.import_folder(root)
+        victim = next(d.db_id for d in store.demos() if d.scenario in TRAIN_IDS)
+        rid = runner.create_run(store, "nn-rtirl", epochs=2, runs=1, nodes=800, patience=None, workers=1)
+
+        def exclude_after_the_first(rec, tr):
+            if tr.epoch == 1:
+                store.exclude_demo(victim, by="Zed", reason="meanwhile")
+
+        m = store.model(runner.execute_run(store, rid, progress=exclude_after_the_first))
+        assert victim in m["training_demos"] and m["metrics"]["excluded_while_training"] == [victim]
+        again = store.model(runner.execute_run(store, runner.create_run(store, "nn-rtirl", epochs=1, runs=1,
+                                                                        nodes=800, workers=1)))
+        assert victim not in again["training_demos"] and "excluded_while_training" not in again["metrics"]
+    note = excluded_while_training(m["metrics"])
+    assert note == f"1 demonstration it learnt from was excluded while it trained (id {victim}): train again to leave it out"
+    assert main(["--db", str(tmp_path / "x.db"), "models"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith(m["ref"] + " "))
+    assert line.endswith(f"  ({note})")
+    assert excluded_while_training({"excluded_while_training": list(range(12))}).startswith(
+        "12 demonstrations it learnt from were excluded while it trained (id 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 and 2 more)")
