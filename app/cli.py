@@ -155,11 +155,13 @@ def cmd_export(args) -> int:
             raise CliError(f"{out} is not empty; pass --force to write into it")
         n_s, n_d = store.export_folder(out, ids, include_excluded=args.include_excluded)
         # an export without them said nothing of the excluded demos it left out: a round trip lost them
-        left_out = 0 if args.include_excluded else sum(
-            r["excluded_demos"] for r in store.scenario_summaries() if not ids or r["id"] in ids)
-    print(f"wrote {n_s} scenario(s) and {n_d} demonstration(s) to {out}"
-          + (f"; {left_out} excluded demonstration(s) left out (--include-excluded writes them, with "
-             "excluded.csv)" if left_out else ""))
+        excluded = sum(r["excluded_demos"] for r in store.scenario_summaries() if not ids or r["id"] in ids)
+    if args.include_excluded:
+        said = f" ({excluded} of them excluded, listed in excluded.csv)" if excluded else ""
+    else:
+        said = (f"; {excluded} excluded demonstration(s) left out (--include-excluded writes them, with "
+                "excluded.csv)" if excluded else "")
+    print(f"wrote {n_s} scenario(s) and {n_d} demonstration(s) to {out}{said}")
     return 0
 
 

@@ -332,7 +332,8 @@ class DataTab:
         def done(res):
             data, n_s, n_d = res
             self.zip_btn.disabled = False
-            name = f"ganrrt-dataset-{time.strftime('%Y%m%d-%H%M')}.zip"
+            # the two downloads' names differ (they were one name, with and without the excluded demos)
+            name = f"ganrrt-dataset-{'with-excluded-' if include else ''}{time.strftime('%Y%m%d-%H%M')}.zip"
             self.download_md.content = (f"**{name}**: {n_s} scenarios, {n_d} demonstrations"
                                         f"{' (excluded ones too, listed in excluded.csv)' if include else ''}, "
                                         f"{len(data) / 1e6:.1f} MB.")

@@ -39,7 +39,8 @@ def test_import_then_list_then_export(tmp_path, small_dataset, capsys):
         f"wrote 1 scenario(s) and 0 demonstration(s) to {tmp_path / 'plain'}; 1 excluded demonstration(s) left "
         "out (--include-excluded writes them, with excluded.csv)")
     assert run(db, "export", str(tmp_path / "all"), "--include-excluded") == 0
-    assert capsys.readouterr().out.strip() == f"wrote 1 scenario(s) and 1 demonstration(s) to {tmp_path / 'all'}"
+    assert capsys.readouterr().out.strip() == (f"wrote 1 scenario(s) and 1 demonstration(s) to {tmp_path / 'all'} "
+                                               "(1 of them excluded, listed in excluded.csv)")
     with Store(db) as s:
         s.include_demo(s.demos(include_excluded=True)[0].db_id)
     assert run(db, "export", str(tmp_path / "out")) == 0

@@ -149,6 +149,8 @@ def test_data_overview_replay_and_dataset_download(rserver):
         n = len(c.downloads)
         c.tab_click("Data", "Download the dataset (zip)")
         c.wait_for(lambda: len(c.downloads) > n, what="the second download")
+        assert c.downloads[-1][0].startswith("ganrrt-dataset-with-excluded-")  # not the first's name
+        assert not name.startswith("ganrrt-dataset-with-excluded-")
         zf = zipfile.ZipFile(io.BytesIO(c.downloads[-1][1]))
         assert f"ganrrt-dataset/demos/{demo.id}.json" in zf.namelist()
         listed = zf.read("ganrrt-dataset/excluded.csv").decode().splitlines()  # which one, by whom, why
