@@ -35,13 +35,17 @@ stage4      q6:<id>  per Likert scenario: RRT*, NN-RRT* and GAN-RRT* paths,
 Within stages 3 and 4 the scenario order is shuffled per participant as
 well (counterbalancing order effects); the paths within each trial are
 shuffled per participant and scenario. Every order comes from a generator
-seeded by (study seed, participant id, trial), nothing else.
+seeded by (the study's order secret, participant id, trial), nothing else:
+the secret is random, stored with the study and shown nowhere (with the
+public seed, a participant who knew their id could compute which path was
+whose; a study created before the secret keeps its seed's orders).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import secrets
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,6 +165,15 @@ class Study:
     @property
     def seed(self) -> int:
         return int(self.config["seed"])
+
+    @property
+    def order_key(self) -> int | str:
+        """What the participants' orders are drawn with: the study's own random secret
+        (:func:`create_study` stores one since the twenty-sixth session; a participant knowing
+        the seed, 0 by default, and their id computed every step's order offline, which path was
+        the person's and which a planner's: a security review), else, for a study created before,
+        its seed (its orders stay as they were)."""
+        return self.config.get("order_secret", self.seed)
 
     @property
     def turing_scenarios(self) -> list[str]:
@@ -288,9 +301,10 @@ def load_study(store, ref) -> Study:
 # ------------------------------------------------------------------ creating a study
 
 
-def _rng(seed: int, *parts: str) -> np.random.Generator:
-    """A generator seeded by the study seed and the given strings (stable across runs and platforms)."""
-    h = hashlib.sha256(json.dumps([int(seed), *parts]).encode()).digest()
+def _rng(seed: int | str, *parts: str) -> np.random.Generator:
+    """A generator seeded by the study seed (or its order secret, a string) and the given strings
+    (stable across runs and platforms)."""
+    h = hashlib.sha256(json.dumps([seed if isinstance(seed, str) else int(seed), *parts]).encode()).digest()
     return np.random.default_rng(int.from_bytes(h[:8], "little"))
 
 
@@ -478,6 +492,9 @@ def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=No
         "demo_ids": demo_ids,
         "models": model_info,
         "seed": seed,
+        # the participants' orders: a secret of the study's own, shown nowhere (a seed, 0 by default,
+        # let a participant who knows their id compute which path is whose)
+        "order_secret": secrets.token_hex(16),
         "nodes": int(nodes),
         "questions": _questions_for(store, turing, likert, validity, demo_ids, paths),
     }
@@ -534,18 +551,18 @@ class Step:
         return self.stage, self.trial
 
 
-def _order(seed: int, participant: str, trial: str, items) -> tuple:
+def _order(seed: int | str, participant: str, trial: str, items) -> tuple:
     items = list(items)
     perm = _rng(seed, "order", participant, trial).permutation(len(items))
     return tuple(items[i] for i in perm)
 
 
 def participant_plan(study: Study, participant_id: str) -> list[Step]:
-    """The participant's steps in order, deterministic from (study seed, participant id)."""
+    """The participant's steps in order, deterministic from (the study's order key, participant id)."""
     if not isinstance(participant_id, str) or not participant_id:
         raise StudyError("participant_id: a non-empty string is needed")
     q = study.questions
-    seed = study.seed
+    seed = study.order_key
     steps: list[Step] = []
 
     def add(stage, trial, kind, question, shown, labels, scenario=None):

@@ -161,3 +161,32 @@ def test_two_participants_at_once(study_store):
         rows = store.answers(study.id, pid)
         assert len(rows) == len(participant_plan(study, pid))
         assert [(r["stage"], r["trial"]) for r in rows] == [s.key for s in participant_plan(study, pid)]
+
+
+def test_the_orders_come_from_a_secret_of_the_study_not_its_seed(study_store):
+    """A participant who knew the seed (0 by default) and their anonymous id (shown on their page)
+    computed every step's order offline: which path was the person's (a security review). A
+    study's orders come from a random secret of its own; one created before keeps its seed's."""
+    import dataclasses
+
+    from study_fixtures import TEST_NODES
+
+    from app.studies import create_study
+
+    store, study = study_store
+    secret = study.config["order_secret"]
+    assert isinstance(secret, str) and len(secret) == 32 and study.order_key == secret
+    plan = participant_plan(study, "p-0123456789ab")
+    older = dataclasses.replace(study, config={k: v for k, v in study.config.items() if k != "order_secret"})
+    assert older.order_key == study.seed  # a study stored before the secret: its orders as they were
+    old_plan = participant_plan(older, "p-0123456789ab")
+    assert [s.shown for s in old_plan] != [s.shown for s in plan]  # 16 shuffles: the secret's are others
+    # two studies of one seed and one participant id get different orders
+    other = create_study(store, name="again", turing_scenarios=study.turing_scenarios[:2], likert_scenarios=[],
+                         validity_scenario=study.validity_scenario, seed=study.seed, nodes=TEST_NODES)
+    assert other.config["order_secret"] != secret
+    orders = lambda s: [x.shown for x in participant_plan(s, "p-0123456789ab") if x.kind == "pick"]  # noqa: E731
+    runs = [orders(create_study(store, name=f"s{i}", turing_scenarios=study.turing_scenarios[:2], likert_scenarios=[],
+                                validity_scenario=study.validity_scenario, seed=study.seed, nodes=TEST_NODES))
+            for i in range(3)]
+    assert len({tuple(r) for r in runs + [orders(other)]}) > 1
