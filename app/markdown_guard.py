@@ -27,6 +27,10 @@ _TAG_START = re.compile(r"<(?=[A-Za-z/!?])")
 """The start of an HTML tag, closing tag, comment or declaration."""
 _LINK_OPEN = re.compile(r"\]\(")
 """``[text](url)`` and ``![alt](url)``: a link or an image, fetched or followed."""
+_REFERENCE = re.compile(r"(?m)^( {0,3})\[")
+"""A line's opening ``[``: where a link reference definition (``[r]: //host/x.png``) begins, which
+``![a][r]`` and ``[a][r]`` elsewhere then use as an image or link without any ``](`` (a security
+review)."""
 _AUTOLINK = re.compile(r"(?i)\b(?:www(?=\.)|(?:https?|ftp|file|mailto|javascript|data)(?=:))|(?=@)")
 """Where GFM begins a link by itself (``www.x.org``, ``http://...``, ``a@b.org``). It finds them
 in the text after entities and escapes are decoded, so only a character in the text breaks them."""
@@ -39,6 +43,7 @@ def neutralise(markdown: str) -> str:
     (an entity where the syntax begins; a word joiner inside what would be a bare link)."""
     markdown = _TAG_START.sub("&lt;", markdown)
     markdown = _LINK_OPEN.sub("]&#40;", markdown)
+    markdown = _REFERENCE.sub(r"\1&#91;", markdown)
     return _AUTOLINK.sub(lambda m: m.group(0) + WORD_JOINER, markdown)
 
 

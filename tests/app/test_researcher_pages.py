@@ -983,6 +983,13 @@ def test_outside_text_shows_as_typed_and_carries_no_html_images_or_links(rserver
     # the guard on its own: what the pages' own markdown uses passes unchanged
     own = "**Bold** and _it_: 3 < 4, a table | x |, `code`"
     assert neutralise(own) == own
+    # a reference definition made ![a][r] an image and [a][r] a link, with no "](" anywhere
+    refs = neutralise("![a][r] and [b][r]\n\n[r]: //10.0.0.9/x.png\n   [s]: http://10.0.0.9/y")
+    assert "\n&#91;r]: //10.0.0.9" in refs and "\n   &#91;s]: " in refs
+    import markdown_it  # (a CommonMark parser, as viser's page's: no image, no link left)
+
+    html = markdown_it.MarkdownIt("commonmark").render(refs)
+    assert "<img" not in html and "<a " not in html, html
     assert text("a_b | c & d") == r"a\_b \| c &amp; d"
 
 
