@@ -7,7 +7,14 @@ without checking while a rate limit holds:
   client out until the oldest of them is ``window_s`` old (a successful
   sign-in clears the client's count);
 * overall: ``overall`` wrong passphrases from anyone within ``window_s`` lock
-  everyone out the same way, so guessing from many addresses is slow too.
+  out the same way every client that has not signed in successfully within
+  ``known_client_days``, so guessing from many addresses is slow too. A client
+  that has (the researcher's own machine) is held only by its per-client limit:
+  wrong guesses from a handful of other addresses cannot lock it out.
+
+The operator's ``ganrrt researcher unlock`` ends both locks at once: it logs
+an 'unlock' row, and only wrong passphrases after the latest one count (the
+earlier ones stay in the log).
 
 Every attempt, refused ones included, is logged in the store. Attempts are
 serialised by one lock, so concurrent guesses cannot slip past a limit, and
@@ -43,12 +50,19 @@ class SignInLimits:
     per_client: int = 5
     overall: int = 20
     window_s: float = 15 * 60.0
+    known_client_days: float = 90.0
+    """A client with a successful sign-in within this many days is not held by the overall limit."""
 
     def __post_init__(self):
         if self.per_client < 1 or self.overall < 1:
             raise ValueError("per_client and overall must be at least 1")
         if not self.window_s > 0:
             raise ValueError("window_s must be positive")
+        if not self.known_client_days > 0:
+            raise ValueError("known_client_days must be positive")
+
+
+UNLOCK_HINT = " (the server's operator can run `ganrrt researcher unlock`)"
 
 
 @dataclass(frozen=True)
@@ -66,12 +80,21 @@ class SignInGate:
         self.clock = clock
         self._lock = threading.Lock()
 
+    def _waits(self, client: str, now: float) -> tuple[float, float]:
+        """(seconds of ``client``'s own lock, of the overall lock on it); 0: none."""
+        lim = self.limits
+        since = now - lim.window_s
+        own = lockout_wait(self.store.researcher_failures(since, client), lim.per_client, lim.window_s, now)
+        if self._known(client, now):
+            return own, 0.0
+        return own, lockout_wait(self.store.researcher_failures(since), lim.overall, lim.window_s, now)
+
+    def _known(self, client: str, now: float) -> bool:
+        return self.store.researcher_signed_in_before(client, now - self.limits.known_client_days * 86400.0)
+
     def retry_after(self, client: str) -> float:
         """Seconds until ``client`` may try again (0: now)."""
-        lim, now = self.limits, self.clock()
-        since = now - lim.window_s
-        return max(lockout_wait(self.store.researcher_failures(since, client), lim.per_client, lim.window_s, now),
-                   lockout_wait(self.store.researcher_failures(since), lim.overall, lim.window_s, now))
+        return max(self._waits(client, self.clock()))
 
     def attempt(self, client: str, name: str, passphrase: str) -> SignInResult:
         with self._lock:
@@ -80,22 +103,27 @@ class SignInGate:
                 self.store.record_researcher_attempt(client, "unset", name, at=now)
                 return SignInResult(False, "No researcher passphrase is set yet. On the server, run "
                                            "`ganrrt researcher set-passphrase` first.")
-            wait = self.retry_after(client)
-            if wait > 0:
+            own, overall = self._waits(client, now)
+            if max(own, overall) > 0:
                 self.store.record_researcher_attempt(client, "locked", name, at=now)
+                wait = max(own, overall)
                 return SignInResult(False, f"Too many wrong passphrases. Sign-in is locked; try again in "
-                                           f"{wait_in_words(wait)}.", retry_after=wait)
+                                           f"{wait_in_words(wait)}{UNLOCK_HINT if overall > 0 else ''}.",
+                                    retry_after=wait)
             if self.store.verify_researcher_passphrase(passphrase):
                 self.store.record_researcher_attempt(client, "ok", name, at=now)
                 return SignInResult(True, "Signed in.")
             self.store.record_researcher_attempt(client, "wrong", name, at=now)
-            wait = self.retry_after(client)
-            if wait > 0:
+            own, overall = self._waits(client, now)
+            if max(own, overall) > 0:
+                wait = max(own, overall)
                 return SignInResult(False, f"Wrong passphrase. Too many wrong passphrases: sign-in is locked "
-                                           f"for {wait_in_words(wait)}.", retry_after=wait)
+                                           f"for {wait_in_words(wait)}{UNLOCK_HINT if overall > 0 else ''}.",
+                                    retry_after=wait)
             since = now - self.limits.window_s
-            left = min(self.limits.per_client - len(self.store.researcher_failures(since, client)),
-                       self.limits.overall - len(self.store.researcher_failures(since)))
+            left = self.limits.per_client - len(self.store.researcher_failures(since, client))
+            if not self._known(client, now):
+                left = min(left, self.limits.overall - len(self.store.researcher_failures(since)))
             return SignInResult(False, f"Wrong passphrase ({left} more attempt{'s' if left != 1 else ''} before "
                                        f"sign-in is locked for a while). The attempt was logged.")
 

@@ -9,6 +9,11 @@ end researcher sessions already signed in; they end after inactivity.
 ``ganrrt researcher attempts`` lists the latest sign-in attempts and sessions
 resumed by a reload (only the ones that did not get in with ``--failed``),
 newest first.
+
+``ganrrt researcher unlock`` ends the sign-in locks at once (say, someone
+locked everyone out by guessing from many addresses): it logs an 'unlock'
+row, and only wrong passphrases after it count for the limits; the earlier
+ones stay in the log (see :mod:`app.researcher_auth`).
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ from app.cli import int_at_least
 
 
 def register(sub) -> None:
-    p = sub.add_parser("researcher", help="the researcher page: set its passphrase, list sign-in attempts")
+    p = sub.add_parser("researcher", help="the researcher page: set its passphrase, list sign-in attempts, "
+                                          "unlock sign-in")
     rsub = p.add_subparsers(dest="researcher_command", required=True, metavar="ACTION")
 
     s = rsub.add_parser("set-passphrase", help="set (or change) the passphrase of the researcher page")
@@ -33,6 +39,10 @@ def register(sub) -> None:
     s.add_argument("--failed", action="store_true", help="only failed or refused attempts")
     s.add_argument("--limit", type=int_at_least(1), default=50, help="at most this many, newest first (default 50)")
     s.set_defaults(func=cmd_attempts)
+
+    s = rsub.add_parser("unlock", help="end the sign-in locks now: wrong passphrases so far stop counting "
+                                       "(they stay in the log)")
+    s.set_defaults(func=cmd_unlock)
 
 
 def _read_passphrase(args) -> str:
@@ -86,4 +96,23 @@ def cmd_attempts(args) -> int:
     for r in rows:
         when = _dt.datetime.fromtimestamp(r["at"], tz=_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
         print(f"{when:<20} {r['outcome']:<8} {terminal_text(r['client']):<22} {terminal_text(r['name'])}")
+    return 0
+
+
+def cmd_unlock(args) -> int:
+    import time
+
+    from app.attempt_limits import wait_in_words
+    from app.cli import open_store
+    from app.researcher_auth import SignInLimits
+
+    try:
+        by = getpass.getuser()
+    except (KeyError, OSError):  # no user name for this uid (a container)
+        by = ""
+    window = SignInLimits().window_s
+    with open_store(args) as store:
+        n = store.unlock_researcher_sign_in(time.time() - window, by=by)
+    print(f"sign-in unlocked: {n} wrong passphrase{'s' if n != 1 else ''} in the last {wait_in_words(window)} "
+          f"no longer count; {'they stay' if n != 1 else 'it stays'} in the log")
     return 0

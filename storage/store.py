@@ -262,6 +262,24 @@ MIGRATIONS: list[str] = [
     ALTER TABLE responses ADD COLUMN first_shown_at REAL;
     ALTER TABLE responses ADD COLUMN times_shown INTEGER;
     """,
+    # 9: the operator's `ganrrt researcher unlock` is logged as 'unlock': wrong passphrases
+    # before it no longer count for the sign-in limits (they stay in the log). The table
+    # is rebuilt for the CHECK as in 4, every row kept with its id.
+    """
+    CREATE TABLE researcher_attempts_v9 (
+        id INTEGER PRIMARY KEY,
+        at REAL NOT NULL,
+        client TEXT NOT NULL,
+        name TEXT NOT NULL DEFAULT '',
+        outcome TEXT NOT NULL CHECK (outcome IN ('ok', 'wrong', 'locked', 'unset', 'resumed', 'unlock'))
+    );
+    INSERT INTO researcher_attempts_v9 (id, at, client, name, outcome)
+        SELECT id, at, client, name, outcome FROM researcher_attempts;
+    DROP TABLE researcher_attempts;
+    ALTER TABLE researcher_attempts_v9 RENAME TO researcher_attempts;
+    CREATE INDEX researcher_attempts_at ON researcher_attempts(at);
+    CREATE INDEX researcher_attempts_client ON researcher_attempts(client, at);
+    """,
 ]
 
 
@@ -1589,7 +1607,8 @@ class Store:
     # Every sign-in attempt is a row of `researcher_attempts`: who tried, from
     # which client, and the outcome; so is every session a reload resumed
     # ('resumed', migration 4: a token, not a passphrase, so it neither counts
-    # as a failure nor clears a client's failures). That table is both the audit log of
+    # as a failure nor clears a client's failures), and every `ganrrt researcher unlock`
+    # ('unlock', migration 9: failures before it stop counting). That table is both the audit log of
     # failed attempts and what the page's rate limits count; the limits
     # themselves (how many failures in which window) belong to the app.
 
@@ -1597,7 +1616,7 @@ class Store:
     PASSPHRASE_MIN_LENGTH = 8
     SCRYPT_PARAMS = {"n": 2**14, "r": 8, "p": 1}
     """About 16 MiB and some 50 ms per check: cheap for one sign-in, slow for guessing."""
-    RESEARCHER_OUTCOMES = ("ok", "wrong", "locked", "unset", "resumed")
+    RESEARCHER_OUTCOMES = ("ok", "wrong", "locked", "unset", "resumed", "unlock")
 
     def _setting(self, key: str) -> str | None:
         rows = self._read("SELECT value FROM settings WHERE key = ?", (key,))
@@ -1659,7 +1678,8 @@ class Store:
     def record_researcher_attempt(self, client: str, outcome: str, name: str = "", at: float | None = None) -> None:
         """Log one sign-in attempt: ``outcome`` is 'ok', 'wrong' (passphrase),
         'locked' (refused by the rate limit, not checked), 'unset' (no passphrase set) or
-        'resumed' (a reload continued a signed-in session with its token)."""
+        'resumed' (a reload continued a signed-in session with its token); 'unlock' is
+        :meth:`unlock_researcher_sign_in`'s."""
         if outcome not in self.RESEARCHER_OUTCOMES:
             raise ValueError(f"outcome: one of {', '.join(self.RESEARCHER_OUTCOMES)}, got {outcome!r}")
         with self._write() as conn:
@@ -1673,22 +1693,40 @@ class Store:
                              " (SELECT id FROM researcher_attempts WHERE outcome IN ('locked', 'unset')"
                              " ORDER BY id DESC LIMIT 1 OFFSET ?)", (KEPT_REFUSED_ATTEMPTS,))
 
+    _AFTER_UNLOCK = " AND id > COALESCE((SELECT MAX(id) FROM researcher_attempts WHERE outcome = 'unlock'), 0)"
+
     def researcher_failures(self, since: float, client: str | None = None) -> list[float]:
-        """Times (oldest first) of wrong passphrases at or after ``since``: from
-        everyone, or from one client after its last successful sign-in."""
+        """Times (oldest first) of wrong passphrases at or after ``since`` and after the latest
+        'unlock': from everyone, or from one client after its last successful sign-in."""
         if client is None:
-            rows = self._read("SELECT at FROM researcher_attempts WHERE outcome = 'wrong' AND at >= ? ORDER BY at",
-                              (float(since),))
+            rows = self._read("SELECT at FROM researcher_attempts WHERE outcome = 'wrong' AND at >= ?"
+                              + self._AFTER_UNLOCK + " ORDER BY at", (float(since),))
         else:
             rows = self._read(
                 "SELECT at FROM researcher_attempts WHERE outcome = 'wrong' AND client = ? AND at >= ?"
                 " AND at > COALESCE((SELECT MAX(at) FROM researcher_attempts WHERE client = ? AND outcome = 'ok'),"
-                " -1) ORDER BY at", (str(client), float(since), str(client)))
+                " -1)" + self._AFTER_UNLOCK + " ORDER BY at", (str(client), float(since), str(client)))
         return [float(r["at"]) for r in rows]
 
+    def researcher_signed_in_before(self, client: str, since: float) -> bool:
+        """Whether ``client`` signed in with the passphrase ('ok') at or after ``since``."""
+        return bool(self._read("SELECT 1 FROM researcher_attempts WHERE client = ? AND outcome = 'ok' AND at >= ?"
+                               " LIMIT 1", (str(client), float(since))))
+
+    def unlock_researcher_sign_in(self, since: float, by: str = "") -> int:
+        """Log an 'unlock' (client ``cli``, name ``by``): the wrong passphrases logged before it no
+        longer count for the limits, and stay in the log. Returns how many of those counted, from
+        ``since`` on."""
+        with self._write() as conn:
+            n = conn.execute("SELECT COUNT(*) FROM researcher_attempts WHERE outcome = 'wrong' AND at >= ?"
+                             + self._AFTER_UNLOCK, (float(since),)).fetchone()[0]
+            conn.execute("INSERT INTO researcher_attempts (at, client, name, outcome) VALUES (?, 'cli', ?, 'unlock')",
+                         (_now(), str(by)[:200]))
+        return int(n)
+
     def researcher_attempts(self, limit: int = 100, failed_only: bool = False) -> list[dict]:
-        """The latest sign-in attempts (and resumed sessions), newest first; ``failed_only``: those
-        that did not get in."""
+        """The latest sign-in attempts (and resumed sessions, unlocks), newest first; ``failed_only``:
+        those that did not get in, and the unlocks (where the counting of failures starts again)."""
         where = " WHERE outcome NOT IN ('ok', 'resumed')" if failed_only else ""
         rows = self._read(f"SELECT * FROM researcher_attempts{where} ORDER BY at DESC, id DESC LIMIT ?",
                           (int(limit),))

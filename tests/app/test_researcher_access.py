@@ -397,3 +397,140 @@ def test_setting_the_passphrase_again_ends_the_pages_open_now(server_with):
         sign_in(c)
         srv2.store.set_researcher_passphrase(PASSPHRASE)
         c.wait_markdown("**The researcher passphrase was set again**", timeout=5)  # no click needed
+
+
+# ---------------------------------------------------------------- the overall lock spares known clients; unlock
+
+
+class _Clock:
+    def __init__(self, t: float = 1_000_000.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _gate(tmp_path, **limits):
+    from app.researcher_auth import SignInGate
+
+    store = Store(tmp_path / "gate.db")
+    store.set_researcher_passphrase(PASSPHRASE)
+    clock = _Clock()
+    return store, clock, SignInGate(store, SignInLimits(**{"per_client": 2, "overall": 3, "window_s": 600,
+                                                           "known_client_days": 1, **limits}), clock=clock)
+
+
+def _lock_everyone(gate, clock, clients=("ip:10.0.0.1", "ip:10.0.0.2")):
+    """Security review: wrong guesses from a few addresses held the overall lock on everyone."""
+    for who in clients:
+        for k in range(2):
+            clock.t += 1
+            assert not gate.attempt(who, "Mallory", f"guess {who} {k}").ok
+    assert gate.retry_after("ip:never.seen") > 0
+
+
+def test_a_client_that_signed_in_before_is_not_held_by_the_overall_lock(tmp_path):
+    store, clock, gate = _gate(tmp_path)
+    with store:
+        clock.t -= 2 * 86400  # a sign-in older than known_client_days: that client counts as new
+        assert gate.attempt("ip:10.0.0.50", "Bob", PASSPHRASE).ok
+        clock.t += 2 * 86400 - 3600
+        assert gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE).ok  # the researcher's own machine, an hour ago
+        clock.t += 3600
+        _lock_everyone(gate, clock)
+
+        clock.t += 1
+        assert gate.retry_after("ip:10.0.0.9") == 0
+        assert gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE).ok
+        # a client that never signed in (or not lately) stays under the overall lock, told who can lift it
+        for who in ("ip:never.seen", "ip:10.0.0.50"):
+            refused = gate.attempt(who, "Eve", PASSPHRASE)
+            assert not refused.ok and refused.retry_after > 0
+            assert "Sign-in is locked" in refused.message and "`ganrrt researcher unlock`" in refused.message
+        assert [r["outcome"] for r in store.researcher_attempts(limit=3)] == ["locked", "locked", "ok"]
+    with pytest.raises(ValueError, match="known_client_days"):
+        SignInLimits(known_client_days=0)
+
+
+def test_a_known_client_is_still_held_by_its_own_limit(tmp_path):
+    store, clock, gate = _gate(tmp_path)
+    with store:
+        assert gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE).ok
+        _lock_everyone(gate, clock)
+        clock.t += 1
+        first = gate.attempt("ip:10.0.0.9", "Ada", "a typo in it")  # checked, despite the overall lock
+        assert not first.ok and "Wrong passphrase (1 more attempt before" in first.message
+        second = gate.attempt("ip:10.0.0.9", "Ada", "another typo")
+        assert not second.ok and "sign-in is locked for 10 minutes." in second.message
+        assert "researcher unlock" not in second.message  # its own lock: only the operator's words for the overall
+        refused = gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE)
+        assert not refused.ok and refused.retry_after == pytest.approx(600)
+        assert [r["outcome"] for r in store.researcher_attempts(limit=3)] == ["locked", "wrong", "wrong"]
+        clock.t += 600
+        assert gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE).ok
+
+
+def test_cli_unlock_ends_the_lock_and_keeps_the_log(tmp_path, monkeypatch, capsys):
+    from app.cli import main
+    from app.researcher_auth import SignInGate
+
+    db = str(tmp_path / "unlock.db")
+    monkeypatch.setattr("sys.stdin", io.StringIO(PASSPHRASE + "\n"))
+    assert main(["--db", db, "--bare", "researcher", "set-passphrase", "--passphrase-stdin"]) == 0
+    capsys.readouterr()
+    with Store(db) as store:
+        gate = SignInGate(store)  # the default limits and the real clock, as `ganrrt serve`'s
+        for k in range(20):
+            assert not gate.attempt(f"ip:10.0.1.{k // 5}", "Mallory", f"guess {k}").ok
+        locked = gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE)
+        assert not locked.ok and "`ganrrt researcher unlock`" in locked.message
+
+        assert main(["--db", db, "researcher", "unlock"]) == 0
+        assert capsys.readouterr().out.strip() == ("sign-in unlocked: 20 wrong passphrases in the last 15 minutes "
+                                                   "no longer count; they stay in the log")
+        assert gate.retry_after("ip:10.0.0.9") == 0 and gate.retry_after("ip:10.0.1.0") == 0
+        assert gate.attempt("ip:10.0.0.9", "Ada", PASSPHRASE).ok  # checked at once
+        # the guesser starts counting again from nothing: its own limit, then the lock, hold again
+        for k in range(5):
+            assert "Wrong passphrase" in gate.attempt("ip:10.0.1.0", "Mallory", f"again {k}").message
+        assert gate.retry_after("ip:10.0.1.0") > 0
+
+        rows = list(reversed(store.researcher_attempts(limit=100)))
+        assert [r["outcome"] for r in rows] == ["wrong"] * 20 + ["locked", "unlock", "ok"] + ["wrong"] * 5
+        assert rows[21]["client"] == "cli"
+    assert main(["--db", db, "researcher", "attempts", "--failed"]) == 0
+    out = capsys.readouterr().out
+    assert "unlock   cli" in out and out.count("wrong ") == 25
+    assert main(["--db", db, "researcher", "unlock"]) == 0
+    assert "sign-in unlocked: 5 wrong passphrases" in capsys.readouterr().out
+
+
+def test_migration_9_keeps_the_sign_in_log_and_takes_unlocks(tmp_path):
+    from storage.store import MIGRATIONS, _split_sql
+
+    path = tmp_path / "v8.db"  # a database made by a ganrrt of schema 8, with a sign-in log
+    conn = sqlite3.connect(path)
+    for script in MIGRATIONS[:8]:
+        for stmt in _split_sql(script):
+            conn.execute(stmt)
+    conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
+                 "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong'), (12, 12.0, 'ip:a', 'Ada', "
+                 "'resumed')")
+    with pytest.raises(sqlite3.IntegrityError):  # schema 8 has no 'unlock'
+        conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (13.0, 'cli', 'unlock')")
+    conn.execute("PRAGMA user_version = 8")
+    conn.commit()
+    conn.close()
+    with Store(path) as s:
+        assert s.schema_version == len(MIGRATIONS) >= 9
+        assert [(r["id"], r["outcome"]) for r in s.researcher_attempts()] == [(12, "resumed"), (9, "wrong"),
+                                                                              (7, "ok")]
+        assert s.researcher_failures(0) == [11.0] and s.researcher_signed_in_before("ip:a", 0)
+        assert s.unlock_researcher_sign_in(0, by="op") == 1
+        assert s.researcher_failures(0) == [] and s.researcher_failures(0, client="ip:b") == []
+        assert [r["outcome"] for r in s.researcher_attempts()][0] == "unlock"
+        names = {r[0] for r in s._read("SELECT name FROM sqlite_master WHERE tbl_name = 'researcher_attempts'")}
+        assert names == {"researcher_attempts", "researcher_attempts_at", "researcher_attempts_client"}
+        with pytest.raises(sqlite3.IntegrityError):
+            with s._write() as c:
+                c.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (1, 'x', 'bogus')")
