@@ -71,6 +71,10 @@ LETTER_KEYS_KEY = "ganrrt.letter_keys"
 """localStorage: "off" where the volunteer switched the letter keys off (kept over a reload)."""
 VOLUNTEER_ID_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
+ID_CHANGES_PER_MINUTE = 5
+"""Ids one window may change to in a minute: each new id is a person stored and a scenario handed
+out, and a script changed 100 times in 14 s (a security review)."""
+
 DRAFT_EVERY = 1.0
 """Seconds between draft saves while recording: a dropped connection or a
 server restart loses at most this much driving."""
@@ -224,6 +228,8 @@ class Session:
     fitted_aspect: float | None = None
     demo_id: int | None = None
     tick_failed: bool = False
+    id_changes: list[float] = field(default_factory=list)
+    """When this window changed its id (time.monotonic), for ``ID_CHANGES_PER_MINUTE``."""
     gui: TeleopGui | None = None
     root: object | None = None
     marker: RobotMarker | None = None
@@ -341,8 +347,19 @@ class TeleopApp:
         if s.phase not in MAY_CHANGE_ID:
             return
         new = s.gui.id_text.value.strip()
+        now = time.monotonic()
+        s.id_changes = [at for at in s.id_changes if now - at < 60.0]
+        problem = None
         if not VOLUNTEER_ID_RE.match(new):
             problem = "Type an id first." if not new else "An id may use letters, digits, '.', '_' and '-' (at most 64)."
+        elif new != s.volunteer and any(o is not s and o.volunteer == new and not o.closed and o.phase is not Phase.MOVED
+                                        for o in self.sessions()):
+            # a typed id paused the window driving it (anyone's, the id guessed) and took over its drive
+            # (a security review); a reload of one's own second tab still continues there (_take_over)
+            problem = "That id is open in another window now: close it there first (one window drives an id)."
+        elif new != s.volunteer and len(s.id_changes) >= ID_CHANGES_PER_MINUTE:
+            problem = "Too many id changes in a minute: try again in a minute."
+        if problem is not None:
             s.message = problem
             self._update_status(s, force=True)
             # said beside the box too: the status line is at the top of the panel, out of view
@@ -352,6 +369,7 @@ class TeleopApp:
         if new == s.volunteer:
             s.gui.id_md.content = self._id_text(s)
             return
+        s.id_changes.append(now)
         self.store.ensure_person(new, "volunteer")
         s.volunteer = new
         s.client.local_storage.set_item(VOLUNTEER_KEY, new)

@@ -738,6 +738,42 @@ def test_a_volunteer_may_use_an_id_a_researcher_gave_them(server):
         assert len(server.store.demos(volunteer="lab-07")) == 1
 
 
+def test_a_typed_id_open_in_another_window_is_refused_and_ids_change_a_few_times_a_minute(server):
+    """Typing an id paused the window driving it, anyone's (an id guessed), and took over its drive;
+    a script changed ids 100 times in 14 s, each a person stored and a scenario handed out (a
+    security review)."""
+    from app.teleop import ID_CHANGES_PER_MINUTE
+
+    def beside_the_box(c):
+        box = c.element("Volunteer id")
+        return "\n".join(el.props.get("_markdown", "") for el in list(c.gui.values())
+                         if el.type == "GuiMarkdownMessage" and el.container == box.container)
+
+    with open_page(server) as a, open_page(server) as b:
+        enter_as_volunteer(a)
+        a.set_value("Volunteer id", "lab-07")
+        a.click("Use this id")
+        a.wait_markdown("volunteer **lab-07**")
+        a.wait_markdown("Ready.")
+        enter_as_volunteer(b)
+        b.set_value("Volunteer id", "lab-07")
+        b.click("Use this id")
+        b.wait_for(lambda: "**Not changed:** That id is open in another window now" in beside_the_box(b),
+                   what="the refusal")
+        assert "paused" not in a.markdown() and b.local_storage.get("ganrrt.volunteer") != "lab-07"
+        people = lambda: server.store._read("SELECT COUNT(*) AS n FROM people")[0]["n"]  # noqa: E731
+        before = people()
+        for k in range(ID_CHANGES_PER_MINUTE):
+            b.set_value("Volunteer id", f"many-{k}")
+            b.click("Use this id")
+            b.wait_markdown(f"volunteer **many-{k}**")
+        b.set_value("Volunteer id", "one-too-many")
+        b.click("Use this id")
+        b.wait_for(lambda: "**Not changed:** Too many id changes in a minute" in beside_the_box(b), what="the cap")
+        assert b.local_storage["ganrrt.volunteer"] == f"many-{ID_CHANGES_PER_MINUTE - 1}"
+        assert people() == before + ID_CHANGES_PER_MINUTE  # the refused ones stored no one
+
+
 def test_back_to_the_start_screen_forgets_the_role(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
