@@ -51,6 +51,7 @@ from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
 from app.scene_view import needs_refit
 from app.session_registry import SessionRegistry
+from app.study_creations import StudyCreations
 from storage.store import Store
 
 IDLE_TIMEOUT = 15 * 60.0
@@ -182,6 +183,11 @@ class ResearcherApp:
         self._camera_hooked: set[int] = set()
         self._sessions: SessionRegistry[Session] = SessionRegistry()
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
+        # a study's creation plans for seconds to hours (the node budget): on the worker pool it held a
+        # thread, two held both, and every page's reports, downloads and refreshes waited (a QA pass)
+        self.long_work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-long")
+        self.creations = StudyCreations()
+        """The studies being created, for a page opened (or reloaded) meanwhile."""
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
         self.evaluation = EvaluationMonitor(store, workers=train_workers)
         self._marks: dict[str, tuple] | None = None
@@ -241,6 +247,8 @@ class ResearcherApp:
                 s.generation += 1
                 self._close_tabs(s)
         self.work.shutdown(wait=True, cancel_futures=True)
+        self.creations.close()  # each ends after the path it plans
+        self.long_work.shutdown(wait=False, cancel_futures=True)
         self.training.close()
         self.evaluation.close()
 
@@ -327,9 +335,10 @@ class ResearcherApp:
             handle.on_update(cb)
 
     def background(self, s: Session, work: Callable[[], object], done: Callable[[object], None],
-                   failed: Callable[[BaseException], None] | None = None) -> None:
-        """Run ``work()`` on the worker pool; then ``done(result)`` (or ``failed(error)``)
-        under the session's lock, if the same session is still signed in."""
+                   failed: Callable[[BaseException], None] | None = None, long: bool = False) -> None:
+        """Run ``work()`` on the worker pool (``long``: the pool of work that may take minutes); then
+        ``done(result)`` (or ``failed(error)``) under the session's lock, if the same session is still
+        signed in."""
         generation = s.generation
 
         def run() -> None:
@@ -352,7 +361,7 @@ class ResearcherApp:
                     traceback.print_exc()
                     self.notify(s, "Something went wrong", f"{type(e).__name__}: {e}", color="red")
 
-        self.work.submit(run)
+        (self.long_work if long else self.work).submit(run)
 
     def notify(self, s: Session, title: str, body: str, color: str = "blue", seconds: float = 8.0) -> None:
         try:
@@ -542,11 +551,13 @@ class ResearcherApp:
     def animate(self, s: Session, anim: Animation | None) -> None:
         s.anim = anim
 
-    def data_changed(self, s: Session, what: str) -> None:
+    def data_changed(self, s: Session | None, what: str) -> None:
         """Something this researcher changed that tabs list ('scenarios', 'demos', 'models', 'studies'):
         this page's tabs refresh now, other researchers' pages on the worker pool (never
-        holding two sessions' locks at once)."""
-        self._refresh_tabs(s, what)
+        holding two sessions' locks at once). ``s`` None: no page's own change (every page refreshes
+        on the pool)."""
+        if s is not None:
+            self._refresh_tabs(s, what)
         for other in self.sessions():
             if other is not s:
                 self.work.submit(self._refresh_other, other, what)

@@ -91,8 +91,11 @@ class StudiesTab:
             self.nodes = gui.add_number("RRT nodes", 5000, min=100, max=MAX_NODES, step=100,
                                         hint=number_hint(100, MAX_NODES, whole=True))
             self.create_btn = gui.add_button("Create the study", icon=viser.Icon.PLUS, color="green")
+            self.stop_btn = gui.add_button("Stop creating it", icon=viser.Icon.PLAYER_STOP, visible=False,
+                                           hint="Ends after the path being planned; nothing is stored")
             self.progress = gui.add_progress_bar(0.0, visible=False)
             self.create_md = gui.add_markdown("")
+            self.others_md = gui.add_markdown("")
         self.study = gui.add_dropdown("Study", ("-",))
         self.info_md = gui.add_markdown("No study yet.")
         self.close_btn = gui.add_button("Close to new participants", icon=viser.Icon.LOCK,
@@ -121,9 +124,11 @@ class StudiesTab:
         self.study_ids: dict[str, int] = {}
         self.model_refs: dict[str, dict[str, str | None]] = {}
         self.last_refresh = 0.0
-        self.creating = False
+        self.creating: int | None = None
+        """The key of this page's creation under way (app.creations), else None."""
 
         app.bind(self.create_btn, self.create)
+        app.bind(self.stop_btn, self.stop_creating)
         app.bind(self.add_to, self.add_picked, "Add it to")
         app.bind(self.study, self._show_info)
         app.bind(self.close_btn, self.toggle_closed)
@@ -172,6 +177,7 @@ class StudiesTab:
             if back is not None:
                 self.study.value = back
             self._show_info(studies)
+            self._show_others()
 
     # ------------------------------------------------------------ creating
 
@@ -192,24 +198,49 @@ class StudiesTab:
         if sid not in ids:
             field.value = ", ".join([*ids, sid])
 
+    def _show_others(self) -> None:
+        """The creations under way that are not this page's (another researcher's, or this page's before a
+        reload): the form is empty again, and a second Create stored a second study (a QA pass)."""
+        mine = self.creating
+        others = [c for key, c in self.app.creations.running_items() if key != mine]
+        self.others_md.content = "\n\n".join(
+            f"A study is being created: **{markdown_text(c.name)}**, by {markdown_text(c.by)} since "
+            f"{time.strftime('%H:%M', time.localtime(c.started))} ({c.progress} when this was written). It "
+            "appears in the Study list once stored." for c in others)
+
+    def stop_creating(self) -> None:
+        if self.creating is not None:
+            self.app.creations.stop(self.creating)
+            self.create_md.content = "Stopping after the path being planned..."
+
     def create(self) -> None:
-        if self.creating:
+        if self.creating is not None:
             self.create_md.content = "A study is being created already; wait for it."
             return
         from app.studies import CREATE_LABELS, StudyError, create_study, creation_notes, in_words_of, scenario_list
+        from app.study_creations import CreationStopped
 
         name = self.name.value.strip()
         if not name:
             self.create_md.content = "**Give the study a name.**"
             return
+        begun = self.app.creations.begin(name, self.s.researcher)
+        if begun is None:
+            self.create_md.content = (f"**A study named {markdown_text(name)} is being created already** (see "
+                                      "below); give this one another name, or wait for it.")
+            self._show_others()
+            return
+        key, _creation = begun
+        self.app.data_changed(None, "studies")  # the other pages say it is under way
         kwargs = dict(name=name, turing_scenarios=scenario_list(self.turing.value),
                       likert_scenarios=scenario_list(self.likert.value),
                       validity_scenario=(self.validity.value.strip() or None),
                       models={"nn-rrt*": self.model_refs["nn-rrt*"].get(self.nn_model.value),
                               "gan-rrt*": self.model_refs["gan-rrt*"].get(self.gan_model.value)},
                       demo_source=self.demo_source.value, seed=int(self.seed.value), nodes=int(self.nodes.value))
-        self.creating = True
+        self.creating = key
         self.create_btn.disabled = True
+        self.stop_btn.visible = True
         self.progress.value = 0.0
         self.progress.visible = True
         self.progress.animated = True
@@ -217,6 +248,7 @@ class StudiesTab:
         s, generation = self.s, self.s.generation
 
         def progress(done, total, label):
+            self.app.creations.checkpoint(key, f"planning {done} of {total}")  # raises when asked to stop
             if not s.lock.acquire(timeout=0.2):
                 return
             try:
@@ -227,8 +259,9 @@ class StudiesTab:
                 s.lock.release()
 
         def finish():
-            self.creating = False
+            self.creating = None
             self.create_btn.disabled = False
+            self.stop_btn.visible = False
             self.progress.animated = False
 
         def done(study):
@@ -238,7 +271,8 @@ class StudiesTab:
                                       f"first screen). {len(study.turing_scenarios)} Turing and "
                                       f"{len(study.likert_scenarios)} Likert scenarios, validity scenario "
                                       f"{study.validity_scenario}."
-                                      + "".join(f"\n\n**Note:** {note[0].upper()}{note[1:]}."
+                                      # (not capitalised: a note may begin with a scenario id)
+                                      + "".join(f"\n\n**Note:** {note}."
                                                 for note in creation_notes(self.app.store, study)))
             self.app.data_changed(self.s, "studies")
             label = next((k for k, v in self.study_ids.items() if v == study.id), None)
@@ -249,11 +283,21 @@ class StudiesTab:
         def failed(e):
             finish()
             self.progress.visible = False
+            if isinstance(e, CreationStopped):
+                self.create_md.content = "**Not created:** stopped, as asked; nothing was stored."
+                return
             why = in_words_of(str(e), CREATE_LABELS) if isinstance(e, (StudyError, ValueError)) \
                 else f"{type(e).__name__}: {e}"
             self.create_md.content = f"**Not created:** {why}"
 
-        self.app.background(self.s, lambda: create_study(self.app.store, progress=progress, **kwargs), done, failed)
+        def work():
+            try:
+                return create_study(self.app.store, progress=progress, **kwargs)
+            finally:
+                self.app.creations.end(key)
+                self.app.data_changed(None, "studies")  # every page's line of creations under way
+
+        self.app.background(self.s, work, done, failed, long=True)
 
     # ------------------------------------------------------------ one study
 

@@ -787,7 +787,8 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
         c.tab_click("Studies", "Create the study")
         md = c.wait_tab_markdown("Studies", "**Study created. Join code: ", timeout=60)
         code = md.split("Join code: ")[1][:6]
-        assert "**Note:** The demonstrations shown are the synthetic volunteer's" in md
+        # (not capitalised: a note may begin with a scenario id, whose case matters)
+        assert "**Note:** the demonstrations shown are the synthetic volunteer's" in md
         study = load_study(store, code)
         assert study.name == "Pilot" and study.turing_scenarios == ["corridor_c"]
         assert study.config["models"]["gan-rrt*"]["ref"] == "gan-rtirl:1"
@@ -926,6 +927,44 @@ def test_scenarios_are_picked_into_a_new_studys_lists(rserver):
         c.tab_set("Studies", "Likert scenarios", "none")
         c.set_value_uuid(add.uuid, "Likert")  # "none" (no Likert stage) becomes the scenario picked
         c.wait_for(lambda: c.element("Likert scenarios", shown=None).value == "corridor_a", what="Likert's")
+
+
+def test_a_study_being_created_is_shown_on_other_pages_refused_twice_and_can_be_stopped(rserver, monkeypatch):
+    """A creation at a large node budget ran for hours with no way to stop it but a restart; a page
+    reloaded meanwhile showed an empty form and an enabled Create, and a second click stored a
+    second, identical study (a QA pass). Other pages (and a reloaded one) say it is under way, a
+    second creation of its name is refused, and Stop ends it after the path being planned."""
+    import planner.planners
+
+    register_models(rserver.store)
+    real = planner.planners.plan
+
+    def slow(*a, **k):  # six paths: six seconds, for the other page to look meanwhile
+        time.sleep(1.0)
+        return real(*a, **k)
+
+    monkeypatch.setattr(planner.planners, "plan", slow)
+    with open_researcher(rserver) as ada, open_researcher(rserver) as bob:
+        sign_in(ada, name="Ada")
+        sign_in(bob, name="Bob")
+        for c in (ada, bob):
+            c.tab_set("Studies", "Name", "Slow")
+            c.tab_set("Studies", "Turing scenarios", "corridor_c")
+            c.tab_set("Studies", "Likert scenarios", "corridor_b")
+            c.tab_set("Studies", "Validity scenario", "corridor_a")
+            c.tab_set("Studies", "RRT nodes", 1000)
+        ada.tab_click("Studies", "Create the study")
+        ada.wait_tab_markdown("Studies", "Planning ", timeout=20)
+        bob.wait_tab_markdown("Studies", "A study is being created: **Slow**, by Ada since ", timeout=10)
+        bob.tab_click("Studies", "Create the study")
+        bob.wait_tab_markdown("Studies", "**A study named Slow is being created already**")
+        assert "A study is being created" not in ada.tab_markdown("Studies")  # its own is its progress
+        ada.tab_click("Studies", "Stop creating it")
+        ada.wait_tab_markdown("Studies", "**Not created:** stopped, as asked; nothing was stored.", timeout=20)
+        bob.wait_for(lambda: "A study is being created" not in bob.tab_markdown("Studies"), timeout=10,
+                     what="Bob's line to go")
+        assert rserver.store.studies() == []
+        assert rserver.apps["researcher"].creations.running_items() == []
 
 
 def test_a_study_that_cannot_be_created_says_why(rserver):
