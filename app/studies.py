@@ -282,10 +282,21 @@ def alike_paths_note(store, study: Study) -> str | None:
             "differ")
 
 
+def validity_in_turing_note(study: Study) -> str | None:
+    """What a researcher should know when the validity scenario is also a Turing one (None: it is
+    not): stage 3 shows there again the very demonstration and RRT path stage 2 asked about, so a
+    participant may recognise them (the default draw keeps it out of both lists; a QA pass)."""
+    sid = study.validity_scenario
+    if sid not in study.turing_scenarios:
+        return None
+    return (f"{sid} is the validity scenario and a Turing scenario: stage 3 shows there again the demonstration "
+            "and the RRT path stage 2 asked about, which a participant may recognise")
+
+
 def creation_notes(store, study: Study) -> list[str]:
     """What to tell the researcher who just created ``study`` (the Studies tab and ``study create``)."""
     return [n for n in (demo_source_note(study.config["demo_source"]), training_split_note(store, study),
-                        alike_paths_note(store, study)) if n]
+                        validity_in_turing_note(study), alike_paths_note(store, study)) if n]
 
 
 def load_study(store, ref) -> Study:

@@ -173,6 +173,22 @@ def test_a_study_showing_training_scenarios_says_so(bundled_store, capsys):
     assert training_split_note(bundled_store, default) is None
 
 
+def test_a_validity_scenario_that_is_also_a_turing_one_is_said(bundled_store):
+    """Stage 3 then shows again the demonstration and RRT path stage 2 asked about; the default
+    draw keeps the validity scenario out of the lists, a typed one was accepted without a word."""
+    from app.studies import validity_in_turing_note
+
+    test = bundled_store.scenario_ids("test")
+    both = create_study(bundled_store, name="twice", turing_scenarios=[test[0]], likert_scenarios=[],
+                        validity_scenario=test[0], nodes=TEST_NODES)
+    assert validity_in_turing_note(both) == (
+        f"{test[0]} is the validity scenario and a Turing scenario: stage 3 shows there again the demonstration "
+        "and the RRT path stage 2 asked about, which a participant may recognise")
+    apart = create_study(bundled_store, name="apart", turing_scenarios=[test[0]], likert_scenarios=[],
+                         validity_scenario=test[1], nodes=TEST_NODES)
+    assert validity_in_turing_note(apart) is None
+
+
 def test_a_seed_or_node_budget_out_of_range_is_refused_before_planning(bundled_store, monkeypatch):
     import planner.planners
 
