@@ -23,6 +23,7 @@ import csv
 import datetime as _dt
 import io
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,7 +107,9 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"
     out.append(f"Demonstrations: {cfg['demo_source']}; models: {models}; paths planned once with seed "
                f"{cfg['seed']} and {cfg['nodes']} nodes.")
-    out.append(f"Closed to new participants since {_iso(closed_at)} (UTC)." if closed_at is not None
+    # to the minute, as the Studies tab's line says it (the CSV keeps _iso's milliseconds)
+    out.append(f"Closed to new participants since {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(closed_at))}."
+               if closed_at is not None
                else "Open to new participants (close it on the Studies tab or with `ganrrt study close`).")
 
     out.append(h("Participants"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from study_fixtures import TEST_NODES, copy_db, run_participant
 
@@ -52,7 +54,7 @@ def test_create_list_report(study_template, tmp_path, capsys):
     # without --out: beside the database (it was out/ under whatever folder the command ran from)
     assert main(["--db", str(db), "study-report", code]) == 0
     out = capsys.readouterr().out
-    assert "Closed to new participants since 20" in out
+    assert re.search(r"Closed to new participants since 20\d\d-\d\d-\d\d \d\d:\d\d UTC\.", out), out
     beside = db.resolve().with_name(f"{db.stem}-studies") / f"study-{code}"
     assert f"wrote {beside / 'answers.csv'}" in out and (beside / "likert_by_scenario.png").is_file()
     assert main(["--db", str(db), "study", "reopen", code.lower()]) == 0
