@@ -404,6 +404,8 @@ class TrainingTab:
         self.shown_run: dict | None = None
         self.models: list[dict] = []
         self.run_labels: dict[str, int] = {}
+        self.told_without_demos: str | None = None
+        """The chosen volunteer the page said has no demonstration in use now (said once)."""
         self.resumed: tuple[int, float] | None = None
         """The run this page resumed and when (store time): its "resumes" line goes once it ends."""
 
@@ -433,9 +435,14 @@ class TrainingTab:
                 # exclusions switched this choice to another volunteer unseen and Start trained on them
                 # (a QA pass); Start now refuses a volunteer without demonstrations in use, by name
                 vols.append(chosen)
-                if self.source.value == "one volunteer":
+                # said once: every refresh of the lists (any demo stored anywhere) overwrote the line's
+                # later news ("Not started: ...") with it again (a CI run)
+                if self.source.value == "one volunteer" and self.told_without_demos != chosen:
                     self.message_md.content = (f"**{markdown_text(chosen)} has no demonstration in use now** (excluded "
                                                "meanwhile): choose another volunteer, or include theirs again.")
+                    self.told_without_demos = chosen
+            else:
+                self.told_without_demos = None
             self.volunteer.options = tuple(vols) or ("-",)
 
     def _source_changed(self) -> None:

@@ -8,6 +8,7 @@ demonstration.
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -344,4 +345,9 @@ def test_a_chosen_volunteer_whose_demos_another_researcher_excludes_stays_chosen
         ada.click("Start training")
         ada.wait_markdown("**Not started:**", timeout=20)
         assert ALICE in ada.markdown().split("**Not started:**")[1]
+        # a later refresh of the lists (any demo stored anywhere) leaves that line: it said its news again
+        # over it, and the refusal was gone before the page read it (a CI run)
+        app.data_changed(None, "demos")
+        time.sleep(1.0)
+        assert "**Not started:**" in ada.markdown() and "has no demonstration in use now" not in ada.markdown()
     assert rserver.store.runs() == []  # nothing trained
