@@ -224,6 +224,13 @@ class StudiesTab:
         if not name:
             self.create_md.content = "**Give the study a name.**"
             return
+        kwargs = dict(name=name, turing_scenarios=scenario_list(self.turing.value),
+                      likert_scenarios=scenario_list(self.likert.value),
+                      validity_scenario=(self.validity.value.strip() or None),
+                      models={"nn-rrt*": self.model_refs["nn-rrt*"].get(self.nn_model.value),
+                              "gan-rrt*": self.model_refs["gan-rrt*"].get(self.gan_model.value)},
+                      demo_source=self.demo_source.value, seed=int(self.seed.value), nodes=int(self.nodes.value))
+        # (registered last: from here on, work()'s finally ends it)
         begun = self.app.creations.begin(name, self.s.researcher)
         if begun is None:
             self.create_md.content = (f"**A study named {markdown_text(name)} is being created already** (see "
@@ -232,12 +239,6 @@ class StudiesTab:
             return
         key, _creation = begun
         self.app.data_changed(None, "studies")  # the other pages say it is under way
-        kwargs = dict(name=name, turing_scenarios=scenario_list(self.turing.value),
-                      likert_scenarios=scenario_list(self.likert.value),
-                      validity_scenario=(self.validity.value.strip() or None),
-                      models={"nn-rrt*": self.model_refs["nn-rrt*"].get(self.nn_model.value),
-                              "gan-rrt*": self.model_refs["gan-rrt*"].get(self.gan_model.value)},
-                      demo_source=self.demo_source.value, seed=int(self.seed.value), nodes=int(self.nodes.value))
         self.creating = key
         self.create_btn.disabled = True
         self.stop_btn.visible = True
