@@ -772,6 +772,15 @@ def test_editor_takes_an_uploaded_map_server_map(rserver):
 # ---------------------------------------------------------------- Studies
 
 
+def fill_small_study(c, name: str) -> None:
+    """The Studies tab's form for a study of one scenario per stage at 1000 nodes."""
+    c.tab_set("Studies", "Name", name)
+    c.tab_set("Studies", "Turing scenarios", "corridor_c")
+    c.tab_set("Studies", "Likert scenarios", "corridor_b")
+    c.tab_set("Studies", "Validity scenario", "corridor_a")
+    c.tab_set("Studies", "RRT nodes", 1000)
+
+
 def test_create_a_study_follow_it_and_read_its_report(rserver):
     from app.studies import answer_step, load_study, participant_plan
 
@@ -779,11 +788,7 @@ def test_create_a_study_follow_it_and_read_its_report(rserver):
     register_models(store)
     with open_researcher(rserver) as c:
         sign_in(c)
-        c.tab_set("Studies", "Name", "Pilot")
-        c.tab_set("Studies", "Turing scenarios", "corridor_c")
-        c.tab_set("Studies", "Likert scenarios", "corridor_b")
-        c.tab_set("Studies", "Validity scenario", "corridor_a")
-        c.tab_set("Studies", "RRT nodes", 1000)
+        fill_small_study(c, "Pilot")
         c.tab_click("Studies", "Create the study")
         md = c.wait_tab_markdown("Studies", "**Study created. Join code: ", timeout=60)
         code = md.split("Join code: ")[1][:6]
@@ -948,11 +953,7 @@ def test_a_study_being_created_is_shown_on_other_pages_refused_twice_and_can_be_
         sign_in(ada, name="Ada")
         sign_in(bob, name="Bob")
         for c in (ada, bob):
-            c.tab_set("Studies", "Name", "Slow")
-            c.tab_set("Studies", "Turing scenarios", "corridor_c")
-            c.tab_set("Studies", "Likert scenarios", "corridor_b")
-            c.tab_set("Studies", "Validity scenario", "corridor_a")
-            c.tab_set("Studies", "RRT nodes", 1000)
+            fill_small_study(c, "Slow")
         ada.tab_click("Studies", "Create the study")
         ada.wait_tab_markdown("Studies", "Planning ", timeout=20)
         bob.wait_tab_markdown("Studies", "A study is being created: **Slow**, by Ada since ", timeout=10)
