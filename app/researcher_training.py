@@ -35,7 +35,7 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.wording import count_of, excluded_while_training, number_hint, run_status, stopped_early
+from app.wording import count_of, demos_learnt_from, excluded_while_training, number_hint, run_status, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
 from training.budget import FINAL_EVAL_RUNS, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
@@ -343,14 +343,15 @@ def model_metrics_table(models: list[dict]) -> str:
         rows.append(f"| {m['ref']} (id {m['id']}) | {'yes' if m.get('active') else ''} | {_fmt(mt.get('epochs'), 'd')} "
                     f"| {_fmt(mt.get('train_homotopy'), '.0%')} | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
                     f"| {_fmt(mt.get('test_feature_difference'), '.3f')} | {_fmt(mt.get('test_dissimilarity'), '.4f')} "
-                    f"| {len(m['training_demos'])} |")
+                    f"| {markdown_text(demos_learnt_from(m))} |")
     return "\n".join(rows) + "\n\n" + TEST_COLUMNS_NOTE
 
 
 TEST_COLUMNS_NOTE = (
     f"Test columns: the test split planned {FINAL_EVAL_RUNS} times per scenario with the registered weights, when "
     "the model was stored. A run's curves draw each epoch's own test plans, so their test line at the registered "
-    "epoch differs from these by chance. *Evaluation* gives the paper's comparison.")
+    "epoch differs from these by chance. A model learnt from some of the demonstrations (the demos column says "
+    "whose) is tested on those of the test scenarios only. *Evaluation* gives the paper's comparison.")
 """Two measurements that read alike: a QA pass saw 38% on the curves and 30% in the table for one model."""
 
 
@@ -667,7 +668,7 @@ class TrainingTab:
                 f"| test F_fd | {_fmt(mt.get('test_feature_difference'), '.3f')} |",
                 f"| test dissimilarity | {_fmt(mt.get('test_dissimilarity'), '.4f')} |",
                 f"| test mean separation (m) | {_fmt(mt.get('test_mean_separation'), '.3f')} |",
-                f"| training demonstrations | {len(m['training_demos'])} |"]
+                f"| training demonstrations | {markdown_text(demos_learnt_from(m))} |"]
         if m["kind"] == "gan-rtirl" and mt.get("discriminator_learned") is False:
             rows.append("| warning | the discriminator stayed at chance in every epoch |")
         if note := excluded_while_training(mt):

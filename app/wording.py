@@ -54,3 +54,21 @@ def excluded_while_training(metrics: dict) -> str | None:
     ids = ", ".join(str(i) for i in gone[:10]) + (f" and {len(gone) - 10} more" if len(gone) > 10 else "")
     return (f"{count_of(len(gone), 'demonstration')} it learnt from {'was' if len(gone) == 1 else 'were'} excluded "
             f"while it trained (id {ids}): train again to leave {'it' if len(gone) == 1 else 'them'} out")
+
+
+def demos_learnt_from(m: dict) -> str:
+    """A model's training demonstrations in a table cell: how many, and whose where not all of them
+    (``36 (volunteer v07's)``, ``12 (teleop)``, ``40 (folder)``): a model learnt from one volunteer is
+    also tested on that volunteer's test demos only, so its test columns beside the others' were
+    not alike, and the tables did not say so (a QA pass)."""
+    train = (m.get("params") or {}).get("train") or {}
+    n = len(m.get("training_demos") or [])
+    if train.get("data_dir"):
+        whose = "folder"
+    elif train.get("volunteer"):
+        whose = f"volunteer {train['volunteer']}'s"
+    elif train.get("source") not in (None, "all"):
+        whose = str(train["source"])
+    else:
+        return str(n)
+    return f"{n} ({whose})"

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from app.cli import int_at_least
-from app.wording import count_of, excluded_while_training, stopped_early
+from app.wording import count_of, demos_learnt_from, excluded_while_training, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_NODES, MIN_TRAIN_NODES
 from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
@@ -211,7 +211,7 @@ def _print_model(m, header=False) -> None:
 
     print(f"{m['ref']:<14} {m['id']:>4} {'yes' if m.get('active') else '':<6} {f('epochs', 'd'):>6} {f('best_epoch', 'd'):>4} "
           f"{f('train_homotopy', '.1%'):>9} {f('test_homotopy_rate', '.1%'):>8} {f('test_feature_difference', '.3f'):>9} "
-          f"{f('test_dissimilarity', '.4f'):>11}  {len(m['training_demos'])}"
+          f"{f('test_dissimilarity', '.4f'):>11}  {demos_learnt_from(m)}"
           + ("  (D at chance throughout: the GAN did not learn)" if mt.get("discriminator_learned") is False else "")
           + (f"  ({note})" if (note := excluded_while_training(mt)) else ""))
 
@@ -249,7 +249,8 @@ def cmd_models(args) -> int:
                    if "test_homotopy_rate" in m["metrics"]})
     if runs:
         print(f"\ntest columns: the test split planned {' or '.join(map(str, runs))} times per scenario when the "
-              "model was registered\n(`ganrrt eval --split test --runs 5` gives the full comparison)")
+              "model was registered, against the test demos of the kind it learnt from (demos column)\n"
+              "(`ganrrt eval --split test --runs 5` gives the full comparison)")
     return 0
 
 

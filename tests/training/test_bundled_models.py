@@ -70,3 +70,22 @@ def test_a_database_with_models_of_older_features_switches_to_the_bundled_ones(t
         assert s.model(old_id)["weights"] == b"old weights"              # and nothing is deleted
     assert main(["--db", str(db), "plan", "hall_03_b", "--planner", "gan-rrt*", "--nodes", "1000",
                  "--out", str(tmp_path / "g.json")]) == 0
+
+
+def test_a_models_demonstrations_say_whose_where_not_all():
+    """A model learnt from one volunteer is tested on that volunteer's test demos only: beside the
+    others its test columns were not alike, and the tables did not say so (a QA pass)."""
+    from app.researcher_training import model_metrics_table
+    from app.wording import demos_learnt_from
+
+    def model(train):
+        return {"id": 4, "ref": "rtirl:2", "kind": "rtirl", "active": False, "metrics": {},
+                "training_demos": [1, 2, 3], "params": {"train": train}}
+
+    assert demos_learnt_from(model({"source": "all"})) == "3"
+    assert demos_learnt_from(model({"source": "all", "volunteer": "v07"})) == "3 (volunteer v07's)"
+    assert demos_learnt_from(model({"source": "teleop"})) == "3 (teleop)"
+    assert demos_learnt_from(model({"source": "all", "data_dir": "/data/lab"})) == "3 (folder)"
+    assert demos_learnt_from({"training_demos": [1], "params": {}}) == "1"  # a bundled model: no train params
+    table = model_metrics_table([model({"source": "all", "volunteer": "v_07"})])
+    assert r"| 3 \(volunteer v\_07's\) |" in table  # (escaped: shown as typed) and "is tested on those of the test scenarios only" in table
