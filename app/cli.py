@@ -183,6 +183,7 @@ def cmd_scenarios(args) -> int:
 
 def cmd_render(args) -> int:
     from app.render import render_scenario, save_png
+    from app.wording import tally
 
     if Path(args.out).suffix.lower() != ".png":
         raise CliError(f"--out: {args.out!r} must end in .png")
@@ -195,7 +196,7 @@ def cmd_render(args) -> int:
     save_png(img, args.out)
     # which sources the one colour holds (a volunteer's drive and a synthetic one look alike: a QA pass)
     by_source = Counter(d.source for d in demos)
-    sources = f": {', '.join(f'{n} {k}' for k, n in sorted(by_source.items()))}" if demos else ""
+    sources = f": {tally(by_source)}" if demos else ""
     print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}, {len(demos)} demonstration(s){sources})")
     return 0
 

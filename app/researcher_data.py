@@ -18,19 +18,13 @@ import viser
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR, PLANNER_COLOURS
 from app.researcher_scene import Animation, ScenarioView
-from app.wording import count_of
+from app.wording import count_of, tally, when
 from storage.store import StoreError
 
 OTHER_DEMOS = (150, 185, 225)
 DETOUR_FLAG = 2.0
 """A demo at least this many times as long as the shortest way is flagged for a look (the bundled
 synthetic volunteers' go up to 1.8 times; a drive in circles is stored like any other)."""
-
-
-def when(t: float | None) -> str:
-    """The server's local time with its zone, as the command line writes it (``2026-12-21 08:57 UTC``;
-    the page wrote no zone, the terminal did)."""
-    return time.strftime("%Y-%m-%d %H:%M %Z", time.localtime(float(t))) if t else "-"
 
 
 def cell(value) -> str:
@@ -52,7 +46,7 @@ def overview(info: list[dict], scenarios: list[dict]) -> tuple[str, str]:
     by_source = Counter(d["source"] for d in kept)
     excluded = len(info) - len(kept)
     lines = [f"**{len(kept)} demonstrations** in use on {len({d['scenario'] for d in kept})} of {len(scenarios)} "
-             f"scenarios ({', '.join(f'{n} {k}' for k, n in sorted(by_source.items())) or 'none'}); "
+             f"scenarios ({tally(by_source) or 'none'}); "
              f"{excluded} excluded."]
     per_vol: dict[str, dict] = defaultdict(lambda: {"n": 0, "scn": set(), "src": Counter(), "ex": 0, "last": 0.0})
     for d in info:
@@ -67,7 +61,7 @@ def overview(info: list[dict], scenarios: list[dict]) -> tuple[str, str]:
     if per_vol:
         lines += ["", "| volunteer | demos | scenarios | sources | excluded | last |", "|---|---|---|---|---|---|"]
         for name, v in sorted(per_vol.items(), key=lambda kv: (-kv[1]["n"], kv[0])):
-            src = ", ".join(f"{n} {k}" for k, n in sorted(v["src"].items()))
+            src = tally(v["src"])
             lines.append(f"| {cell(name)} | {v['n']} | {len(v['scn'])} | {src} | {v['ex']} | {when(v['last'])[:10]} |")
     ex_by_scn = Counter(d["scenario"] for d in info if d["excluded_at"] is not None)
     rows = ["| scenario | split | people | demos | teleop | excluded |", "|---|---|---|---|---|---|"]

@@ -34,9 +34,8 @@ import viser
 
 from app.markdown_guard import text as markdown_text
 from app.palette import DANGER_COLOUR
-from app.researcher_data import when
 from app.researcher_training import PROJECT_ROOT, start_logged
-from app.wording import count_of, number_hint
+from app.wording import count_of, number_hint, when
 from planner.limits import MAX_NODES, MAX_RUNS, MAX_SEED, MIN_NODES
 from training.budget import TRAIN_NODES
 

@@ -20,8 +20,8 @@ import numpy as np
 import viser
 
 from app.markdown_guard import text as markdown_text
-from app.researcher_data import study_csv, when
-from app.wording import number_hint
+from app.researcher_data import study_csv
+from app.wording import number_hint, when
 from planner.limits import MAX_NODES, MAX_SEED
 
 REFRESH_EVERY = 3.0

@@ -7,7 +7,6 @@ the heavy modules (planning, statistics, matplotlib) only when they run.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 from app.cli import int_at_least
@@ -101,6 +100,7 @@ def cmd_study_create(args) -> int:
 
 def cmd_study_close(args) -> int:
     from app.cli import open_store
+    from app.wording import when
 
     with open_store(args, write=True) as store:
         rec = _study(store, args.study)
@@ -109,7 +109,7 @@ def cmd_study_close(args) -> int:
         started = next(st for st in store.studies() if st["id"] == rec["id"])
     unfinished = started["participants_started"] - started["participants_finished"]
     if args.close:
-        since = time.strftime('%Y-%m-%d %H:%M %Z', time.localtime(rec['closed_at']))
+        since = when(rec['closed_at'])
         print(f"study {rec['id']} {rec['code']} {rec['name']!r}: {'already closed since' if was else 'closed'} "
               f"{since}: no new participants; {unfinished} who started and have not finished may still finish")
     else:

@@ -107,7 +107,8 @@ def _sections(study: Study, st: StudyStats, started: int, finished: int, markdow
     models = ", ".join(f"{p} = {m['ref']}" for p, m in cfg["models"].items() if m) or "none"
     out.append(f"Demonstrations: {cfg['demo_source']}; models: {models}; paths planned once with seed "
                f"{cfg['seed']} and {cfg['nodes']} nodes.")
-    # to the minute, as the Studies tab's line says it (the CSV keeps _iso's milliseconds)
+    # to the minute, in UTC (the Studies tab's line says it in the server's zone; the CSV keeps _iso's
+    # milliseconds)
     out.append(f"Closed to new participants since {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime(closed_at))}."
                if closed_at is not None
                else "Open to new participants (close it on the Studies tab or with `ganrrt study close`).")

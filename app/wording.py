@@ -2,6 +2,19 @@
 
 from __future__ import annotations
 
+import time
+
+
+def when(t: float | None) -> str:
+    """The server's local time with its zone, as the command line writes it (``2026-12-21 08:57 UTC``;
+    the page wrote no zone, the terminal did)."""
+    return time.strftime("%Y-%m-%d %H:%M %Z", time.localtime(float(t))) if t else "-"
+
+
+def tally(counts) -> str:
+    """A Counter in words, its keys in order: ``3 synthetic, 1 teleop``."""
+    return ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
+
 
 def count_of(n: int, noun: str, plural: str | None = None) -> str:
     """``1 demo``, ``2 demos``; ``plural`` where it is not noun + s (``people``)."""
