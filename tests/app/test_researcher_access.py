@@ -504,33 +504,3 @@ def test_cli_unlock_ends_the_lock_and_keeps_the_log(tmp_path, monkeypatch, capsy
     assert main(["--db", db, "researcher", "unlock"]) == 0
     assert "sign-in unlocked: 5 wrong passphrases" in capsys.readouterr().out
 
-
-def test_migration_9_keeps_the_sign_in_log_and_takes_unlocks(tmp_path):
-    from storage.store import MIGRATIONS, _split_sql
-
-    path = tmp_path / "v8.db"  # a database made by a ganrrt of schema 8, with a sign-in log
-    conn = sqlite3.connect(path)
-    for script in MIGRATIONS[:8]:
-        for stmt in _split_sql(script):
-            conn.execute(stmt)
-    conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
-                 "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong'), (12, 12.0, 'ip:a', 'Ada', "
-                 "'resumed')")
-    with pytest.raises(sqlite3.IntegrityError):  # schema 8 has no 'unlock'
-        conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (13.0, 'cli', 'unlock')")
-    conn.execute("PRAGMA user_version = 8")
-    conn.commit()
-    conn.close()
-    with Store(path) as s:
-        assert s.schema_version == len(MIGRATIONS) >= 9
-        assert [(r["id"], r["outcome"]) for r in s.researcher_attempts()] == [(12, "resumed"), (9, "wrong"),
-                                                                              (7, "ok")]
-        assert s.researcher_failures(0) == [11.0] and s.researcher_signed_in_before("ip:a", 0)
-        assert s.unlock_researcher_sign_in(0, by="op") == 1
-        assert s.researcher_failures(0) == [] and s.researcher_failures(0, client="ip:b") == []
-        assert [r["outcome"] for r in s.researcher_attempts()][0] == "unlock"
-        names = {r[0] for r in s._read("SELECT name FROM sqlite_master WHERE tbl_name = 'researcher_attempts'")}
-        assert names == {"researcher_attempts", "researcher_attempts_at", "researcher_attempts_client"}
-        with pytest.raises(sqlite3.IntegrityError):
-            with s._write() as c:
-                c.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (1, 'x', 'bogus')")

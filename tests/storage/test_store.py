@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -50,20 +51,28 @@ def test_reopen_keeps_data_and_newer_schema_is_refused(tmp_path, small_dataset):
         Store(path)
 
 
+@contextmanager
+def database_of_schema(path, version: int):
+    """A database file as a ganrrt of schema ``version`` made it (its first ``version`` migrations), open
+    for the test to fill; stamped with that version when the block ends."""
+    conn = sqlite3.connect(path)
+    for script in MIGRATIONS[:version]:
+        for stmt in _split_sql(script):
+            conn.execute(stmt)
+    yield conn
+    conn.execute(f"PRAGMA user_version = {int(version)}")
+    conn.commit()
+    conn.close()
+
+
 def test_migration_4_keeps_the_sign_in_log_and_takes_resumed_sessions(tmp_path):
     # A database made by a ganrrt of schema 3, with a sign-in log.
     path = tmp_path / "v3.db"
-    conn = sqlite3.connect(path)
-    for script in MIGRATIONS[:3]:
-        for stmt in _split_sql(script):
-            conn.execute(stmt)
-    conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
-                 "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong')")
-    with pytest.raises(sqlite3.IntegrityError):  # schema 3 has no 'resumed'
-        conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (12.0, 'ip:a', 'resumed')")
-    conn.execute("PRAGMA user_version = 3")
-    conn.commit()
-    conn.close()
+    with database_of_schema(path, 3) as conn:
+        conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
+                     "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong')")
+        with pytest.raises(sqlite3.IntegrityError):  # schema 3 has no 'resumed'
+            conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (12.0, 'ip:a', 'resumed')")
     with Store(path) as s:
         assert s.schema_version == len(MIGRATIONS) >= 4
         assert [(r["id"], r["outcome"], r["name"]) for r in s.researcher_attempts()] == [
@@ -672,3 +681,26 @@ def test_close_lets_a_write_under_way_in_another_thread_finish(fresh_store):
         assert again._read("SELECT count(*) FROM settings WHERE key LIKE 'qa.%'")[0][0] == 2
     with pytest.raises(StoreClosedError):
         fresh_store.counts()
+
+
+def test_migration_9_keeps_the_sign_in_log_and_takes_unlocks(tmp_path):
+    path = tmp_path / "v8.db"  # a database made by a ganrrt of schema 8, with a sign-in log
+    with database_of_schema(path, 8) as conn:
+        conn.execute("INSERT INTO researcher_attempts (id, at, client, name, outcome) VALUES "
+                     "(7, 10.0, 'ip:a', 'Ada', 'ok'), (9, 11.0, 'ip:b', 'Mallory', 'wrong'), (12, 12.0, 'ip:a', "
+                     "'Ada', 'resumed')")
+        with pytest.raises(sqlite3.IntegrityError):  # schema 8 has no 'unlock'
+            conn.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (13.0, 'cli', 'unlock')")
+    with Store(path) as s:
+        assert s.schema_version == len(MIGRATIONS) >= 9
+        assert [(r["id"], r["outcome"]) for r in s.researcher_attempts()] == [(12, "resumed"), (9, "wrong"),
+                                                                              (7, "ok")]
+        assert s.researcher_failures(0) == [11.0] and s.researcher_signed_in_before("ip:a", 0)
+        assert s.unlock_researcher_sign_in(0, by="op") == 1
+        assert s.researcher_failures(0) == [] and s.researcher_failures(0, client="ip:b") == []
+        assert [r["outcome"] for r in s.researcher_attempts()][0] == "unlock"
+        names = {r[0] for r in s._read("SELECT name FROM sqlite_master WHERE tbl_name = 'researcher_attempts'")}
+        assert names == {"researcher_attempts", "researcher_attempts_at", "researcher_attempts_client"}
+        with pytest.raises(sqlite3.IntegrityError):
+            with s._write() as c:
+                c.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (1, 'x', 'bogus')")
