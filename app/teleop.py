@@ -347,17 +347,20 @@ class TeleopApp:
         if s.phase not in MAY_CHANGE_ID:
             return
         new = s.gui.id_text.value.strip()
+        if new == s.volunteer:  # (an id in use always matches VOLUNTEER_ID_RE)
+            s.gui.id_md.content = self._id_text(s)
+            return
         now = time.monotonic()
         s.id_changes = [at for at in s.id_changes if now - at < 60.0]
         problem = None
         if not VOLUNTEER_ID_RE.match(new):
             problem = "Type an id first." if not new else "An id may use letters, digits, '.', '_' and '-' (at most 64)."
-        elif new != s.volunteer and any(o is not s and o.volunteer == new and not o.closed and o.phase is not Phase.MOVED
-                                        for o in self.sessions()):
+        elif any(o is not s and o.volunteer == new and not o.closed and o.phase is not Phase.MOVED
+                 for o in self.sessions()):
             # a typed id paused the window driving it (anyone's, the id guessed) and took over its drive
             # (a security review); a reload of one's own second tab still continues there (_take_over)
             problem = "That id is open in another window now: close it there first (one window drives an id)."
-        elif new != s.volunteer and len(s.id_changes) >= ID_CHANGES_PER_MINUTE:
+        elif len(s.id_changes) >= ID_CHANGES_PER_MINUTE:
             problem = "Too many id changes in a minute: try again in a minute."
         if problem is not None:
             s.message = problem
@@ -365,9 +368,6 @@ class TeleopApp:
             # said beside the box too: the status line is at the top of the panel, out of view
             # once the panel is scrolled down to the id (a QA pass)
             s.gui.id_md.content = f"{self._id_text(s)}\n\n**Not changed:** {problem}"
-            return
-        if new == s.volunteer:
-            s.gui.id_md.content = self._id_text(s)
             return
         s.id_changes.append(now)
         self.store.ensure_person(new, "volunteer")
