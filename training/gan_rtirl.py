@@ -192,10 +192,13 @@ class GanRtirlTrainer(NnRtirlTrainer):
         return {**d_stats, **self.train_gen(self._demo_f, plan_f, plan_w)}
 
     def converged(self) -> bool:
-        """As every trainer, counting only the epochs after G's pre-training (planned paths that
-        stopped changing under the NN signal say nothing of what D's signal does)."""
+        """As every trainer, counting only the epochs whose class change D's signal made (planned
+        paths that stopped changing under the NN signal say nothing of what D's signal does). The
+        first epoch after the pre-training plans with the last pre-trained G, so its class change
+        is the NN signal's too: with 10 pre-training epochs and a patience of 3 the earliest stop
+        reads epochs 12-14."""
         patience = self.config.patience
-        if patience is not None and self.epoch < self.pretrain_gen_epochs + patience:
+        if patience is not None and self.epoch <= self.pretrain_gen_epochs + patience:
             return False
         return super().converged()
 

@@ -281,10 +281,11 @@ def test_pretraining_the_generator_learns_as_nn_rtirl_while_the_discriminator_tr
         nn_rtirl.train_epoch()
         assert "gen/pretrain" not in rec and gan.weights_bytes() != nn_rtirl.weights_bytes()
         assert gan.model_params()["pretrain_gen_epochs"] == 1
-        # planned paths that stopped changing in the pre-training do not stop the run
+        # planned paths that stopped changing in the pre-training do not stop the run, nor does the
+        # class change of the epoch after it (planned with the last pre-trained G)
         still = GanRtirlTrainer(small_data, small_config(min_epochs=0, patience=2), ex, pretrain_gen_epochs=3)
-        still.log = [{"class_change": 0.0}] * 4
-        for epoch, stops in ((3, False), (4, False), (5, True)):
+        still.log = [{"class_change": 0.0}] * 6
+        for epoch, stops in ((3, False), (4, False), (5, False), (6, True)):
             still.epoch = epoch
             assert still.converged() == stops, epoch
         with pytest.raises(ValueError, match="pretrain_gen_epochs"):
