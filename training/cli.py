@@ -32,7 +32,7 @@ def register(sub) -> None:
                    help="comma-separated (default: rrt,astar,rrt*, plus every learned planner with a model)")
     s.add_argument("--split", default="test", choices=["train", "test", "all"],
                    help="which scenarios are planned (default test)")
-    s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=5, help="plans per scenario and planner (default 5)")
+    s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=5, help="plans per scenario and planner, A* once (default 5)")
     s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=5000,
                    help="RRT node budget per plan (default 5000)")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
@@ -194,8 +194,8 @@ def cmd_train(args) -> int:
     if note := excluded_while_training(m["metrics"]):
         print(f"warning: {note}", file=sys.stderr)
     if m["kind"] == "gan-rtirl" and not m["metrics"].get("discriminator_learned", True):
-        print("warning: the discriminator stayed at chance (accuracy ~50%, loss ~ln 2) in every epoch: "
-              "the GAN did not learn", file=sys.stderr)
+        print("warning: the discriminator stayed at chance (accuracy under 55%, loss within 0.02 of ln 2) in every "
+              "epoch: the GAN did not learn", file=sys.stderr)
     return 0
 
 
