@@ -87,6 +87,10 @@ def _learned_model(planner_name: str, cost_model) -> CostModel:
         if not isinstance(cost_model, LinearFeatureCost):
             raise TypeError(f"planner 'rtirl' needs a LinearFeatureCost, got {type(cost_model).__name__}")
         return cost_model
+    return _as_cost_model(cost_model)
+
+
+def _as_cost_model(cost_model) -> CostModel:
     if not isinstance(cost_model, CostModel) and callable(getattr(cost_model, "predict", None)):
         return NetworkCost(cost_model)  # a bare network: predict(features) -> costs
     if not isinstance(cost_model, CostModel):
@@ -100,7 +104,8 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
     """Plan ``scenario`` with the planner named ``planner_name`` (see :data:`PLANNERS`).
 
     ``seed`` (an int or a numpy Generator) makes the RRT family reproducible;
-    ``nodes`` is their tree-node budget. A* ignores both. ``features``
+    ``nodes`` is their tree-node budget. A* ignores both; it plans on path
+    length, or on ``cost_model`` when one is given. ``features``
     overrides the cached feature grid (it must belong to this scenario).
     ``grid_transform(grid) -> grid``, if given, changes the cost grid before
     the search (training's loss-augmented planning, ``training/margin.py``);
@@ -116,7 +121,7 @@ def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, node
     if name in LEARNED_PLANNERS:
         model = _learned_model(name, cost_model)
     elif name == "astar":
-        model = cost_model if cost_model is not None else PathLength()
+        model = PathLength() if cost_model is None else _as_cost_model(cost_model)  # a bare network as for the others
     else:
         if cost_model is not None and not isinstance(cost_model, PathLength):
             raise ValueError(f"planner {name!r} plans on path length; for a learned cost use "

@@ -115,6 +115,15 @@ def check_grid(scenario: Scenario, grid: CostGrid) -> None:
             f"cost grid {grid.shape} at {grid.origin}, {grid.resolution} m/cell does not match map "
             f"{m.name!r} ({m.height}, {m.width}) at {m.origin[:2]}, {m.resolution} m/cell"
         )
+    # cost_grid() refuses such values from a cost model; a grid made or transformed by hand
+    # (plan's grid_transform) comes here unchecked, and with a cost of 0 or less, or NaN, RRT*'s
+    # rewiring can make a node its own ancestor (then the cost propagation never ends, in compiled
+    # code that no Ctrl-C reaches) and A*'s search is no longer a shortest-path search.
+    bad = ~(np.isfinite(grid.values) & (grid.values > 0))
+    if bad.any():
+        iy, ix = (int(k) for k in np.argwhere(bad)[0])
+        raise ValueError(f"cost grid: {int(bad.sum())} cell costs are not positive and finite "
+                         f"(e.g. {grid.values[iy, ix]!r} at cell [{iy}, {ix}]); every planner needs costs > 0")
 
 
 def checked_problem(scenario: Scenario, grid: CostGrid) -> tuple[Workspace, np.ndarray, np.ndarray]:

@@ -42,6 +42,31 @@ def test_learned_planners_need_a_model_and_path_length_planners_refuse_one(offic
         plan(office, "prm")
 
 
+def test_astar_plans_on_a_bare_network_as_the_learned_planners_take_one(office):
+    """plan(..., "astar", cost_model=net) raised AttributeError for a network with predict() alone."""
+    bare = plan(office, "astar", cost_model=TinyNet())
+    wrapped = plan(office, "astar", cost_model=NetworkCost(TinyNet()))
+    assert bare.ok and bare.cost == wrapped.cost and np.array_equal(bare.path, wrapped.path)
+    assert bare.cost != plan(office, "astar").cost
+
+
+@pytest.mark.parametrize("name", ["rrt", "rrt*", "astar"])
+@pytest.mark.parametrize("bad", [np.nan, -1.0, 0.0, np.inf])
+def test_a_cost_grid_that_is_not_positive_and_finite_is_refused_by_every_planner(open_room, name, bad):
+    """A grid made or transformed outside cost_grid() reached the search unchecked: with NaN or
+    negative costs RRT*'s rewiring made a node its own ancestor and never returned (no Ctrl-C
+    reaches compiled code), A* returned a 200 m path of cost -199.8 in a 6 m room, or no path."""
+    from planner.costs import CostGrid
+
+    def spoil(grid):
+        v = grid.values.copy()
+        v[30:40, 50:60] = bad
+        return CostGrid.from_values(v, grid.origin, grid.resolution)
+
+    with pytest.raises(ValueError, match=r"cost grid: 100 cell costs are not positive and finite \(e\.g\. "):
+        plan(open_room, name, seed=0, nodes=500, grid_transform=spoil)
+
+
 def test_a_learned_cost_changes_the_path(office):
     plain = plan(office, "rrt*", seed=4, nodes=3000)
     social = plan(office, "gan-rrt*", cost_model=TinyNet(), seed=4, nodes=3000)
