@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from planner.scenario import (
+    GRID_SLACK_CELLS,
     PEDESTRIAN_CLEARANCE,
     ROBOT_RADIUS,
     Demonstration,
@@ -90,11 +91,47 @@ def check_scenario(scn: Scenario) -> list[Problem]:
             ("goal", f"not reachable from the start for the robot (radius {ROBOT_RADIUS} m) keeping "
                      f"{PEDESTRIAN_CLEARANCE} m from every pedestrian{_unknown_note(scn)}")
         )
+    if not problems and scn.goal_tolerance > 0:
+        problems += _goal_region_problems(scn)
     if scn.split not in (None, "train", "test"):
         problems.append(("split", f"must be 'train' or 'test', got {scn.split!r}"))
     if not (scn.goal_tolerance > 0):
         problems.append(("goal_tolerance", f"must be positive, got {scn.goal_tolerance!r}"))
     return problems
+
+
+def _goal_region_problems(scn: Scenario) -> list[Problem]:
+    """A goal whose tolerance reaches through a wall: a plan or a drive ending on the wall's other
+    side within the tolerance would count as arrived (RRT and RRT* said "ok" 0.95 m from the goal
+    behind a wall while A*, which goes to the goal itself, found no path: a QA pass).
+
+    Where the robot may stand it keeps ``required_clearance`` less ``GRID_SLACK_CELLS`` cells from
+    a wall, so a line from there to the goal, which keeps as much, crosses no wall when the
+    tolerance is under twice that (0.309 m at 0.05 m cells; the bundled scenarios have 0.3 m)."""
+    m, goal, tol = scn.map, np.array(scn.goal.xy), scn.goal_tolerance
+    keep = m.required_clearance() - GRID_SLACK_CELLS * m.resolution
+    if tol < 2.0 * keep:
+        return []
+    # every cell the robot may stand in with a point of it within the tolerance, nearest first
+    half_diagonal = m.resolution * math.sqrt(0.5)
+    iy, ix = np.nonzero(m.robot_free)
+    centres = m.cell_to_world(np.stack([ix, iy], axis=-1).astype(np.float64))
+    d = np.linalg.norm(centres - goal, axis=1)
+    near = np.flatnonzero(d <= tol + half_diagonal)
+    near = near[np.argsort(d[near], kind="stable")]
+    if not len(near):
+        return []
+    # one polyline goal -> c1 -> goal -> c2 -> ...: its first segment on a wall names the nearest such cell
+    star = np.empty((2 * len(near) + 1, 2))
+    star[0::2] = goal
+    star[1::2] = centres[near]
+    k = polyline_hits_obstacle(m, star)
+    if k is None:
+        return []
+    c, dc = centres[near[k // 2]], float(d[near[k // 2]])
+    return [("goal_tolerance", f"{tol:g} m reaches through a wall: the robot may stand at ({c[0]:.2f}, {c[1]:.2f}), "
+                               f"{dc:.2f} m from the goal on the wall's other side, and would count as arrived "
+                               f"there; make it under {max(dc - half_diagonal, 0.0):.2f} m")]
 
 
 def _group_problems(scn: Scenario) -> list[Problem]:

@@ -156,6 +156,31 @@ def test_rooms_that_touch_only_at_a_cell_corner_are_not_connected():
     assert any(f == "goal" and "not reachable" in m for f, m in check_scenario(scn))
 
 
+def test_a_goal_tolerance_reaching_through_a_wall_is_refused_with_the_largest_that_does_not(office_map):
+    """Within a 1 m tolerance RRT and RRT* counted a node behind the wall as arrived ("ok" 0.95 m
+    from the goal, A* no path); the scenario is refused, naming the field and a tolerance that fits."""
+    import dataclasses
+
+    from planner.planners import plan
+    from storage.checks import check_scenario
+
+    # the office's inner wall fills x = 8.0-8.2 m up to y = 9 m; the goal stands 0.25 m beyond it
+    scn = scenario(office_map, (1.0, 1.0), (8.45, 2.0))
+    wide = dataclasses.replace(scn, goal_tolerance=1.0)
+    problems = dict(check_scenario(wide))
+    assert list(problems) == ["goal_tolerance"], problems
+    words = problems["goal_tolerance"]
+    assert words.startswith("1 m reaches through a wall: the robot may stand at (7.") and "make it under 0.6" in words
+    limit = float(words.rsplit("under ", 1)[1].rstrip(" m"))
+    assert check_scenario(dataclasses.replace(scn, goal_tolerance=limit - 0.01)) == []
+    assert check_scenario(scn) == []  # the 0.3 m default: the check cannot fire under 0.309 m
+    r = plan(dataclasses.replace(scn, goal_tolerance=limit - 0.01), "rrt", seed=0, nodes=3000)
+    assert r.ok and r.path[-1][0] > 8.2  # ends on the goal's side of the wall
+    # a tolerance as wide with no wall inside it is a tolerance
+    far = scenario(office_map, (1.0, 1.0), (6.0, 2.0))
+    assert check_scenario(dataclasses.replace(far, goal_tolerance=1.0)) == []
+
+
 def _first_hit_one_segment_at_a_time(gm, xy):
     """The obstacle check of a demonstration written out segment by segment (as the store
     checked them before 2026-12-21): samples every third of a cell, ends included."""
