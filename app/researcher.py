@@ -46,6 +46,7 @@ import viser
 
 from app.attempt_limits import client_key
 from app.browser_ids import stored_value
+from app.daemon_pool import DaemonPool
 from app.markdown_guard import text as markdown_text
 from app.researcher_auth import ResumeTokens, SignInGate, SignInLimits
 from app.researcher_scene import ROOT, Animation, fit_view
@@ -185,7 +186,8 @@ class ResearcherApp:
         self.work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-work")
         # a study's creation plans for seconds to hours (the node budget): on the worker pool it held a
         # thread, two held both, and every page's reports, downloads and refreshes waited (a QA pass)
-        self.long_work = ThreadPoolExecutor(max_workers=2, thread_name_prefix="researcher-long")
+        # (its threads do not hold a stopping server open: app/daemon_pool.py)
+        self.long_work = DaemonPool(2, "researcher-long")
         self.creations = StudyCreations()
         """The studies being created, for a page opened (or reloaded) meanwhile."""
         self.training = TrainingMonitor(store, workers=train_workers, render=self.work)
@@ -247,8 +249,8 @@ class ResearcherApp:
                 s.generation += 1
                 self._close_tabs(s)
         self.work.shutdown(wait=True, cancel_futures=True)
-        self.creations.close()  # each ends after the path it plans
-        self.long_work.shutdown(wait=False, cancel_futures=True)
+        self.creations.close()  # each ends after the path it plans, or with the process
+        self.long_work.shutdown()
         self.training.close()
         self.evaluation.close()
 

@@ -48,6 +48,26 @@ def test_a_stop_that_hangs_ends_the_process_after_the_limit():
     assert clean.returncode == 0
 
 
+def test_a_server_stopping_during_a_study_creation_does_not_wait_for_its_plan(tmp_path):
+    """A creation stops between two paths; one plan at 1,000,000 nodes takes minutes, and the
+    interpreter joined the pool's thread at exit: 'Server stopped', then the process stayed (a QA
+    pass). Here the creation's thread is a sleep of 120 s."""
+    code = ("import sys, threading, time\nfrom app.server import GanrrtServer, close_within\n"
+            "srv = GanrrtServer(sys.argv[1], port=0, load_bundled=False, verbose=False)\n"
+            "planning = threading.Event()\n"
+            "srv.apps['researcher'].long_work.submit(lambda: (planning.set(), time.sleep(120)))\n"
+            "assert planning.wait(30)\n"
+            "status = close_within(srv.close, 60.0)\n"
+            "print('closed', flush=True)\n"
+            "sys.exit(status)\n")
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "s.db")], cwd=ROOT, capture_output=True,
+                          text=True, timeout=200)
+    took = time.monotonic() - t0
+    assert proc.returncode == 0 and "closed" in proc.stdout, proc.stderr
+    assert took < 60, f"the process ended {took:.0f} s after it started: it waited for the creation"
+
+
 def test_the_server_loads_all_of_its_code_when_it_starts():
     """The researcher's tabs were imported at the first sign-in: a server whose code was updated
     while it ran joined new modules to old ones, and the page broke until a restart."""
