@@ -7,7 +7,11 @@ The process is the command line's own evaluation, so what the page starts is
 what ``ganrrt eval`` stores (the table, per-scenario rows, CSVs and charts, the
 app's models as the learned planners). Its progress is read from the bar it
 prints to its log; one evaluation runs at a time; a cancel stops the process,
-which has then stored nothing (an evaluation is stored whole at its end).
+which has then stored nothing (an evaluation is stored whole at its end). The
+process outlives the server that started it, so each is noted in a small job
+file beside its log (``eval-<time>-<n>.job.json``: its pid, settings and who
+started it), through which a server started again, or another on the same
+database, shows it, refuses a second one and can cancel it.
 
 :class:`EvaluationTab` chooses the scenarios (a split), planning runs, node
 budget and seed; starts and cancels; and shows any stored evaluation, this
@@ -17,6 +21,7 @@ the stored rows, so they need none of the files).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -37,6 +42,7 @@ from app.palette import DANGER_COLOUR
 from app.researcher_training import PROJECT_ROOT, start_logged
 from app.wording import count_of, number_hint, when
 from planner.limits import MAX_NODES, MAX_RUNS, MAX_SEED, MIN_NODES
+from storage.store import pid_alive
 from training.budget import TRAIN_NODES
 
 SPLITS = {"test split": "test", "training split": "train", "all scenarios": "all"}
@@ -66,11 +72,12 @@ class EvaluationRunning(EvaluationRefused):
 
 @dataclass
 class EvalJob:
-    """One evaluation process this server started."""
+    """One evaluation process this server started, or one another server started (``proc`` None:
+    known by its job file, ``pid``)."""
 
     number: int
     params: dict
-    proc: subprocess.Popen
+    proc: subprocess.Popen | None
     log: Path
     folder: Path
     """Where its folder goes (eval-<id> once stored) and its log."""
@@ -85,6 +92,37 @@ class EvalJob:
     """The researcher who started it (every signed-in page shows it, and its Cancel)."""
     eval_id: int | None = None
     error: str = ""
+    pid: int = 0
+    server_pid: int = field(default_factory=os.getpid)
+    """The server that started it, which settles it when it ends (its log into its folder)."""
+    job_file: Path = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.proc is not None:
+            self.pid = self.proc.pid
+        self.job_file = self.log.with_name(self.log.stem + ".job.json")
+
+    def exit_code(self) -> int | None:
+        """None while it runs; for a process another server started, -1 once it is gone (its exit
+        status went to that server, or to init)."""
+        if self.proc is not None:
+            return self.proc.poll()
+        return None if _evaluation_alive(self.pid) else -1
+
+    def starter_gone(self) -> bool:
+        """Whether the server that started it has stopped (then whoever sees it end settles it)."""
+        return self.proc is not None or self.server_pid == os.getpid() or not pid_alive(self.server_pid)
+
+
+def _evaluation_alive(pid: int) -> bool:
+    """Whether ``pid`` still runs an evaluation (not a process that got its number since)."""
+    if not pid_alive(pid):
+        return False
+    try:
+        cmd = Path(f"/proc/{int(pid)}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return True  # no /proc (not Linux), or gone meanwhile: as pid_alive says
+    return b"app.cli" in cmd and b"eval" in cmd
 
 
 class EvaluationMonitor:
@@ -153,7 +191,56 @@ class EvaluationMonitor:
             self._job = EvalJob(number=self._count, params=dict(split=split, runs=int(runs), nodes=int(nodes),
                                                                 seed=int(seed), planners=chosen),
                                 proc=proc, log=log, folder=folder, by=by)
+            self._write_job_file(self._job)
             return self._job
+
+    @staticmethod
+    def _write_job_file(job: EvalJob) -> None:
+        note = {"pid": job.pid, "server_pid": job.server_pid, "number": job.number, "by": job.by,
+                "params": {**job.params, "planners": list(job.params["planners"])},
+                "started": time.time() - (time.monotonic() - job.started_at)}
+        tmp = job.job_file.with_suffix(".tmp")
+        try:
+            tmp.write_text(json.dumps(note))
+            os.replace(tmp, job.job_file)
+        except OSError:
+            pass  # without it only a restarted server would not know of the process
+
+    def _noted_jobs(self) -> list[EvalJob]:
+        """The evaluations the folder's job files name, newest first (each file is removed when its
+        evaluation has been settled)."""
+        try:
+            files = sorted(self.folder().glob("eval-*.job.json"), key=lambda f: f.stat().st_mtime, reverse=True)
+        except OSError:
+            return []
+        jobs = []
+        for f in files:
+            try:
+                note = json.loads(f.read_text())
+                jobs.append(EvalJob(
+                    number=int(note["number"]), params={**note["params"], "planners": tuple(note["params"]["planners"])},
+                    proc=None, log=f.with_name(f.name[: -len(".job.json")] + ".log"), folder=f.parent,
+                    by=note.get("by"), pid=int(note["pid"]), server_pid=int(note["server_pid"]),
+                    started_at=time.monotonic() - (time.time() - float(note["started"]))))
+            except (OSError, ValueError, KeyError, TypeError):
+                continue  # gone meanwhile, or not a job file of ours
+        return jobs
+
+    def _adopt(self) -> None:
+        """With none running here: the newest evaluation still running that another server started
+        (or this server's process before a restart: a restart forgot it, and a second one was taken
+        beside it, each on every core, the first past any Cancel; a QA pass). One that ended while
+        the server that started it was gone is settled on the way (its log into its folder) and,
+        the newest, shown as this server's own would be once ended."""
+        for job in self._noted_jobs():
+            code = job.exit_code()
+            if code is None:
+                if self._job is None or self._job.status != "running":
+                    self._job = job
+            elif job.starter_gone():
+                self._settle(job, code, _read_tail(job.log))
+                if self._job is None:
+                    self._job = job
 
     def cancel(self) -> None:
         with self._lock:
@@ -162,11 +249,17 @@ class EvaluationMonitor:
             if job is None or job.status != "running":
                 raise EvaluationRefused("No evaluation is running.")
             try:
-                os.killpg(job.proc.pid, signal.SIGTERM)  # its planning workers too (one session)
+                os.killpg(job.pid, signal.SIGTERM)  # its planning workers too (one session)
             except ProcessLookupError:
                 pass
-            job.proc.wait(timeout=30)
+            if job.proc is not None:
+                job.proc.wait(timeout=30)
+            else:
+                deadline = time.monotonic() + 30
+                while job.exit_code() is None and time.monotonic() < deadline:
+                    time.sleep(0.1)
             job.status = "cancelled"
+            job.job_file.unlink(missing_ok=True)
 
     def poll(self) -> EvalJob | None:
         """The evaluation started last (its progress read now), or None."""
@@ -175,6 +268,8 @@ class EvaluationMonitor:
             return self._job
 
     def _update(self) -> None:
+        if self._job is None or self._job.status != "running":
+            self._adopt()
         job = self._job
         if job is None or job.status != "running":
             return
@@ -182,11 +277,20 @@ class EvaluationMonitor:
         bars = _BAR.findall(text)
         if bars:
             job.done, job.total = int(bars[-1][0]), int(bars[-1][1])
-        code = job.proc.poll()
+        code = job.exit_code()
         if code is None:
             return
+        if not job.starter_gone():
+            self._job = None  # the server that started it settles it; its result is in the store
+            return
+        self._settle(job, code, text)
+
+    @staticmethod
+    def _settle(job: EvalJob, code: int, text: str) -> None:
+        """An evaluation's process has ended: finished (stored) or failed, by its log."""
+        job.job_file.unlink(missing_ok=True)
         stored = _STORED.findall(text)
-        if code == 0 and stored:
+        if code in (0, -1) and stored:
             job.status, job.eval_id, job.out = "finished", int(stored[-1][0]), Path(stored[-1][1])
             job.done = job.total
             try:  # its log with its files: one folder per evaluation (it lay beside, under the start time)
@@ -197,10 +301,12 @@ class EvaluationMonitor:
         else:
             job.status = "failed"
             lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]
-            job.error = lines[-1] if lines else f"the evaluation process exited with code {code}"
+            job.error = lines[-1] if lines else (f"the evaluation process exited with code {code}" if code != -1
+                                                 else "the evaluation process ended without a word")
 
     def close(self) -> None:
-        """An evaluation under way goes on and stores its result; only forget it."""
+        """An evaluation under way goes on and stores its result; only forget it (its job file
+        lets the next server know of it)."""
         with self._lock:
             self._job = None
 

@@ -249,6 +249,43 @@ def test_a_running_evaluation_is_cancelled_and_stores_nothing(rserver):
                    what="the start button back")
 
 
+def test_an_evaluation_outlives_a_restart_of_the_server_that_started_it(rserver):
+    """A restarted server forgot the evaluation its page had started: no progress, no Cancel, and
+    a second one was taken beside it, each on every core (a QA pass). The job file beside its log
+    tells the next server (here a second monitor: a restart)."""
+    from app.researcher_evaluation import EVAL_LOG_NAME, EvaluationMonitor, EvaluationRunning
+
+    three = ("rrt", "astar", "rrt*")
+    first = EvaluationMonitor(rserver.store)
+    job = first.start(split="all", runs=50, nodes=20000, seed=0, by="Ada", planners=three)  # minutes
+    try:
+        poll(lambda: first.poll().total > 0, 90, "its progress")
+        first.close()  # the server stops; the process goes on
+        again = EvaluationMonitor(rserver.store)
+        seen = again.poll()
+        assert (seen.status, seen.pid, seen.by, seen.params) == ("running", job.pid, "Ada", job.params)
+        poll(lambda: again.poll().done > 0, 90, "its progress read again")
+        with pytest.raises(EvaluationRunning, match="started by Ada"):
+            again.start(split="all", runs=1, nodes=1000, seed=0, planners=three)
+        again.cancel()
+        assert job.proc.wait(timeout=10) is not None and seen.status == "cancelled"
+        assert not seen.job_file.exists() and rserver.store.eval_runs() == []
+        assert EvaluationMonitor(rserver.store).poll() is None
+
+        # one that ends while no server runs is settled by the next: its log into its folder
+        quick = first.start(split="all", runs=1, nodes=1000, seed=0, by="Ada", planners=three)
+        first.close()
+        assert quick.proc.wait(timeout=120) == 0
+        done = EvaluationMonitor(rserver.store).poll()
+        assert done.status == "finished" and done.eval_id == rserver.store.eval_runs()[0]["id"]
+        assert (done.out / EVAL_LOG_NAME).exists() and not quick.log.exists() and not quick.job_file.exists()
+    finally:
+        for p in (job, locals().get("quick")):
+            if p is not None and p.proc.poll() is None:
+                os.killpg(p.proc.pid, 9)
+                p.proc.wait()
+
+
 def test_an_evaluation_that_cannot_run_says_why(rserver):
     store = rserver.store
     for d in store.demo_info():
