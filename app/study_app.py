@@ -628,16 +628,17 @@ class StudyApp:
         gui = s.client.gui
         code = s.completion_code or ""
         if already:
-            text = ("### You have already completed this study\n\n"
-                    "Each participant takes part once, so no further answers are taken. "
-                    f"Your completion code is:\n\n## {code}")
+            # also what a participant sees whose Finish the server stored just before it restarted
+            # (a QA pass): "already" read as a second attempt of theirs
+            text = (f"### You have completed this study\n\nYour completion code is:\n\n## {code}\n\n"
+                    "Each participant takes part once, so no further answers are taken. You may close this page.")
         else:
             text = ("### Thank you!\n\nYou have completed the study. Your completion code is:\n\n"
                     f"## {code}\n\nWrite it down or copy it now, if you were asked for it. "
                     "You may close this page.")
         # told, letter by letter (as a word it is read as one), since the page's words change unannounced
         spelled = " ".join(code)
-        s.gui.announcer.say(f"Already done: this study takes each participant once. The completion code: {spelled}."
+        s.gui.announcer.say(f"You have completed this study; it takes each participant once. The completion code: {spelled}."
                             if already else f"Study complete. The completion code: {spelled}.")
         with gui.add_folder("Done", order=10) as folder:
             gui.add_markdown(text)

@@ -576,14 +576,14 @@ def test_a_second_completion_is_refused_with_a_clear_message(study_server):
             b.c.set_value(f"The {label}", "1")
         b.next_enabled("Finish")
         b.c.click("Finish")
-        b.c.wait_markdown("You have already completed this study")
+        b.c.wait_markdown("You have completed this study")
         assert "Each participant takes part once" in b.c.markdown() and b.completion_code() == first
 
         # Joining the study again is refused the same way.
         b.c.click("Join another study")
         b.c.set_value("Study code", code)
         b.c.click("Join")
-        b.c.wait_markdown("You have already completed this study")
+        b.c.wait_markdown("You have completed this study")
         assert b.c.element("I agree to take part") is None
     finally:
         a.close()
@@ -591,7 +591,7 @@ def test_a_second_completion_is_refused_with_a_clear_message(study_server):
     # A reload shows it again; nothing more was stored.
     again = Participant(srv, code, dict(storage))
     try:
-        again.c.wait_markdown("You have already completed this study")
+        again.c.wait_markdown("You have completed this study")
     finally:
         again.close()
     rows = srv.store.answers(study.id, pid)
