@@ -30,7 +30,7 @@ from typing import Protocol
 
 import viser
 
-from app import markdown_guard
+from app import markdown_guard, viser_wakeups
 from app.accessible_names import install as install_accessible_names
 from app.announcer import install as install_announcer
 from app.browser_ids import ClientGone, client_gone
@@ -124,6 +124,7 @@ class GanrrtServer:
 
         client_keys = ClientKeys(trusted_proxies)  # a bad address fails here, before the store is touched
         markdown_guard.install()  # no HTML, image or link in any page's markdown, whoever wrote its text
+        viser_wakeups.install()  # viser's message buffers woken on their loop's thread only
         self.store = Store(db)
         try:
             # Every page writes (a drive's draft and its Submit, a participant's answers):
