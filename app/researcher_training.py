@@ -110,7 +110,7 @@ class TrainingMonitor:
                "--resume", str(int(run_id))]
         proc = start_logged(cmd, self.log_path(run_id), self.cwd)
         self._procs[int(run_id)] = (proc, time.monotonic())
-        self._by[int(run_id)] = by
+        self._note_starter(run_id, by)
         # the run's owner from now on (the process claims it under the same pid
         # once it has started): other pages and servers see it as starting. A
         # resumed run is 'queued' again until then: left 'interrupted' (or
@@ -121,11 +121,36 @@ class TrainingMonitor:
         else:
             self.store.update_run(run_id, pid=proc.pid)
 
+    def _starter_file(self, run_id: int) -> Path:
+        return self.log_path(run_id).with_suffix(".by")
+
+    def _note_starter(self, run_id: int, by: str | None) -> None:
+        """Who started (or resumed) the run, kept beside its log too: the process outlives a restart
+        of the server, whose page then said it was started outside (a QA pass). Called under
+        ``self._lock``, as ``_launch`` is."""
+        self._by[int(run_id)] = by
+        f = self._starter_file(run_id)
+        try:
+            if by:
+                f.write_text(by, encoding="utf-8")
+            else:
+                f.unlink(missing_ok=True)
+        except OSError:
+            pass  # only a restarted server would not know whose it is
+
     def started_by(self, run_id: int) -> str | None:
-        """The researcher who started or resumed ``run_id`` from a page of this server (None for a
-        run of a terminal or another server, or one this server did not launch)."""
+        """The researcher who started or resumed ``run_id`` from a researcher page (this server's, or
+        one on the same database before a restart); None for a run of a terminal."""
         with self._lock:
-            return self._by.get(int(run_id))
+            if int(run_id) in self._by:
+                return self._by[int(run_id)]
+        try:
+            by = self._starter_file(run_id).read_text(encoding="utf-8") or None
+        except (OSError, UnicodeDecodeError):
+            return None  # (not kept: another server may start it from its page yet)
+        with self._lock:
+            self._by.setdefault(int(run_id), by)
+        return by
 
     def _is_active(self, run: dict) -> bool:
         """Whether a process trains (or is starting) ``run`` now: one this server
@@ -608,7 +633,7 @@ class TrainingTab:
         if active:  # whose it is, before anyone cancels it; and why Start is greyed out
             by = self.monitor.started_by(run["id"])
             lines.append((f"Started by **{markdown_text(by)}** from the researcher page" if by else
-                          "Started outside this server (a terminal's `ganrrt train`, or another server)")
+                          "Started outside the researcher page (a terminal's `ganrrt train`)")
                          + ". One training at a time: *Start training* waits until it ends.")
         if log:
             last = log[-1]

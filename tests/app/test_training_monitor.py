@@ -111,6 +111,28 @@ def test_a_resumed_run_counts_as_training_before_its_process_claims_it(fresh_sto
     assert monitor.resumable(fresh_store.run_progress(run_id))
 
 
+def test_who_started_a_run_on_a_page_is_known_after_the_server_restarts(fresh_store, tmp_path, gone_pid,
+                                                                        small_dataset):
+    """The training process outlives its server; the restarted server's page said the run was started
+    outside it (a QA pass). A second monitor on the same store stands for the restarted server."""
+    fresh_store.import_folder(small_dataset)
+    slow = tmp_path / "slow-python"
+    slow.write_text("#!/bin/sh\nsleep 60\n")
+    slow.chmod(0o755)
+    run_id = fresh_store.create_run("rtirl", PARAMS, 3, pid=gone_pid)
+    fresh_store.update_run(run_id, status="interrupted", epoch=1, pid=None)
+    terminal_run = fresh_store.create_run("rtirl", PARAMS, 3, pid=gone_pid)
+    monitor = TrainingMonitor(fresh_store, python=str(slow), cwd=tmp_path)
+    monitor.resume(run_id, by="Ada")
+    try:
+        restarted = TrainingMonitor(fresh_store, python=str(slow), cwd=tmp_path)
+        assert restarted.started_by(run_id) == "Ada" and monitor.started_by(run_id) == "Ada"
+        assert restarted.started_by(terminal_run) is None
+    finally:
+        monitor.processes[run_id].kill()
+        monitor.processes[run_id].wait()
+
+
 def test_a_resume_on_changed_data_is_refused_before_a_process_starts_and_leaves_the_run(fresh_store, tmp_path,
                                                                                           small_dataset):
     """The page started the process, said "Run 8 resumes after epoch 5.", and only the process
