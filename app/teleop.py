@@ -75,6 +75,8 @@ ID_CHANGES_PER_MINUTE = 5
 """Ids one window may change to in a minute: each new id is a person stored and a scenario handed
 out, and a script changed 100 times in 14 s (a security review)."""
 
+RECENT_DRIVE_S = 600.0
+"""A volunteer's window that opens within this many seconds of their last stored drive says it is saved."""
 DRAFT_EVERY = 1.0
 """Seconds between draft saves while recording: a dropped connection or a
 server restart loses at most this much driving."""
@@ -230,6 +232,8 @@ class Session:
     tick_failed: bool = False
     id_changes: list[float] = field(default_factory=list)
     """When this window changed its id (time.monotonic), for ``ID_CHANGES_PER_MINUTE``."""
+    greeted: bool = False
+    """Whether the window's first scenario was given (a drive saved just before is said then)."""
     gui: TeleopGui | None = None
     root: object | None = None
     marker: RobotMarker | None = None
@@ -410,6 +414,10 @@ class TeleopApp:
                     "Continue it, or discard it and start again?")
             self._enter(s, Phase.OFFER_DRAFT)
             return
+        # a drive submitted just before a server restart, or a reload, was stored unseen: the
+        # window that sent it never showed "Saved" (a QA pass)
+        last = None if s.greeted else self.store.last_drive(s.volunteer)
+        s.greeted = True
         pool = self.volunteer_pool()
         sid = self.store.assign_scenario(s.volunteer, among=pool)
         scn = self.store.scenario(sid) if sid else None
@@ -429,6 +437,11 @@ class TeleopApp:
             return
         self._show_scenario(s, scn)
         self._start_fresh(s)
+        ago = time.time() - last["created_at"] if last else math.inf
+        if ago <= RECENT_DRIVE_S:
+            s.message = (f"**Your last drive is saved** (scenario {last['scenario']}, {_ago(ago)}). "
+                         "Here is your next scenario: recording begins with the first move.")
+            self._update_status(s, force=True)
 
     def volunteer_pool(self) -> list[str] | None:
         """The stored scenarios volunteers are given now (None: all): matched again at each

@@ -759,6 +759,12 @@ class Store:
                              poses=np.array(json.loads(r["poses"]), dtype=np.float64).reshape(-1, 4),
                              id=r["name"], db_id=r["id"])
 
+    def last_drive(self, volunteer: str) -> dict | None:
+        """The volunteer's last drive recorded in the app: its scenario and when it was stored."""
+        rows = self._read("SELECT scenario, created_at FROM demos WHERE volunteer = ? AND source = 'teleop' "
+                          "ORDER BY id DESC LIMIT 1", (volunteer,))
+        return {"scenario": rows[0]["scenario"], "created_at": float(rows[0]["created_at"])} if rows else None
+
     def demos(self, scenario: str | None = None, volunteer: str | None = None, source: str | None = None,
               include_excluded: bool = False, ids=None) -> list[Demonstration]:
         sql = "SELECT * FROM demos WHERE 1=1"

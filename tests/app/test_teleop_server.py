@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import sqlite3
 import threading
 import time
 
@@ -529,6 +530,30 @@ def test_a_restarted_server_offers_the_draft_and_discard_starts_over(tmp_path, c
             poll(lambda: srv.store.draft(vid) is None, 5.0, "the draft to be deleted")
     finally:
         srv.close()
+
+
+def test_a_window_opened_soon_after_a_saved_drive_says_it_was_saved(server):
+    """A Submit stored just before the server restarted (or the page reloaded) was never shown as
+    saved: the next window gave the next scenario without a word (a QA pass)."""
+    with open_page(server) as c:
+        sid = enter_as_volunteer(c)
+        drive_forward_to_goal(c)
+        c.click("Submit")
+        c.wait_markdown("Saved. Thank you!")
+        storage = dict(c.local_storage)
+    with open_page(server, storage=storage) as again:
+        again.wait_markdown(f"Your last drive is saved** (scenario {sid}, a moment ago). Here is your next scenario")
+        assert scenario_of(again) != sid
+        again.hold("Forward", 0.5)  # said until the next drive begins
+        again.wait_markdown("Recording:")
+        assert "Your last drive" not in again.markdown()
+    poll(lambda: server.store.draft(storage["ganrrt.volunteer"]) is not None, 5.0, "the short drive's draft")
+    server.store.delete_draft(storage["ganrrt.volunteer"])
+    with sqlite3.connect(server.store.path) as db:  # an hour later
+        db.execute("UPDATE demos SET created_at = created_at - 3600")
+    with open_page(server, storage=storage) as later:
+        later.wait_markdown("Ready.")
+        assert "Your last drive" not in later.markdown()
 
 
 # ---------------------------------------------------------------- several volunteers
