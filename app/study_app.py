@@ -265,7 +265,8 @@ class StudyApp:
         self._kept: dict[tuple[int, str, int], KeptStep] = {}
         """Per (study id, participant, step index) not answered yet (:class:`KeptStep`). A reload
         or a dropped connection shows only the other paths again, the choices made, the same map
-        (none of it after a server restart: this is memory; the store holds confirmed answers)."""
+        (none of it after a server restart: this is memory; the store holds confirmed answers and,
+        for the report, when each step was first shown and how often: ``Store.note_showing``)."""
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="study-writer")
         self._stop = threading.Event()
         self._animator = threading.Thread(target=self._run, name="study-anim", daemon=True)
@@ -534,6 +535,12 @@ class StudyApp:
                 del self._kept[next(iter(self._kept))]
         return kept
 
+    def _note_showing(self, study_id: int, participant: str, trial: str, at: float) -> None:
+        try:
+            self.store.note_showing(study_id, participant, trial, at)
+        except StoreError:
+            pass  # a server stopping (its store closed): the answer keeps what memory holds
+
     def _store_answer(self, s: Session, answer) -> None:
         step = s.step
         with self._lock:
@@ -665,6 +672,8 @@ class StudyApp:
         else:
             self._clear_scene(s)
         kept = self._keep(s, lambda old: replace(old, times_shown=old.times_shown + 1))
+        # and in the store, where the answer finds them after a restart of the server (a QA pass)
+        self._writer.submit(self._note_showing, s.study.id, s.participant, step.trial, s.shown_at)
         watched, chosen, on_map = kept.watched, kept.chosen, kept.on_map
         if step.kind in ("pick", "rate"):
             s.watched = set(watched)

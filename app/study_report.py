@@ -39,7 +39,8 @@ CSV_COLUMNS = ["study", "participant", "valid", "completed", "stage", "trial", "
 """``shown_at`` and ``seconds`` time the step from its last showing; a page reloaded on a step
 shows it again (``times_shown`` > 1), and ``seconds_since_first`` then counts from the first
 showing, the time away included (empty for answers stored before ganrrt recorded it; a showing
-before a server restart is not counted: the server keeps the showings in memory)."""
+before a server restart counts since the store keeps them, migration 10, and was not counted by
+answers stored before it)."""
 
 
 @dataclass

@@ -280,6 +280,19 @@ MIGRATIONS: list[str] = [
     CREATE INDEX researcher_attempts_at ON researcher_attempts(at);
     CREATE INDEX researcher_attempts_client ON researcher_attempts(client, at);
     """,
+    # 10: a step's showings before it is answered (when first, how often), kept over a restart of
+    # the server: they were in its memory only, so an answer after a restart counted the showings
+    # since (a QA pass). The answer takes them over and its row here goes.
+    """
+    CREATE TABLE study_showings (
+        study_id INTEGER NOT NULL REFERENCES studies(id),
+        participant TEXT NOT NULL,
+        trial TEXT NOT NULL,
+        first_shown_at REAL NOT NULL,
+        times_shown INTEGER NOT NULL,
+        PRIMARY KEY (study_id, participant, trial)
+    );
+    """,
 ]
 
 
@@ -1464,6 +1477,15 @@ class Store:
                                      f"{study_id}; answers are final")
                 return self._response_row(old)
             now = _now()
+            # the showings noted before (note_showing), over a server restart too: the answer takes them
+            seen = conn.execute("SELECT first_shown_at, times_shown FROM study_showings WHERE study_id = ? AND "
+                                "participant = ? AND trial = ?", (int(study_id), participant, trial)).fetchone()
+            if seen is not None:
+                first_shown_at = seen["first_shown_at"] if first_shown_at is None else min(first_shown_at,
+                                                                                             seen["first_shown_at"])
+                times_shown = max(int(times_shown or 0), int(seen["times_shown"]))
+                conn.execute("DELETE FROM study_showings WHERE study_id = ? AND participant = ? AND trial = ?",
+                             (int(study_id), participant, trial))
             if part is None:
                 conn.execute("INSERT INTO study_participants (study_id, participant, started_at) VALUES (?, ?, ?)",
                              (int(study_id), participant, now if shown_at is None else min(float(shown_at), now)))
@@ -1478,6 +1500,16 @@ class Store:
                  None if times_shown is None else int(times_shown)))
             row = conn.execute("SELECT * FROM responses WHERE id = ?", (int(cur.lastrowid),)).fetchone()
             return self._response_row(row)
+
+    def note_showing(self, study_id: int, participant: str, trial: str, at: float) -> None:
+        """A step not answered yet was put on the participant's screen at ``at`` (a reload or a
+        reconnect shows it again); :meth:`record_answer` stores the first time and the count."""
+        self._check_participant_id(participant)
+        with self._write() as conn:
+            conn.execute("INSERT INTO study_showings (study_id, participant, trial, first_shown_at, times_shown) "
+                         "VALUES (?, ?, ?, ?, 1) ON CONFLICT (study_id, participant, trial) DO UPDATE SET "
+                         "times_shown = times_shown + 1, first_shown_at = min(first_shown_at, excluded.first_shown_at)",
+                         (int(study_id), participant, trial, float(at)))
 
     def _response_row(self, r) -> dict:
         return {"id": int(r["id"]), "study_id": int(r["study_id"]), "participant": r["participant"],
@@ -1598,6 +1630,8 @@ class Store:
             participant = row["participant"]
             n = conn.execute("DELETE FROM responses WHERE study_id = ? AND participant = ?",
                              (int(study_id), participant)).rowcount
+            conn.execute("DELETE FROM study_showings WHERE study_id = ? AND participant = ?",
+                         (int(study_id), participant))
             conn.execute("DELETE FROM study_participants WHERE study_id = ? AND participant = ?",
                          (int(study_id), participant))
             code_sha = self._code_sha(row["completion_code"]) if row["completion_code"] else None

@@ -362,6 +362,38 @@ def test_wrong_study_codes_lock_joining_for_that_client_for_a_while(study_templa
 # ---------------------------------------------------------------- resuming and completing once
 
 
+def test_a_steps_showings_before_a_server_restart_count_in_its_answer(study_template, tmp_path):
+    """times_shown and first_shown_at were in the server's memory: an answer after a restart said
+    the step was shown once, from the restart on (a QA pass)."""
+    path, code = study_template
+    db = copy_db(path, tmp_path / "app.db")
+    srv = make_server(db, FAST)
+    try:
+        p = Participant(srv, code)
+        p.enter_and_join()
+        plan = p.plan
+        p.answer(plan[0])  # the consent; question 1 is shown
+        storage = dict(p.c.local_storage)
+        study_id = p.study.id
+        poll(lambda: srv.store._read("SELECT times_shown FROM study_showings WHERE trial = ?", (plan[1].trial,)),
+             5, "the showing noted")
+        p.close()
+    finally:
+        srv.close()  # a restart
+    t_restart = time.time()
+    srv = make_server(db, FAST)
+    try:
+        again = Participant(srv, code, storage=storage)
+        again.answered(1)
+        again.answer(plan[1])
+        again.close()
+        row = next(r for r in srv.store.answers(study_id, storage["ganrrt.participant"]) if r["trial"] == plan[1].trial)
+        assert row["times_shown"] == 2 and row["first_shown_at"] < t_restart <= row["shown_at"]
+        assert not srv.store._read("SELECT 1 FROM study_showings WHERE trial = ?", (plan[1].trial,))  # taken over
+    finally:
+        srv.close()
+
+
 def test_a_dropped_session_resumes_at_the_next_unanswered_step(study_server):
     srv, code = study_server
     app = srv.apps["participant"]

@@ -97,6 +97,7 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
         study = load_study(s, code)
         finished = run_participant(s, study, "p-0000000000a1", complete=True)
         run_participant(s, study, "p-0000000000a2", until="q3")
+        s.note_showing(study.id, "p-0000000000a2", "q3", 1.0)  # a step on their screen, not answered
         run_participant(s, study, "p-0000000000a3", complete=True)
         kept = s.answers(study.id, "p-0000000000a3")
         completion = s.study_participant(study.id, "p-0000000000a1")["completion_code"]
@@ -110,6 +111,7 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
     with Store(db) as s:
         for gone in ("p-0000000000a1", "p-0000000000a2"):
             assert s.answers(study.id, gone) == [] and s.study_participant(study.id, gone) is None
+        assert s._read("SELECT * FROM study_showings") == []  # when they saw a step goes too
         assert s.answers(study.id, "p-0000000000a3") == kept
         assert [p["participant"] for p in s.study_participants(study.id)] == ["p-0000000000a3"]
     # a page of theirs still open gives the study nothing more, not even a fresh start
