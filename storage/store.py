@@ -293,7 +293,27 @@ MIGRATIONS: list[str] = [
         PRIMARY KEY (study_id, participant, trial)
     );
     """,
+    # 11: a volunteer's assignment counts each scenario's open assignments and looks up what the
+    # volunteer drove: without these it scanned the whole assignments table once per scenario,
+    # 482 ms a visitor at 1000 scenarios and 8000 past assignments, in the write lock (a QA pass)
+    """
+    CREATE INDEX assignments_scenario ON assignments(scenario, closed_at, assigned_at);
+    CREATE INDEX demos_volunteer ON demos(volunteer);
+    """,
 ]
+
+
+ASSIGNMENT_LOADS = """SELECT s.id,
+          (SELECT COUNT(*) FROM demos d WHERE d.scenario = s.id AND d.excluded_at IS NULL
+              AND d.source != 'synthetic')
+        + (SELECT COUNT(*) FROM assignments a WHERE a.scenario = s.id AND a.closed_at IS NULL
+              AND a.assigned_at > ?) AS load
+   FROM scenarios s
+   WHERE s.id NOT IN (SELECT scenario FROM demos WHERE volunteer = ?)
+     AND s.id NOT IN (SELECT scenario FROM assignments WHERE volunteer = ?)
+   ORDER BY load, s.id"""
+"""The scenarios a volunteer may be given with their load (human demos plus open assignments);
+parameters: the oldest open assignment's time that still counts, the volunteer, the volunteer."""
 
 
 @dataclass
@@ -868,18 +888,7 @@ class Store:
             if row is not None and (among is None or row["scenario"] in among):
                 return row["scenario"]
             now = _now()
-            rows = conn.execute(
-                """SELECT s.id,
-                          (SELECT COUNT(*) FROM demos d WHERE d.scenario = s.id AND d.excluded_at IS NULL
-                              AND d.source != 'synthetic')
-                        + (SELECT COUNT(*) FROM assignments a WHERE a.scenario = s.id AND a.closed_at IS NULL
-                              AND a.assigned_at > ?) AS load
-                   FROM scenarios s
-                   WHERE s.id NOT IN (SELECT scenario FROM demos WHERE volunteer = ?)
-                     AND s.id NOT IN (SELECT scenario FROM assignments WHERE volunteer = ?)
-                   ORDER BY load, s.id""",
-                (now - ASSIGNMENT_TTL_S, volunteer, volunteer),
-            ).fetchall()
+            rows = conn.execute(ASSIGNMENT_LOADS, (now - ASSIGNMENT_TTL_S, volunteer, volunteer)).fetchall()
             if among is not None:
                 keep = set(among)
                 rows = [r for r in rows if r["id"] in keep]

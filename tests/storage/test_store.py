@@ -294,6 +294,18 @@ def test_assignment_spreads_volunteers_and_skips_driven(tmp_path, fresh_store, s
     assert fresh_store.assign_scenario("dave") == a, "bob's open assignment counts: dave gets the scenario bob is not on"
 
 
+def test_a_volunteers_assignment_reads_indexes_not_the_whole_assignments_table(fresh_store):
+    """It scanned every past assignment once per scenario (482 ms a visitor at 1000 scenarios
+    and 8000 past assignments, in the write lock; a QA pass): the counts and lookups go through
+    indexes (migration 11), so the time grows with the scenarios, not with the visits."""
+    from storage.store import ASSIGNMENT_LOADS
+
+    with fresh_store._in_use():
+        steps = [r[-1] for r in fresh_store._conn().execute("EXPLAIN QUERY PLAN " + ASSIGNMENT_LOADS, (0.0, "v", "v"))]
+    assert [s.split(" USING")[0] for s in steps if s.startswith("SCAN")] == ["SCAN s"], steps  # the scenarios once
+    assert any("assignments_scenario" in s for s in steps) and any("demos_volunteer" in s for s in steps), steps
+
+
 def test_each_volunteer_walks_the_scenarios_in_an_order_of_their_own(tmp_path):
     """After the first scenario every volunteer went on in alphabetical order (a skip or a
     drive at a time): all of them met the same neighbours, and a new scenario late in the
