@@ -17,7 +17,6 @@ between samples); the pedestrian part is the exact segment-to-point distance.
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -25,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from planner.scenario import PEDESTRIAN_CLEARANCE, ROBOT_RADIUS, Scenario
+from planner.scenario_cache import ScenarioCache
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,7 +50,8 @@ class Workspace:
 
     @classmethod
     def of(cls, scenario: Scenario) -> Workspace:
-        """The workspace of ``scenario``, cached for as long as the scenario lives."""
+        """The workspace of ``scenario``, cached while the scenario lives (among those used last:
+        ``planner.scenario_cache``)."""
         ws = _WORKSPACES.get(scenario)
         if ws is None:
             m = scenario.map
@@ -66,7 +67,7 @@ class Workspace:
                 free_area=_reachable_area(scenario),
                 robot_clearance=need,
             )
-            _WORKSPACES[scenario] = ws
+            _WORKSPACES.put(scenario, ws)
         return ws
 
     def point_free(self, xy) -> bool:
@@ -116,7 +117,7 @@ def _reachable_area(scenario: Scenario) -> float:
     return float(np.count_nonzero(labels == labels[cell[1], cell[0]])) * m.resolution**2
 
 
-_WORKSPACES: weakref.WeakKeyDictionary[Scenario, Workspace] = weakref.WeakKeyDictionary()
+_WORKSPACES: ScenarioCache[Scenario, Workspace] = ScenarioCache()
 
 
 @njit(cache=True)

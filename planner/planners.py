@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import weakref
 
 import numpy as np
 
@@ -33,15 +32,17 @@ from planner.limits import MAX_NODES
 from planner.result import PlanResult
 from planner.rrt import DEFAULT_RRT_PARAMS, RRTParams, rrt, rrt_star
 from planner.scenario import Scenario
+from planner.scenario_cache import ScenarioCache
 
 PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 LEARNED_PLANNERS = ("rtirl", "nn-rrt*", "gan-rrt*")
 
-_FEATURES: weakref.WeakKeyDictionary[Scenario, FeatureGrid] = weakref.WeakKeyDictionary()
-_COST_GRIDS: weakref.WeakKeyDictionary[Scenario, dict] = weakref.WeakKeyDictionary()
-_MAX_GRIDS_PER_SCENARIO = 4
-"""Fixed-model cost grids kept per scenario: path length plus the latest few
-weight vectors (RTIRL changes its weights every epoch; the old ones are dropped)."""
+_FEATURES: ScenarioCache[Scenario, FeatureGrid] = ScenarioCache()
+_COST_GRIDS: ScenarioCache[Scenario, dict] = ScenarioCache()
+_MAX_GRIDS_PER_SCENARIO = 2
+"""Fixed-model cost grids kept per scenario: path length and the latest weight vector (RTIRL
+changes its weights every epoch, and an evaluation or the Compare tab plans with one; the
+four kept before held 2 MB a scenario of grids no plan would read again)."""
 
 
 def features_for(scenario: Scenario) -> FeatureGrid:
@@ -49,13 +50,10 @@ def features_for(scenario: Scenario) -> FeatureGrid:
 
     The cache is keyed by the scenario object itself (Scenario compares by
     identity), so two different scenarios sharing an id never share grids
-    and an entry disappears with its scenario.
+    and an entry disappears with its scenario, or when ``SCENARIOS_KEPT``
+    others were used since (``planner.scenario_cache``).
     """
-    fg = _FEATURES.get(scenario)
-    if fg is None:
-        fg = compute_features(scenario)
-        _FEATURES[scenario] = fg
-    return fg
+    return _FEATURES.get_or_make(scenario, lambda: compute_features(scenario))
 
 
 def cost_grid_for(scenario: Scenario, model: CostModel, features: FeatureGrid | None = None) -> CostGrid:
@@ -67,7 +65,7 @@ def cost_grid_for(scenario: Scenario, model: CostModel, features: FeatureGrid | 
         key = ("linear", model.weights.tobytes(), model.floor)
     else:
         return cost_grid(model, fg)
-    per_scenario = _COST_GRIDS.setdefault(scenario, {})
+    per_scenario = _COST_GRIDS.get_or_make(scenario, dict)
     entry = per_scenario.get(key)
     if entry is not None and entry[0] is fg:
         return entry[1]

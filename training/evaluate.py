@@ -120,40 +120,44 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
         results = ex.map(run_plan_job, jobs, progress=progress)
     wall = time.perf_counter() - t0
 
-    by_id = {s.id: s for s in scenarios}
-    demo_counts = {s.id: [feature_counts(d.xy, features_for(s)) for d in demos[s.id]] for s in scenarios}
-    feasible = {s.id: [demo_feasible(s, d.xy) for d in demos[s.id]] for s in scenarios}
-    rows = []
-    paths = {}
-    grids = {}
-    for job, res in zip(jobs, results):
-        scn = by_id[job.scenario]
-        row = {"planner": job.planner, "scenario": job.scenario, "run": job.run, "ok": res["ok"],
-               "time_s": res["time_s"]}
-        if not res["ok"]:
-            row["error"] = res.get("error") or "no path"
-        if res["ok"]:
-            path = res["path"]
-            paths[(job.planner, job.scenario, job.run)] = path
-            ds = demos[job.scenario]
-            fplan = feature_counts(path, features_for(scn))
-            dis = [dissimilarity(path, d.xy) for d in ds]
-            soc = social_metrics(path, scn)
-            same = [same_homotopy(path, d.xy, scn) for d in ds]
-            key = (job.planner, job.scenario)
-            if key not in grids:  # a network's grid is not cached by cost_grid_for
-                grids[key] = cost_grid_for(scn, models.get(job.planner) or PathLength())
-            grid = grids[key]
-            row.update(
-                homotopy=float(np.mean(same)),
-                search_miss=search_misses(path, [d.xy for d in ds], same, feasible[job.scenario], grid),
-                dissimilarity=float(np.mean([x.dissimilarity for x in dis])),
-                mean_separation=float(np.mean([x.mean_separation for x in dis])),
-                feature_abs_diff=float(np.mean([np.abs(fd - fplan).sum() for fd in demo_counts[job.scenario]])),
-                length=soc.length, min_ped_distance=soc.min_pedestrian_distance,
-                intimate_share=soc.intimate_share, personal_share=soc.personal_share,
-            )
-        rows.append(row)
+    # Scored a scenario at a time (the plans were made planner by planner): one scenario's feature
+    # and cost grids are in memory at once, and each is made once (with every (planner, scenario)
+    # grid kept to the end, and every feature grid, 1000 scenarios held 3.4 GB here; a QA pass).
+    rows: list[dict] = [{} for _ in jobs]
+    of_scenario: dict[str, list[int]] = {}
+    for i, job in enumerate(jobs):
+        of_scenario.setdefault(job.scenario, []).append(i)
+    for scn in scenarios:
+        ds = demos[scn.id]
+        features = features_for(scn)
+        demo_counts = [feature_counts(d.xy, features) for d in ds]
+        feasible = [demo_feasible(scn, d.xy) for d in ds]
+        grids = {}  # a network's grid is not cached by cost_grid_for
+        for i in of_scenario.get(scn.id, ()):
+            job, res = jobs[i], results[i]
+            row = {"planner": job.planner, "scenario": job.scenario, "run": job.run, "ok": res["ok"],
+                   "time_s": res["time_s"]}
+            if not res["ok"]:
+                row["error"] = res.get("error") or "no path"
+            if res["ok"]:
+                path = res["path"]
+                fplan = feature_counts(path, features)
+                dis = [dissimilarity(path, d.xy) for d in ds]
+                soc = social_metrics(path, scn)
+                same = [same_homotopy(path, d.xy, scn) for d in ds]
+                if job.planner not in grids:
+                    grids[job.planner] = cost_grid_for(scn, models.get(job.planner) or PathLength())
+                row.update(
+                    homotopy=float(np.mean(same)),
+                    search_miss=search_misses(path, [d.xy for d in ds], same, feasible, grids[job.planner]),
+                    dissimilarity=float(np.mean([x.dissimilarity for x in dis])),
+                    mean_separation=float(np.mean([x.mean_separation for x in dis])),
+                    feature_abs_diff=float(np.mean([np.abs(fd - fplan).sum() for fd in demo_counts])),
+                    length=soc.length, min_ped_distance=soc.min_pedestrian_distance,
+                    intimate_share=soc.intimate_share, personal_share=soc.personal_share,
+                )
+            rows[i] = row
+    paths = {(job.planner, job.scenario, job.run): res["path"] for job, res in zip(jobs, results) if res["ok"]}
 
     table = {}
     for p in planners:

@@ -94,6 +94,38 @@ def test_feature_and_fixed_cost_grids_are_cached_per_scenario_object(office):
     assert cost_grid_for(office, NetworkCost(net)) is not cost_grid_for(office, NetworkCost(net))
 
 
+def test_a_process_keeps_the_grids_of_the_scenarios_used_last_only(office, monkeypatch):
+    """Every scenario's grids were kept for good: a training on 1000 scenarios held 8 GB in its
+    three processes (a QA pass). Past SCENARIOS_KEPT the least recently used go, and come back
+    the same when asked for again."""
+    import gc
+
+    import planner.collision as collision
+    import planner.planners as planners
+    from planner.scenario_cache import ScenarioCache
+
+    for name in ("_FEATURES", "_COST_GRIDS"):
+        monkeypatch.setattr(planners, name, ScenarioCache(3))
+    monkeypatch.setattr(collision, "_WORKSPACES", ScenarioCache(3))
+    rooms = [scenario(office.map, office.start.xy, (14.5, 1.0 + 0.5 * k), sid=f"room{k}") for k in range(5)]
+    first = plan(rooms[0], "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500)
+    kept = features_for(rooms[0])
+    for room in rooms[1:3]:
+        plan(room, "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500)
+    assert np.array_equal(first.path, plan(rooms[0], "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500).path)
+    # (planned again: now the last one used)
+    for room in rooms[3:]:
+        plan(room, "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500)
+    for cache in (planners._FEATURES, planners._COST_GRIDS, collision._WORKSPACES):
+        assert len(cache) == 3 and rooms[0] in cache and rooms[1] not in cache and rooms[2] not in cache
+    assert features_for(rooms[0]) is kept
+    again = plan(rooms[1], "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500)  # computed anew
+    assert np.array_equal(again.path, plan(rooms[1], "rtirl", cost_model=MODELS["rtirl"], seed=0, nodes=500).path)
+    del rooms[4], room
+    gc.collect()
+    assert len(planners._FEATURES) == 2  # and an entry goes with its scenario
+
+
 def test_planned_path_json_follows_the_format(office):
     r = plan(office, "rrt*", seed=3, nodes=1000)
     obj = json.loads(planned_path_json(r, office, "rrt*", None, 3, 1000))
