@@ -535,9 +535,9 @@ class StudyApp:
                 del self._kept[next(iter(self._kept))]
         return kept
 
-    def _note_showing(self, study_id: int, participant: str, trial: str, at: float) -> None:
+    def _note_showing(self, study_id: int, participant: str, stage: str, trial: str, at: float) -> None:
         try:
-            self.store.note_showing(study_id, participant, trial, at)
+            self.store.note_showing(study_id, participant, stage, trial, at)
         except StoreError:
             pass  # a server stopping (its store closed): the answer keeps what memory holds
 
@@ -673,7 +673,7 @@ class StudyApp:
             self._clear_scene(s)
         kept = self._keep(s, lambda old: replace(old, times_shown=old.times_shown + 1))
         # and in the store, where the answer finds them after a restart of the server (a QA pass)
-        self._writer.submit(self._note_showing, s.study.id, s.participant, step.trial, s.shown_at)
+        self._writer.submit(self._note_showing, s.study.id, s.participant, step.stage, step.trial, s.shown_at)
         watched, chosen, on_map = kept.watched, kept.chosen, kept.on_map
         if step.kind in ("pick", "rate"):
             s.watched = set(watched)

@@ -287,10 +287,11 @@ MIGRATIONS: list[str] = [
     CREATE TABLE study_showings (
         study_id INTEGER NOT NULL REFERENCES studies(id),
         participant TEXT NOT NULL,
+        stage TEXT NOT NULL,
         trial TEXT NOT NULL,
         first_shown_at REAL NOT NULL,
         times_shown INTEGER NOT NULL,
-        PRIMARY KEY (study_id, participant, trial)
+        PRIMARY KEY (study_id, participant, stage, trial)
     );
     """,
     # 11: a volunteer's assignment counts each scenario's open assignments and looks up what the
@@ -1487,14 +1488,15 @@ class Store:
                 return self._response_row(old)
             now = _now()
             # the showings noted before (note_showing), over a server restart too: the answer takes them
-            seen = conn.execute("SELECT first_shown_at, times_shown FROM study_showings WHERE study_id = ? AND "
-                                "participant = ? AND trial = ?", (int(study_id), participant, trial)).fetchone()
+            # (a scenario may be a trial of two stages)
+            where = "WHERE study_id = ? AND participant = ? AND stage = ? AND trial = ?"
+            key = (int(study_id), participant, stage, trial)
+            seen = conn.execute(f"SELECT first_shown_at, times_shown FROM study_showings {where}", key).fetchone()
             if seen is not None:
                 first_shown_at = seen["first_shown_at"] if first_shown_at is None else min(first_shown_at,
                                                                                              seen["first_shown_at"])
                 times_shown = max(int(times_shown or 0), int(seen["times_shown"]))
-                conn.execute("DELETE FROM study_showings WHERE study_id = ? AND participant = ? AND trial = ?",
-                             (int(study_id), participant, trial))
+                conn.execute(f"DELETE FROM study_showings {where}", key)
             if part is None:
                 conn.execute("INSERT INTO study_participants (study_id, participant, started_at) VALUES (?, ?, ?)",
                              (int(study_id), participant, now if shown_at is None else min(float(shown_at), now)))
@@ -1510,15 +1512,15 @@ class Store:
             row = conn.execute("SELECT * FROM responses WHERE id = ?", (int(cur.lastrowid),)).fetchone()
             return self._response_row(row)
 
-    def note_showing(self, study_id: int, participant: str, trial: str, at: float) -> None:
+    def note_showing(self, study_id: int, participant: str, stage: str, trial: str, at: float) -> None:
         """A step not answered yet was put on the participant's screen at ``at`` (a reload or a
         reconnect shows it again); :meth:`record_answer` stores the first time and the count."""
         self._check_participant_id(participant)
         with self._write() as conn:
-            conn.execute("INSERT INTO study_showings (study_id, participant, trial, first_shown_at, times_shown) "
-                         "VALUES (?, ?, ?, ?, 1) ON CONFLICT (study_id, participant, trial) DO UPDATE SET "
-                         "times_shown = times_shown + 1, first_shown_at = min(first_shown_at, excluded.first_shown_at)",
-                         (int(study_id), participant, trial, float(at)))
+            conn.execute("INSERT INTO study_showings (study_id, participant, stage, trial, first_shown_at, times_shown)"
+                         " VALUES (?, ?, ?, ?, ?, 1) ON CONFLICT (study_id, participant, stage, trial) DO UPDATE SET"
+                         " times_shown = times_shown + 1, first_shown_at = min(first_shown_at, excluded.first_shown_at)",
+                         (int(study_id), participant, stage, trial, float(at)))
 
     def _response_row(self, r) -> dict:
         return {"id": int(r["id"]), "study_id": int(r["study_id"]), "participant": r["participant"],

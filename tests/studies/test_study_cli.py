@@ -97,7 +97,7 @@ def test_a_participant_who_withdraws_leaves_nothing_in_the_study(study_template,
         study = load_study(s, code)
         finished = run_participant(s, study, "p-0000000000a1", complete=True)
         run_participant(s, study, "p-0000000000a2", until="q3")
-        s.note_showing(study.id, "p-0000000000a2", "q3", 1.0)  # a step on their screen, not answered
+        s.note_showing(study.id, "p-0000000000a2", "stage1", "q3", 1.0)  # a step on their screen, not answered
         run_participant(s, study, "p-0000000000a3", complete=True)
         kept = s.answers(study.id, "p-0000000000a3")
         completion = s.study_participant(study.id, "p-0000000000a1")["completion_code"]

@@ -80,6 +80,20 @@ def test_answers_are_stored_at_once_and_are_final(hall_store, tmp_path):
     assert part["started_at"] == 10.0 and part["completed_at"] is None
 
 
+def test_a_steps_showings_go_into_its_answer_per_stage(hall_store):
+    """Noted as the step is shown (kept over a server restart), taken over by its answer: one
+    scenario may be a trial of the Turing and of the Likert stage, each counted on its own."""
+    sid = make_study(hall_store)["id"]
+    for stage, at in (("stage3", 20.0), ("stage3", 5.0), ("stage4", 30.0)):
+        hall_store.note_showing(sid, "p1", stage, "hall_a", at)
+    turing = hall_store.record_answer(sid, "p1", "stage3", "hall_a", {"pick": 1}, ["a", "b"], shown_at=40.0,
+                                      first_shown_at=35.0, times_shown=1)
+    assert (turing["times_shown"], turing["first_shown_at"]) == (2, 5.0)
+    likert = hall_store.record_answer(sid, "p1", "stage4", "hall_a", {"ratings": [1]}, ["a"], shown_at=50.0)
+    assert (likert["times_shown"], likert["first_shown_at"]) == (1, 30.0)
+    assert hall_store._read("SELECT * FROM study_showings") == []
+
+
 def test_one_completion_per_participant(hall_store):
     sid = make_study(hall_store)["id"]
     with pytest.raises(StoreError, match="has not answered anything"):
