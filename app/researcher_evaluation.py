@@ -56,6 +56,10 @@ EVAL_LOG_NAME = "ganrrt-eval.log"
 """A page-started evaluation's output, moved into its folder once it is stored."""
 _BAR = re.compile(r"planning:\s+\d+%\|[^|\r\n]*\|\s*(\d+)/(\d+)")
 _STORED = re.compile(r"stored as evaluation (\d+); wrote (.*)/table\.csv")
+CANCEL_MARK = "ganrrt: cancelled from the researcher page"
+"""Written into the log by the server that cancels: the one that started it (another, say) and
+any other showing it then tell a cancel from a failure (a QA pass: the starter said "failed",
+quoting the last line the killed process wrote)."""
 
 
 class EvaluationRefused(RuntimeError):
@@ -249,6 +253,11 @@ class EvaluationMonitor:
             if job is None or job.status != "running":
                 raise EvaluationRefused("No evaluation is running.")
             try:
+                with open(job.log, "a", encoding="utf-8") as log:
+                    log.write(f"\n{CANCEL_MARK}\n")
+            except OSError:
+                pass
+            try:
                 os.killpg(job.pid, signal.SIGTERM)  # its planning workers too (one session)
             except ProcessLookupError:
                 pass
@@ -280,24 +289,28 @@ class EvaluationMonitor:
         code = job.exit_code()
         if code is None:
             return
-        if not job.starter_gone():
-            self._job = None  # the server that started it settles it; its result is in the store
-            return
-        self._settle(job, code, text)
+        # the server that started it, while it runs, files it away (its log, its job file); shown
+        # here as ended all the same (it stayed "Evaluating" for good on another server's page)
+        self._settle(job, code, text, files=job.starter_gone())
 
     @staticmethod
-    def _settle(job: EvalJob, code: int, text: str) -> None:
-        """An evaluation's process has ended: finished (stored) or failed, by its log."""
-        job.job_file.unlink(missing_ok=True)
+    def _settle(job: EvalJob, code: int, text: str, files: bool = True) -> None:
+        """An evaluation's process has ended: finished (stored), cancelled or failed, by its log;
+        ``files``: its job file removed and its log moved into its folder too."""
+        if files:
+            job.job_file.unlink(missing_ok=True)
         stored = _STORED.findall(text)
         if code in (0, -1) and stored:
             job.status, job.eval_id, job.out = "finished", int(stored[-1][0]), Path(stored[-1][1])
             job.done = job.total
             try:  # its log with its files: one folder per evaluation (it lay beside, under the start time)
-                os.replace(job.log, job.out / EVAL_LOG_NAME)
+                if files:
+                    os.replace(job.log, job.out / EVAL_LOG_NAME)
                 job.log = job.out / EVAL_LOG_NAME
             except OSError:
                 pass  # (the folder's files are what matter; the log stays where it was)
+        elif CANCEL_MARK in text:
+            job.status = "cancelled"
         else:
             job.status = "failed"
             lines = [ln.strip() for ln in text.replace("\r", "\n").splitlines() if ln.strip()]

@@ -286,6 +286,52 @@ def test_an_evaluation_outlives_a_restart_of_the_server_that_started_it(rserver)
                 p.proc.wait()
 
 
+def test_two_servers_see_one_evaluation_end_and_a_cancel_from_either_is_a_cancel(rserver):
+    """Two servers on one database (a QA pass): the other server's page stayed on 'Evaluating' for
+    good once the evaluation ended, and a cancel from it made the starting server say 'failed',
+    quoting a warning the killed process printed."""
+    import json
+    import subprocess
+    import sys
+
+    from app.researcher_evaluation import EvaluationMonitor
+
+    three = ("rrt", "astar", "rrt*")
+    starter = EvaluationMonitor(rserver.store)
+    live_server = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(300)"])  # the starter's process
+
+    def start_there():
+        job = starter.start(split="all", runs=50, nodes=20000, seed=0, by="Ada", planners=three)
+        note = json.loads(job.job_file.read_text())
+        job.job_file.write_text(json.dumps({**note, "server_pid": live_server.pid}))
+        poll(lambda: starter.poll().total > 0, 90, "its progress")
+        return job
+
+    jobs = []
+    try:
+        jobs.append(start_there())
+        other = EvaluationMonitor(rserver.store)
+        assert other.poll().status == "running" and other.poll().proc is None
+        other.cancel()  # the other server's Cancel
+        assert other.poll().status == "cancelled"
+        poll(lambda: starter.poll().status != "running", 30, "the starter to see it end")
+        assert starter.poll().status == "cancelled", starter.poll().error
+
+        jobs.append(start_there())
+        other = EvaluationMonitor(rserver.store)
+        assert other.poll().status == "running"
+        starter.cancel()  # the starter's own Cancel: the other page sees it end
+        poll(lambda: other.poll().status != "running", 30, "the other server to see it end")
+        assert other.poll().status == "cancelled" and rserver.store.eval_runs() == []
+    finally:
+        live_server.kill()
+        live_server.wait()
+        for job in jobs:
+            if job.proc.poll() is None:
+                os.killpg(job.proc.pid, 9)
+                job.proc.wait()
+
+
 def test_an_evaluation_that_cannot_run_says_why(rserver):
     store = rserver.store
     for d in store.demo_info():
