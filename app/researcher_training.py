@@ -21,6 +21,7 @@ model the app uses.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -88,8 +89,8 @@ class TrainingMonitor:
         self._render = render
         self._lock = threading.Lock()
         self._procs: dict[int, tuple[subprocess.Popen, float]] = {}
-        self._by: dict[int, str | None] = {}
-        """Who started (or resumed) each run this server launched."""
+        self._by: dict[int, tuple[int, str | None]] = {}
+        """The process and researcher that started (or resumed) each run launched from a page."""
         self._charts: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._pending: set[tuple] = set()
 
@@ -110,7 +111,7 @@ class TrainingMonitor:
                "--resume", str(int(run_id))]
         proc = start_logged(cmd, self.log_path(run_id), self.cwd)
         self._procs[int(run_id)] = (proc, time.monotonic())
-        self._note_starter(run_id, by)
+        self._note_starter(run_id, proc.pid, by)
         # the run's owner from now on (the process claims it under the same pid
         # once it has started): other pages and servers see it as starting. A
         # resumed run is 'queued' again until then: left 'interrupted' (or
@@ -124,33 +125,32 @@ class TrainingMonitor:
     def _starter_file(self, run_id: int) -> Path:
         return self.log_path(run_id).with_suffix(".by")
 
-    def _note_starter(self, run_id: int, by: str | None) -> None:
-        """Who started (or resumed) the run, kept beside its log too: the process outlives a restart
-        of the server, whose page then said it was started outside (a QA pass). Called under
-        ``self._lock``, as ``_launch`` is."""
-        self._by[int(run_id)] = by
-        f = self._starter_file(run_id)
+    def _note_starter(self, run_id: int, pid: int, by: str | None) -> None:
+        """Who started (or resumed) the run with process ``pid``, kept beside its log too: the
+        process outlives a restart of the server, whose page then said it was started outside (a
+        QA pass). Called under ``self._lock``, as ``_launch`` is."""
+        self._by[int(run_id)] = (pid, by)
         try:
-            if by:
-                f.write_text(by, encoding="utf-8")
-            else:
-                f.unlink(missing_ok=True)
+            self._starter_file(run_id).write_text(json.dumps({"pid": pid, "by": by}), encoding="utf-8")
         except OSError:
             pass  # only a restarted server would not know whose it is
 
-    def started_by(self, run_id: int) -> str | None:
+    def started_by(self, run_id: int, pid: int | None) -> str | None:
         """The researcher who started or resumed ``run_id`` from a researcher page (this server's, or
-        one on the same database before a restart); None for a run of a terminal."""
+        one on the same database before a restart) as the process ``pid`` that owns it now; None
+        for a run a terminal started or resumed (a terminal's resume of a page's run was credited
+        to the page's researcher: a QA pass)."""
         with self._lock:
-            if int(run_id) in self._by:
-                return self._by[int(run_id)]
-        try:
-            by = self._starter_file(run_id).read_text(encoding="utf-8") or None
-        except (OSError, UnicodeDecodeError):
-            return None  # (not kept: another server may start it from its page yet)
-        with self._lock:
-            self._by.setdefault(int(run_id), by)
-        return by
+            known = self._by.get(int(run_id))
+        if known is None or known[0] != pid:
+            try:
+                note = json.loads(self._starter_file(run_id).read_text(encoding="utf-8"))
+                known = (int(note["pid"]), note["by"])
+            except (OSError, ValueError, KeyError, TypeError):
+                return None
+            with self._lock:
+                self._by[int(run_id)] = known
+        return known[1] if known[0] == pid else None
 
     def _is_active(self, run: dict) -> bool:
         """Whether a process trains (or is starting) ``run`` now: one this server
@@ -631,7 +631,7 @@ class TrainingTab:
         lines = [f"**Run {run['id']}: {label}**, {status_text}: epoch {run['epoch']} of {run['epochs']} "
                  f"(seed {p.get('seed')}, {src} demos, R = {p.get('runs')}, {p.get('nodes')} nodes{pre})."]
         if active:  # whose it is, before anyone cancels it; and why Start is greyed out
-            by = self.monitor.started_by(run["id"])
+            by = self.monitor.started_by(run["id"], run.get("pid"))
             lines.append((f"Started by **{markdown_text(by)}** from the researcher page" if by else
                           "Started outside the researcher page (a terminal's `ganrrt train`)")
                          + ". One training at a time: *Start training* waits until it ends.")

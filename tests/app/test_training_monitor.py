@@ -126,8 +126,13 @@ def test_who_started_a_run_on_a_page_is_known_after_the_server_restarts(fresh_st
     monitor.resume(run_id, by="Ada")
     try:
         restarted = TrainingMonitor(fresh_store, python=str(slow), cwd=tmp_path)
-        assert restarted.started_by(run_id) == "Ada" and monitor.started_by(run_id) == "Ada"
-        assert restarted.started_by(terminal_run) is None
+        owner = fresh_store.run(run_id)["pid"]
+        assert owner == monitor.processes[run_id].pid
+        assert restarted.started_by(run_id, owner) == "Ada" and monitor.started_by(run_id, owner) == "Ada"
+        assert restarted.started_by(terminal_run, gone_pid) is None
+        # a terminal's `ganrrt train --resume` of the page's run, later: its process owns the run now
+        terminal = owner + 1
+        assert restarted.started_by(run_id, terminal) is None and monitor.started_by(run_id, terminal) is None
     finally:
         monitor.processes[run_id].kill()
         monitor.processes[run_id].wait()
