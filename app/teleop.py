@@ -433,14 +433,14 @@ class TeleopApp:
             elif driven < total:  # the rest were skipped, and a skip is for good
                 s.message = (f"**No scenario is left for you.** You drove {driven} of the {total} scenarios "
                              "and skipped the others, which are not offered again. Thank you for your help!")
+            if saved := _saved_just_now(last):
+                s.message = f"{saved} " + (s.message or self._status(s, self.clock()))
             self._update_status(s, force=True)
             return
         self._show_scenario(s, scn)
         self._start_fresh(s)
-        ago = time.time() - last["created_at"] if last else math.inf
-        if ago <= RECENT_DRIVE_S:
-            s.message = (f"**Your last drive is saved** (scenario {last['scenario']}, {_ago(ago)}). "
-                         "Here is your next scenario: recording begins with the first move.")
+        if saved := _saved_just_now(last):
+            s.message = f"{saved} Here is your next scenario: recording begins with the first move."
             self._update_status(s, force=True)
 
     def volunteer_pool(self) -> list[str] | None:
@@ -974,6 +974,15 @@ class TeleopApp:
         stop.on_trigger(lambda e: self._with_session(e.client_id, self._key, STOP_KEY))
         out.append(stop)
         return out
+
+
+def _saved_just_now(last: dict | None) -> str:
+    """Words saying the volunteer's last drive (``Store.last_drive``) is saved, if it was stored in
+    the last ``RECENT_DRIVE_S`` s; else empty."""
+    ago = time.time() - last["created_at"] if last else math.inf
+    if ago > RECENT_DRIVE_S:
+        return ""
+    return f"**Your drive on scenario {last['scenario']} is saved** ({_ago(ago)})."
 
 
 def _ago(seconds: float) -> str:

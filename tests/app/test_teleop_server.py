@@ -542,18 +542,36 @@ def test_a_window_opened_soon_after_a_saved_drive_says_it_was_saved(server):
         c.wait_markdown("Saved. Thank you!")
         storage = dict(c.local_storage)
     with open_page(server, storage=storage) as again:
-        again.wait_markdown(f"Your last drive is saved** (scenario {sid}, a moment ago). Here is your next scenario")
+        again.wait_markdown(f"Your drive on scenario {sid} is saved** (a moment ago). Here is your next scenario")
         assert scenario_of(again) != sid
         again.hold("Forward", 0.5)  # said until the next drive begins
         again.wait_markdown("Recording:")
-        assert "Your last drive" not in again.markdown()
+        assert "is saved" not in again.markdown()
     poll(lambda: server.store.draft(storage["ganrrt.volunteer"]) is not None, 5.0, "the short drive's draft")
     server.store.delete_draft(storage["ganrrt.volunteer"])
     with sqlite3.connect(server.store.path) as db:  # an hour later
         db.execute("UPDATE demos SET created_at = created_at - 3600")
     with open_page(server, storage=storage) as later:
         later.wait_markdown("Ready.")
-        assert "Your last drive" not in later.markdown()
+        assert "is saved" not in later.markdown()
+
+
+def test_a_window_opened_after_the_last_scenario_was_saved_says_both(server):
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        drive_forward_to_goal(c)
+        c.click("Submit")
+        c.wait_markdown("Saved. Thank you!")
+        c.click("Next scenario")
+        c.wait_markdown("Ready.")
+        last = scenario_of(c)
+        drive_forward_to_goal(c)
+        c.click("Submit")
+        c.wait_markdown("Saved. Thank you!")
+        storage = dict(c.local_storage)
+    with open_page(server, storage=storage) as again:
+        again.wait_markdown(f"Your drive on scenario {last} is saved** (a moment ago). **You have driven every "
+                            "scenario. Thank you for your help!**")
 
 
 # ---------------------------------------------------------------- several volunteers
