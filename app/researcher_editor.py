@@ -655,7 +655,9 @@ class EditorTab:
         head = (f"{count_of(len(d.pedestrians), 'person', 'people')}; "
                 + (f"person {self.selected + 1} selected." if self.selected is not None else "none selected."))
         self.person_md.content = head + "".join(f"\n\n{line}" for line in people + lone_group_notes(d.pedestrians))
-        marks = [f"**{f.capitalize()}:** {m}" for f, m in self.problems if f in ("start", "goal", "goal_tolerance")]
+        # named as the panel names the field ("Goal_tolerance" read as a typo: a QA pass)
+        names = {"start": "Start", "goal": "Goal", "goal_tolerance": "Goal tolerance"}
+        marks = [f"**{names[f]}:** {m}" for f, m in self.problems if f in names]
         pos = []
         if d.start is not None:
             pos.append(f"start ({d.start.x:g}, {d.start.y:g}), heading {math.degrees(d.start.yaw):.0f} deg")
