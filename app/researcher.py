@@ -38,7 +38,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -166,11 +166,14 @@ class ResearcherApp:
 
     def __init__(self, store: Store, *, idle_timeout: float = IDLE_TIMEOUT, limits: SignInLimits | None = None,
                  client_key: Callable[[viser.ClientHandle], str] = client_key, train_workers: int | None = None,
-                 housekeeping_every: float = HOUSEKEEPING_EVERY, clock: Callable[[], float] = time.monotonic):
+                 housekeeping_every: float = HOUSEKEEPING_EVERY, clock: Callable[[], float] = time.monotonic,
+                 volunteer_scenarios: Sequence[str] | None = None):
         from app.researcher_evaluation import EvaluationMonitor
         from app.researcher_training import TrainingMonitor
 
         self.store = store
+        self.volunteer_scenarios = list(volunteer_scenarios) if volunteer_scenarios else None
+        """The patterns of the scenarios this server's volunteers drive (``--volunteer-scenarios``)."""
         self.idle_timeout = float(idle_timeout)
         self.gate = SignInGate(store, limits)
         self.tokens = ResumeTokens(store, idle_timeout, clock)

@@ -380,6 +380,17 @@ class EditorTab:
 
     # ------------------------------------------------------------ starting a draft
 
+    def _offered_to_volunteers(self, sid: str) -> str:
+        """Whether this server's volunteers are given the new scenario: not where `ganrrt serve
+        --volunteer-scenarios` names others only (it said they were: a QA pass)."""
+        from app.teleop import scenarios_matching
+
+        patterns = self.app.volunteer_scenarios
+        if patterns and not scenarios_matching([sid], patterns):
+            return (f"this server's volunteers are not offered it (they drive {', '.join(patterns)}, "
+                    "as `ganrrt serve --volunteer-scenarios` was given)")
+        return "volunteers are offered it from now on"
+
     def _free_id(self, base: str, sep: str) -> str:
         store = self.app.store
         base = base[:56]
@@ -799,7 +810,7 @@ class EditorTab:
         self.saved_content = d.content()
         people = count_of(len(d.pedestrians), "person", "people")
         self.saved_md.content = (f"**Saved as {sid}** ({people}, split {d.split or 'none'}); "
-                                 f"volunteers are offered it from now on.")
+                                 f"{self._offered_to_volunteers(sid)}.")
         self.compare_btn.visible = True
         self.app.data_changed(self.s, "scenarios")
         # Further edits become another new scenario.

@@ -101,7 +101,7 @@ def default_roles(client_key: Callable[[viser.ClientHandle], str] | None = None,
 
     key = client_key or address_key
     return [partial(TeleopApp, scenarios=volunteer_scenarios), partial(StudyApp, client_key=key),
-            partial(ResearcherApp, client_key=key)]
+            partial(ResearcherApp, client_key=key, volunteer_scenarios=volunteer_scenarios)]
 
 
 class NoSuchScenarios(ValueError):

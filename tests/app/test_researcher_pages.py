@@ -17,7 +17,16 @@ import cv2
 import numpy as np
 import pytest
 from browser_support import APPEAR_MS
-from researcher_fixtures import ALICE, ResearcherClient, open_researcher, poll, register_models, sign_in
+from researcher_fixtures import (
+    ALICE,
+    ResearcherClient,
+    make_server,
+    open_researcher,
+    poll,
+    register_models,
+    sign_in,
+    stop_server,
+)
 from teleop_fixtures import corridor_map, visible_width
 
 from app.scene_view import camera_tilted
@@ -742,6 +751,32 @@ def test_editing_a_scenario_with_demos_saves_a_copy(rserver):
     assert store.scenario("corridor_a").pedestrians == before.pedestrians
     copy = store.scenario("corridor_a_e1")
     assert copy.pedestrians[0].xy == (2.0, 1.6) and copy.map.name == "corridor"
+
+
+def test_a_saved_scenario_outside_the_volunteers_scenarios_says_they_are_not_offered_it(tmp_path, training_dataset):
+    """With `ganrrt serve --volunteer-scenarios`, a saved scenario those patterns leave out was said
+    to be offered to volunteers (a QA pass)."""
+    srv = make_server(tmp_path / "app.db", training_dataset, volunteer_scenarios=["corridor_a*"])
+    try:
+        with open_researcher(srv) as c:
+            sign_in(c)
+            c.tab_set("Editor", "Scenario", "corridor_a")
+            c.tab_click("Editor", "Edit a copy of it")
+            c.wait_tab_markdown("Editor", "a copy of **corridor_a**")
+            click_mode(c, "sets the start")
+            for new_id, y, words in (("corridor_a_e1", 1.1, "volunteers are offered it from now on."),
+                                     ("lab_1", 0.9, "this server's volunteers are not offered it (they drive "
+                                                    "corridor_a*, as `ganrrt serve --volunteer-scenarios` was given).")):
+                c.click_map(1.0, y)  # each save a scenario of its own
+                c.wait_tab_markdown("Editor", f"Start (1, {y:g}), heading")
+                c.tab_set("Editor", "New scenario id", new_id)
+                c.wait_for(lambda n=new_id: c.in_tab("Editor", "New scenario id").value == n, what="the id")
+                c.wait_tab_markdown("Editor", "Valid: passes")
+                c.tab_click("Editor", "Save as a new scenario")
+                c.wait_tab_markdown("Editor", f"**Saved as {new_id}**")
+                assert words in c.tab_markdown("Editor")
+    finally:
+        stop_server(srv)
 
 
 def test_editor_takes_an_uploaded_map_server_map(rserver):
