@@ -67,6 +67,12 @@ def drive_forward_to_goal(c: ViserTestClient, timeout: float = 12.0) -> None:
         time.sleep(0.05)
 
 
+def drive_and_submit(c: ViserTestClient) -> None:
+    drive_forward_to_goal(c)
+    c.click("Submit")
+    c.wait_markdown("Saved. Thank you!")
+
+
 def wait_still(c: ViserTestClient, quiet: float = 0.4, timeout: float = 5.0) -> np.ndarray:
     """Wait until the robot's pose has not changed for ``quiet`` seconds."""
     c.wait_for(lambda: time.perf_counter() - c.node(ROBOT).updated_at > quiet, timeout, "the robot to stop")
@@ -537,9 +543,7 @@ def test_a_window_opened_soon_after_a_saved_drive_says_it_was_saved(server):
     saved: the next window gave the next scenario without a word (a QA pass)."""
     with open_page(server) as c:
         sid = enter_as_volunteer(c)
-        drive_forward_to_goal(c)
-        c.click("Submit")
-        c.wait_markdown("Saved. Thank you!")
+        drive_and_submit(c)
         storage = dict(c.local_storage)
     with open_page(server, storage=storage) as again:
         again.wait_markdown(f"Your drive on scenario {sid} is saved** (a moment ago). Here is your next scenario")
@@ -559,15 +563,11 @@ def test_a_window_opened_soon_after_a_saved_drive_says_it_was_saved(server):
 def test_a_window_opened_after_the_last_scenario_was_saved_says_both(server):
     with open_page(server) as c:
         enter_as_volunteer(c)
-        drive_forward_to_goal(c)
-        c.click("Submit")
-        c.wait_markdown("Saved. Thank you!")
+        drive_and_submit(c)
         c.click("Next scenario")
         c.wait_markdown("Ready.")
         last = scenario_of(c)
-        drive_forward_to_goal(c)
-        c.click("Submit")
-        c.wait_markdown("Saved. Thank you!")
+        drive_and_submit(c)
         storage = dict(c.local_storage)
     with open_page(server, storage=storage) as again:
         again.wait_markdown(f"Your drive on scenario {last} is saved** (a moment ago). **You have driven every "
