@@ -113,9 +113,13 @@ def _goal_region_problems(scn: Scenario) -> list[Problem]:
     if tol < 2.0 * keep:
         return []
     # every cell the robot may stand in with a point of it within the tolerance, nearest first
+    # (looked for in the square round the goal only: a 3000 x 3000 map has 9 million cells)
     half_diagonal = m.resolution * math.sqrt(0.5)
-    iy, ix = np.nonzero(m.robot_free)
-    centres = m.cell_to_world(np.stack([ix, iy], axis=-1).astype(np.float64))
+    gx, gy = m.world_to_cell(goal)
+    reach = int(math.ceil((tol + half_diagonal) / m.resolution)) + 1
+    x0, y0 = max(0, int(round(gx)) - reach), max(0, int(round(gy)) - reach)
+    iy, ix = np.nonzero(m.robot_free[y0:int(round(gy)) + reach + 1, x0:int(round(gx)) + reach + 1])
+    centres = m.cell_to_world(np.stack([ix + x0, iy + y0], axis=-1).astype(np.float64))
     d = np.linalg.norm(centres - goal, axis=1)
     near = np.flatnonzero(d <= tol + half_diagonal)
     near = near[np.argsort(d[near], kind="stable")]
