@@ -10,13 +10,31 @@ again when needed (features: about 25 ms a scenario); the bundled 100 all stay.
 
 from __future__ import annotations
 
+import os
 import threading
 import weakref
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
-SCENARIOS_KEPT = 128
-"""Scenarios whose derived grids a process keeps at once (a few hundred MB at the bundled size)."""
+
+def _kept_from_environment(default: int = 128) -> int:
+    raw = os.environ.get("GANRRT_SCENARIOS_KEPT", "").strip()
+    if not raw:
+        return default
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"GANRRT_SCENARIOS_KEPT: a whole number of at least 1, not {raw!r}")
+    return n
+
+
+SCENARIOS_KEPT = _kept_from_environment()
+"""Scenarios whose derived grids a process keeps at once: 128 (about 0.5 GB at the bundled map size),
+or ``GANRRT_SCENARIOS_KEPT`` from the environment. Past it, each epoch of a training computes the
+grids of the scenarios it plans again, about 18 ms a scenario (``bench/scenario_memory.py``): a
+machine with memory to spare may keep more."""
 
 K = TypeVar("K")
 V = TypeVar("V")

@@ -48,6 +48,16 @@ def test_teleop_load_bench_measures_a_one_volunteer_baseline_in_the_same_run():
 
 
 @pytest.mark.slow
+def test_scenario_memory_bench_measures_the_unbounded_baseline_in_the_same_run():
+    out = bench("scenario_memory", "--copies", "2", "--epochs", "2", "--nodes", "300")
+    assert "200 scenarios, 2 epochs" in out and "bound: 128 scenarios" in out, out
+    for name in ("bounded", "unbounded (baseline)"):
+        assert re.search(re.escape(name) + r"\s+peak RSS\s+" + NUMBER + " MB", out), out
+    assert re.search(r"ratio bounded / unbounded: peak RSS " + NUMBER + ", time " + NUMBER
+                     + r" \(epochs after the first: " + NUMBER + r"\)", out), out
+
+
+@pytest.mark.slow
 def test_training_bench_splits_the_time_and_gives_the_ratios():
     out = bench("training", "--epochs", "1", "--runs", "1", "--nodes", "300", "--workers", "1", "--no-baseline",
                 timeout=600)

@@ -126,6 +126,23 @@ def test_a_process_keeps_the_grids_of_the_scenarios_used_last_only(office, monke
     assert len(planners._FEATURES) == 2  # and an entry goes with its scenario
 
 
+def test_the_number_of_scenarios_kept_may_be_set_from_the_environment_and_a_bad_one_is_named():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    code = "import planner.scenario_cache as c, planner.planners as p; print(c.SCENARIOS_KEPT, p._FEATURES.size)"
+    for value, says in (("300", "300 300"), ("", "128 128")):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
+                             env={**os.environ, "GANRRT_SCENARIOS_KEPT": value})
+        assert out.returncode == 0 and out.stdout.split() == says.split(), out.stderr
+    bad = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root,
+                         env={**os.environ, "GANRRT_SCENARIOS_KEPT": "lots"})
+    assert bad.returncode != 0 and "GANRRT_SCENARIOS_KEPT: a whole number of at least 1, not 'lots'" in bad.stderr
+
+
 def test_planned_path_json_follows_the_format(office):
     r = plan(office, "rrt*", seed=3, nodes=1000)
     obj = json.loads(planned_path_json(r, office, "rrt*", None, 3, 1000))
