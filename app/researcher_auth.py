@@ -65,6 +65,11 @@ class SignInLimits:
 UNLOCK_HINT = " (the server's operator can run `ganrrt researcher unlock`)"
 
 
+def _locked_for(wait: float, overall: float) -> str:
+    """How long a lock lasts, in words, and who can end it where it is the overall lock."""
+    return wait_in_words(wait) + (UNLOCK_HINT if overall > 0 else "")
+
+
 @dataclass(frozen=True)
 class SignInResult:
     ok: bool
@@ -80,21 +85,25 @@ class SignInGate:
         self.clock = clock
         self._lock = threading.Lock()
 
-    def _waits(self, client: str, now: float) -> tuple[float, float]:
-        """(seconds of ``client``'s own lock, of the overall lock on it); 0: none."""
+    def _locks(self, client: str, now: float) -> tuple[float, float, int]:
+        """(seconds of ``client``'s own lock, of the overall lock on it, wrong passphrases it has left
+        before a lock); 0 s: none. A client known by a recent sign-in is not held by the overall one."""
         lim = self.limits
         since = now - lim.window_s
-        own = lockout_wait(self.store.researcher_failures(since, client), lim.per_client, lim.window_s, now)
+        own = self.store.researcher_failures(since, client)
+        wait, left = lockout_wait(own, lim.per_client, lim.window_s, now), lim.per_client - len(own)
         if self._known(client, now):
-            return own, 0.0
-        return own, lockout_wait(self.store.researcher_failures(since), lim.overall, lim.window_s, now)
+            return wait, 0.0, left
+        everyone = self.store.researcher_failures(since)
+        return wait, lockout_wait(everyone, lim.overall, lim.window_s, now), min(left, lim.overall - len(everyone))
 
     def _known(self, client: str, now: float) -> bool:
         return self.store.researcher_signed_in_before(client, now - self.limits.known_client_days * 86400.0)
 
     def retry_after(self, client: str) -> float:
         """Seconds until ``client`` may try again (0: now)."""
-        return max(self._waits(client, self.clock()))
+        own, overall, _ = self._locks(client, self.clock())
+        return max(own, overall)
 
     def attempt(self, client: str, name: str, passphrase: str) -> SignInResult:
         with self._lock:
@@ -103,27 +112,19 @@ class SignInGate:
                 self.store.record_researcher_attempt(client, "unset", name, at=now)
                 return SignInResult(False, "No researcher passphrase is set yet. On the server, run "
                                            "`ganrrt researcher set-passphrase` first.")
-            own, overall = self._waits(client, now)
-            if max(own, overall) > 0:
+            own, overall, _ = self._locks(client, now)
+            if (wait := max(own, overall)) > 0:
                 self.store.record_researcher_attempt(client, "locked", name, at=now)
-                wait = max(own, overall)
                 return SignInResult(False, f"Too many wrong passphrases. Sign-in is locked; try again in "
-                                           f"{wait_in_words(wait)}{UNLOCK_HINT if overall > 0 else ''}.",
-                                    retry_after=wait)
+                                           f"{_locked_for(wait, overall)}.", retry_after=wait)
             if self.store.verify_researcher_passphrase(passphrase):
                 self.store.record_researcher_attempt(client, "ok", name, at=now)
                 return SignInResult(True, "Signed in.")
             self.store.record_researcher_attempt(client, "wrong", name, at=now)
-            own, overall = self._waits(client, now)
-            if max(own, overall) > 0:
-                wait = max(own, overall)
+            own, overall, left = self._locks(client, now)
+            if (wait := max(own, overall)) > 0:
                 return SignInResult(False, f"Wrong passphrase. Too many wrong passphrases: sign-in is locked "
-                                           f"for {wait_in_words(wait)}{UNLOCK_HINT if overall > 0 else ''}.",
-                                    retry_after=wait)
-            since = now - self.limits.window_s
-            left = self.limits.per_client - len(self.store.researcher_failures(since, client))
-            if not self._known(client, now):
-                left = min(left, self.limits.overall - len(self.store.researcher_failures(since)))
+                                           f"for {_locked_for(wait, overall)}.", retry_after=wait)
             return SignInResult(False, f"Wrong passphrase ({left} more attempt{'s' if left != 1 else ''} before "
                                        f"sign-in is locked for a while). The attempt was logged.")
 
