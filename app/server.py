@@ -213,6 +213,11 @@ class GanrrtServer:
         for app in self.apps.values():
             app.close()
         self.viser.stop()
+        # A page's callback already running on viser's pool (a click just before the stop) finishes
+        # with the store still open: closed under it, its next query raised StoreClosedError and
+        # viser printed the traceback on every such stop (a QA pass). Bounded: a callback that hangs
+        # does not hold the stop (its write, if any, is refused by the closed store, nothing half-made).
+        drain_callbacks(self.viser, CALLBACK_DRAIN_S)
         self.store.close()
 
     # ------------------------------------------------------------ clients
@@ -409,6 +414,20 @@ def run_serve(args) -> int:
         pass
     print("ganrrt: stopping (saving unfinished drives)", flush=True)
     return close_within(server.close, SHUTDOWN_LIMIT)
+
+
+CALLBACK_DRAIN_S = 5.0
+"""s a stopping server waits for page callbacks already running before it closes the store."""
+
+
+def drain_callbacks(server: viser.ViserServer, limit: float) -> bool:
+    """Wait up to ``limit`` s for the callbacks running on ``server``'s worker pool (viser's
+    ``stop()`` shuts the pool without waiting). True when every one has finished."""
+    pool = server._thread_executor  # viser 1.1.1 (pinned): the pool its GUI callbacks run on
+    waiter = threading.Thread(target=pool.shutdown, kwargs={"wait": True}, daemon=True, name="drain-callbacks")
+    waiter.start()
+    waiter.join(limit)
+    return not waiter.is_alive()
 
 
 SHUTDOWN_LIMIT = 15.0

@@ -79,3 +79,41 @@ def test_the_server_loads_all_of_its_code_when_it_starts():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[] []"  # none loaded by importing the server alone; all loaded after
+
+
+def test_a_page_callback_running_as_the_server_stops_finishes_with_the_store_open(tmp_path):
+    """A click handled just before a stop: the store was closed under the callback, its next query
+    raised StoreClosedError and viser printed the traceback (a QA pass). The server waits for it,
+    a bounded while."""
+    import threading
+
+    from viser._threadpool_exceptions import print_threadpool_errors
+
+    from app.server import CALLBACK_DRAIN_S, GanrrtServer, drain_callbacks
+
+    srv = GanrrtServer(str(tmp_path / "s.db"), port=0, load_bundled=False, verbose=False)
+    started = threading.Event()
+
+    def callback():
+        started.set()
+        time.sleep(0.5)
+        return srv.store.scenario_ids()  # after viser.stop(): the store must still be open
+
+    running = srv.viser._thread_executor.submit(callback)
+    running.add_done_callback(print_threadpool_errors)
+    assert started.wait(30)
+    srv.close()
+    assert running.result(timeout=1) == []
+    assert CALLBACK_DRAIN_S < 15.0  # inside the stop's own limit (close_within)
+
+    # one that hangs does not hold the stop past the bound
+    srv2 = GanrrtServer(str(tmp_path / "t.db"), port=0, load_bundled=False, verbose=False)
+    release = threading.Event()
+    srv2.viser._thread_executor.submit(release.wait, 60)
+    srv2.viser.stop()
+    t0 = time.monotonic()
+    assert drain_callbacks(srv2.viser, 0.5) is False
+    assert time.monotonic() - t0 < 5
+    release.set()
+    assert drain_callbacks(srv2.viser, 10) is True
+    srv2.store.close()
