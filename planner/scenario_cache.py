@@ -5,7 +5,9 @@ Every grid was kept for every scenario a process had touched: about 3-5 MB a sce
 feature grids 1.7 MB at the bundled 324 x 257 cells, the workspace 0.75 MB, a cost grid 0.67 MB
 per model), so a training on 1000 scenarios held 8 GB in its three processes and was still
 growing (a QA pass). Past the bound, the least recently used scenario's entry goes and is computed
-again when needed (features: about 25 ms a scenario); the bundled 100 all stay.
+again when needed (features: about 25 ms a scenario); the bundled 100 all stay. The store keeps its
+parsed scenarios and maps (each map with its occupancy and clearance grids) under the same bound:
+a server that had shown 1000 scenarios held 1.2 GB of them (a QA pass).
 """
 
 from __future__ import annotations
@@ -41,12 +43,14 @@ V = TypeVar("V")
 
 
 class ScenarioCache(Generic[K, V]):
-    """A weak-keyed cache of at most ``size`` entries, least recently used out first. Thread-safe
-    (the web server plans from several threads)."""
+    """A cache of at most ``size`` entries, least recently used out first. Weak-keyed (an entry
+    goes with its scenario) unless ``weak_keys`` is False: the store's, keyed by scenario id and
+    map name. Thread-safe (the web server plans from several threads)."""
 
-    def __init__(self, size: int = SCENARIOS_KEPT) -> None:
+    def __init__(self, size: int = SCENARIOS_KEPT, *, weak_keys: bool = True) -> None:
         self.size = int(size)
-        self._entries: weakref.WeakKeyDictionary[K, V] = weakref.WeakKeyDictionary()
+        self._entries: weakref.WeakKeyDictionary[K, V] | dict[K, V] = (
+            weakref.WeakKeyDictionary() if weak_keys else {})
         self._lock = threading.Lock()
 
     def get(self, key: K) -> V | None:

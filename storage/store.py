@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from planner.scenario import Demonstration, GridMap, Scenario
+from planner.scenario_cache import SCENARIOS_KEPT, ScenarioCache
 from storage.checks import check_demo, check_scenario
 from storage.formats import (
     Dataset,
@@ -446,8 +447,10 @@ class Store:
         self._use = threading.Condition()
         self._in_flight = 0
         """Reads and writes under way, in any thread: :meth:`close` waits for them."""
-        self._maps: dict[str, GridMap] = {}
-        self._scenarios: dict[str, tuple[str, Scenario]] = {}
+        # parsed once, for the SCENARIOS_KEPT used last (planner.scenario_cache): every one ever read
+        # was kept, 1.2 GB in a server that had shown 1000 scenarios
+        self._maps: ScenarioCache[str, GridMap] = ScenarioCache(SCENARIOS_KEPT, weak_keys=False)
+        self._scenarios: ScenarioCache[str, tuple[str, Scenario]] = ScenarioCache(SCENARIOS_KEPT, weak_keys=False)
         try:
             self._migrate()
         except sqlite3.DatabaseError as e:  # not SQLite, a folder, unreadable, ...
@@ -677,8 +680,9 @@ class Store:
             return self._insert_scenario(conn, scn, origin)
 
     def map(self, name: str) -> GridMap | None:
-        if name in self._maps:
-            return self._maps[name]
+        cached = self._maps.get(name)
+        if cached is not None:
+            return cached
         rows = self._read("SELECT * FROM maps WHERE name = ?", (name,))
         if not rows:
             return None
@@ -688,8 +692,7 @@ class Store:
         gm = GridMap(name=name, image=img, resolution=r["resolution"],
                      origin=(r["origin_x"], r["origin_y"], r["origin_yaw"]), negate=r["negate"],
                      occupied_thresh=r["occupied_thresh"], free_thresh=r["free_thresh"])
-        self._maps[name] = gm
-        return gm
+        return self._maps.put(name, gm)
 
     def map_names(self) -> list[str]:
         return [r["name"] for r in self._read("SELECT name FROM maps ORDER BY name")]
@@ -704,7 +707,7 @@ class Store:
             return cached[1]
         gm = self.map(rows[0]["map"])
         scn = parse_scenario(json.loads(spec), f"scenario {sid} in {self.path}", lambda _ref: gm)
-        self._scenarios[sid] = (spec, scn)
+        self._scenarios.put(sid, (spec, scn))
         return scn
 
     def scenario_case_twin(self, sid: str) -> str | None:

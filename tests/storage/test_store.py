@@ -716,3 +716,28 @@ def test_migration_9_keeps_the_sign_in_log_and_takes_unlocks(tmp_path):
         with pytest.raises(sqlite3.IntegrityError):
             with s._write() as c:
                 c.execute("INSERT INTO researcher_attempts (at, client, outcome) VALUES (1, 'x', 'bogus')")
+
+
+def test_the_store_keeps_the_scenarios_and_maps_used_last_not_every_one_read(tmp_path, small_dataset, monkeypatch):
+    """A server that had shown 1000 scenarios held 1.2 GB of parsed scenarios and maps (a QA pass):
+    the store keeps those of the SCENARIOS_KEPT used last; one read again is parsed again, the same."""
+    import dataclasses
+
+    import storage.store as store_module
+
+    monkeypatch.setattr(store_module, "SCENARIOS_KEPT", 2)
+    hall = read_dataset(small_dataset).scenarios["hall_a"]
+    with Store(tmp_path / "kept.db") as store:
+        for k in range(4):
+            own_map = dataclasses.replace(hall.map, name=f"hall_{k}")
+            assert store.save_scenario(dataclasses.replace(hall, id=f"hall_{k}", map=own_map))
+        first = store.scenario("hall_0")
+        assert store.scenario("hall_0") is first  # kept while among the last used
+        for k in (1, 2, 3):
+            store.scenario(f"hall_{k}")
+        assert len(store._scenarios) == 2 and len(store._maps) == 2
+        again = store.scenario("hall_0")
+        assert again is not first  # parsed again ...
+        assert again.id == "hall_0" and again.map.name == "hall_0" and again.pedestrians == first.pedestrians
+        np.testing.assert_array_equal(again.map.image, first.map.image)  # ... to the same content
+        assert store.scenario("hall_3") is store.scenario("hall_3")
