@@ -29,8 +29,10 @@ from planner.features import N_FEATURES, FeatureGrid
 
 BLOCK = 8
 """Side (cells) of the blocks of :attr:`CostGrid.block_min`."""
-DEFAULT_FLOOR = 0.01
-"""Added to the linear and network costs so that no edge is free."""
+DEFAULT_FLOOR = 0.05
+"""Added to the linear and network costs so that no edge is free: RTIRL's weights and the cost
+networks are trained with it (``training.rtirl.FLOOR``, ``training.networks.COST_FLOOR``), and a
+stored model without a floor of its own has it. (A bare ``LinearFeatureCost`` had 0.01 here.)"""
 
 
 @runtime_checkable

@@ -18,7 +18,9 @@ import numpy as np
 import torch
 from torch import nn
 
-COST_FLOOR = 0.05
+from planner.costs import DEFAULT_FLOOR
+
+COST_FLOOR = DEFAULT_FLOOR
 """Smallest node cost a network can give (keeps every edge cost positive)."""
 N_FEATURES = 5
 

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 
-from planner.costs import LinearFeatureCost, NetworkCost
+from planner.costs import DEFAULT_FLOOR, LinearFeatureCost, NetworkCost
 
 PLANNER_FOR_KIND = {"rtirl": "rtirl", "nn-rtirl": "nn-rrt*", "gan-rtirl": "gan-rrt*"}
 KIND_FOR_PLANNER = {v: k for k, v in PLANNER_FOR_KIND.items()}
@@ -44,11 +44,11 @@ def cost_model_from_record(rec: dict):
                 f"train a new one (`ganrrt train --method {kind}`) or import a current one")
     if kind == "rtirl":
         w = np.array(json.loads(bytes(rec["weights"]).decode()), dtype=np.float64)
-        return LinearFeatureCost(w, floor=float(rec["params"].get("floor", 0.05)))
+        return LinearFeatureCost(w, floor=float(rec["params"].get("floor", DEFAULT_FLOOR)))
     if kind in ("nn-rtirl", "gan-rtirl"):
         from training.networks import CostNet, load_state_dict_bytes
 
-        net = CostNet(hidden=int(rec["params"].get("hidden", 10)), floor=float(rec["params"].get("floor", 0.05)))
+        net = CostNet(hidden=int(rec["params"].get("hidden", 10)), floor=float(rec["params"].get("floor", DEFAULT_FLOOR)))
         load_state_dict_bytes(net, bytes(rec["weights"]))
         return NetworkCost(net.to_numpy())
     raise ValueError(f"model {rec.get('ref', rec.get('id'))}: unknown kind {kind!r}")

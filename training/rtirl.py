@@ -17,14 +17,14 @@ import json
 
 import numpy as np
 
-from planner.costs import LinearFeatureCost
+from planner.costs import DEFAULT_FLOOR, LinearFeatureCost
 from planner.features import FEATURE_NAMES
 from training.trainer import IrlTrainer, PlanBatch
 
 ALPHA = 0.2
 STAB_START = 1.0
 STAB_STEP = 0.1
-FLOOR = 0.05
+FLOOR = DEFAULT_FLOOR
 
 
 def rtirl_step(w: np.ndarray, f_demo: np.ndarray, f_plan: np.ndarray, epoch: int, alpha: float = ALPHA) -> np.ndarray:

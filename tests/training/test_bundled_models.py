@@ -89,3 +89,17 @@ def test_a_models_demonstrations_say_whose_where_not_all():
     assert demos_learnt_from({"training_demos": [1], "params": {}}) == "1"  # a bundled model: no train params
     table = model_metrics_table([model({"source": "all", "volunteer": "v_07"})])
     assert r"| 3 \(volunteer v\_07's\) |" in table  # (escaped: shown as typed) and "is tested on those of the test scenarios only" in table
+
+
+def test_every_cost_has_the_floor_the_models_were_trained_with():
+    """A bare LinearFeatureCost (the benchmarks', a script's own weights) had a floor of 0.01
+    where RTIRL, the networks and a stored model without one have 0.05: the same weights planned
+    another cost."""
+    from planner.costs import DEFAULT_FLOOR, LinearFeatureCost
+    from training.networks import CostNet
+    from training.rtirl import FLOOR
+
+    bundled = {json.loads(p.read_text())["kind"]: json.loads(p.read_text()) for p in
+               sorted((BUNDLED_DIR / "models").glob("*.json"))}
+    assert {rec["params"]["floor"] for rec in bundled.values()} == {DEFAULT_FLOOR}
+    assert LinearFeatureCost([0.2] * 5).floor == FLOOR == CostNet().floor == DEFAULT_FLOOR == 0.05
