@@ -58,7 +58,11 @@ def astar(scenario: Scenario, grid: CostGrid | None = None, *, connectivity: int
         search()
     t0 = time.perf_counter()
     found, total, cells, expanded, reached = search()
-    if found:
+    if found and np.array_equal(start, goal):
+        # nowhere to go: the path is the start, as RRT's and RRT*'s are (it went out to the cell's
+        # centre and back, a 3-point path of cost 0.03 m)
+        path, total = start[None].copy(), 0.0
+    elif found:
         centres = m.cell_to_world(np.stack([cells % m.width, cells // m.width], axis=1).astype(np.float64))
         path = np.vstack([start[None], centres, goal[None]])
     elapsed = time.perf_counter() - t0

@@ -136,3 +136,15 @@ def test_unreachable_goal_and_bad_arguments(empty_room):
         astar(scn, connectivity=4)
     with pytest.raises(ValueError, match="start"):
         astar(scenario(grid_map(occ), centre(41, 20), centre(60, 20)))
+
+
+def test_a_start_on_the_goal_is_a_path_of_the_start_alone_as_rrts_are(empty_room):
+    """A* went out to the start cell's centre and back: a 3-point path of cost 0.03 m where RRT and
+    RRT* return the start alone (validation refuses such a scenario; a script's may not)."""
+    from planner.rrt import rrt_star
+
+    p = (20.3 * RES + 0.013, 15.6 * RES)
+    scn = scenario(empty_room, p, p)
+    unit = cost_grid(PathLength(), compute_features(scn))
+    for r in (astar(scn), astar(scn, connectivity=16), rrt_star(scn, unit, nodes=200, seed=0)):
+        assert r.ok and r.cost == 0.0 and r.path.tolist() == [list(p)]
