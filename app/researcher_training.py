@@ -453,6 +453,10 @@ class TrainingTab:
             self.models = self.app.store.models()
             self.models_md.content = model_metrics_table(self.models)
             self.model_choice.options = tuple(_model_choice(m) for m in self.models) or ("-",)
+            if self.shown_run and self.shown_run["status"] == "finished":
+                # its "the app uses ..." line and Make-it button follow an activation made elsewhere
+                # (a terminal's `ganrrt models activate`, another page): they stayed as first drawn
+                self._show_result(self.shown_run)
         elif what == "demos":
             vols = sorted({d["volunteer"] for d in self.app.store.demo_info() if d["excluded_at"] is None})
             chosen = self.volunteer.value

@@ -194,6 +194,12 @@ def test_an_excluded_demo_is_left_out_of_the_next_training(rserver):
         c.click("Make it the app's model")
         c.wait_markdown(f"**{new['ref']} is now the gan-rtirl model the app uses.**")
         assert store.active_model("gan-rtirl")["id"] == new["id"]
+        c.wait_markdown("It is the model the app uses.", timeout=10)
+        # Made the old one again elsewhere (a terminal's `ganrrt models activate`): the run's lines
+        # follow, as the models table does (they stayed "It is the model the app uses", a QA pass).
+        store.set_active_model(old_id)
+        c.wait_markdown("The app still uses gan-rtirl:1", timeout=10)
+        c.wait_element("Make it the app's model")  # shown again (wait_element waits for a shown one)
 
         # Included again, it would be back in the data.
         c.click("Include it again")
