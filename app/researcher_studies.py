@@ -158,14 +158,17 @@ class StudiesTab:
                 box.options = tuple(refs)
                 if keep in refs:
                     box.value = keep
-        elif what == "scenarios":
-            # the test split first: a study draws from it by default (no learned model trained on its scenarios)
+        elif what in ("scenarios", "demos"):
+            # the labels count the demonstrations in use: an exclusion, an import or a drive changes
+            # them (they followed new scenarios only, a QA pass). The test split first: a study draws
+            # from it by default (no learned model trained on its scenarios).
             rows = sorted(store.scenario_summaries(), key=lambda r: (r["split"] != "test", r["id"]))
+            kept_id = self.pick_ids.get(self.pick.value)
             self.pick_ids = {pick_label(r): r["id"] for r in rows}
-            keep = self.pick.value
             self.pick.options = ("-",) + tuple(self.pick_ids)
-            if keep in self.pick_ids:
-                self.pick.value = keep
+            back = next((label for label, sid in self.pick_ids.items() if sid == kept_id), None)
+            if back is not None and self.pick.value != back:
+                self.pick.value = back  # the same scenario, under its new count
         elif what == "studies":
             studies = store.studies()
             keep = self.study_ids.get(self.study.value)

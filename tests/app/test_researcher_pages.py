@@ -967,6 +967,13 @@ def test_scenarios_are_picked_into_a_new_studys_lists(rserver):
         c.tab_set("Studies", "Likert scenarios", "none")
         c.set_value_uuid(add.uuid, "Likert")  # "none" (no Likert stage) becomes the scenario picked
         c.wait_for(lambda: c.element("Likert scenarios", shown=None).value == "corridor_a", what="Likert's")
+        # The counts follow an exclusion made elsewhere (they stayed as first drawn, a QA pass), and
+        # the scenario picked stays picked under its new label.
+        teleop = next(d for d in rserver.store.demos(scenario="corridor_a") if d.source == "teleop")
+        rserver.store.exclude_demo(teleop.db_id, by="Bob", reason="elsewhere")
+        c.wait_for(lambda: "corridor_a (train; 1 synthetic, 0 teleop)" in
+                   c.element("Pick a scenario", shown=None).props["options"], what="the new count")
+        assert c.element("Pick a scenario", shown=None).value == "corridor_a (train; 1 synthetic, 0 teleop)"
 
 
 def test_a_study_being_created_is_shown_on_other_pages_refused_twice_and_can_be_stopped(rserver, monkeypatch):
