@@ -14,7 +14,8 @@ def register(sub) -> None:
     s.add_argument("scenario", help="stored scenario id or a scenario .json file")
     s.add_argument("--planner", required=True, help="rrt | astar | rrt* | rtirl | nn-rrt* | gan-rrt*")
     s.add_argument("--model", default=None, help="stored model (id or kind:version); default: the active one")
-    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=1, help="the RRT family's random seed")
+    s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
+                   help="the RRT family's random seed, as in Compare, eval and train")
     s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=5000, help="tree-node budget of the RRT family")
     s.add_argument("--out", required=True, help="FILE.png (drawn on the scenario) or FILE.json")
     s.add_argument("--tree", action="store_true", help="draw the search tree in the PNG")

@@ -444,7 +444,8 @@ def test_serve_refuses_a_database_it_cannot_write_and_names_the_file(tmp_path, s
 
 
 @pytest.mark.parametrize("argv,words", [
-    (["plan"], "the RRT family's random seed (0 to 4,294,967,295; default 1)"),  # its default is not the others' 0
+    # the others' default: `plan` had 1, so its path at the defaults was not Compare's (a QA pass)
+    (["plan"], "the RRT family's random seed, as in Compare, eval and train (0 to 4,294,967,295; default 0)"),
     (["plan"], "tree-node budget of the RRT family (2 to 1,000,000; default 5000)"),
     (["eval"], "plans per scenario and planner, A* once (default 5; 1 to 50)"),
     (["train"], "RRT* node budget while training (default 5000; 200 to 1,000,000)"),
