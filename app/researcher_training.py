@@ -366,7 +366,7 @@ def model_metrics_table(models: list[dict]) -> str:
     for m in models:
         mt = m["metrics"]
         rows.append(f"| {m['ref']} (id {m['id']}) | {'yes' if m.get('active') else ''} | {_fmt(mt.get('epochs'), 'd')} "
-                    f"| {_fmt(mt.get('train_homotopy'), '.0%')} | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
+                    f"| {_fmt(mt.get('train_homotopy'), '.1%')} | {_fmt(mt.get('test_homotopy_rate'), '.1%')} "
                     f"| {_fmt(mt.get('test_feature_difference'), '.3f')} | {_fmt(mt.get('test_dissimilarity'), '.4f')} "
                     f"| {markdown_text(demos_learnt_from(m))} |")
     return "\n".join(rows) + "\n\n" + TEST_COLUMNS_NOTE
@@ -690,10 +690,10 @@ class TrainingTab:
         rows = ["| | |", "|---|---|",
                 f"| model | **{m['ref']}** (id {m['id']}) |",
                 f"| epochs (best) | {_fmt(mt.get('epochs'), 'd')} ({_fmt(mt.get('best_epoch'), 'd')}) |",
-                f"| train homotopy (best epoch) | {_fmt(mt.get('train_homotopy'), '.0%')} |",
+                f"| train homotopy (best epoch) | {_fmt(mt.get('train_homotopy'), '.1%')} |",
                 f"| test homotopy rate ({_fmt(mt.get('test_runs', FINAL_EVAL_RUNS), 'd')} plans per scenario, "
-                f"when stored) | {_fmt(mt.get('test_homotopy_rate'), '.0%')} "
-                f"(sd {_fmt(mt.get('test_homotopy_rate_std'), '.0%')}) |",
+                f"when stored) | {_fmt(mt.get('test_homotopy_rate'), '.1%')} "
+                f"(sd {_fmt(mt.get('test_homotopy_rate_std'), '.1%')}) |",
                 f"| test F_fd | {_fmt(mt.get('test_feature_difference'), '.3f')} |",
                 f"| test dissimilarity | {_fmt(mt.get('test_dissimilarity'), '.4f')} |",
                 f"| test mean separation (m) | {_fmt(mt.get('test_mean_separation'), '.3f')} |",

@@ -103,3 +103,21 @@ def test_every_cost_has_the_floor_the_models_were_trained_with():
                sorted((BUNDLED_DIR / "models").glob("*.json"))}
     assert {rec["params"]["floor"] for rec in bundled.values()} == {DEFAULT_FLOOR}
     assert LinearFeatureCost([0.2] * 5).floor == FLOOR == CostNet().floor == DEFAULT_FLOOR == 0.05
+
+
+def test_the_pages_models_table_rounds_as_ganrrt_models_does(tmp_path, capsys):
+    """The page rounded to whole percents where `ganrrt models` gives one decimal: an 82.7% test
+    rate read as the 82.9% train rate beside it (83% | 83%), a QA pass."""
+    from app.researcher_training import model_metrics_table
+
+    db = tmp_path / "m.db"
+    assert main(["--db", str(db), "models"]) == 0
+    printed = capsys.readouterr().out
+    with Store(db) as s:
+        models = s.models()
+    table = model_metrics_table(models)
+    for m in models:
+        train, test = m["metrics"]["train_homotopy"], m["metrics"]["test_homotopy_rate"]
+        line = next(ln for ln in printed.splitlines() if ln.startswith(m["ref"] + " "))
+        assert f" {train:.1%} " in line and f" {test:.1%} " in line, line
+        assert f"| {train:.1%} | {test:.1%} |" in table, table
