@@ -142,8 +142,11 @@ class DataTab:
             self.summary_md.content, self.scenarios_md.content = overview(self.info, summaries)
             counts = Counter(d["scenario"] for d in self.info)
             out = Counter(d["scenario"] for d in self.info if d["excluded_at"] is not None)
-            labels = {f"{r['id']} ({count_of(counts.get(r['id'], 0), 'demo')}"
-                      + (f", {out[r['id']]} excluded" if out.get(r["id"]) else "") + ")": r["id"] for r in summaries}
+            # "demos" in use, as the table beside it and `ganrrt scenarios` count them (it counted
+            # every stored one here: "2 demos, 1 excluded" beside the table's 1, a QA pass)
+            labels = {f"{r['id']} ({count_of(counts.get(r['id'], 0) - out.get(r['id'], 0), 'demo')}"
+                      + (f" in use, {out[r['id']]} excluded" if out.get(r["id"]) else "") + ")": r["id"]
+                      for r in summaries}
             keep = self.scenario_ids.get(self.scenario.value)
             self.scenario_ids = labels
             self.scenario.options = tuple(labels) or ("-",)
@@ -195,7 +198,7 @@ class DataTab:
             lines.append(off)
         if d["excluded_at"]:
             lines.append(f"**Excluded** by {cell(d['excluded_by'])} on {when(d['excluded_at'])}"
-                         + (f": {cell(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training leaves it out.")
+                         + (f": {cell(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training and evaluation leave it out.")
         self.demo_md.content = "\n\n".join(lines)
         self.exclude_btn.visible = not d["excluded_at"]
         self.reason.visible = not d["excluded_at"]

@@ -142,7 +142,7 @@ def test_data_overview_replay_and_dataset_download(rserver):
         c.wait_tab_markdown("Data", "**Excluded** by Ada on")
         assert "**5 demonstrations** in use" in c.tab_markdown("Data")
         # the scenario list and the line about the map say so too; the grey ones are those training uses
-        c.wait_for(lambda: "corridor_b (2 demos, 1 excluded)" in c.element("Scenario").props["options"],
+        c.wait_for(lambda: "corridor_b (1 demo in use, 1 excluded)" in c.element("Scenario").props["options"],
                    what="the scenario's label to count the excluded demo")
         c.wait_markdown(f"demonstration **#{demo.db_id} {demo.volunteer} ({demo.source}), excluded** highlighted")
         c.tab_click("Data", "Download the dataset (zip)")
