@@ -572,14 +572,15 @@ class EvaluationTab:
         if row is None:
             return
         self.zip_md.content = f"Making evaluation {row['id']}'s files..."
-        folder = evaluations_folder(self.app.store.path) / f"eval-{row['id']}"
+        # written with --out: its folder is stored; else the one beside the database
+        folder = Path(row["params"].get("folder") or evaluations_folder(self.app.store.path) / f"eval-{row['id']}")
 
         def done(res):
             name, data, kept = res
             self.s.client.send_file_download(name, data, save_immediately=True)
+            why = "moved or removed since" if not folder.is_dir() else "a terminal's, with `--overlays 0`"
             self.zip_md.content = (f"**{name}** sent" + ("" if kept else ": the overlay sheet and the log were not "
-                                   f"kept in `{folder}` (an evaluation written elsewhere with `--out`, or its "
-                                   "folder removed), the rest is made again from the stored result") + ".")
+                                   f"in `{folder}` ({why}), the rest is made again from the stored result") + ".")
 
         self.app.background(self.s, lambda: evaluation_zip(row, folder), done)
 

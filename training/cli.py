@@ -439,6 +439,8 @@ def _store_eval_with_files(store, res, scenarios, demos, args) -> tuple[int, Pat
         names = ev.write_tables_and_charts(res, staging)
         if args.overlays:
             names.append(ev.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays).name)
+        if final:  # where its files are, for the researcher page's ZIP (it looked beside the database only)
+            res.params["folder"] = str(final.resolve())
         eval_id = store.save_eval_run(res.params, res.to_json())
         out = final or parent / f"eval-{eval_id}"
         out.mkdir(exist_ok=True)

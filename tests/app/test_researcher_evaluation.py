@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import shutil
 import zipfile
 
 import cv2
@@ -142,11 +143,21 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         md = c.tab_markdown(TAB)
         assert "1 scenario (test split)" in md and "| rrt |" in md and "| rrt* |" not in md
         assert c.in_tab(TAB, "Show evaluation").value.startswith("evaluation 2: test, 1 run, 800 nodes, seed 0, rrt/astar only")
-        # its files went elsewhere (--out): the ZIP has what the stored result makes, and says so
+        # its files went elsewhere (--out): the ZIP takes its overlay sheet from there (it looked
+        # beside the database only and left it out, a QA pass) ...
         c.tab_click(TAB, "Download tables and charts (ZIP)")
         name, data = c.wait_for(lambda: len(c.downloads) == 4 and c.downloads[-1], 60, "the second ZIP")
+        zf = zipfile.ZipFile(io.BytesIO(data))
+        assert name == "evaluation-2.zip" and len(zf.namelist()) == 6
+        assert zf.read("evaluation-2/overlays.png") == (tmp_path / "cli-eval" / "overlays.png").read_bytes()
+        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent.")
+        # ... and, that folder removed, has what the stored result makes, and says so
+        shutil.rmtree(tmp_path / "cli-eval")
+        c.tab_click(TAB, "Download tables and charts (ZIP)")
+        name, data = c.wait_for(lambda: len(c.downloads) == 5 and c.downloads[-1], 60, "the third ZIP")
         assert name == "evaluation-2.zip" and len(zipfile.ZipFile(io.BytesIO(data)).namelist()) == 5
-        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent: the overlay sheet and the log were not kept in")
+        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent: the overlay sheet and the log were not in "
+                                 f"`{tmp_path / 'cli-eval'}` (moved or removed since)")
         # and the first chosen again
         first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))
         c.tab_set(TAB, "Show evaluation", first)
