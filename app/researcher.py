@@ -133,7 +133,6 @@ class Session:
     closed: bool = False
     researcher: str | None = None
     """The name given at sign-in, while signed in."""
-    signed_in_at: float | None = None
     last_active: float = 0.0
     token: str | None = None
     """The digest of this session's resume token, while signed in."""
@@ -225,7 +224,7 @@ class ResearcherApp:
                                    if token else "")
                 return
             s.researcher, s.token = resumed
-            s.signed_in_at = s.last_active = self.clock()
+            s.last_active = self.clock()
             # in the sign-in log too: who got the page, from where, when (no passphrase was checked)
             self.store.record_researcher_attempt(self.client_key(client), "resumed", s.researcher)
             self._open_page(s)
@@ -265,11 +264,9 @@ class ResearcherApp:
 
     # ================================================================ the gate
 
-    def _live(self, s: Session, now: float | None = None) -> bool:
-        """Signed in, not idle for longer than the timeout, and under the passphrase it signed in with."""
-        return self._why_ended(s, now) is None
-
     def _why_ended(self, s: Session, now: float | None = None) -> str | None:
+        """None while signed in, not idle for longer than the timeout, and under the passphrase it
+        signed in with; else why the session ended."""
         now = self.clock() if now is None else now
         if not s.signed_in:
             return "not signed in"
@@ -440,7 +437,7 @@ class ResearcherApp:
             h.remove()
         s.sign_in = None
         s.researcher = name
-        s.signed_in_at = s.last_active = self.clock()
+        s.last_active = self.clock()
         token, s.token = self.tokens.issue(name)
         s.client.local_storage.set_item(TOKEN_KEY, token)
         self._open_page(s)

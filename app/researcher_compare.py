@@ -80,7 +80,7 @@ def plan_ms(seconds: float) -> str:
 
 def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
     """Every planned path against the scenario's demonstrations, as markdown."""
-    from planner.metrics import dissimilarity, feature_counts, same_homotopy, social_metrics
+    from planner.metrics import dissimilarity, feature_abs_difference, feature_counts, same_homotopy, social_metrics
     from planner.planners import features_for
 
     fg = features_for(scn)
@@ -108,7 +108,7 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
             same = sum(bool(same_homotopy(p.path, xy, scn)) for xy in demo_xy)
             dis = [dissimilarity(p.path, xy) for xy in demo_xy]
             fplan = feature_counts(p.path, fg)
-            fd = float(np.mean([np.abs(fd_ - fplan).sum() / 5 for fd_ in demo_counts]))
+            fd = feature_abs_difference(fplan, demo_counts) / 5
             paper.append(f"| {label} | {same} of {len(demo_xy)} | {np.mean([d.dissimilarity for d in dis]):.4f} "
                          f"| {fd:.3f} | {np.mean([d.mean_separation for d in dis]):.3f} |")
         else:

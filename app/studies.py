@@ -52,7 +52,6 @@ import numpy as np
 
 from planner.limits import MAX_NODES, MAX_SEED
 
-STAGES = ("consent", "stage1", "stage2", "stage3", "stage4")
 DEMO = "demo"
 """The role of the demonstration path (the other roles are planner names)."""
 STAGE2_ROLES = (DEMO, "rrt")

@@ -53,12 +53,6 @@ class Trajectory:
         return int(np.searchsorted(self.t, t, side="right"))
 
 
-def demo_trajectory(poses: np.ndarray) -> Trajectory:
-    """A demonstration as recorded: ``poses`` rows ``(t, x, y, yaw)``, its own timing kept."""
-    poses = np.asarray(poses, dtype=np.float64)
-    return Trajectory(t=poses[:, 0] - poses[0, 0], poses=poses[:, 1:4].copy())
-
-
 def path_trajectory(xy: np.ndarray, start_yaw: float, *, speed: float = CRUISE_SPEED,
                     accel: float = ACCELERATION, turn_rate: float = TURN_RATE) -> Trajectory:
     """A planned path driven as a person at the controls would: turn on the spot

@@ -253,16 +253,13 @@ def feature_counts(path, feature_grid, step: float = RESAMPLE_STEP) -> np.ndarra
     return (((f[:-1] + f[1:]) / 2.0) * seg[:, None]).sum(axis=0)
 
 
-def feature_difference(pairs) -> float:
-    """F_fd = 1/(5S) * sum over scenarios and features of |F_j(demo) - F_j(plan)|.
-
-    ``pairs`` holds one ``(F_demo, F_plan)`` per scenario (each a 5-vector).
-    """
-    pairs = list(pairs)
-    if not pairs:
-        return float("nan")
-    tot = sum(float(np.abs(np.asarray(fd) - np.asarray(fp)).sum()) for fd, fp in pairs)
-    return tot / (5.0 * len(pairs))
+def feature_abs_difference(f_plan, demo_counts) -> float:
+    """sum_j |F_j(demo) - F_j(plan)| of one planned path, the mean over its scenario's
+    demonstrations (``demo_counts``: one 5-vector of ``feature_counts`` each). F_fd is this over 5,
+    the mean over the plans (design.md); the evaluation, the trainers' logs and Compare all take it
+    from here."""
+    f_plan = np.asarray(f_plan, dtype=np.float64)
+    return float(np.mean([np.abs(np.asarray(fd) - f_plan).sum() for fd in demo_counts]))
 
 
 # ----------------------------------------------------------------- social extras

@@ -47,8 +47,3 @@ class PlanResult:
         if len(self.path) < 2:
             return 0.0
         return float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
-
-    def tree_segments(self) -> np.ndarray:
-        """``(M - 1, 2, 2)`` parent -> child segments, ready for a line collection."""
-        child = np.nonzero(self.tree_parent >= 0)[0]
-        return np.stack([self.tree_xy[self.tree_parent[child]], self.tree_xy[child]], axis=1)

@@ -1248,16 +1248,6 @@ class Store:
 
     # ----------------------------------------------------------- planned paths and evaluations
 
-    def save_planned_path(self, scenario: str, planner: str, path, *, model_id=None, seed=None, nodes=None,
-                          cost=None, time_s=None, purpose: str = "plan") -> int:
-        with self._write() as conn:
-            cur = conn.execute(
-                "INSERT INTO planned_paths (scenario, planner, model_id, seed, nodes, cost, time_s, path, purpose,"
-                " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (scenario, planner, model_id, seed, nodes, cost, time_s,
-                 json.dumps([[float(x), float(y)] for x, y in np.asarray(path).reshape(-1, 2)]), purpose, _now()))
-            return int(cur.lastrowid)
-
     def planned_path(self, path_id: int) -> dict | None:
         rows = self._read("SELECT * FROM planned_paths WHERE id = ?", (int(path_id),))
         if not rows:

@@ -353,14 +353,9 @@ def facing_into(side: str) -> float:
 def spot_in_front(fl: Floor, rect, side: str, kind: str, dist: float = 0.55) -> None:
     """A spot ``dist`` in front of furniture standing against the ``side`` wall, facing it."""
     cx, cy = (rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2
-    if side == "bottom":
-        fl.spot(cx, rect[3] + dist, -math.pi / 2, kind)
-    elif side == "top":
-        fl.spot(cx, rect[1] - dist, math.pi / 2, kind)
-    elif side == "left":
-        fl.spot(rect[2] + dist, cy, math.pi, kind)
-    else:
-        fl.spot(rect[0] - dist, cy, 0.0, kind)
+    x, y = {"bottom": (cx, rect[3] + dist), "top": (cx, rect[1] - dist), "left": (rect[2] + dist, cy)}.get(
+        side, (rect[0] - dist, cy))
+    fl.spot(x, y, facing_into(side), kind)
 
 
 def door_keepout(fl: Floor, x0, y0, x1, y1, axis: str, depth: float = 1.3) -> None:

@@ -24,7 +24,14 @@ from app.palette import PANEL_CHART_POINTS, PLANNER_COLOURS, bgr, slant_tick_lab
 from app.wording import count_of
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
-from planner.metrics import dissimilarity, feature_counts, resample, same_homotopy, social_metrics
+from planner.metrics import (
+    dissimilarity,
+    feature_abs_difference,
+    feature_counts,
+    resample,
+    same_homotopy,
+    social_metrics,
+)
 from planner.planners import cost_grid_for, features_for, plan
 from planner.scenario import Demonstration, Scenario
 from training.executor import make_executor, worker_scenario
@@ -152,7 +159,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
                     search_miss=search_misses(path, [d.xy for d in ds], same, feasible, grids[job.planner]),
                     dissimilarity=float(np.mean([x.dissimilarity for x in dis])),
                     mean_separation=float(np.mean([x.mean_separation for x in dis])),
-                    feature_abs_diff=float(np.mean([np.abs(fd - fplan).sum() for fd in demo_counts])),
+                    feature_abs_diff=feature_abs_difference(fplan, demo_counts),
                     length=soc.length, min_ped_distance=soc.min_pedestrian_distance,
                     intimate_share=soc.intimate_share, personal_share=soc.personal_share,
                 )

@@ -27,6 +27,7 @@ class ModelFeaturesChanged(ValueError):
 
 
 def linear_weights_bytes(weights) -> bytes:
+    """RTIRL's weights as stored (JSON floats): what ``cost_model_from_record`` reads back."""
     return json.dumps([float(w) for w in np.asarray(weights, dtype=np.float64)]).encode()
 
 

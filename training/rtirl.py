@@ -13,12 +13,11 @@ and stab = 1 + 0.1 * (epoch - 1), so the step shrinks as training goes on.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from planner.costs import DEFAULT_FLOOR, LinearFeatureCost
 from planner.features import FEATURE_NAMES
+from training.registry import linear_weights_bytes
 from training.trainer import IrlTrainer, PlanBatch
 
 ALPHA = 0.2
@@ -63,7 +62,7 @@ class RtirlTrainer(IrlTrainer):
         self.w = np.array(state["w"], dtype=np.float64)
 
     def weights_bytes(self) -> bytes:
-        return json.dumps([float(v) for v in self.w]).encode()
+        return linear_weights_bytes(self.w)
 
     def model_params(self) -> dict:
         return {**super().model_params(), "floor": self.floor, "features": list(FEATURE_NAMES), "alpha": ALPHA}

@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from planner.features import feature_params_dict
-from planner.metrics import feature_counts, homotopy_signature, same_homotopy
+from planner.metrics import feature_abs_difference, feature_counts, homotopy_signature, same_homotopy
 from planner.planners import features_for, plan
 from training.budget import TRAIN_NODES
 from training.data import TrainingData, node_weights, path_nodes
@@ -66,9 +66,6 @@ class TrainConfig:
     seeds, the same for every candidate) with each of the ``RESELECT_CANDIDATES``
     best epochs and register the best of them; 0 registers the best epoch as logged.
     The logged rate is the maximum over many noisy epochs, so it favours lucky ones."""
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 RESELECT_CANDIDATES = 3
@@ -122,12 +119,6 @@ class PlanBatch:
     wall: float = 0.0
 
 
-@dataclass
-class EpochLog:
-    epoch: int
-    values: dict = field(default_factory=dict)
-
-
 class IrlTrainer:
     """Base class: planning, node collection, metrics, the epoch loop."""
 
@@ -146,7 +137,7 @@ class IrlTrainer:
         self.candidates: list[dict] = []
         """The best epochs by logged training homotopy (at most RESELECT_CANDIDATES), for ``reselect``."""
         t0 = time.perf_counter()
-        self.demo_nodes, self.demo_weights, self.demo_scenario_index = self._collect_demo_nodes()
+        self.demo_nodes, self.demo_weights = self._collect_demo_nodes()
         self.demo_counts = {s.id: [feature_counts(d.xy, features_for(s)) for d in data.demos[s.id]]
                             for s in data.scenarios}
         self.t_demo_collect = time.perf_counter() - t0
@@ -196,16 +187,14 @@ class IrlTrainer:
     # ----------------------------------------------------------------- steps
 
     def _collect_demo_nodes(self):
-        nodes, weights, index = [], [], []
-        for k, s in enumerate(self.data.train):
+        nodes, weights = [], []
+        for s in self.data.train:
             ds = self.data.demos[s.id]
             per = [path_nodes(d.xy, s) for d in ds]
             nodes.extend(per)
             # each scenario weighs the same, however many demos it has
             weights.append(node_weights(per, 1.0 / len(ds)))
-            index.append(np.full(sum(len(n) for n in per), k))
-        return (np.concatenate(nodes).astype(np.float32), np.concatenate(weights),
-                np.concatenate(index))
+        return np.concatenate(nodes).astype(np.float32), np.concatenate(weights)
 
     def plan_batch(self) -> PlanBatch:
         """Plan every training scenario R times and every test scenario once."""
@@ -279,7 +268,7 @@ class IrlTrainer:
                         hom.append(0.0)
                         continue
                     hom.append(self.plan_homotopy(p, s))
-                    fd.append(float(np.mean([np.abs(c - p["counts"]).sum() for c in self.demo_counts[s.id]])) / 5)
+                    fd.append(feature_abs_difference(p["counts"], self.demo_counts[s.id]) / 5)
             out[f"{split}_homotopy"] = float(np.mean(hom))
             out[f"{split}_fd"] = float(np.mean(fd)) if fd else math.nan
             out[f"{split}_failures"] = fails

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from app.study_timing import ACCELERATION, CRUISE_SPEED, TURN_RATE, Trajectory, demo_trajectory, path_trajectory
+from app.study_timing import ACCELERATION, CRUISE_SPEED, TURN_RATE, Trajectory, path_trajectory
 
 
 def sampled(traj: Trajectory, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -77,9 +77,9 @@ def test_a_short_path_never_reaches_cruise_speed():
     assert path_trajectory(np.array([[1.0, 2.0], [1.0, 2.0]]), start_yaw=0.5).duration == 0.0
 
 
-def test_a_demonstration_keeps_its_recorded_timing():
+def test_a_trajectory_passes_its_samples_and_interpolates_between_them():
     rec = np.array([[12.0, 1.0, 1.0, 3.0], [12.5, 1.0, 1.0, -3.0], [13.5, 1.5, 1.2, -2.9], [16.0, 3.0, 1.0, 0.0]])
-    traj = demo_trajectory(rec)
+    traj = Trajectory(t=rec[:, 0] - 12.0, poses=rec[:, 1:4])
     assert traj.duration == pytest.approx(4.0)
     for row in rec:
         x, y, yaw = traj.pose_at(row[0] - 12.0)

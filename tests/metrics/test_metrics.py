@@ -11,8 +11,8 @@ from support import hall_image
 from planner.metrics import (
     densify,
     dissimilarity,
+    feature_abs_difference,
     feature_counts,
-    feature_difference,
     homotopy_signature,
     obstacle_representatives,
     path_length,
@@ -170,10 +170,11 @@ def test_feature_counts_integrate_along_the_path():
 
 
 def test_feature_difference_formula():
-    pairs = [(np.array([1, 1, 1, 1, 1.0]), np.array([0, 1, 1, 1, 1.0])),
-             (np.array([2, 0, 0, 0, 0.0]), np.array([0, 0, 0, 0, 3.0]))]
-    # (1 + 5) / (5 * 2)
-    assert feature_difference(pairs) == pytest.approx(0.6)
+    plan = np.array([0, 1, 1, 1, 3.0])
+    demos = [np.array([1, 1, 1, 1, 1.0]), np.array([2, 0, 0, 0, 0.0])]
+    # (1 + 2) and (2 + 1 + 1 + 1 + 3), the mean over the two demonstrations
+    assert feature_abs_difference(plan, demos) == pytest.approx((3 + 8) / 2)
+    assert feature_abs_difference(plan, demos[:1]) / 5 == pytest.approx(0.6)  # F_fd of that plan
 
 
 def test_social_metrics_zones():
