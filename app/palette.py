@@ -21,6 +21,10 @@ PLANNER_COLOURS: dict[str, tuple[int, int, int]] = {  # RGB
     "nn-rrt*": (0, 158, 115),   # bluish green
     "gan-rrt*": (204, 121, 167),  # reddish purple
 }
+PLANNER_NAMES = {"rrt": "RRT", "astar": "A*", "rrt*": "RRT*", "rtirl": "RTIRL", "nn-rrt*": "NN-RRT*",
+                 "gan-rrt*": "GAN-RRT*"}
+"""How the pages, reports and pictures name each planner (with a word for the demonstrations
+beside them: ``researcher_scene.PLANNER_LABELS``, ``study_stats.PLANNER_LABELS``)."""
 COLOUR_NAMES = {"demo": "blue", "rrt": "grey", "astar": "orange", "rrt*": "red", "rtirl": "sky blue",
                 "nn-rrt*": "green", "gan-rrt*": "pink"}
 """What the Compare tab's toggles call each colour."""

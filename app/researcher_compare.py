@@ -28,15 +28,16 @@ from app.researcher_scene import (
     timed_path,
 )
 from app.wording import number_hint
-from planner.limits import MAX_NODES, MAX_SEED, MIN_NODES
+from planner.limits import DEFAULT_NODES, MAX_NODES, MAX_SEED, MIN_NODES
+from planner.planners import LEARNED_PLANNERS, PLANNERS
+from training.curves import METHOD_LABELS
 
-PLANNER_ORDER = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
+PLANNER_ORDER = PLANNERS
 LINE_STYLES = {"demo": (0.09, 0.020), "rrt": (0.05, 0.022), "astar": (0.05, 0.022), "rrt*": (0.05, 0.022),
                "rtirl": (0.05, 0.022), "nn-rrt*": (0.09, 0.024), "gan-rrt*": (0.05, 0.026)}
 """(width m, height m) of each path on the map: the demonstrations wide and lowest, GAN-RRT* on top
 of a wider NN-RRT*, so that where the two plan the same path (the ablation: they often do)
 the green shows round the pink instead of lying under it; all under the people (0.03 m)."""
-KIND_LABELS = {"rtirl": "RTIRL", "nn-rtirl": "NN-RTIRL", "gan-rtirl": "GAN-RTIRL"}
 
 
 @dataclass
@@ -57,7 +58,7 @@ def plan_all(store, scn, seed: int, nodes: int) -> dict[str, Planned]:
     out: dict[str, Planned] = {}
     for name in PLANNER_ORDER:
         model = ref = None
-        if name in ("rtirl", "nn-rrt*", "gan-rrt*"):
+        if name in LEARNED_PLANNERS:
             try:
                 model, rec = resolve_model(store, name)
                 ref = rec["ref"]
@@ -158,7 +159,7 @@ class CompareTab:
         gui = s.client.gui
         self.scenario = gui.add_dropdown("Scenario", ("-",))
         self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
-        self.nodes = gui.add_number("RRT nodes", 5000, min=MIN_NODES, max=MAX_NODES, step=100,
+        self.nodes = gui.add_number("RRT nodes", DEFAULT_NODES, min=MIN_NODES, max=MAX_NODES, step=100,
                                     hint=number_hint(MIN_NODES, MAX_NODES, whole=True))
         self.plan_btn = gui.add_button("Show and plan", icon=viser.Icon.ROUTE)
         self.status_md = gui.add_markdown("Pick a scenario, then **Show and plan**.")
@@ -227,7 +228,7 @@ class CompareTab:
         elif what == "models":
             labels = {"off": -1}
             for m in store.models():
-                labels[f"{KIND_LABELS.get(m['kind'], m['kind'])} {m['ref']}" + (" (the app's)" if m["active"] else "")] \
+                labels[f"{METHOD_LABELS.get(m['kind'], m['kind'])} {m['ref']}" + (" (the app's)" if m["active"] else "")] \
                     = m["id"]
             keep = self.heat_ids.get(self.heat.value)
             self.heat_ids = labels

@@ -16,14 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from app.palette import PLANNER_NAMES
 from app.scene_view import RobotMarker, draw_scenario, fit_camera
 from planner.poses import pose_at
 from planner.scenario import Scenario
 
 ROOT = "/researcher"
 
-PLANNER_LABELS = {"demo": "Demonstrations", "rrt": "RRT", "astar": "A*", "rrt*": "RRT*", "rtirl": "RTIRL",
-                  "nn-rrt*": "NN-RRT*", "gan-rrt*": "GAN-RRT*"}
+PLANNER_LABELS = {"demo": "Demonstrations", **PLANNER_NAMES}
+"""The map's legend: every demonstration of a scenario is drawn at once."""
 HIGHLIGHT = (255, 200, 0)
 
 Z_HEAT = 0.003

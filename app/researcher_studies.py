@@ -22,7 +22,7 @@ import viser
 from app.markdown_guard import text as markdown_text
 from app.researcher_data import study_csv
 from app.wording import number_hint, when
-from planner.limits import MAX_NODES, MAX_SEED
+from planner.limits import DEFAULT_NODES, MAX_NODES, MAX_SEED, MIN_STUDY_NODES
 
 REFRESH_EVERY = 3.0
 KIND_FOR = {"nn-rrt*": "nn-rtirl", "gan-rrt*": "gan-rtirl"}
@@ -88,8 +88,8 @@ class StudiesTab:
             self.nn_model = gui.add_dropdown("NN-RRT* model", ("the app's",))
             self.gan_model = gui.add_dropdown("GAN-RRT* model", ("the app's",))
             self.seed = gui.add_number("Seed", 0, min=0, max=MAX_SEED, step=1, hint=number_hint(0, MAX_SEED, whole=True))
-            self.nodes = gui.add_number("RRT nodes", 5000, min=100, max=MAX_NODES, step=100,
-                                        hint=number_hint(100, MAX_NODES, whole=True))
+            self.nodes = gui.add_number("RRT nodes", DEFAULT_NODES, min=MIN_STUDY_NODES, max=MAX_NODES,
+                                        step=100, hint=number_hint(MIN_STUDY_NODES, MAX_NODES, whole=True))
             self.create_btn = gui.add_button("Create the study", icon=viser.Icon.PLUS, color="green")
             self.stop_btn = gui.add_button("Stop creating it", icon=viser.Icon.PLAYER_STOP, visible=False,
                                            hint="Ends after the path being planned; nothing is stored")

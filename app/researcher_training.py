@@ -39,7 +39,14 @@ from app.palette import DANGER_COLOUR
 from app.wording import count_of, demos_learnt_from, excluded_while_training, number_hint, run_status, stopped_early
 from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MAX_SEED, MIN_TRAIN_NODES
 from storage.store import ACTIVE_RUN_STATUSES, pid_alive
-from training.budget import FINAL_EVAL_RUNS, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, TRAIN_NODES, whole_run_pretraining
+from training.budget import (
+    EARLY_STOP_PATIENCE,
+    FINAL_EVAL_RUNS,
+    PRETRAIN_GEN_EPOCHS,
+    RUN_DEFAULTS,
+    TRAIN_NODES,
+    whole_run_pretraining,
+)
 from training.curves import METHOD_LABELS, render_curves, runs_folder
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -195,7 +202,7 @@ class TrainingMonitor:
             self._refuse_if_busy()
             run_id = create_run(self.store, method, epochs=int(epochs), seed=int(seed), runs=int(runs),
                                 nodes=int(nodes), source=source, volunteer=volunteer,
-                                patience=3 if early_stop else None, activate=False, workers=self.workers,
+                                patience=EARLY_STOP_PATIENCE if early_stop else None, activate=False, workers=self.workers,
                                 pretrain_epochs=pretrain_epochs)
             self._launch(run_id, by)
         return run_id

@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.limits import MAX_NODES, MAX_SEED
+from planner.limits import DEFAULT_NODES, MAX_NODES, MAX_SEED, MIN_STUDY_NODES
 
 DEMO = "demo"
 """The role of the demonstration path (the other roles are planner names)."""
@@ -398,7 +398,7 @@ def _choose_scenarios(store, turing, likert, validity, demo_source: str, seed: i
 
 
 def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=None, validity_scenario=None,
-                 models: dict | None = None, demo_source: str = "synthetic", seed: int = 0, nodes: int = 5000,
+                 models: dict | None = None, demo_source: str = "synthetic", seed: int = 0, nodes: int = DEFAULT_NODES,
                  progress=None) -> Study:
     """Create a study: choose its scenarios and models, plan every path once, freeze it all.
 
@@ -431,8 +431,8 @@ def create_study(store, *, name: str, turing_scenarios=None, likert_scenarios=No
         raise StudyError("name: a study needs a name")
     if len(str(name)) > MAX_NAME:
         raise StudyError(f"name: {len(str(name))} characters; a study's name has at most {MAX_NAME}")
-    if int(nodes) < 100:
-        raise StudyError(f"nodes: {nodes} is too few for the RRT family (at least 100)")
+    if int(nodes) < MIN_STUDY_NODES:
+        raise StudyError(f"nodes: {nodes} is too few for the RRT family (at least {MIN_STUDY_NODES})")
     if int(nodes) > MAX_NODES:
         raise StudyError(f"nodes: {nodes} is more than the {MAX_NODES} a plan may take")
     if not 0 <= int(seed) <= MAX_SEED:

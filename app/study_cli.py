@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from app.cli import int_at_least
-from planner.limits import MAX_NODES, MAX_SEED
+from planner.limits import DEFAULT_NODES, MAX_NODES, MAX_SEED, MIN_STUDY_NODES
 
 
 def register(sub) -> None:
@@ -32,8 +32,8 @@ def register(sub) -> None:
                    help="which stored demonstrations are shown (default: synthetic)")
     c.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
                    help="seed of the scenario draw, the demos shown and the planners")
-    c.add_argument("--nodes", type=int_at_least(100, MAX_NODES), default=5000,
-                   help="RRT node budget per path (default 5000)")
+    c.add_argument("--nodes", type=int_at_least(MIN_STUDY_NODES, MAX_NODES), default=DEFAULT_NODES,
+                   help=f"RRT node budget per path (default {DEFAULT_NODES})")
     c.set_defaults(func=cmd_study_create)
     for action, helptext in (("close", "take no new participants (those who started may finish)"),
                              ("reopen", "take new participants again")):

@@ -55,12 +55,13 @@ from fractions import Fraction
 import numpy as np
 from scipy import stats
 
+from app.palette import PLANNER_NAMES
 from app.studies import DEMO, LIKERT_PLANNERS, TURING_ROLES
 
 CHANCE = 1.0 / 3.0
 CONFIDENCE = 0.95
-PLANNER_LABELS = {"demo": "Demonstration", "rrt": "RRT", "rrt*": "RRT*", "nn-rrt*": "NN-RRT*",
-                  "gan-rrt*": "GAN-RRT*"}
+PLANNER_LABELS = {"demo": "Demonstration", **PLANNER_NAMES}
+"""A study's paths: a trial shows one demonstration."""
 
 
 # ------------------------------------------------------------------ reading answers

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from app.cli import int_at_least
-from planner.limits import MAX_NODES, MAX_SEED, MIN_NODES
+from planner.limits import DEFAULT_NODES, MAX_NODES, MAX_SEED, MIN_NODES
 
 
 def register(sub) -> None:
@@ -16,7 +16,8 @@ def register(sub) -> None:
     s.add_argument("--model", default=None, help="stored model (id or kind:version); default: the active one")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
                    help="the RRT family's random seed, as in Compare, eval and train")
-    s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=5000, help="tree-node budget of the RRT family")
+    s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=DEFAULT_NODES,
+                   help="tree-node budget of the RRT family")
     s.add_argument("--out", required=True, help="FILE.png (drawn on the scenario) or FILE.json")
     s.add_argument("--tree", action="store_true", help="draw the search tree in the PNG")
     s.add_argument("--demos", action="store_true", help="draw the scenario's stored demonstrations in the PNG")

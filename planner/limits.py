@@ -9,10 +9,15 @@ MemoryError; a million nodes is 85 MB, 50 times the largest budget the paper's c
 must fit its 64 bits; a seed of 2^64 failed a run at its first epoch)."""
 
 MAX_NODES = 1_000_000
+DEFAULT_NODES = 5000
+"""The node budget a plan gets unless told otherwise: the paper's comparison, the training plans
+(``training.budget.TRAIN_NODES``), a study's paths, Compare, ``ganrrt plan`` and ``eval``."""
+MIN_STUDY_NODES = 100
+"""The fewest nodes a study's paths take (``ganrrt study create``, the Studies tab)."""
 MIN_NODES = 2
 """The fewest nodes a plan takes (the start and one more: fewer is no tree), in ``ganrrt plan`` and
 ``eval`` and the Compare and Evaluation tabs, which took 200 at the least (a QA pass found the bounds
-of one budget differ); a study's paths take 100 at the least, a training's 200 (MIN_TRAIN_NODES)."""
+of one budget differ); a study's paths take 100 at the least (MIN_STUDY_NODES), a training's 200 (MIN_TRAIN_NODES)."""
 MAX_SEED = 2**32 - 1
 
 MAX_EPOCHS = 500

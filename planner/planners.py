@@ -28,7 +28,7 @@ import numpy as np
 from planner.astar import astar
 from planner.costs import CostGrid, CostModel, LinearFeatureCost, NetworkCost, PathLength, cost_grid
 from planner.features import FeatureGrid, compute_features
-from planner.limits import MAX_NODES
+from planner.limits import DEFAULT_NODES, MAX_NODES
 from planner.result import PlanResult
 from planner.rrt import DEFAULT_RRT_PARAMS, RRTParams, rrt, rrt_star
 from planner.scenario import Scenario
@@ -96,7 +96,7 @@ def _as_cost_model(cost_model) -> CostModel:
     return cost_model
 
 
-def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, nodes: int = 5000,
+def plan(scenario: Scenario, planner_name: str, *, cost_model=None, seed=0, nodes: int = DEFAULT_NODES,
          features: FeatureGrid | None = None, params: RRTParams = DEFAULT_RRT_PARAMS,
          grid_transform=None) -> PlanResult:
     """Plan ``scenario`` with the planner named ``planner_name`` (see :data:`PLANNERS`).

@@ -37,6 +37,7 @@ from numba import njit
 
 from planner.collision import Workspace, segment_free
 from planner.costs import CostGrid, edge_cost, segment_cost, segment_cost_lower_bound
+from planner.limits import DEFAULT_NODES
 from planner.result import STATUS_NO_PATH, STATUS_OK, PlanResult
 from planner.scenario import Scenario
 
@@ -86,13 +87,13 @@ FINE_RINGS = 3
 """Fine rings Nearest searches before it falls back to the coarse grid."""
 
 
-def rrt_star(scenario: Scenario, grid: CostGrid, *, nodes: int = 5000, seed=0,
+def rrt_star(scenario: Scenario, grid: CostGrid, *, nodes: int = DEFAULT_NODES, seed=0,
              params: RRTParams = DEFAULT_RRT_PARAMS) -> PlanResult:
     """RRT* on ``grid`` with a budget of ``nodes`` tree nodes; the best path at the end."""
     return _plan(scenario, grid, nodes, seed, params, star=True, name="rrt*")
 
 
-def rrt(scenario: Scenario, grid: CostGrid, *, nodes: int = 5000, seed=0,
+def rrt(scenario: Scenario, grid: CostGrid, *, nodes: int = DEFAULT_NODES, seed=0,
         params: RRTParams = DEFAULT_RRT_PARAMS) -> PlanResult:
     """Plain RRT: stops at the first node that reaches the goal region."""
     return _plan(scenario, grid, nodes, seed, params, star=False, name="rrt")

@@ -39,11 +39,11 @@ sys.path.insert(0, str(ROOT / "tools"))  # also when loaded by file (tests), not
 
 from arguments import node_budgets  # noqa: E402  (tools/arguments.py)
 
+from planner.planners import PLANNERS  # noqa: E402
 from training.budget import TRAIN_NODES  # noqa: E402
 
 ANALYSIS = "## Analysis"
 METHODS = ("rtirl", "nn-rtirl", "gan-rtirl")
-PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
 SHOWN = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length", "min_ped_distance",
          "intimate_share", "personal_share", "time_s")
 NODES_SHOWN = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length",

@@ -2,16 +2,24 @@
 them: the RRT* node budget of the plans made while training, the defaults, the largest seed (no
 heavy imports: the command line reads them for its options)."""
 
-from planner.limits import MAX_SEED  # noqa: F401  (the largest training seed; planner/limits.py says why)
+from planner.limits import (
+    DEFAULT_NODES,
+    MAX_SEED,  # noqa: F401  (the largest training seed; planner/limits.py says why)
+)
 
-# The evaluation budget of the comparison (every planner gets 5000 nodes).
+# The RRT* node budget of the plans made while training, and the evaluation's default (the
+# comparison gives every planner the budget its models were selected with).
 # Twice as many while training (so that fewer training plans are search misses
 # that tell the cost update the wrong thing) was tried by cross-validation and
 # not adopted: docs/results.md, "A larger training budget".
-TRAIN_NODES = 5000
+TRAIN_NODES = DEFAULT_NODES
 
 RUN_DEFAULTS = {"epochs": 30, "seed": 0, "runs": 3, "nodes": TRAIN_NODES, "source": "all"}
 """What a new run takes for a setting left out (``ganrrt train``, ``runner.create_run``)."""
+
+EARLY_STOP_PATIENCE = 3
+"""Epochs in a row whose planned paths hardly changed class before a training stops early
+(``TrainConfig.patience``; ``ganrrt train --no-early-stop`` and the Retraining tab's box turn it off)."""
 
 PRETRAIN_GEN_EPOCHS = 10
 """GAN-RTIRL's epochs of G pre-trained by NN-RTIRL, the method's (``GanRtirlTrainer(pretrain_gen_epochs)``,

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from app.cli import int_at_least
 from app.wording import count_of, demos_learnt_from, excluded_while_training, stopped_early
-from planner.limits import MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_NODES, MIN_TRAIN_NODES
-from training.budget import MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
+from planner.limits import DEFAULT_NODES, MAX_EPOCHS, MAX_NODES, MAX_RUNS, MIN_NODES, MIN_TRAIN_NODES
+from training.budget import EARLY_STOP_PATIENCE, MAX_SEED, PRETRAIN_GEN_EPOCHS, RUN_DEFAULTS, whole_run_pretraining
 
 RUN_OPTIONS = ("method", "epochs", "seed", "runs", "nodes", "data", "source", "volunteer", "margin", "pretrain_epochs",
                "no_early_stop")
@@ -33,8 +33,8 @@ def register(sub) -> None:
     s.add_argument("--split", default="test", choices=["train", "test", "all"],
                    help="which scenarios are planned (default test)")
     s.add_argument("--runs", type=int_at_least(1, MAX_RUNS), default=5, help="plans per scenario and planner, A* once (default 5)")
-    s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=5000,
-                   help="RRT node budget per plan (default 5000)")
+    s.add_argument("--nodes", type=int_at_least(MIN_NODES, MAX_NODES), default=DEFAULT_NODES,
+                   help=f"RRT node budget per plan (default {DEFAULT_NODES})")
     s.add_argument("--seed", type=int_at_least(0, MAX_SEED), default=0,
                    help="planning seed (each scenario and run plans with its own, drawn from it)")
     s.add_argument("--data", default=None, help="evaluate a dataset folder instead of the stored scenarios")
@@ -121,7 +121,7 @@ def cmd_train(args) -> int:
                 made = {k: v if (v := getattr(args, k)) is not None else default for k, default in RUN_DEFAULTS.items()}
                 run_id = runner.create_run(
                     store, args.method, **made, volunteer=args.volunteer, data_dir=args.data,
-                    patience=None if args.no_early_stop else 3, activate=args.activate, workers=args.workers,
+                    patience=None if args.no_early_stop else EARLY_STOP_PATIENCE, activate=args.activate, workers=args.workers,
                     pid=os.getpid(), pretrain_epochs=args.pretrain_epochs,
                     **({} if args.margin is None else {"margin": args.margin}))
             except (runner.RunError, NoTrainingData, DatasetInvalid, ValueError) as e:

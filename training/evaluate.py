@@ -24,6 +24,7 @@ from app.palette import PANEL_CHART_POINTS, PLANNER_COLOURS, bgr, slant_tick_lab
 from app.wording import count_of
 from planner.collision import Workspace
 from planner.costs import PathLength, path_cost
+from planner.limits import DEFAULT_NODES
 from planner.metrics import (
     dissimilarity,
     feature_abs_difference,
@@ -32,11 +33,11 @@ from planner.metrics import (
     same_homotopy,
     social_metrics,
 )
-from planner.planners import cost_grid_for, features_for, plan
+from planner.planners import PLANNERS, cost_grid_for, features_for, plan
 from planner.scenario import Demonstration, Scenario
 from training.executor import make_executor, worker_scenario
 
-ALL_PLANNERS = ("rrt", "astar", "rrt*", "rtirl", "nn-rrt*", "gan-rrt*")
+ALL_PLANNERS = PLANNERS  # the six, in the paper's order (planner.planners)
 METRICS = ("homotopy_rate", "search_miss", "dissimilarity", "mean_separation", "feature_difference", "length",
            "min_ped_distance", "intimate_share", "personal_share", "time_s", "failures")
 METRIC_LABELS = {
@@ -105,7 +106,7 @@ def seed_for(base: int, scenario: str, run: int) -> int:
 
 
 def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], planners=ALL_PLANNERS, *,
-             runs: int = 5, nodes: int = 5000, seed: int = 0, models: dict | None = None,
+             runs: int = 5, nodes: int = DEFAULT_NODES, seed: int = 0, models: dict | None = None,
              workers: int | None = None, progress=None, executor=None) -> EvalResult:
     """Plan and score. ``models`` maps a learned planner to its cost model;
     ``progress(n)`` is called as plans finish. ``executor``: an open executor

@@ -55,7 +55,7 @@ class DataChanged(RunError):
 def create_run(store, method: str, *, epochs: int = RUN_DEFAULTS["epochs"], seed: int = RUN_DEFAULTS["seed"],
                runs: int = RUN_DEFAULTS["runs"], nodes: int = RUN_DEFAULTS["nodes"],
                source: str = RUN_DEFAULTS["source"], volunteer: str | None = None, data_dir: str | None = None,
-               patience: int | None = 3, activate: bool = False, workers: int | None = None,
+               patience: int | None = TrainConfig.patience, activate: bool = False, workers: int | None = None,
                margin: float = TrainConfig.margin, pretrain_epochs: int | None = None, pid: int | None = None) -> int:
     """A queued run (validated, its data checked); ``pid``: the process that
     will train it when it is this one (``ganrrt train``), so that the run

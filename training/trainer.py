@@ -32,7 +32,7 @@ import numpy as np
 from planner.features import feature_params_dict
 from planner.metrics import feature_abs_difference, feature_counts, homotopy_signature, same_homotopy
 from planner.planners import features_for, plan
-from training.budget import TRAIN_NODES
+from training.budget import EARLY_STOP_PATIENCE, TRAIN_NODES
 from training.data import TrainingData, node_weights, path_nodes
 from training.evaluate import seed_for
 from training.executor import Executor, make_executor, worker_scenario
@@ -51,7 +51,7 @@ class TrainConfig:
     nodes: int = TRAIN_NODES
     seed: int = 0
     min_epochs: int = 10
-    patience: int | None = 3
+    patience: int | None = EARLY_STOP_PATIENCE
     """Stop after this many epochs in a row with at most ``stable_change`` of the
     planned paths changing class; None trains every epoch."""
     stable_change: float = 0.02
