@@ -6,8 +6,9 @@ import time
 
 
 def when(t: float | None) -> str:
-    """The server's local time with its zone, as the command line writes it (``2026-12-21 08:57 UTC``;
-    the page wrote no zone, the terminal did)."""
+    """The server's local time with its zone, as the command line and the store's messages write it
+    (``2026-12-21 08:57 UTC``; the page wrote no zone, the terminal did). The sign-in log
+    (``ganrrt researcher attempts``) keeps UTC to the second, its column says so."""
     return time.strftime("%Y-%m-%d %H:%M %Z", time.localtime(float(t))) if t else "-"
 
 

@@ -392,6 +392,12 @@ def _fits_row_id(n: int) -> bool:
     return -(2 ** 63) <= n < 2 ** 63
 
 
+def _local_minute(t: float) -> str:
+    """A stored time in a message, as the pages and ``ganrrt studies`` write it (``app.wording.when``:
+    local time with its zone; one message wrote UTC, the other no zone)."""
+    return time.strftime("%Y-%m-%d %H:%M %Z", time.localtime(float(t)))
+
+
 def _now() -> float:
     return time.time()
 
@@ -845,9 +851,8 @@ class Store:
                 row = conn.execute("SELECT excluded_by, excluded_at FROM demos WHERE id = ?", (int(demo_id),)).fetchone()
                 if row is None:
                     raise StoreError(f"no demonstration with id {demo_id}")
-                when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(row["excluded_at"]))
                 raise StoreError(f"demonstration {demo_id} was excluded already, by {row['excluded_by'] or 'someone'} "
-                                 f"on {when}")
+                                 f"on {_local_minute(row['excluded_at'])}")
 
     def include_demo(self, demo_id: int) -> None:
         """Use demonstration ``demo_id`` again (one in use already stays so)."""
@@ -1628,7 +1633,7 @@ class Store:
                 gone = self._withdrawn_at(conn, study_id, who)
                 if gone is not None:
                     raise StoreError(f"participant {who!r} withdrew from study {code} already "
-                                     f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(gone))}); "
+                                     f"({_local_minute(gone)}); "
                                      f"their answers are deleted")
                 raise StoreError(f"study {code} has no participant with the id or completion code {who!r}")
             participant = row["participant"]

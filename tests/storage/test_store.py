@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sqlite3
 import subprocess
 import sys
@@ -475,7 +476,10 @@ def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
     info = fresh_store.demo_info()[0]
     assert info["excluded_by"] == "researcher" and info["exclude_reason"] == "drove into a wall"
     # a second exclusion (another researcher's, another server's) leaves the first's name, time and reason
-    with pytest.raises(StoreError, match=rf"demonstration {d.db_id} was excluded already, by researcher on 20"):
+    # (its time as the pages write it: local, with the zone; it wrote UTC where the pages wrote local time)
+    from app.wording import when
+    with pytest.raises(StoreError, match=rf"demonstration {d.db_id} was excluded already, by researcher on "
+                                         rf"{re.escape(when(info['excluded_at']))}$"):
         fresh_store.exclude_demo(d.db_id, by="Zed", reason="second")
     assert fresh_store.demo_info()[0] == info
     with pytest.raises(StoreError, match="no demonstration with id 999"):
