@@ -392,6 +392,63 @@ def _fits_row_id(n: int) -> bool:
     return -(2 ** 63) <= n < 2 ** 63
 
 
+def _newer_than_this(path: Path, version: int) -> StoreError:
+    return StoreError(f"{path} has schema version {version}, newer than this ganrrt ({len(MIGRATIONS)}); upgrade ganrrt")
+
+
+def _refuse_newer_schema(conn: sqlite3.Connection, path: Path) -> None:
+    """Inside a write transaction: refuse when a newer ganrrt has upgraded the database since this
+    process opened it (it checked the version once, at open: an older server beside an upgrade
+    went on writing without the newer tables, a QA pass). One PRAGMA, the header page is cached."""
+    version = int(conn.execute("PRAGMA user_version").fetchone()[0])
+    if version > len(MIGRATIONS):
+        raise StoreError(f"{path} was upgraded to schema version {version} by a newer ganrrt while this one "
+                         f"(schema {len(MIGRATIONS)}) had it open; nothing was written: stop this process and "
+                         "use the newer ganrrt")
+
+
+SHM_DMS_BYTE = 128
+"""The byte of a WAL database's -shm file that every SQLite connection holds a shared lock on
+while it has the database open (the unix VFS's "dead man switch": 120 + 8 lock slots)."""
+
+
+def _process_holding(path: Path) -> int | None:
+    """The pid of another process that has the database at ``path`` open, None if none does (or
+    this is not Linux, where the lock's layout is known). POSIX locks of this process never
+    show, so a process's own other stores do not count."""
+    import fcntl
+    import struct
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fd = os.open(f"{path}-shm", os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        probe = struct.pack("hhqqi", fcntl.F_WRLCK, os.SEEK_SET, SHM_DMS_BYTE, 1, 0)  # struct flock
+        kind, _whence, _start, _len, pid = struct.unpack("hhqqi", fcntl.fcntl(fd, fcntl.F_GETLK, probe))
+        return None if kind == fcntl.F_UNLCK else int(pid)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _refuse_upgrade_under_another_process(path: Path, conn: sqlite3.Connection) -> None:
+    """Before upgrading a database another process has open: that process (an older ganrrt server,
+    most likely) read the version once when it opened it and would go on writing without the new
+    tables (a withdrawn participant's showings kept, answers without their showings: a QA pass)."""
+    pid = _process_holding(path)
+    if pid is None:
+        return
+    current = int(conn.execute("PRAGMA user_version").fetchone()[0])
+    raise StoreError(f"{path} needs upgrading from schema version {current} to {len(MIGRATIONS)}, and process "
+                     f"{pid} has it open (an older ganrrt server or command?), which would go on writing without "
+                     "the new tables; stop it and run this again (nothing was changed)")
+
+
 def _local_minute(t: float) -> str:
     """A stored time in a message, as the pages and ``ganrrt studies`` write it (``app.wording.when``:
     local time with its zone; one message wrote UTC, the other no zone)."""
@@ -524,6 +581,7 @@ class Store:
             conn.execute("BEGIN IMMEDIATE")
             self._local.depth, self._local.doomed = 1, False
             try:
+                _refuse_newer_schema(conn, self.path)
                 yield conn
                 if self._local.doomed:
                     raise StoreError("a write inside this transaction failed; nothing of it was stored")
@@ -610,6 +668,11 @@ class Store:
         if int(conn.execute("PRAGMA user_version").fetchone()[0]) == len(MIGRATIONS):
             self._check_tables(conn)  # up to date: no write (a read-only database still opens)
             return
+        seen = int(conn.execute("PRAGMA user_version").fetchone()[0])
+        if seen > len(MIGRATIONS):
+            raise _newer_than_this(self.path, seen)
+        if seen > 0:
+            _refuse_upgrade_under_another_process(self.path, conn)
         with self._write():
             # read again under the write lock: another process may have just created the tables
             current = int(conn.execute("PRAGMA user_version").fetchone()[0])
@@ -618,9 +681,7 @@ class Store:
                 raise StoreError(f"{self.path} is an SQLite database with tables, but not a ganrrt one; "
                                  "give --db a new file or a ganrrt database")
             if current > len(MIGRATIONS):
-                raise StoreError(
-                    f"{self.path} has schema version {current}, newer than this ganrrt ({len(MIGRATIONS)}); upgrade ganrrt"
-                )
+                raise _newer_than_this(self.path, current)
             for version in range(current + 1, len(MIGRATIONS) + 1):
                 for stmt in _split_sql(MIGRATIONS[version - 1]):
                     conn.execute(stmt)

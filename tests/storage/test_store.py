@@ -3,6 +3,7 @@ models and training runs."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
@@ -50,6 +51,48 @@ def test_reopen_keeps_data_and_newer_schema_is_refused(tmp_path, small_dataset):
             c.execute(f"PRAGMA user_version = {len(MIGRATIONS) + 1}")
     with pytest.raises(StoreError, match="newer than this ganrrt"):
         Store(path)
+
+
+def test_an_upgrade_is_refused_while_another_process_has_the_database_open(tmp_path):
+    """An older ganrrt server left running beside a newer command: the command upgraded the file,
+    and the server, which had read the version once, went on writing without the new tables (a
+    withdrawn participant's showings kept; a QA pass). The upgrade waits until it is stopped."""
+    path = tmp_path / "old.db"
+    with database_of_schema(path, len(MIGRATIONS) - 1):
+        pass
+    with contextlib.closing(sqlite3.connect(path)) as c:  # as every ganrrt leaves it
+        assert c.execute("PRAGMA journal_mode=WAL").fetchone()[0] == "wal"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1])\n"
+         "c.execute('SELECT count(*) FROM scenarios').fetchone()\nprint('open', flush=True)\ntime.sleep(120)",
+         str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        with pytest.raises(StoreError, match=rf"needs upgrading from schema version {len(MIGRATIONS) - 1} to "
+                                             rf"{len(MIGRATIONS)}, and process {holder.pid} has it open"):
+            Store(path)
+        with sqlite3.connect(path) as c:  # nothing was changed
+            assert c.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS) - 1
+    finally:
+        holder.kill()
+        holder.wait()
+    with Store(path) as s:  # stopped: upgraded
+        assert s.schema_version == len(MIGRATIONS)
+        with Store(path) as again:  # this process's own stores never count
+            assert again.schema_version == len(MIGRATIONS)
+
+
+def test_a_store_refuses_to_write_once_a_newer_ganrrt_has_upgraded_the_file(tmp_path):
+    """The other half: a process of this version, open while a newer one upgrades the file, stops
+    writing (from this version on; older ones checked the version at open only)."""
+    with Store(tmp_path / "s.db") as s:
+        s.ensure_person("v-1", "volunteer")
+        with sqlite3.connect(s.path) as newer:
+            newer.execute(f"PRAGMA user_version = {len(MIGRATIONS) + 1}")
+        with pytest.raises(StoreError, match=rf"was upgraded to schema version {len(MIGRATIONS) + 1} by a newer "
+                                             r"ganrrt while this one \(schema \d+\) had it open; nothing was written"):
+            s.ensure_person("v-2", "volunteer")
+        assert [r["id"] for r in s._read("SELECT id FROM people ORDER BY id")] == ["v-1"]
 
 
 @contextmanager
