@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from app.markdown_guard import text as markdown_text
 from app.palette import COLOUR_NAMES, PLANNER_COLOURS
-from app.researcher_data import cell
 from app.researcher_scene import (
     PLANNER_LABELS,
     Animation,
@@ -118,7 +118,7 @@ def metrics_table(scn, planned: dict[str, Planned], demos) -> str:
                       f"| {plan_ms(p.time_s)} |")
     for d in demos:
         sm, dmin = social(d.xy)
-        people.append(f"| demo #{d.db_id} ({cell(d.volunteer)}) | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} "
+        people.append(f"| demo #{d.db_id} ({markdown_text(d.volunteer)}) | {sm.length:.2f} | {dmin} | {sm.intimate_share:.0%} "
                       f"| {sm.personal_share:.0%} | |")
     return ("\n".join(paper) + "\n\nSame class, dissimilarity, F_fd and mean separation are against the "
             "demonstrations (means over them).\n\n" + "\n".join(people)

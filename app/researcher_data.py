@@ -27,16 +27,10 @@ DETOUR_FLAG = 2.0
 synthetic volunteers' go up to 1.8 times; a drive in circles is stored like any other)."""
 
 
-def cell(value) -> str:
-    """Outside text (a volunteer field, a reason, a file name) for a markdown table cell or
-    line, shown as typed: one line, its markdown escaped (app/markdown_guard.py)."""
-    return markdown_text(value)
-
-
 def demo_label(d: dict, markdown: bool = False) -> str:
     """``#3 v07 (teleop)``: as plain text (a dropdown's option), or for markdown (the
     volunteer field escaped, the rest is the app's own)."""
-    who = cell(d["volunteer"]) if markdown else d["volunteer"]
+    who = markdown_text(d["volunteer"]) if markdown else d["volunteer"]
     return f"#{d['id']} {who} ({d['source']})" + (", excluded" if d["excluded_at"] else "")
 
 
@@ -62,7 +56,7 @@ def overview(info: list[dict], scenarios: list[dict]) -> tuple[str, str]:
         lines += ["", "| volunteer | demos | scenarios | sources | excluded | last |", "|---|---|---|---|---|---|"]
         for name, v in sorted(per_vol.items(), key=lambda kv: (-kv[1]["n"], kv[0])):
             src = tally(v["src"])
-            lines.append(f"| {cell(name)} | {v['n']} | {len(v['scn'])} | {src} | {v['ex']} | {when(v['last'])[:10]} |")
+            lines.append(f"| {markdown_text(name)} | {v['n']} | {len(v['scn'])} | {src} | {v['ex']} | {when(v['last'])[:10]} |")
     ex_by_scn = Counter(d["scenario"] for d in info if d["excluded_at"] is not None)
     rows = ["| scenario | split | people | demos | teleop | excluded |", "|---|---|---|---|---|---|"]
     for r in scenarios:
@@ -187,7 +181,7 @@ class DataTab:
             self.exclude_btn.visible = self.include_btn.visible = False
             return
         demo = self.app.store.demo(d["id"])
-        lines = [f"**{cell(d['name'])}**: {d['source']} by **{cell(d['volunteer'])}**, {demo.length:.1f} m in "
+        lines = [f"**{markdown_text(d['name'])}**: {d['source']} by **{markdown_text(d['volunteer'])}**, {demo.length:.1f} m in "
                  f"{demo.duration:.1f} s, {len(demo.poses)} poses, stored {when(d['created_at'])}."]
         shortest = self._shortest(demo.scenario)
         if shortest and demo.length >= DETOUR_FLAG * shortest:
@@ -197,8 +191,8 @@ class DataTab:
         if off:
             lines.append(off)
         if d["excluded_at"]:
-            lines.append(f"**Excluded** by {cell(d['excluded_by'])} on {when(d['excluded_at'])}"
-                         + (f": {cell(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training and evaluation leave it out.")
+            lines.append(f"**Excluded** by {markdown_text(d['excluded_by'])} on {when(d['excluded_at'])}"
+                         + (f": {markdown_text(d['exclude_reason'])}" if d["exclude_reason"] else "") + ". Training and evaluation leave it out.")
         self.demo_md.content = "\n\n".join(lines)
         self.exclude_btn.visible = not d["excluded_at"]
         self.reason.visible = not d["excluded_at"]

@@ -397,7 +397,7 @@ def study_report(store, study, out_dir=None, panel: bool = False) -> Report:
     st = study_stats(answers, turing_scenarios=study.turing_scenarios, likert_scenarios=study.likert_scenarios)
     started, finished = len(parts), len(completed)
     closed_at = store.study(study.id)["closed_at"]
-    withdrawn = store.withdrawals(study.id)
+    withdrawn = store.withdrawal_count(study.id)
     alike = tuple(alike_likert_paths(store, study))
     rep = Report(study=study, stats=st, participants_started=started, participants_finished=finished,
                  text=_sections(study, st, started, finished, markdown=False, closed_at=closed_at,

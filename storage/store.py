@@ -1312,6 +1312,17 @@ class Store:
                           " FROM training_runs ORDER BY id")
         return [dict(r) for r in rows]
 
+    def run_progress(self, run_id: int) -> dict | None:
+        """A training run without its checkpoint (the page polls this every second)."""
+        rows = self._read("SELECT id, method, params, status, epoch, epochs, log, model_id, error, pid, created_at,"
+                          " updated_at FROM training_runs WHERE id = ?", (int(run_id),))
+        if not rows:
+            return None
+        r = dict(rows[0])
+        r["params"] = json.loads(r["params"])
+        r["log"] = _log_records(r["log"])
+        return r
+
     # ----------------------------------------------------------- planned paths and evaluations
 
     def planned_path(self, path_id: int) -> dict | None:
@@ -1672,7 +1683,7 @@ class Store:
         with self._in_use():
             return self._withdrawn_at(self._conn(), study_id, participant)
 
-    def withdrawals(self, study_id: int) -> int:
+    def withdrawal_count(self, study_id: int) -> int:
         """How many participants withdrew from the study (their answers deleted)."""
         return int(self._read("SELECT COUNT(*) FROM study_withdrawals WHERE study_id = ?", (int(study_id),))[0][0])
 
@@ -1841,17 +1852,6 @@ class Store:
         rows = self._read(f"SELECT * FROM researcher_attempts{where} ORDER BY at DESC, id DESC LIMIT ?",
                           (int(limit),))
         return [dict(r) for r in rows]
-
-    def run_progress(self, run_id: int) -> dict | None:
-        """A training run without its checkpoint (the page polls this every second)."""
-        rows = self._read("SELECT id, method, params, status, epoch, epochs, log, model_id, error, pid, created_at,"
-                          " updated_at FROM training_runs WHERE id = ?", (int(run_id),))
-        if not rows:
-            return None
-        r = dict(rows[0])
-        r["params"] = json.loads(r["params"])
-        r["log"] = _log_records(r["log"])
-        return r
 
     # ---- end of researcher
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 
-def test_split(results: Path, seeds) -> dict[str, float]:
+def test_split_differences(results: Path, seeds) -> dict[str, float]:
     per = defaultdict(list)
     for seed in seeds:
         path = results / f"eval-seed{seed}" / "per_scenario.csv"
@@ -67,7 +67,7 @@ def main() -> int:
     ap.add_argument("--cv-seeds", default="0,1,2")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
-    test = test_split(Path(args.results), [int(s) for s in args.seeds.split(",")])
+    test = test_split_differences(Path(args.results), [int(s) for s in args.seeds.split(",")])
     cv_seeds = [int(s) for s in args.cv_seeds.split(",")]
     nn, gan = held_out(args.cv_nn, "nn-rtirl", cv_seeds), held_out(args.cv_gan, "gan-rtirl", cv_seeds)
     cv = {s: gan[s] - nn[s] for s in sorted(set(nn) & set(gan))}

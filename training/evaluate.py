@@ -58,7 +58,9 @@ PERCENT_METRICS = ("homotopy_rate", "search_miss")
 
 
 @dataclass
-class PlanJob:
+class EvalPlanJob:
+    """One plan of the comparison (a planner, a scenario, a run): a task of the executor."""
+
     scenario: str
     planner: str
     run: int
@@ -67,7 +69,7 @@ class PlanJob:
     cost_model: object = None
 
 
-def run_plan_job(job: PlanJob) -> dict:
+def run_plan_job(job: EvalPlanJob) -> dict:
     """Executed in a worker: plan one scenario once."""
     scn = worker_scenario(job.scenario)
     res = plan(scn, job.planner, cost_model=job.cost_model, seed=job.seed, nodes=job.nodes)
@@ -121,7 +123,7 @@ def evaluate(scenarios: list[Scenario], demos: dict[str, list[Demonstration]], p
             raise ValueError(f"--planners: unknown planner {p!r}; choose from {', '.join(ALL_PLANNERS)}")
         if p in ("rtirl", "nn-rrt*", "gan-rrt*") and p not in models:
             raise ValueError(f"planner {p!r} needs a trained model")
-    jobs = [PlanJob(s.id, p, r, seed_for(seed, s.id, r), nodes, models.get(p))
+    jobs = [EvalPlanJob(s.id, p, r, seed_for(seed, s.id, r), nodes, models.get(p))
             for p in planners for s in scenarios for r in range(runs if p != "astar" else 1)]
     t0 = time.perf_counter()
     with contextlib.nullcontext(executor) if executor is not None else make_executor(scenarios, workers) as ex:

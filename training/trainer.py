@@ -72,7 +72,9 @@ RESELECT_CANDIDATES = 3
 
 
 @dataclass
-class PlanJob:
+class TrainPlanJob:
+    """One scenario's plans of a training epoch (one seed a plan): a task of the executor."""
+
     scenario: str
     planner: str
     seeds: list
@@ -84,7 +86,7 @@ class PlanJob:
     margin_reach: float = 0.5
 
 
-def run_train_job(job: PlanJob) -> dict:
+def run_train_job(job: TrainPlanJob) -> dict:
     """Executed in a worker: plan one scenario for every seed, return paths,
     their nodes (features at 0.1 m samples) and feature counts."""
     scn = worker_scenario(job.scenario)
@@ -200,11 +202,11 @@ class IrlTrainer:
         """Plan every training scenario R times and every test scenario once."""
         model = self.cost_model()
         cfg = self.config
-        jobs = [PlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, r) for r in range(cfg.runs)], cfg.nodes, model,
+        jobs = [TrainPlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, r) for r in range(cfg.runs)], cfg.nodes, model,
                         demos=tuple(d.xy for d in self.data.demos[s.id]) if cfg.margin > 0 else (),
                         margin=cfg.margin, margin_reach=cfg.margin_reach)
                 for s in self.data.train]
-        jobs += [PlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, 0)], cfg.nodes, model) for s in self.data.test]
+        jobs += [TrainPlanJob(s.id, self.planner, [seed_for(cfg.seed, s.id, 0)], cfg.nodes, model) for s in self.data.test]
         t0 = time.perf_counter()
         results = self.executor.map(run_train_job, jobs)
         wall = time.perf_counter() - t0
@@ -333,7 +335,7 @@ class IrlTrainer:
         for cand in self.candidates:
             model = cost_model_from_record({"kind": self.kind, "weights": cand["weights"],
                                             "params": self.model_params()})
-            jobs = [PlanJob(s.id, self.planner, seeds[s.id], cfg.nodes, model) for s in self.data.train]
+            jobs = [TrainPlanJob(s.id, self.planner, seeds[s.id], cfg.nodes, model) for s in self.data.train]
             results = {r["scenario"]: r["plans"] for r in self.executor.map(run_train_job, jobs)}
             scores.append(float(np.mean([self.plan_homotopy(p, s) for s in self.data.train for p in results[s.id]])))
         k = max(range(len(scores)), key=lambda i: (scores[i], self.candidates[i]["train_homotopy"], -i))

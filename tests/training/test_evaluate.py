@@ -17,7 +17,7 @@ from support import demo_obj, write_demo, write_small_dataset
 from app.cli import main
 from storage.formats import read_dataset
 from storage.store import Store
-from training.evaluate import PlanJob, _over_runs, evaluate, format_table, run_plan_job
+from training.evaluate import EvalPlanJob, _over_runs, evaluate, format_table, run_plan_job
 from training.executor import make_executor
 
 
@@ -62,7 +62,7 @@ def test_parallel_and_serial_evaluations_agree(tmp_path):
     with make_executor(scn, 2) as ex:
         c = evaluate(scn, demos, ["rrt*"], runs=2, nodes=2000, executor=ex)
         assert np.array_equal(a.paths[("rrt*", "hall_a", 1)], c.paths[("rrt*", "hall_a", 1)])
-        assert len(ex.map(run_plan_job, [PlanJob("hall_a", "rrt*", 0, 1, 500, None)])) == 1
+        assert len(ex.map(run_plan_job, [EvalPlanJob("hall_a", "rrt*", 0, 1, 500, None)])) == 1
 
 
 def test_eval_command_writes_table_charts_and_stores_the_run(tmp_path, capsys):
