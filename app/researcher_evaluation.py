@@ -142,7 +142,7 @@ class EvaluationMonitor:
 
     def folder(self) -> Path:
         """Where evaluations started here write their files and logs: beside the database."""
-        from training.evaluate import evaluations_folder
+        from training.eval_report import evaluations_folder
 
         return evaluations_folder(self.store.path)
 
@@ -376,7 +376,8 @@ def _of_folder(p: dict, short: bool = False) -> str:
 
 def describe(row: dict) -> str:
     """The stored evaluation as the tab shows it: what was planned, then the paper's table."""
-    from training.evaluate import EvalResult, failure_warning, format_table, spread_note
+    from training.eval_report import failure_warning, format_table, spread_note
+    from training.evaluate import EvalResult
 
     res = EvalResult.from_json(row["results"])
     p = res.params
@@ -400,7 +401,8 @@ def describe(row: dict) -> str:
 
 def charts(row: dict) -> list[np.ndarray]:
     """The evaluation's charts as RGB images: the homotopy rate, then dissimilarity and F_fd."""
-    from training.evaluate import EvalResult, plot_bars
+    from training.eval_report import plot_bars
+    from training.evaluate import EvalResult
 
     res = EvalResult.from_json(row["results"])
     with tempfile.TemporaryDirectory(prefix="ganrrt-eval-charts-") as tmp:
@@ -417,7 +419,8 @@ def evaluation_zip(row: dict, folder: Path) -> tuple[str, bytes, bool]:
     import io
     import zipfile
 
-    from training.evaluate import EvalResult, write_tables_and_charts
+    from training.eval_report import write_tables_and_charts
+    from training.evaluate import EvalResult
 
     res = EvalResult.from_json(row["results"])
     base = f"evaluation-{row['id']}"
@@ -554,19 +557,19 @@ class EvaluationTab:
         self.app.background(self.s, lambda: charts(row), done)
 
     def download(self) -> None:
-        from training.evaluate import table_csv
+        from training.eval_report import table_csv
 
         self._send(table_csv, "table")
 
     def download_per_scenario(self) -> None:
         """Every plan's metrics, as ganrrt eval's per_scenario.csv: for a researcher's own statistics
         (paired by scenario, as docs/results.md's), which the table's means do not allow."""
-        from training.evaluate import per_scenario_csv
+        from training.eval_report import per_scenario_csv
 
         self._send(per_scenario_csv, "per-scenario")
 
     def download_zip(self) -> None:
-        from training.evaluate import evaluations_folder
+        from training.eval_report import evaluations_folder
 
         row = self.app.store.eval_run(self.shown_id) if self.shown_id is not None else None
         if row is None:

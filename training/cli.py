@@ -345,6 +345,7 @@ def cmd_eval(args) -> int:
     from tqdm import tqdm
 
     from app.cli import CliError, open_store
+    from training import eval_report as report
     from training import evaluate as ev
     from training.registry import KIND_FOR_PLANNER, ModelNotFound, resolve_model
 
@@ -389,7 +390,7 @@ def cmd_eval(args) -> int:
         if missing:
             res.params["left_out"] = missing  # without demonstrations: nothing to measure against
         res.params["data"] = str(args.data) if args.data else "store"
-        table = ev.format_table(res)
+        table = report.format_table(res)
         eval_id, out, names = _store_eval_with_files(store, res, scenarios, demos, args)
     which = (count_of(len(scenarios), "scenario") + " (all splits)" if args.split == "all"
              else count_of(len(scenarios), f"{args.split} scenario"))
@@ -397,8 +398,8 @@ def cmd_eval(args) -> int:
           f"{count_of(args.runs, 'run')}, "
           f"{args.nodes} nodes, {res.params['wall_s']:.1f} s of planning\n")
     print(table)
-    print(f"\n{ev.spread_note(res)}")
-    if warning := ev.failure_warning(res):
+    print(f"\n{report.spread_note(res)}")
+    if warning := report.failure_warning(res):
         print(f"\nwarning: {warning}")
     print(f"\nstored as evaluation {eval_id}; wrote {out}/{', '.join(names)}")
     return 0
@@ -426,19 +427,19 @@ def _store_eval_with_files(store, res, scenarios, demos, args) -> tuple[int, Pat
     is stored, so a full disk or a missing permission leaves no stored evaluation
     without its table and charts (and no files of an evaluation that was not stored).
     Returns (id, folder, the names of the files written there)."""
-    from training import evaluate as ev
+    from training import eval_report as report
 
     final = Path(args.out) if args.out else None
-    parent = final.parent if final else ev.evaluations_folder(args.db)
+    parent = final.parent if final else report.evaluations_folder(args.db)
     parent.mkdir(parents=True, exist_ok=True)
     if final:
         final.mkdir(exist_ok=True)  # before the store: its failure must not leave a stored evaluation
     _remove_stale_staging(parent)
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=parent))
     try:
-        names = ev.write_tables_and_charts(res, staging)
+        names = report.write_tables_and_charts(res, staging)
         if args.overlays:
-            names.append(ev.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays).name)
+            names.append(report.overlay_sheet(res, scenarios, demos, staging / "overlays.png", limit=args.overlays).name)
         if final:  # where its files are, for the researcher page's ZIP (it looked beside the database only)
             res.params["folder"] = str(final.resolve())
         eval_id = store.save_eval_run(res.params, res.to_json())

@@ -17,7 +17,8 @@ from support import demo_obj, write_demo, write_small_dataset
 from app.cli import main
 from storage.formats import read_dataset
 from storage.store import Store
-from training.evaluate import EvalPlanJob, _over_runs, evaluate, format_table, run_plan_job
+from training.eval_report import format_table
+from training.evaluate import EvalPlanJob, _over_runs, evaluate, run_plan_job
 from training.executor import make_executor
 
 
@@ -126,7 +127,7 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
     that cannot be written (a full disk) leaves neither a stored run nor a
     partial folder; the default folder is named after the stored run's id, in ``<db>-evaluations/``
     beside the database (where the Evaluation tab writes; it was ``out/`` under the current folder)."""
-    from training import evaluate as ev
+    from training import eval_report as report
 
     root = write_small_dataset(tmp_path / "ds")
     db = tmp_path / "e.db"
@@ -134,13 +135,13 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
     argv = ["--db", str(db), "--bare", "eval", "--data", str(root), "--split", "train", "--planners", "rrt",
             "--runs", "1", "--nodes", "500", "--workers", "1"]
     monkeypatch.chdir(tmp_path)
-    real_plot = ev.plot_bars
+    real_plot = report.plot_bars
 
     def disk_full(res, out_dir):
         real_plot(res, out_dir)
         raise OSError(28, "No space left on device", str(out_dir / "homotopy_rate.png"))
 
-    monkeypatch.setattr(ev, "plot_bars", disk_full)
+    monkeypatch.setattr(report, "plot_bars", disk_full)
     assert main(argv) == 1
     assert "No space left on device" in capsys.readouterr().err
     with Store(db) as s:
@@ -154,7 +155,7 @@ def test_an_evaluation_whose_files_cannot_be_written_is_not_stored(tmp_path, cap
         d.mkdir()
         (d / "table.csv").write_text("x")
     os.utime(stale, (time.time() - 3700, time.time() - 3700))
-    monkeypatch.setattr(ev, "plot_bars", real_plot)
+    monkeypatch.setattr(report, "plot_bars", real_plot)
     assert main(argv) == 0
     assert f"stored as evaluation 1; wrote {folder}/eval-1/table.csv" in capsys.readouterr().out
     assert not stale.exists() and (young / "table.csv").is_file()
@@ -213,7 +214,7 @@ def test_a_run_whose_plans_all_failed_leaves_the_distances_of_the_others():
 def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp_path, monkeypatch):
     import matplotlib.figure
 
-    from training.evaluate import plot_bars, write_per_scenario_csv
+    from training.eval_report import plot_bars, write_per_scenario_csv
 
     root = write_small_dataset(tmp_path / "ds")
     ds = read_dataset(root)
@@ -239,7 +240,7 @@ def test_failed_plans_say_why_in_the_rows_and_keep_their_place_in_the_charts(tmp
 
     # the overlays name the planners that found no path (their absent lines read as never run)
     import app.render
-    from training.evaluate import overlay_sheet
+    from training.eval_report import overlay_sheet
 
     asked, tiles = [], []
     real_render = app.render.render_scenario
@@ -278,7 +279,7 @@ def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_
     beside it said "no path"), and failures short of all were said nowhere on a chart (a QA pass)."""
     import matplotlib.pyplot as plt
 
-    from training.evaluate import distance_figure, homotopy_figure
+    from training.eval_report import distance_figure, homotopy_figure
 
     res = _chart_result({"astar": 0.0, "rrt": 3.0, "rrt*": 1.0})
     fig = homotopy_figure(res)
@@ -303,7 +304,8 @@ def test_the_homotopy_chart_says_no_path_where_every_plan_failed_and_counts_the_
 def test_a_table_with_many_failed_plans_says_what_its_distances_are_over():
     """With 200 nodes most plans failed, and the few found (short, easy ones) gave a better
     dissimilarity than a budget that found them all, with nothing said (a QA pass)."""
-    from training.evaluate import EvalResult, failure_warning
+    from training.eval_report import failure_warning
+    from training.evaluate import EvalResult
 
     def result(failures):
         return EvalResult({"scenarios": [f"s{k}" for k in range(25)], "runs": 1},
@@ -321,7 +323,7 @@ def test_the_researcher_pages_charts_have_text_large_enough_for_its_panel(tmp_pa
     import matplotlib.figure
 
     from app.palette import PANEL_CHART_POINTS
-    from training.evaluate import plot_bars
+    from training.eval_report import plot_bars
 
     sizes = []
     real = matplotlib.figure.Figure.savefig
@@ -343,7 +345,7 @@ def test_a_distance_bar_over_few_plans_is_hatched_and_says_how_many():
     A*'s, made of 25 (a QA pass): such a bar is hatched and says "1 of 25"."""
     import matplotlib.pyplot as plt
 
-    from training.evaluate import distance_figure
+    from training.eval_report import distance_figure
 
     fig = distance_figure(_chart_result({"astar": 0.0, "rrt": 24.0, "gan-rrt*": 25.0}, n=25))
     for ax in fig.axes:
@@ -362,7 +364,7 @@ def test_the_researcher_pages_charts_show_every_word_whole_and_apart(tmp_path, m
     planner's name beside its bar. Every word is inside the picture, none on another."""
     from support import chart_word_problems, on_savefig
 
-    from training.evaluate import plot_bars
+    from training.eval_report import plot_bars
 
     res = _chart_result({"rrt": 2.0, "astar": 0.0, "rrt*": 0.0, "rtirl": 18.5, "nn-rrt*": 0.0, "gan-rrt*": 25.0}, n=25)
     res.params["models"] = {"rtirl": "rtirl v2", "nn-rrt*": "nn-rtirl v3", "gan-rrt*": "gan-rtirl v4"}
@@ -391,7 +393,7 @@ def test_a_chart_of_one_run_says_it_has_no_spread():
     nothing (a QA pass); the table beside them said no spread is measured."""
     import matplotlib.pyplot as plt
 
-    from training.evaluate import distance_figure, homotopy_figure
+    from training.eval_report import distance_figure, homotopy_figure
 
     res = _chart_result({"astar": 0.0, "rrt": 1.0})
     res.params["runs"] = 1
