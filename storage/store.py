@@ -45,7 +45,7 @@ from storage.formats import (
     read_dataset,
     scenario_to_obj,
 )
-from storage.schema import MIGRATIONS, _schema_tables, _split_sql  # noqa: F401  (tests import them here)
+from storage.schema import MIGRATIONS, _schema_tables, _split_sql
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "static_scenarios"
 ASSIGNMENT_TTL_S = 30 * 60
