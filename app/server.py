@@ -34,6 +34,7 @@ from app import markdown_guard, viser_wakeups
 from app.accessible_names import install as install_accessible_names
 from app.announcer import install as install_announcer
 from app.browser_ids import ClientGone, client_gone
+from app.connection_notice import install as install_connection_notice
 from app.form_enter import install as install_form_enter
 from app.number_fields import install as install_number_fields
 from app.page_style import add_page_style
@@ -232,6 +233,7 @@ class GanrrtServer:
             install_announcer(client)  # a live region: what changes (a path starts, the robot is blocked) is told
             install_form_enter(client)  # Enter submits a form once what was typed has gone out
             install_number_fields(client)  # an emptied number field shows again the value the server holds
+            install_connection_notice(client)  # a lost connection is said in words until it is back
             try:
                 role = client.local_storage.get_item(ROLE_KEY, timeout=5.0)
             except (TimeoutError, RuntimeError):
