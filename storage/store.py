@@ -183,26 +183,28 @@ while it has the database open (the unix VFS's "dead man switch": 120 + 8 lock s
 
 def _process_holding(path: Path) -> int | None:
     """The pid of another process that has the database at ``path`` open, None if none does (or
-    this is not Linux, where the lock's layout is known). POSIX locks of this process never
-    show, so a process's own other stores do not count."""
-    import fcntl
-    import struct
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return None
+    this is not Linux). Read from the kernel's list of POSIX locks (``/proc/locks``), not by
+    probing the -shm file: closing any descriptor of a file drops every POSIX lock the process
+    holds on it, SQLite's own included (a first version did, and left this process's connection
+    unseen by the next one, which rebuilt the WAL index under it: a review's finding)."""
     try:
-        fd = os.open(f"{path}-shm", os.O_RDONLY)
+        st = os.stat(f"{path}-shm")
+        with open("/proc/locks") as f:
+            table = f.read()
     except OSError:
         return None
-    try:
-        probe = struct.pack("hhqqi", fcntl.F_WRLCK, os.SEEK_SET, SHM_DMS_BYTE, 1, 0)  # struct flock
-        kind, _whence, _start, _len, pid = struct.unpack("hhqqi", fcntl.fcntl(fd, fcntl.F_GETLK, probe))
-        return None if kind == fcntl.F_UNLCK else int(pid)
-    except OSError:
-        return None
-    finally:
-        os.close(fd)
+    inode = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in table.splitlines():
+        # "3: POSIX  ADVISORY  READ 1234 08:01:5678 128 128" (a lock blocked behind another: "-> ...")
+        parts = line.split()
+        if "->" in parts or len(parts) < 8 or parts[1] != "POSIX" or parts[5] != inode:
+            continue
+        pid, start, end = parts[4], parts[6], parts[7]
+        if int(pid) in (os.getpid(), -1) or int(start) > SHM_DMS_BYTE:
+            continue
+        if end == "EOF" or int(end) >= SHM_DMS_BYTE:
+            return int(pid)
+    return None
 
 
 def _refuse_upgrade_under_another_process(path: Path, conn: sqlite3.Connection) -> None:
@@ -328,8 +330,9 @@ class Store:
         return conn
 
     @contextmanager
-    def _write(self):
-        """One logical write: an immediate transaction, all or nothing.
+    def _write(self, *, schema_checked: bool = True):
+        """One logical write: an immediate transaction, all or nothing; refused once a newer
+        ganrrt has upgraded the file (``schema_checked`` False: the migration, which says so itself).
 
         Inside another ``_write`` (or :meth:`atomic`) of this thread it joins
         that transaction; an error inside dooms the whole, even if a caller
@@ -350,7 +353,8 @@ class Store:
             conn.execute("BEGIN IMMEDIATE")
             self._local.depth, self._local.doomed = 1, False
             try:
-                _refuse_newer_schema(conn, self.path)
+                if schema_checked:
+                    _refuse_newer_schema(conn, self.path)
                 yield conn
                 if self._local.doomed:
                     raise StoreError("a write inside this transaction failed; nothing of it was stored")
@@ -434,15 +438,15 @@ class Store:
 
     def _migrate(self) -> None:
         conn = self._conn()
-        if int(conn.execute("PRAGMA user_version").fetchone()[0]) == len(MIGRATIONS):
+        seen = int(conn.execute("PRAGMA user_version").fetchone()[0])
+        if seen == len(MIGRATIONS):
             self._check_tables(conn)  # up to date: no write (a read-only database still opens)
             return
-        seen = int(conn.execute("PRAGMA user_version").fetchone()[0])
         if seen > len(MIGRATIONS):
             raise _newer_than_this(self.path, seen)
         if seen > 0:
             _refuse_upgrade_under_another_process(self.path, conn)
-        with self._write():
+        with self._write(schema_checked=False):
             # read again under the write lock: another process may have just created the tables
             current = int(conn.execute("PRAGMA user_version").fetchone()[0])
             if current == 0 and conn.execute("SELECT 1 FROM sqlite_master LIMIT 1").fetchone():

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import re
 import sqlite3
 import subprocess
@@ -22,6 +23,8 @@ from support import demo_obj, write_demo, write_small_dataset
 from planner.scenario import Demonstration
 from storage.formats import FormatError, read_dataset
 from storage.store import MIGRATIONS, Store, StoreError, _split_sql, model_file_json
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _demo(volunteer="v9", scenario="hall_a", source="teleop") -> Demonstration:
@@ -76,10 +79,18 @@ def test_an_upgrade_is_refused_while_another_process_has_the_database_open(tmp_p
     finally:
         holder.kill()
         holder.wait()
-    with Store(path) as s:  # stopped: upgraded
-        assert s.schema_version == len(MIGRATIONS)
-        with Store(path) as again:  # this process's own stores never count
-            assert again.schema_version == len(MIGRATIONS)
+    # stopped: upgraded, though this process holds the file too (its own connections never count) ...
+    with contextlib.closing(sqlite3.connect(path)) as own:
+        own.execute("SELECT count(*) FROM scenarios").fetchone()
+        with Store(path) as s:
+            assert s.schema_version == len(MIGRATIONS)
+            # ... and the check leaves this process's locks as they were: another process still sees
+            # it (a first version probed the -shm file with a descriptor of its own, whose close
+            # dropped SQLite's lock: the next process rebuilt the WAL index under the open store)
+            seen = subprocess.run([sys.executable, "-c", "import sys\nfrom storage.store import _process_holding\n"
+                                   "print(_process_holding(sys.argv[1]))", str(path)],
+                                  capture_output=True, text=True, cwd=ROOT, timeout=60)
+            assert seen.stdout.strip() == str(os.getpid()), seen.stderr
 
 
 def test_a_store_refuses_to_write_once_a_newer_ganrrt_has_upgraded_the_file(tmp_path):
@@ -509,7 +520,17 @@ def test_concurrent_writers_from_threads(fresh_store, small_dataset):
     assert fresh_store.counts()["people"] == 80
 
 
-def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
+@pytest.fixture
+def zone_not_utc(monkeypatch):
+    """A server whose local time is not UTC (a POSIX zone string: no tz database needed)."""
+    monkeypatch.setenv("TZ", "XST+5")
+    time.tzset()
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset, zone_not_utc):
     fresh_store.import_folder(small_dataset)
     d = fresh_store.demos()[0]
     fresh_store.exclude_demo(d.db_id, by="researcher", reason="drove into a wall")
@@ -521,6 +542,7 @@ def test_exclude_demo_keeps_it_but_hides_it(fresh_store, small_dataset):
     # a second exclusion (another researcher's, another server's) leaves the first's name, time and reason
     # (its time as the pages write it: local, with the zone; it wrote UTC where the pages wrote local time)
     from app.wording import when
+    assert when(info["excluded_at"]).endswith(" XST")
     with pytest.raises(StoreError, match=rf"demonstration {d.db_id} was excluded already, by researcher on "
                                          rf"{re.escape(when(info['excluded_at']))}$"):
         fresh_store.exclude_demo(d.db_id, by="Zed", reason="second")
