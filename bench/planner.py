@@ -62,6 +62,8 @@ from planner.features import compute_features  # noqa: E402
 from planner.rrt import DEFAULT_RRT_PARAMS, RRTParams, rrt_star  # noqa: E402
 
 LEARNED_LIKE_WEIGHTS = (0.15, 0.25, 0.3, 0.15, 0.15)
+LEARNED_LIKE_FLOOR = 0.01
+"""The benchmark's own objective, as the README's table measured it (the trained models' floor is 0.05)."""
 """goal, obstacle, front, back, right: a cost that keeps off walls and people
 the way a trained model does, fixed so that runs are comparable."""
 DEFAULT_DATASET = _HERE.parent / "static_scenarios"
@@ -194,7 +196,7 @@ def run(args) -> int:
     print(f"OMPL: og.RRTstar range {DEFAULT_RRT_PARAMS.steer}, goal bias {DEFAULT_RRT_PARAMS.goal_bias}, rewire "
           f"factor 1.1 (default); radius variant r = min(range, r_rrt (log n / n)^(1/2)) as OMPL caps it; "
           f"k-nearest at budgets {sorted(knn_budgets) or 'none'} on every {args.knearest_every}th scenario")
-    print(f"learned-like cost: LinearFeatureCost{LEARNED_LIKE_WEIGHTS} + floor 0.01, same grid for everyone\n")
+    print(f"learned-like cost: LinearFeatureCost{LEARNED_LIKE_WEIGHTS} + floor {LEARNED_LIKE_FLOOR:g}, same grid for everyone\n")
 
     # records[(objective, budget, variant)] = list of dicts
     records: dict[tuple, list] = {}
@@ -205,7 +207,7 @@ def run(args) -> int:
         t0 = time.perf_counter()
         fg = compute_features(scn)
         grids = {"path length": cost_grid(PathLength(), fg),
-                 "learned-like": cost_grid(LinearFeatureCost(LEARNED_LIKE_WEIGHTS), fg)}
+                 "learned-like": cost_grid(LinearFeatureCost(LEARNED_LIKE_WEIGHTS, floor=LEARNED_LIKE_FLOOR), fg)}
         prep_times.append(time.perf_counter() - t0)
         ws = Workspace.of(scn)
         problem = OmplProblem(scn, ws)
@@ -296,7 +298,7 @@ def radius_sweep(args) -> int:
     prepared = []
     for scn in scenarios:
         fg = compute_features(scn)
-        for name, model in (("path length", PathLength()), ("learned-like", LinearFeatureCost(LEARNED_LIKE_WEIGHTS))):
+        for name, model in (("path length", PathLength()), ("learned-like", LinearFeatureCost(LEARNED_LIKE_WEIGHTS, floor=LEARNED_LIKE_FLOOR))):
             grid = cost_grid(model, fg)
             opt = astar(scn, grid, connectivity=16)
             if opt.ok:

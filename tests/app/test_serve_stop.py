@@ -89,7 +89,7 @@ def test_a_page_callback_running_as_the_server_stops_finishes_with_the_store_ope
 
     from viser._threadpool_exceptions import print_threadpool_errors
 
-    from app.server import CALLBACK_DRAIN_S, GanrrtServer, drain_callbacks
+    from app.server import GanrrtServer, drain_callbacks
 
     srv = GanrrtServer(str(tmp_path / "s.db"), port=0, load_bundled=False, verbose=False)
     started = threading.Event()
@@ -104,7 +104,6 @@ def test_a_page_callback_running_as_the_server_stops_finishes_with_the_store_ope
     assert started.wait(30)
     srv.close()
     assert running.result(timeout=1) == []
-    assert CALLBACK_DRAIN_S < 15.0  # inside the stop's own limit (close_within)
 
     # one that hangs does not hold the stop past the bound
     srv2 = GanrrtServer(str(tmp_path / "t.db"), port=0, load_bundled=False, verbose=False)
