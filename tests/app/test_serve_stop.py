@@ -109,10 +109,9 @@ def test_a_page_callback_running_as_the_server_stops_finishes_with_the_store_ope
     srv2 = GanrrtServer(str(tmp_path / "t.db"), port=0, load_bundled=False, verbose=False)
     release = threading.Event()
     srv2.viser._thread_executor.submit(release.wait, 60)
-    srv2.viser.stop()
     t0 = time.monotonic()
     assert drain_callbacks(srv2.viser, 0.5) is False
     assert time.monotonic() - t0 < 5
     release.set()
     assert drain_callbacks(srv2.viser, 10) is True
-    srv2.store.close()
+    srv2.close()  # (its apps first: closing the store alone left their threads reading a closed store)
