@@ -393,6 +393,10 @@ class TeleopApp:
         """Offer the volunteer's draft if there is one, else their next scenario."""
         self._writer.submit(lambda: None).result()  # pending draft writes land first
         s.message = ""
+        # a drive submitted just before a server restart, or a reload, was stored unseen: the
+        # window that sent it never showed "Saved" (a QA pass); said in a window's first load only,
+        # a draft offered or not (after an offer, the window's own Submit said "Saved" already)
+        first_load, s.greeted = not s.greeted, True
         draft = self.store.draft(s.volunteer)
         scn = self.store.scenario(draft["scenario"]) if draft else None
         if draft and scn is not None and len(draft["poses"]):
@@ -414,10 +418,7 @@ class TeleopApp:
                     "Continue it, or discard it and start again?")
             self._enter(s, Phase.OFFER_DRAFT)
             return
-        # a drive submitted just before a server restart, or a reload, was stored unseen: the
-        # window that sent it never showed "Saved" (a QA pass)
-        last = None if s.greeted else self.store.last_drive(s.volunteer)
-        s.greeted = True
+        last = self.store.last_drive(s.volunteer) if first_load else None
         pool = self.volunteer_pool()
         sid = self.store.assign_scenario(s.volunteer, among=pool)
         scn = self.store.scenario(sid) if sid else None

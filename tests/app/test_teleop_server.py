@@ -457,6 +457,11 @@ def test_a_dropped_connection_keeps_the_drive_as_a_draft(server):
         drive_forward_to_goal(c2)
         c2.click("Submit")
         c2.wait_markdown("Saved. Thank you!")
+        # the window said "Saved" itself: its next scenario does not say it again (a window opened
+        # on a draft offer said "Your drive on scenario ... is saved (a moment ago)" here, a QA pass)
+        c2.click("Next scenario")
+        c2.wait_markdown("Ready.")
+        assert "is saved" not in c2.markdown()
     d = server.store.demos(volunteer=vid)[0]
     t = demo_times(d)
     assert np.all(np.diff(t) > 0)
