@@ -53,7 +53,7 @@ from app.researcher_scene import ROOT, Animation, fit_view
 from app.scene_view import needs_refit
 from app.session_registry import SessionRegistry
 from app.study_creations import StudyCreations
-from storage.store import Store
+from storage.store import Store, StoreError
 
 IDLE_TIMEOUT = 15 * 60.0
 """A researcher session ends after this many seconds without a researcher action."""
@@ -429,7 +429,11 @@ class ResearcherApp:
             return
         passphrase = g.passphrase.value
         g.passphrase.value = ""  # not kept on the server longer than the check
-        result = self.gate.attempt(self.client_key(s.client), name, passphrase)
+        try:
+            result = self.gate.attempt(self.client_key(s.client), name, passphrase)
+        except StoreError as e:  # the attempt could not be recorded (a newer ganrrt upgraded the file)
+            g.status_md.content = f"**You cannot sign in now:** {markdown_text(str(e))}"
+            return
         if not result.ok:
             g.status_md.content = f"**{result.message}**"
             return

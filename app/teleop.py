@@ -57,7 +57,7 @@ from app.wording import count_of
 from planner.poses import pose_at
 from planner.scenario import PEDESTRIAN_CLEARANCE, Demonstration, Scenario
 from storage.formats import FormatError
-from storage.store import Store, StoreError
+from storage.store import Store, StoreError, StoreUpgradedError
 
 
 def scenarios_matching(ids: Sequence[str], patterns: Sequence[str]) -> list[str]:
@@ -86,6 +86,9 @@ CLICK_AFTER_HOLD_S = 0.5
 """A drive button's click this soon after one of its holds ends a pointer's press, not a key's."""
 STATUS_EVERY = 0.5
 """The status line's timer is refreshed at most this often (s)."""
+STORE_REFUSED_STATUS = ("**Nothing can be saved now:** the server's database was upgraded by a newer version of "
+                        "the app while this server ran. Please tell the researcher: the server has to be "
+                        "restarted. Your drive so far is not kept.")
 ARRIVE_MARGIN = 0.005
 """Recording stops this far inside the goal tolerance (m), so the stored
 last pose passes the store's own check however it rounds."""
@@ -253,6 +256,8 @@ class TeleopApp:
         """``scenarios``: ids or shell-style patterns (``lab_*``) of the scenarios volunteers are
         given (``ganrrt serve --volunteer-scenarios``); None: every stored one."""
         self.store = store
+        self.store_refused: str | None = None
+        """Why the store refuses every write (a newer ganrrt upgraded its file), once it has."""
         self.scenario_patterns = tuple(scenarios) if scenarios else None
         self.tick_hz = tick_hz
         self.clock = clock
@@ -571,6 +576,10 @@ class TeleopApp:
                                   finished_at=s.finished_at)
         try:
             s.demo_id = fut.result()
+        except StoreUpgradedError as e:
+            self.store_refused = self.store_refused or str(e)
+            self._update_status(s, force=True)
+            return
         except (FormatError, StoreError) as e:
             s.message = f"Your drive could not be saved: {e}. Please drive it again."
             self._update_status(s, force=True)
@@ -694,10 +703,15 @@ class TeleopApp:
         return self._writer.submit(self._write, self.store.save_draft, s.volunteer, s.scenario.id,
                                    np.array(s.poses, dtype=np.float64), s.started_at)
 
-    @staticmethod
-    def _write(fn, *args):
+    def _write(self, fn, *args):
         try:
             return fn(*args)
+        except StoreUpgradedError as e:
+            # every later write is refused as well: said once here, and on every volunteer's page
+            # (a traceback a second per driving volunteer, and a page recording as if all were well)
+            if self.store_refused is None:
+                self.store_refused = str(e)
+                print(f"teleop: drafts and drives are not saved from now on: {e}", file=sys.stderr)
         except Exception:
             # A lost draft costs a second of driving; it must not take the
             # writer (and every later write) down with it.
@@ -744,6 +758,8 @@ class TeleopApp:
                                      f"{count_of(len(s.scenario.pedestrians), 'person', 'people')}.")
 
     def _status(self, s: Session, now: float) -> str:
+        if self.store_refused is not None:
+            return STORE_REFUSED_STATUS
         if s.message:
             return s.message
         p = s.phase

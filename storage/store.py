@@ -64,6 +64,11 @@ class StoreClosedError(StoreError):
     pass
 
 
+class StoreUpgradedError(StoreError):
+    """A write refused because a newer ganrrt has upgraded the database since this process opened
+    it: every later write is refused too, until this process is restarted with the newer ganrrt."""
+
+
 class StudyClosedError(StoreError):
     """A first answer to a study closed to new participants."""
 
@@ -171,7 +176,7 @@ def _refuse_newer_schema(conn: sqlite3.Connection, path: Path) -> None:
     went on writing without the newer tables, a QA pass). One PRAGMA, the header page is cached."""
     version = int(conn.execute("PRAGMA user_version").fetchone()[0])
     if version > len(MIGRATIONS):
-        raise StoreError(f"{path} was upgraded to schema version {version} by a newer ganrrt while this one "
+        raise StoreUpgradedError(f"{path} was upgraded to schema version {version} by a newer ganrrt while this one "
                          f"(schema {len(MIGRATIONS)}) had it open; nothing was written: stop this process and "
                          "use the newer ganrrt")
 

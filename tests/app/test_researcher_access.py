@@ -155,6 +155,20 @@ def test_wrong_passphrase_is_refused_and_logged_right_one_opens_the_page(rserver
     assert log[1]["name"] == "Ada" and log[1]["client"] == "ip:127.0.0.1"  # the browser's address
 
 
+def test_a_sign_in_the_store_refuses_says_why(rserver):
+    """A newer ganrrt upgraded the database under this server: the sign-in could not be recorded,
+    and the form came back emptied with no word (the traceback went to the server's log; a QA pass)."""
+    from storage.schema import MIGRATIONS
+
+    with open_researcher(rserver) as c:
+        with sqlite3.connect(rserver.store.path) as newer:
+            newer.execute(f"PRAGMA user_version = {len(MIGRATIONS) + 1}")
+        sign_in(c, wait=False)
+        c.wait_markdown("You cannot sign in now:")
+        assert "by a newer ganrrt while this one" in c.markdown()
+        assert labels(c) & PAGE_LABELS == set()
+
+
 def test_behind_a_trusted_proxy_the_log_names_the_browser_not_the_proxy(server_with):
     from app.attempt_limits import ClientKeys
 

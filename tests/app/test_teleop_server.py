@@ -543,6 +543,26 @@ def test_a_restarted_server_offers_the_draft_and_discard_starts_over(tmp_path, c
         srv.close()
 
 
+def test_a_volunteer_is_told_when_nothing_can_be_saved(server, capfd):
+    """A newer ganrrt upgraded the database under this server: the page went on "Recording" as if
+    all were kept, and the log took a traceback a second (a QA pass). Said on the page, logged once."""
+    from app.teleop import STORE_REFUSED_STATUS
+    from storage.schema import MIGRATIONS
+
+    with open_page(server) as c:
+        enter_as_volunteer(c)
+        c.hold("Forward", 0.5)
+        c.wait_markdown("Recording:")
+        with sqlite3.connect(server.store.path) as newer:
+            newer.execute(f"PRAGMA user_version = {len(MIGRATIONS) + 1}")
+        c.hold("Forward", 2.5)  # a draft is written every second
+        c.wait_markdown(STORE_REFUSED_STATUS.split(":**")[0])
+        time.sleep(1.5)
+    err = capfd.readouterr().err
+    assert err.count("drafts and drives are not saved from now on") == 1, err
+    assert "a background write failed" not in err
+
+
 def test_a_window_opened_soon_after_a_saved_drive_says_it_was_saved(server):
     """A Submit stored just before the server restarted (or the page reloaded) was never shown as
     saved: the next window gave the next scenario without a word (a QA pass)."""
