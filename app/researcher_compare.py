@@ -323,7 +323,9 @@ class CompareTab:
             self.plan_btn.disabled = False
             self.status_md.content = f"**Planning failed:** {e}"
 
-        self.app.background(self.s, work, done, failed)
+        # on the daemon pool: a plan (minutes at a large budget) stores nothing, and a stopping server
+        # waited for it past its 15 s limit on the page's worker pool (a QA pass)
+        self.app.background(self.s, work, done, failed, long=True)
 
     def _toggle(self, key: str) -> None:
         if self.view is not None:
@@ -361,7 +363,7 @@ class CompareTab:
             self.shown_heat = heat
 
         self.app.background(self.s, lambda: heat_for(self.app.store, scn, mid), done,
-                            lambda e: setattr(self.heat_md, "content", f"**No heat map:** {e}"))
+                            lambda e: setattr(self.heat_md, "content", f"**No heat map:** {e}"), long=True)
 
     # ------------------------------------------------------------ robot
 

@@ -1091,3 +1091,33 @@ def test_an_uploaded_image_declaring_more_than_the_editor_takes_is_refused_befor
                                       b"origin: [0.0, 0.0, 0.0]\n")
     with pytest.raises(FormatError, match="5000 x 300 px is larger than 4096 px on a side"):
         parse_upload(yaml_file, types.SimpleNamespace(name="big.png", content=png_declaring(5000, 300)), store=None)
+
+
+def test_a_server_stopping_during_a_compare_plan_does_not_wait_for_it(tmp_path, training_dataset, monkeypatch):
+    """Ctrl+C during a Show and plan at 200000 nodes: the stop waited for the plan on the page's
+    worker pool, past the 15 s limit, and the process ended with status 1 without closing the store
+    (a QA pass). A plan stores nothing: it runs on the daemon pool and the stop goes on without it."""
+    import threading
+
+    import app.researcher_compare as compare
+
+    release, planning = threading.Event(), threading.Event()
+
+    def endless(*_a, **_k):
+        planning.set()
+        release.wait(120)
+        return {}
+
+    monkeypatch.setattr(compare, "plan_all", endless)
+    srv = make_server(tmp_path / "c.db", training_dataset)
+    try:
+        with open_researcher(srv) as c:
+            sign_in(c)
+            pick_compare_scenario(c, "corridor_b")
+            c.tab_click("Compare", "Show and plan")
+            assert planning.wait(30)
+            t0 = time.monotonic()
+            srv.close()
+            assert time.monotonic() - t0 < 10, "the stop waited for the plan"
+    finally:
+        release.set()
