@@ -582,8 +582,10 @@ class EvaluationTab:
             name, data, kept = res
             self.s.client.send_file_download(name, data, save_immediately=True)
             why = "moved or removed since" if not folder.is_dir() else "a terminal's, with `--overlays 0`"
-            self.zip_md.content = (f"**{name}** sent" + ("" if kept else ": the overlay sheet and the log were not "
-                                   f"in `{folder}` ({why}), the rest is made again from the stored result") + ".")
+            # a terminal's evaluation written with --out has no log (the page's own evaluations do)
+            what = "the overlay sheet was" if row["params"].get("folder") else "the overlay sheet and the log were"
+            self.zip_md.content = (f"**{name}** sent" + ("" if kept else f": {what} not in `{folder}` ({why}), the "
+                                   "rest is made again from the stored result") + ".")
 
         self.app.background(self.s, lambda: evaluation_zip(row, folder), done)
 

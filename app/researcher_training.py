@@ -649,8 +649,8 @@ class TrainingTab:
         if log:
             last = log[-1]
             t = _seconds_per_epoch(log)
-            parts = [f"train homotopy {_fmt(last.get('train_homotopy'), '.0%')}",
-                     f"test {_fmt(last.get('test_homotopy'), '.0%')}", f"train F_fd {_fmt(last.get('train_fd'), '.3f')}"]
+            parts = [f"train homotopy {_fmt(last.get('train_homotopy'), '.1%')}",
+                     f"test {_fmt(last.get('test_homotopy'), '.1%')}", f"train F_fd {_fmt(last.get('train_fd'), '.3f')}"]
             if "disc/acc" in last:
                 parts.append(f"D accuracy {_fmt(last.get('disc/acc'), '.0%')}")
             if isinstance(t, (int, float)):

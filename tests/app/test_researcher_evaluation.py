@@ -156,7 +156,7 @@ def test_an_evaluation_started_from_the_page_is_stored_and_shown_with_its_charts
         c.tab_click(TAB, "Download tables and charts (ZIP)")
         name, data = c.wait_for(lambda: len(c.downloads) == 5 and c.downloads[-1], 60, "the third ZIP")
         assert name == "evaluation-2.zip" and len(zipfile.ZipFile(io.BytesIO(data)).namelist()) == 5
-        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent: the overlay sheet and the log were not in "
+        c.wait_tab_markdown(TAB, "**evaluation-2.zip** sent: the overlay sheet was not in "
                                  f"`{tmp_path / 'cli-eval'}` (moved or removed since)")
         # and the first chosen again
         first = next(o for o in c.in_tab(TAB, "Show evaluation").props["options"] if o.startswith("evaluation 1:"))

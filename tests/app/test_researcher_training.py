@@ -8,6 +8,7 @@ demonstration.
 from __future__ import annotations
 
 import os
+import re
 import time
 
 import numpy as np
@@ -191,6 +192,8 @@ def test_an_excluded_demo_is_left_out_of_the_next_training(rserver):
 
         # Not the app's model yet: make it so from the page.
         c.wait_markdown("The app still uses gan-rtirl:1", timeout=10)
+        # the epoch's line gives its rates as the tables do, to one decimal
+        assert re.search(r"Epoch 2: train homotopy \d+\.\d%, test \d+\.\d%", c.markdown()), c.markdown()
         c.click("Make it the app's model")
         c.wait_markdown(f"**{new['ref']} is now the gan-rtirl model the app uses.**")
         assert store.active_model("gan-rtirl")["id"] == new["id"]
