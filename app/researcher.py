@@ -220,8 +220,14 @@ class ResearcherApp:
             if resumed is None:
                 if token:
                     client.local_storage.remove_item(TOKEN_KEY)
-                self._show_sign_in(s, "**Your researcher session has ended.** Sign in again to continue."
-                                   if token else "")
+                # why, in general: the server keeps no record of which (after a restart, the page
+                # read like an idle timeout; a QA pass)
+                n, unit = ((self.idle_timeout / 60, "minute") if self.idle_timeout >= 60
+                           else (self.idle_timeout, "second"))
+                idle = f"{n:g} idle {unit}{'' if n == 1 else 's'}"
+                self._show_sign_in(s, "**Your researcher session has ended** (a session ends when you sign "
+                                      f"out, after {idle}, when the server restarts or when the "
+                                      "passphrase is set again). Sign in again to continue." if token else "")
                 return
             s.researcher, s.token = resumed
             s.last_active = self.clock()

@@ -381,6 +381,8 @@ def test_an_idle_or_superseded_token_no_longer_resumes(server_with):
     time.sleep(1.3)  # longer than the idle timeout, with the browser gone
     with ResearcherClient(srv.url, local_storage=storage).connect() as c:
         c.wait_markdown("Your researcher session has ended")
+        # and why it may have (after a restart it read like an idle timeout, a QA pass)
+        assert "after 1 idle second, when the server restarts or when the passphrase is set again" in c.markdown()
         assert labels(c) & PAGE_LABELS == set()
         sign_in(c)
         storage = dict(c.local_storage)
