@@ -81,13 +81,15 @@ def open_store(args, *, write: bool = False):
     file the first had just created would otherwise leave it empty for good.
     ``write``: check now that the database can be written (before long work).
     """
-    from storage.store import Store, StoreError
+    from storage.store import Store, StoreError, upgrade_words
 
     path = Path(args.db)
     try:
         store = Store(path)
     except StoreError as e:
         raise CliError(f"--db: {e}") from None
+    if said := upgrade_words(store):
+        print(f"ganrrt: {said}", file=sys.stderr)
     try:
         if getattr(args, "bare", False):
             # made --bare: stays without the bundle, even when a later command forgets it

@@ -40,7 +40,7 @@ from app.number_fields import install as install_number_fields
 from app.page_style import add_page_style
 from app.palette import BRAND_COLOUR
 from storage.formats import DatasetInvalid
-from storage.store import Store, StoreError
+from storage.store import Store, StoreError, upgrade_words
 
 ROLE_KEY = "ganrrt.role"
 """localStorage key of the role this browser chose last."""
@@ -401,6 +401,8 @@ def run_serve(args) -> int:
         print(f"ganrrt serve: --port {args.port}: the port is in use (another ganrrt serve?); stop that "
               "server or give another --port (0 picks a free one)", file=sys.stderr)
         return 2
+    if said := upgrade_words(server.store):
+        print(f"ganrrt: {said}", flush=True)
     print(f"ganrrt: database {Path(db).resolve()}; {server.load_message}", flush=True)
     print(f"ganrrt: open {server.url} in a web browser", flush=True)
     if args.host in ("0.0.0.0", "::"):

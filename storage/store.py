@@ -166,6 +166,14 @@ def _fits_row_id(n: int) -> bool:
     return -(2 ** 63) <= n < 2 ** 63
 
 
+def upgrade_words(store: Store) -> str | None:
+    """What to tell whoever opened ``store``, if opening it upgraded an older ganrrt's file."""
+    if store.upgraded_from is None:
+        return None
+    return (f"upgraded {store.path} from schema version {store.upgraded_from} to {len(MIGRATIONS)} "
+            "(an older ganrrt cannot open it any more)")
+
+
 def _newer_than_this(path: Path, version: int) -> StoreError:
     return StoreError(f"{path} has schema version {version}, newer than this ganrrt ({len(MIGRATIONS)}); upgrade ganrrt")
 
@@ -286,6 +294,8 @@ class Store:
         self._use = threading.Condition()
         self._in_flight = 0
         """Reads and writes under way, in any thread: :meth:`close` waits for them."""
+        self.upgraded_from: int | None = None
+        """The schema version this store upgraded the file from as it opened it (None: it did not)."""
         # parsed once, for the SCENARIOS_KEPT used last (planner.scenario_cache): every one ever read
         # was kept, 1.2 GB in a server that had shown 1000 scenarios
         self._maps: ScenarioCache[str, GridMap] = ScenarioCache(SCENARIOS_KEPT, weak_keys=False)
@@ -464,6 +474,8 @@ class Store:
                 for stmt in _split_sql(MIGRATIONS[version - 1]):
                     conn.execute(stmt)
                 conn.execute(f"PRAGMA user_version = {version}")
+        if 0 < current < len(MIGRATIONS):
+            self.upgraded_from = current
         self._check_tables(conn)
 
     def _check_tables(self, conn) -> None:

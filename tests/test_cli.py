@@ -494,3 +494,22 @@ def test_render_draws_the_demonstrations_of_one_source_and_says_which_it_drew(tm
 
     render = build_parser()._subparsers._group_actions[0].choices["render"]
     assert next(a for a in render._actions if a.dest == "source").choices == DEMO_SOURCES
+
+
+def test_a_command_that_upgrades_an_older_database_says_so(tmp_path, capsys):
+    """An older ganrrt's file was upgraded without a word (which an older ganrrt then refuses to open)."""
+    import sqlite3
+
+    from storage.schema import MIGRATIONS, _split_sql
+
+    db = tmp_path / "old.db"
+    with sqlite3.connect(db) as conn:
+        for script in MIGRATIONS[:-1]:
+            for stmt in _split_sql(script):
+                conn.execute(stmt)
+        conn.execute(f"PRAGMA user_version = {len(MIGRATIONS) - 1}")
+    assert main(["--db", str(db), "--bare", "models"]) == 0
+    assert (f"ganrrt: upgraded {db} from schema version {len(MIGRATIONS) - 1} to {len(MIGRATIONS)} (an older "
+            "ganrrt cannot open it any more)") in capsys.readouterr().err
+    assert main(["--db", str(db), "--bare", "models"]) == 0
+    assert "upgraded" not in capsys.readouterr().err  # once

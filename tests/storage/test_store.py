@@ -83,7 +83,7 @@ def test_an_upgrade_is_refused_while_another_process_has_the_database_open(tmp_p
     with contextlib.closing(sqlite3.connect(path)) as own:
         own.execute("SELECT count(*) FROM scenarios").fetchone()
         with Store(path) as s:
-            assert s.schema_version == len(MIGRATIONS)
+            assert s.schema_version == len(MIGRATIONS) and s.upgraded_from == len(MIGRATIONS) - 1
             # ... and the check leaves this process's locks as they were: another process still sees
             # it (a first version probed the -shm file with a descriptor of its own, whose close
             # dropped SQLite's lock: the next process rebuilt the WAL index under the open store)
