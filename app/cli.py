@@ -21,6 +21,11 @@ class CliError(Exception):
     """An error for the user: printed without a traceback, exit code 2."""
 
 
+MAX_RENDER_SCALE = 40
+"""The largest ``render --scale``: 13000 x 10000 px on a bundled map (``--scale 100000`` asked OpenCV for
+2.5 PB and ended in its traceback, a QA pass)."""
+
+
 def int_at_least(lowest: int, highest: int | None = None):
     """An argparse type: an integer >= ``lowest`` (and <= ``highest``; argparse names the option
     in its error)."""
@@ -236,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("render", help="draw a scenario and its demonstrations as a PNG")
     s.add_argument("scenario", help="stored scenario id or a scenario .json file")
     s.add_argument("--out", required=True, help="FILE.png")
-    s.add_argument("--scale", type=int_at_least(1), default=3, help="image pixels per map pixel (default 3)")
+    s.add_argument("--scale", type=int_at_least(1, MAX_RENDER_SCALE), default=3,
+                   help="image pixels per map pixel (default 3)")
     s.add_argument("--no-demos", action="store_true", help="draw the scenario alone, without its demonstrations")
     # storage.formats.DEMO_SOURCES (a test holds them equal): that module loads OpenCV, the parser stays light
     s.add_argument("--source", choices=("teleop", "synthetic", "import"),
@@ -328,6 +334,15 @@ def main(argv=None) -> int:
         # the database refused a write (read-only, a full disk) or a read; every
         # write is one transaction (storage/store.py), so the failed one left nothing
         print(f"ganrrt {args.command}: --db {args.db}: {e}{_sqlite_hint(e, args.db)}", file=sys.stderr)
+        return 1
+    except RuntimeError as e:
+        from storage.store import StoreUpgradedError  # (loaded already: the error came from it)
+
+        if not isinstance(e, StoreUpgradedError):
+            raise
+        # a newer ganrrt upgraded the file while this command ran: every write is refused from then
+        # on, the run's own "failed" too (it ended in two chained tracebacks, a QA pass)
+        print(f"ganrrt {args.command}: --db: {e}", file=sys.stderr)
         return 1
 
 

@@ -332,11 +332,37 @@ register = add_serve_parser
 """The name app.cli looks for in each module that owns subcommands."""
 
 
+def _port(text: str) -> int:
+    """A TCP port, 0 to 65535 (70000 ended in a thread's traceback and a server that never started
+    nor exited, a QA pass)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number from 0 to 65535, not {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"must be 0 to 65535 (0 picks a free one), not {port}")
+    return port
+
+
+def listen_problem(host: str) -> str | None:
+    """Why this machine cannot listen on ``host`` (None: it can). viser takes any failure to bind
+    for a port in use and tries the next port for good: a server given an address this machine does
+    not have waited without a word (a QA pass)."""
+    try:
+        family, kind, proto, _name, addr = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM,
+                                                              flags=socket.AI_PASSIVE)[0]
+        with socket.socket(family, kind, proto) as probe:
+            probe.bind(addr)
+    except OSError as e:
+        return e.strerror or str(e)
+    return None
+
+
 def _add_serve_args(p: argparse.ArgumentParser, db_default) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1, this machine only; "
                         "0.0.0.0 lets other machines on the network connect)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; refused if in use; 0 picks a free one)")
+    p.add_argument("--port", type=_port, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; refused if in use; 0 picks a free one)")
     # SUPPRESS under `ganrrt`: the top-level --db (and $GANRRT_DB) must not
     # be overwritten by this subparser's default.
     p.add_argument("--db", default=db_default,
@@ -383,6 +409,9 @@ def run_serve(args) -> int:
     from app.cli import comma_ids
 
     db = getattr(args, "db", None) or DEFAULT_DB
+    if why := listen_problem(args.host):
+        print(f"ganrrt serve: --host {args.host}: cannot listen there ({why})", file=sys.stderr)
+        return 2
     preload_code()
     try:
         server = GanrrtServer(db, host=args.host, port=args.port, bundled=getattr(args, "bundled", None),

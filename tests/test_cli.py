@@ -513,3 +513,42 @@ def test_a_command_that_upgrades_an_older_database_says_so(tmp_path, capsys):
             "ganrrt cannot open it any more)") in capsys.readouterr().err
     assert main(["--db", str(db), "--bare", "models"]) == 0
     assert "upgraded" not in capsys.readouterr().err  # once
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["serve", "--port", "70000"], "argument --port: must be 0 to 65535 (0 picks a free one), not 70000"),
+    (["render", "hall_a", "--out", "x.png", "--scale", "100000"], "argument --scale: must be at most 40"),
+])
+def test_out_of_range_serve_and_render_options_are_refused_by_name(capsys, argv, words):
+    """--port 70000 ended in a thread's traceback and a server that never exited; --scale 100000 in
+    OpenCV's traceback for 2.5 PB (a QA pass)."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_serve_on_an_address_this_machine_does_not_have_says_so(tmp_path, capsys):
+    """It waited without a word (viser takes a failed bind for a port in use and tries the next)."""
+    assert main(["--db", str(tmp_path / "s.db"), "serve", "--host", "999.1.1.1", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "ganrrt serve: --host 999.1.1.1: cannot listen there (" in err
+    assert not (tmp_path / "s.db").exists()  # refused before anything was made
+
+
+def test_a_command_whose_database_is_upgraded_under_it_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    """A newer ganrrt upgraded the file while `train` ran: two chained tracebacks (a QA pass)."""
+    from storage.store import Store, StoreUpgradedError
+
+    db = tmp_path / "u.db"
+    assert main(["--db", str(db), "models"]) == 0  # (with the bundled models)
+
+    def upgraded(*_a, **_k):
+        raise StoreUpgradedError(f"{db} was upgraded to schema version 99 by a newer ganrrt while this one ...")
+
+    monkeypatch.setattr(Store, "save_eval_run", upgraded)
+    capsys.readouterr()
+    assert main(["--db", str(db), "eval", "--planners", "astar", "--runs", "1", "--workers", "1",
+                 "--out", str(tmp_path / "e")]) == 1
+    err = capsys.readouterr().err
+    assert "ganrrt eval: --db: " in err and "upgraded to schema version 99" in err
+    assert "Traceback" not in err
