@@ -577,7 +577,7 @@ class TeleopApp:
         try:
             s.demo_id = fut.result()
         except StoreUpgradedError as e:
-            self.store_refused = self.store_refused or str(e)
+            self._note_store_refused(e)
             self._update_status(s, force=True)
             return
         except (FormatError, StoreError) as e:
@@ -703,15 +703,18 @@ class TeleopApp:
         return self._writer.submit(self._write, self.store.save_draft, s.volunteer, s.scenario.id,
                                    np.array(s.poses, dtype=np.float64), s.started_at)
 
+    def _note_store_refused(self, e: StoreUpgradedError) -> None:
+        """Every later write is refused as well: said once in the log, and on every volunteer's page
+        (a traceback a second per driving volunteer, and a page recording as if all were well)."""
+        if self.store_refused is None:
+            self.store_refused = str(e)
+            print(f"teleop: drafts and drives are not saved from now on: {e}", file=sys.stderr)
+
     def _write(self, fn, *args):
         try:
             return fn(*args)
         except StoreUpgradedError as e:
-            # every later write is refused as well: said once here, and on every volunteer's page
-            # (a traceback a second per driving volunteer, and a page recording as if all were well)
-            if self.store_refused is None:
-                self.store_refused = str(e)
-                print(f"teleop: drafts and drives are not saved from now on: {e}", file=sys.stderr)
+            self._note_store_refused(e)
         except Exception:
             # A lost draft costs a second of driving; it must not take the
             # writer (and every later write) down with it.

@@ -220,14 +220,13 @@ def _process_holding(path: Path) -> int | None:
     return None
 
 
-def _refuse_upgrade_under_another_process(path: Path, conn: sqlite3.Connection) -> None:
+def _refuse_upgrade_under_another_process(path: Path, current: int) -> None:
     """Before upgrading a database another process has open: that process (an older ganrrt server,
     most likely) read the version once when it opened it and would go on writing without the new
     tables (a withdrawn participant's showings kept, answers without their showings: a QA pass)."""
     pid = _process_holding(path)
     if pid is None:
         return
-    current = int(conn.execute("PRAGMA user_version").fetchone()[0])
     raise StoreError(f"{path} needs upgrading from schema version {current} to {len(MIGRATIONS)}, and process "
                      f"{pid} has it open (an older ganrrt server or command?), which would go on writing without "
                      "the new tables; stop it and run this again (nothing was changed)")
@@ -460,7 +459,7 @@ class Store:
         if seen > len(MIGRATIONS):
             raise _newer_than_this(self.path, seen)
         if seen > 0:
-            _refuse_upgrade_under_another_process(self.path, conn)
+            _refuse_upgrade_under_another_process(self.path, seen)
         with self._write(schema_checked=False):
             # read again under the write lock: another process may have just created the tables
             current = int(conn.execute("PRAGMA user_version").fetchone()[0])
